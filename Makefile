@@ -1,0 +1,35 @@
+# trajdb — every target makes .venv first if it is missing, so a fresh clone needs nothing else.
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+
+.PHONY: all venv test test-all bench database figures clean
+
+all: test
+
+$(STAMP): pyproject.toml
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e '.[test]'
+	touch $(STAMP)
+
+venv: $(STAMP)
+
+test: $(STAMP)
+	$(PY) -m pytest -q
+
+test-all: $(STAMP)
+	$(PY) -m pytest -q -m ''
+
+bench: $(STAMP)
+	$(PY) benchmarks/run.py
+
+database: $(STAMP)
+	$(VENV)/bin/trajdb build --grid pipelines/table21.toml --out data/table21.nc
+
+figures: $(STAMP)
+	@echo "no figure chapters are implemented yet (issues 5-8)"
+
+clean:
+	rm -rf $(VENV) .pytest_cache .hypothesis

@@ -1,0 +1,15 @@
+"""trajdb: trajectories of windblown sand grains (reference thesis, Chapters 2-5)."""
+
+from importlib.metadata import PackageNotFoundError, version as _version
+
+try:
+    __version__ = _version("trajdb")
+except PackageNotFoundError:  # pragma: no cover - running from a source tree
+    __version__ = "0.0.0+unknown"
+
+from trajdb.physics import Physics, DEFAULT_PHYSICS  # noqa: E402
+from trajdb.integrators.newmark import TimeStepRule, THESIS_RULE  # noqa: E402
+from trajdb.trajectory import Integrator, integrate, trajectory_path  # noqa: E402
+
+__all__ = ["__version__", "Physics", "DEFAULT_PHYSICS", "TimeStepRule", "THESIS_RULE",
+           "Integrator", "integrate", "trajectory_path"]

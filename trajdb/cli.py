@@ -1,0 +1,110 @@
+"""The ``trajdb`` command line: thin wrappers that parse, call the library, print.
+
+Bad input prints one line ``trajdb: error: ...`` and exits with code 2,
+without a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import sys
+
+__all__ = ["main"]
+
+
+class UsageError(Exception):
+    """A bad argument: reported in one line, exit code 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, exit 2 (argparse prints usage + error otherwise)
+        raise UsageError(message)
+
+
+def _add_ejection_args(p):
+    p.add_argument("--e1", type=float, required=True, help="ejection energy [J]")
+    p.add_argument("--theta1", type=float, required=True, help="ejection angle from the vertical [degree]")
+    p.add_argument("--phi1", type=float, required=True, help="ejection angle from the wind [degree]")
+    p.add_argument("--d", type=float, required=True, help="grain diameter [m]")
+    p.add_argument("--ustar", type=float, required=True, help="shear velocity [m/s]")
+    p.add_argument("--z0", type=float, required=True, help="roughness length [m]")
+    p.add_argument("--json", action="store_true", help="print JSON instead of a table")
+
+
+def _print_result(ds, as_json):
+    names = [k for k in ("e0", "theta0", "phi0", "t_impact", "x_impact", "y_impact", "z_max", "status")
+             if k in ds]
+    values = {}
+    for k in names:
+        v = ds[k].values.item()
+        values[k] = int(v) if k == "status" else (None if isinstance(v, float) and math.isnan(v) else float(v))
+    if as_json:
+        print(json.dumps(values))
+    else:
+        for k in names:
+            units = ds[k].attrs.get("units", "")
+            print(f"{k:9s} {values[k]!s:>24s} {units}")
+
+
+def _cmd_integrate(args):
+    from trajdb.trajectory import integrate, trajectory_path
+
+    kw = {"method": args.method, "t_max": args.t_max}
+    if args.method == "newmark":
+        if args.dt is not None:
+            kw["dt"] = args.dt
+        kw["rule"] = args.rule
+    elif args.rtol is not None:
+        kw["rtol"] = args.rtol
+    ej = dict(e1=args.e1, theta1=args.theta1, phi1=args.phi1, d=args.d, ustar=args.ustar, z0=args.z0)
+    ds = integrate(**ej, **kw)
+    _print_result(ds, args.json)
+    if args.path_out:
+        from trajdb.io import write_netcdf
+
+        path = trajectory_path(**ej, **kw)
+        write_netcdf(path, args.path_out, title="trajdb trajectory path",
+                     extra_attrs={"command": " ".join(sys.argv)})
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="trajdb", description="Trajectories of windblown sand grains.")
+    p.add_argument("-v", "--verbose", action="store_true", help="log progress at INFO level")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    pi = sub.add_parser("integrate", help="integrate one grain from ejection to impact")
+    _add_ejection_args(pi)
+    pi.add_argument("--method", choices=["newmark", "adaptive"], default="newmark")
+    pi.add_argument("--rule", choices=["linear", "log10"], default="linear",
+                    help="e-axis of the Table 2.2 time-step rule (newmark)")
+    pi.add_argument("--dt", type=float, default=None, help="fixed time step [s] instead of the rule (newmark)")
+    pi.add_argument("--rtol", type=float, default=None, help="relative tolerance (adaptive)")
+    pi.add_argument("--t-max", type=float, default=20.0, help="give up after this flight time [s]")
+    pi.add_argument("--path-out", metavar="FILE.nc", help="write the full path to this NetCDF file")
+    pi.set_defaults(func=_cmd_integrate)
+
+    return p
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+        logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
+                            format="%(levelname)s %(name)s: %(message)s")
+        args.func(args)
+    except (UsageError, ValueError, FileNotFoundError, FileExistsError) as exc:
+        msg = " ".join(str(exc).split())
+        print(f"trajdb: error: {msg}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("trajdb: interrupted", file=sys.stderr)
+        return 130
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,295 @@
+"""The thesis's explicit Newmark scheme and the Table 2.2 time-step rule.
+
+Scheme (Newmark 1959 with beta = 0, gamma = 1/2, as used in §2.1 of the
+reference thesis), for x'' = a(x, x') with the velocity-dependent drag of
+Eq. (2.1) handled by an explicit predictor:
+
+    x_{n+1} = x_n + dt v_n + dt^2 / 2 a_n             (beta = 0)
+    v*      = v_n + dt a_n                            (explicit predictor)
+    a_{n+1} = a(x_{n+1}, v*)
+    v_{n+1} = v_n + dt / 2 (a_n + a_{n+1})            (gamma = 1/2)
+
+One evaluation of the acceleration per step; a_{n+1} is carried to the next
+step.  Because v* - v_{n+1} = O(dt^2), the scheme is second-order accurate
+in position and velocity (tested: halving dt divides the error by about 4),
+and exact for a constant acceleration (the vacuum parabola).
+
+The ground crossing z = 0 is located inside the last step: z(t) is the cubic
+Hermite interpolant of (z_n, vz_n, z_{n+1}, vz_{n+1}) (exact for a parabola),
+its root s (fraction of the step) found by bisection to machine precision;
+x and y use the same interpolant, and the impact velocity is that of a
+Newmark sub-step of length s dt from the start of the step.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+from numba import prange
+
+from trajdb._jit import jit, jit_parallel
+from trajdb.physics import acceleration_kernel
+
+__all__ = ["TimeStepRule", "THESIS_RULE", "newmark_batch", "newmark_batch_serial", "newmark_path"]
+
+# Status codes shared by every integrator (see trajdb.trajectory.STATUS_MEANINGS).
+LANDED = 0
+NOT_LANDED = 1  # still airborne at t_max
+
+
+# --------------------------------------------------------------------------
+# Time-step rule (Table 2.2, Fig. 2.4)
+# --------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class TimeStepRule:
+    """Bilinear time step over (d, e1): Table 2.2 and Fig. 2.4 of the thesis.
+
+    The thesis builds dt(d, e1) as "a finite linear element on rectangle"
+    from the four corner values of Table 2.2.  Outside the rectangle the
+    arguments are clamped to it.
+
+    Attributes
+    ----------
+    d_min, d_max : float [m]
+        Diameter edges of the rectangle (2e-4, 1e-3).
+    e_min, e_max : float [J]
+        Ejection-energy edges (1e-9, 1e-5).
+    dt_dmin_emin, dt_dmin_emax, dt_dmax_emin, dt_dmax_emax : float [s]
+        Corner time steps (1e-5, 1e-4, 1e-6, 1e-5).
+    e_axis : {"linear", "log10"}
+        Coordinate of the element along e1.  ``"linear"`` (default) is the
+        bilinear element on the rectangle exactly as written: dt varies
+        linearly in e1, so almost the whole Table 2.1 energy range (which is
+        logarithmic) sits close to the e_min edge and gets the small steps.
+        ``"log10"`` interpolates in log10(e1) instead, which spreads the four
+        corners evenly over the decades of Table 2.1 and is about an order of
+        magnitude cheaper for the same grid.
+    """
+
+    d_min: float = 2.0e-4
+    d_max: float = 1.0e-3
+    e_min: float = 1.0e-9
+    e_max: float = 1.0e-5
+    dt_dmin_emin: float = 1.0e-5
+    dt_dmin_emax: float = 1.0e-4
+    dt_dmax_emin: float = 1.0e-6
+    dt_dmax_emax: float = 1.0e-5
+    e_axis: str = "linear"
+
+    def __post_init__(self):
+        if self.e_axis not in ("linear", "log10"):
+            raise ValueError(f"TimeStepRule.e_axis = {self.e_axis!r}; allowed: 'linear', 'log10'")
+        if not (0 < self.d_min < self.d_max):
+            raise ValueError(f"TimeStepRule: need 0 < d_min < d_max, got {self.d_min!r}, {self.d_max!r}")
+        if not (0 < self.e_min < self.e_max):
+            raise ValueError(f"TimeStepRule: need 0 < e_min < e_max, got {self.e_min!r}, {self.e_max!r}")
+        for k in ("dt_dmin_emin", "dt_dmin_emax", "dt_dmax_emin", "dt_dmax_emax"):
+            v = getattr(self, k)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"TimeStepRule.{k} = {v!r}; must be a finite time step > 0 s")
+
+    def __call__(self, d, e1):
+        """Time step [s] for diameter ``d`` [m] and ejection energy ``e1`` [J]."""
+        d = np.clip(np.asarray(d, dtype=float), self.d_min, self.d_max)
+        e = np.clip(np.asarray(e1, dtype=float), self.e_min, self.e_max)
+        u = (d - self.d_min) / (self.d_max - self.d_min)
+        if self.e_axis == "linear":
+            v = (e - self.e_min) / (self.e_max - self.e_min)
+        else:
+            v = (np.log10(e) - math.log10(self.e_min)) / (math.log10(self.e_max) - math.log10(self.e_min))
+        return ((1 - u) * (1 - v) * self.dt_dmin_emin + (1 - u) * v * self.dt_dmin_emax
+                + u * (1 - v) * self.dt_dmax_emin + u * v * self.dt_dmax_emax)
+
+    def as_dict(self):
+        return asdict(self)
+
+
+THESIS_RULE = TimeStepRule()
+
+
+# --------------------------------------------------------------------------
+# Interpolation inside a step
+# --------------------------------------------------------------------------
+
+@jit
+def hermite_coeffs(z0, v0, z1, v1, h):
+    """Cubic p(s) = a s^3 + b s^2 + c s + e, s in [0, 1], with p(0)=z0,
+    p'(0)=h v0, p(1)=z1, p'(1)=h v1."""
+    a = 2.0 * z0 + h * v0 - 2.0 * z1 + h * v1
+    b = -3.0 * z0 - 2.0 * h * v0 + 3.0 * z1 - h * v1
+    return a, b, h * v0, z0
+
+
+@jit
+def hermite_eval(a, b, c, e, s):
+    return ((a * s + b) * s + c) * s + e
+
+
+@jit
+def hermite_root(z0, v0, z1, v1, h):
+    """s in (0, 1] where the Hermite cubic crosses zero downwards.
+
+    Requires z0 >= 0 >= z1 (z0 = 0 only with v0 > 0, a grain leaving the
+    bed).  When z0 == 0 the trivial root s = 0 is divided out.  Bisection to
+    machine precision: robust and only done once per trajectory.
+    """
+    a, b, c, e = hermite_coeffs(z0, v0, z1, v1, h)
+    lo = 0.0
+    hi = 1.0
+    for _ in range(64):
+        mid = 0.5 * (lo + hi)
+        if mid <= lo or mid >= hi:
+            break
+        if e > 0.0:
+            f = hermite_eval(a, b, c, e, mid)
+        else:
+            f = (a * mid + b) * mid + c
+        if f > 0.0:
+            lo = mid
+        else:
+            hi = mid
+    return hi
+
+
+@jit
+def hermite_apex(z0, v0, z1, v1, h):
+    """Maximum of the Hermite cubic on [0, 1] when v0 > 0 >= v1."""
+    a, b, c, e = hermite_coeffs(z0, v0, z1, v1, h)
+    lo = 0.0
+    hi = 1.0
+    for _ in range(64):
+        mid = 0.5 * (lo + hi)
+        if mid <= lo or mid >= hi:
+            break
+        if (3.0 * a * mid + 2.0 * b) * mid + c > 0.0:
+            lo = mid
+        else:
+            hi = mid
+    return max(z0, z1, hermite_eval(a, b, c, e, 0.5 * (lo + hi)))
+
+
+# --------------------------------------------------------------------------
+# One step, and the impact inside a step
+# --------------------------------------------------------------------------
+
+@jit
+def newmark_step(x, y, z, vx, vy, vz, ax, ay, az, dt, d, ustar, z0, kdrag, nu, kappa, g):
+    """One explicit Newmark step (beta = 0, gamma = 1/2, predictor v* = v + dt a).
+
+    Returns the new (x, y, z, vx, vy, vz, ax, ay, az).
+    """
+    h2 = 0.5 * dt * dt
+    x1 = x + dt * vx + h2 * ax
+    y1 = y + dt * vy + h2 * ay
+    z1 = z + dt * vz + h2 * az
+    ax1, ay1, az1 = acceleration_kernel(z1, vx + dt * ax, vy + dt * ay, vz + dt * az,
+                                        ustar, z0, kdrag, d, nu, kappa, g)
+    return (x1, y1, z1,
+            vx + 0.5 * dt * (ax + ax1), vy + 0.5 * dt * (ay + ay1), vz + 0.5 * dt * (az + az1),
+            ax1, ay1, az1)
+
+
+@jit
+def impact_in_step(x, y, z, vx, vy, vz, ax, ay, az, x1, y1, vx1, vy1, z1, vz1, dt,
+                   d, ustar, z0, kdrag, nu, kappa, g):
+    """Locate z = 0 inside a Newmark step that ends below the bed.
+
+    The crossing time and position come from the cubic Hermite interpolant
+    of the step; the velocity there from a Newmark sub-step of length s dt
+    from the start of the step (so it carries the scheme's own second-order
+    error, with no extra interpolation error).  Returns (s, x, y, vx, vy, vz)
+    at the crossing, s in (0, 1] the fraction of the step.
+    """
+    s = hermite_root(z, vz, z1, vz1, dt)
+    ca, cb, cc, ce = hermite_coeffs(x, vx, x1, vx1, dt)
+    xi = hermite_eval(ca, cb, cc, ce, s)
+    ca, cb, cc, ce = hermite_coeffs(y, vy, y1, vy1, dt)
+    yi = hermite_eval(ca, cb, cc, ce, s)
+    h = s * dt
+    bx, by, bz = acceleration_kernel(0.0, vx + h * ax, vy + h * ay, vz + h * az,
+                                     ustar, z0, kdrag, d, nu, kappa, g)
+    return (s, xi, yi, vx + 0.5 * h * (ax + bx), vy + 0.5 * h * (ay + by), vz + 0.5 * h * (az + bz))
+
+
+# --------------------------------------------------------------------------
+# One trajectory, a batch, a recorded path
+# --------------------------------------------------------------------------
+
+@jit
+def newmark_one(x, y, z, vx, vy, vz, d, ustar, z0, dt, kdrag, nu, kappa, g, t_max, out):
+    """Integrate one grain from (x, y, z, v) until it reaches z <= 0.
+
+    Writes into ``out`` (length 9): t_impact, x, y, vx, vy, vz at impact,
+    z_max, status, number of steps.
+    """
+    ax, ay, az = acceleration_kernel(z, vx, vy, vz, ustar, z0, kdrag, d, nu, kappa, g)
+    z_max = z
+    n_max = int(math.ceil(t_max / dt))
+    for n in range(n_max):
+        x1, y1, z1, vx1, vy1, vz1, ax1, ay1, az1 = newmark_step(
+            x, y, z, vx, vy, vz, ax, ay, az, dt, d, ustar, z0, kdrag, nu, kappa, g)
+        if vz > 0.0 and vz1 <= 0.0:
+            z_max = max(z_max, hermite_apex(z, vz, z1, vz1, dt))
+        if z1 <= 0.0:
+            s, out[1], out[2], out[3], out[4], out[5] = impact_in_step(
+                x, y, z, vx, vy, vz, ax, ay, az, x1, y1, vx1, vy1, z1, vz1, dt,
+                d, ustar, z0, kdrag, nu, kappa, g)
+            out[0] = (n + s) * dt
+            out[6] = max(z_max, z)
+            out[7] = LANDED
+            out[8] = n + 1
+            return
+        x, y, z, vx, vy, vz, ax, ay, az = x1, y1, z1, vx1, vy1, vz1, ax1, ay1, az1
+        if z > z_max:
+            z_max = z
+    for k in range(7):
+        out[k] = np.nan
+    out[6] = z_max
+    out[7] = NOT_LANDED
+    out[8] = n_max
+
+
+def _batch(state, d, ustar, z0, dt, kdrag, nu, kappa, g, t_max):
+    n = state.shape[0]
+    out = np.empty((n, 9))
+    for i in prange(n):
+        newmark_one(state[i, 0], state[i, 1], state[i, 2], state[i, 3], state[i, 4], state[i, 5],
+                    d[i], ustar[i], z0[i], dt[i], kdrag[i], nu, kappa, g, t_max, out[i])
+    return out
+
+
+#: Parallel batch over trajectories (all cores).  ``state`` is (n, 6):
+#: x, y, z, vx, vy, vz; the others are length-n arrays; returns (n, 9).
+newmark_batch = jit_parallel(_batch)
+#: The same, serial: for use inside dask tasks, which parallelise themselves.
+newmark_batch_serial = jit(_batch)
+
+#: Most points a recorded path may hold (about 0.2 GB).
+PATH_CAP = 1 << 22
+
+
+@jit
+def newmark_path(x, y, z, vx, vy, vz, d, ustar, z0, dt, kdrag, nu, kappa, g, t_max):
+    """Every step of one trajectory up to and including the impact point.
+
+    Returns an array (n_points, 7): t, x, y, z, vx, vy, vz.
+    """
+    n_max = min(int(math.ceil(t_max / dt)), PATH_CAP - 2)
+    rec = np.empty((n_max + 2, 7))
+    rec[0] = (0.0, x, y, z, vx, vy, vz)
+    ax, ay, az = acceleration_kernel(z, vx, vy, vz, ustar, z0, kdrag, d, nu, kappa, g)
+    for n in range(n_max):
+        x1, y1, z1, vx1, vy1, vz1, ax1, ay1, az1 = newmark_step(
+            x, y, z, vx, vy, vz, ax, ay, az, dt, d, ustar, z0, kdrag, nu, kappa, g)
+        if z1 <= 0.0:
+            s, xi, yi, vxi, vyi, vzi = impact_in_step(
+                x, y, z, vx, vy, vz, ax, ay, az, x1, y1, vx1, vy1, z1, vz1, dt,
+                d, ustar, z0, kdrag, nu, kappa, g)
+            rec[n + 1] = ((n + s) * dt, xi, yi, 0.0, vxi, vyi, vzi)
+            return rec[: n + 2].copy()
+        x, y, z, vx, vy, vz, ax, ay, az = x1, y1, z1, vx1, vy1, vz1, ax1, ay1, az1
+        rec[n + 1] = ((n + 1) * dt, x, y, z, vx, vy, vz)
+    return rec[: n_max + 1].copy()

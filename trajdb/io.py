@@ -1,0 +1,91 @@
+"""NetCDF output with provenance, written atomically.
+
+Every file trajdb writes says how it was made (CONVENTIONS.md, item 4):
+``Conventions``, ``title``, ``history``, ``date_created``, the trajdb
+version and git commit, plus whatever the caller adds (method, constants,
+setup as TOML text, seed).  Files are written to a temporary name beside the
+target and renamed, so a target path never holds a half-written file.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import functools
+import os
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+import xarray as xr
+
+__all__ = ["provenance_attrs", "write_netcdf", "git_commit", "atomic_path"]
+
+
+@functools.lru_cache(maxsize=1)
+def git_commit() -> str:
+    """Commit of the trajdb source tree, or "unknown" outside a git checkout."""
+    here = Path(__file__).resolve().parent
+    try:
+        out = subprocess.run(["git", "-C", str(here), "rev-parse", "HEAD"], capture_output=True,
+                             text=True, timeout=5, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "-C", str(here), "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True, timeout=5).stdout.strip()
+        return out + ("-dirty" if dirty else "")
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def provenance_attrs(title: str, extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """Global attributes common to every trajdb output file."""
+    from trajdb import __version__
+
+    now = _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).isoformat()
+    attrs: dict[str, Any] = {
+        "Conventions": "CF-1.8",
+        "title": title,
+        "institution": "trajdb",
+        "source": f"trajdb {__version__}",
+        "history": f"{now} created by: {' '.join(sys.argv) or 'python'}",
+        "date_created": now,
+        "trajdb_version": __version__,
+        "trajdb_git_commit": git_commit(),
+        "references": "reference thesis: A Particle-Based Analysis of the Saltation Process",
+    }
+    for k, v in (extra or {}).items():
+        attrs[k] = _attr_value(v)
+    return attrs
+
+
+def _attr_value(v):
+    if isinstance(v, bool):
+        return int(v)
+    if v is None:
+        return "none"
+    if isinstance(v, (int, float, str, np.integer, np.floating, np.ndarray)):
+        return v
+    return str(v)
+
+
+def atomic_path(path: Path) -> Path:
+    """A temporary sibling of ``path`` (same directory, so rename is atomic)."""
+    path = Path(path)
+    return path.with_name(f".{path.name}.tmp-{os.getpid()}")
+
+
+def write_netcdf(ds: xr.Dataset, path, *, title: str, extra_attrs: Mapping[str, Any] | None = None,
+                 encoding: Mapping[str, Any] | None = None, compute: bool = True) -> Path:
+    """Write ``ds`` with provenance to ``path`` atomically (NetCDF4, netCDF4 engine)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    ds = ds.copy()
+    ds.attrs = {**{k: _attr_value(v) for k, v in ds.attrs.items()}, **provenance_attrs(title, extra_attrs)}
+    tmp = atomic_path(path)
+    try:
+        ds.to_netcdf(tmp, engine="netcdf4", format="NETCDF4", encoding=dict(encoding or {}))
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    return path

@@ -1,0 +1,341 @@
+"""``integrate``: the public face of the trajectory kernels.
+
+A grain leaves the flat bed (z = 0, at the origin) with kinetic energy e1 and
+direction (theta1, phi1) and flies under Eq. (2.1) (Clift-Gauvin drag in a
+log-law wind, gravity) until it reaches the bed again.  :func:`integrate`
+returns its impact state as an :class:`xarray.Dataset`; the trajectory
+database and the lookup use the same variable names.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numba
+import numpy as np
+import xarray as xr
+
+from trajdb.integrators import adaptive as _ad
+from trajdb.integrators import newmark as _nm
+from trajdb.integrators.newmark import THESIS_RULE, TimeStepRule
+from trajdb.kinematics import ejection_velocity, impact_state
+from trajdb.physics import DEFAULT_PHYSICS, Physics, particle_mass
+
+__all__ = [
+    "integrate",
+    "trajectory_path",
+    "integrate_state",
+    "Integrator",
+    "METHODS",
+    "STATUS_LANDED",
+    "STATUS_NOT_LANDED",
+    "STATUS_STEP_FAILURE",
+    "VARIABLE_ATTRS",
+    "check_inputs",
+]
+
+log = logging.getLogger(__name__)
+
+METHODS = ("newmark", "adaptive")
+
+STATUS_LANDED = 0
+STATUS_NOT_LANDED = 1
+STATUS_STEP_FAILURE = 2
+STATUS_ATTRS = {
+    "long_name": "integration status",
+    "units": "1",
+    "flag_values": np.array([0, 1, 2], dtype=np.int8),
+    "flag_meanings": "landed not_landed_within_t_max step_size_failure",
+    "comment": "impact variables are NaN where status != 0",
+}
+
+#: CF attributes of every output variable (shared with the database and the lookup).
+VARIABLE_ATTRS: dict[str, dict[str, Any]] = {
+    "e1": {"units": "J", "long_name": "ejection kinetic energy"},
+    "theta1": {"units": "degree", "long_name": "ejection angle from the vertical"},
+    "phi1": {"units": "degree", "long_name": "ejection angle from the wind direction"},
+    "d": {"units": "m", "long_name": "grain equivalent diameter"},
+    "ustar": {"units": "m s-1", "long_name": "shear velocity"},
+    "z0": {"units": "m", "long_name": "aerodynamic roughness length"},
+    "e0": {"units": "J", "long_name": "impact kinetic energy"},
+    "theta0": {"units": "degree", "long_name": "impact angle from the vertical"},
+    "phi0": {"units": "degree", "long_name": "impact angle from the wind direction"},
+    "t_impact": {"units": "s", "long_name": "flight time from ejection to impact"},
+    "x_impact": {"units": "m", "long_name": "downwind displacement at impact"},
+    "y_impact": {"units": "m", "long_name": "crosswind displacement at impact"},
+    "z_max": {"units": "m", "long_name": "maximum height of the trajectory"},
+    "status": STATUS_ATTRS,
+}
+OUTPUT_VARIABLES = ("e0", "theta0", "phi0", "t_impact", "x_impact", "y_impact", "z_max", "status")
+
+# Allowed ranges of the inputs: (low, high, low_open, high_open, units).
+INPUT_RANGES = {
+    "e1": (0.0, math.inf, True, True, "J"),
+    "theta1": (0.0, 90.0, True, True, "degree"),
+    "phi1": (-math.inf, math.inf, True, True, "degree"),
+    "d": (0.0, math.inf, True, True, "m"),
+    "ustar": (0.0, math.inf, False, True, "m s-1"),
+    "z0": (0.0, math.inf, True, True, "m"),
+}
+
+
+def _range_text(lo, hi, lo_open, hi_open, units):
+    return f"{'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'} {units}"
+
+
+def check_inputs(**values) -> None:
+    """Raise ``ValueError`` naming the argument, the bad value and the allowed range."""
+    for name, value in values.items():
+        lo, hi, lo_open, hi_open, units = INPUT_RANGES[name]
+        a = np.asarray(value, dtype=float)
+        ok = np.isfinite(a)
+        ok &= (a > lo) if lo_open else (a >= lo)
+        ok &= (a < hi) if hi_open else (a <= hi)
+        if not ok.all():
+            bad = float(a[~ok].flat[0]) if a.ndim else float(a)
+            raise ValueError(
+                f"{name} = {bad!r} is outside the allowed range "
+                f"{_range_text(lo, hi, lo_open, hi_open, units)} (finite values only)"
+            )
+
+
+@dataclass(frozen=True)
+class Integrator:
+    """An integration method and all its parameters.
+
+    Attributes
+    ----------
+    method : {"newmark", "adaptive"}
+        ``"newmark"``: the thesis's explicit Newmark scheme with the Table 2.2
+        time-step rule (or a fixed ``dt``).  ``"adaptive"``: Dormand-Prince
+        5(4) with error control.
+    t_max : float [s]
+        A grain still airborne after t_max gets status 1 (not landed).
+    dt : float or None [s]
+        Newmark only: a fixed time step instead of the rule.
+    rule : TimeStepRule
+        Newmark only: the bilinear rule of Table 2.2 (``e_axis`` "linear" or "log10").
+    rtol, atol : float
+        Adaptive only: relative and absolute (m, m/s) error tolerance per step.
+    max_steps : int
+        Adaptive only: accepted steps allowed per trajectory (status 2 beyond).
+    """
+
+    method: str = "newmark"
+    t_max: float = 20.0
+    dt: float | None = None
+    rule: TimeStepRule = field(default=THESIS_RULE)
+    rtol: float = _ad.DEFAULT_RTOL
+    atol: float = _ad.DEFAULT_ATOL
+    max_steps: int = 1_000_000
+
+    def __post_init__(self):
+        if self.method not in METHODS:
+            raise ValueError(f"method = {self.method!r} is not known; allowed: {', '.join(METHODS)}")
+        if not (math.isfinite(self.t_max) and self.t_max > 0):
+            raise ValueError(f"t_max = {self.t_max!r} s is outside the allowed range (0, inf)")
+        if self.dt is not None and not (math.isfinite(self.dt) and 0 < self.dt <= self.t_max):
+            raise ValueError(f"dt = {self.dt!r} s is outside the allowed range (0, t_max]")
+        if not (0 < self.rtol < 1):
+            raise ValueError(f"rtol = {self.rtol!r} is outside the allowed range (0, 1)")
+        if not (self.atol > 0 and math.isfinite(self.atol)):
+            raise ValueError(f"atol = {self.atol!r} is outside the allowed range (0, inf)")
+        if not (int(self.max_steps) == self.max_steps and self.max_steps >= 1):
+            raise ValueError(f"max_steps = {self.max_steps!r} must be an integer >= 1")
+        if isinstance(self.rule, str):
+            object.__setattr__(self, "rule", TimeStepRule(e_axis=self.rule))
+
+    def attrs(self) -> dict[str, Any]:
+        """Flat NetCDF-ready description of the method and its parameters."""
+        a: dict[str, Any] = {"method": self.method, "t_max_s": self.t_max}
+        if self.method == "newmark":
+            a["newmark_scheme"] = "explicit Newmark beta=0 gamma=1/2, predictor v*=v+dt*a"
+            if self.dt is not None:
+                a["newmark_dt_s"] = self.dt
+            else:
+                for k, v in asdict(self.rule).items():
+                    a[f"timestep_rule_{k}"] = v
+        else:
+            a["adaptive_scheme"] = "Dormand-Prince 5(4), dense-output + Newton event location"
+            a["adaptive_rtol"] = self.rtol
+            a["adaptive_atol"] = self.atol
+            a["adaptive_max_steps"] = int(self.max_steps)
+        return a
+
+    def time_steps(self, d, e1):
+        """Newmark time step of each trajectory [s]."""
+        if self.dt is not None:
+            return np.full(np.shape(d), float(self.dt))
+        return self.rule(d, e1)
+
+
+def integrate_state(state, d, ustar, z0, *, integrator: Integrator, physics: Physics,
+                    e1=None, parallel: bool = True) -> np.ndarray:
+    """Run the kernel on start states (n, 6) = (x, y, z, vx, vy, vz).
+
+    Low-level: no validation, 1-D arrays of length n for d, ustar, z0.
+    ``e1`` [J] picks the Newmark time step (the rule's e-axis).  Returns the
+    kernel's (n, 9) table: t_impact, x, y, vx, vy, vz at impact, z_max,
+    status, steps.
+    """
+    state = np.ascontiguousarray(state, dtype=float)
+    d = np.ascontiguousarray(d, dtype=float)
+    ustar = np.ascontiguousarray(ustar, dtype=float)
+    z0 = np.ascontiguousarray(z0, dtype=float)
+    kdrag = 3.0 * physics.rho_air / (4.0 * physics.rho_sand * d)
+    p = (physics.nu_air, physics.kappa, physics.g, float(integrator.t_max))
+    with numba.parallel_chunksize(PARALLEL_CHUNK):
+        return _run_kernel(state, d, ustar, z0, kdrag, p, integrator, physics, e1, parallel)
+
+
+#: Trajectories per work item handed to a core: costs differ by orders of
+#: magnitude across a grid, so small items balance the cores.
+PARALLEL_CHUNK = 16
+
+
+def _run_kernel(state, d, ustar, z0, kdrag, p, integrator, physics, e1, parallel):
+    if integrator.method == "newmark":
+        if e1 is None:
+            e1 = 0.5 * particle_mass(d, physics) * np.sum(state[:, 3:] ** 2, axis=1)
+        dt = np.ascontiguousarray(integrator.time_steps(d, e1), dtype=float)
+        kern = _nm.newmark_batch if parallel else _nm.newmark_batch_serial
+        return kern(state, d, ustar, z0, dt, kdrag, *p)
+    kern = _ad.adaptive_batch if parallel else _ad.adaptive_batch_serial
+    return kern(state, d, ustar, z0, kdrag, *p, float(integrator.rtol), float(integrator.atol),
+                int(integrator.max_steps))
+
+
+def _make_integrator(method, kwargs) -> Integrator:
+    if isinstance(method, Integrator):
+        if kwargs:
+            raise TypeError("pass method parameters inside the Integrator, not as keywords")
+        return method
+    return Integrator(method=method, **kwargs)
+
+
+def _dims(shape):
+    if len(shape) == 0:
+        return ()
+    if len(shape) == 1:
+        return ("trajectory",)
+    return tuple(f"dim_{i}" for i in range(len(shape)))
+
+
+def integrate(e1, theta1, phi1, d, ustar, z0, *, method: str | Integrator = "newmark",
+              physics: Physics | None = None, parallel: bool = True, **method_params) -> xr.Dataset:
+    """Integrate Eq. (2.1) from ejection to impact for many grains at once.
+
+    Parameters
+    ----------
+    e1 : float or array [J]
+        Ejection kinetic energy, > 0.
+    theta1 : float or array [degree]
+        Ejection angle from the vertical, in (0, 90).
+    phi1 : float or array [degree]
+        Ejection angle from the wind direction (any finite value).
+    d : float or array [m]
+        Grain diameter, > 0.
+    ustar : float or array [m s-1]
+        Shear velocity, >= 0.
+    z0 : float or array [m]
+        Roughness length, > 0.
+    method : {"newmark", "adaptive"} or Integrator
+        Integration method (see :class:`Integrator`).
+    physics : Physics, optional
+        Air and sand properties (thesis defaults).
+    parallel : bool
+        Run the kernel on all cores (numba ``prange``).
+    **method_params
+        ``t_max``, ``dt``, ``rule``, ``rtol``, ``atol``, ``max_steps`` of
+        :class:`Integrator`.
+
+    Returns
+    -------
+    xarray.Dataset
+        ``e0`` [J], ``theta0`` [degree], ``phi0`` [degree], ``t_impact`` [s],
+        ``x_impact`` [m], ``y_impact`` [m], ``z_max`` [m], ``status``, with the
+        inputs as coordinates.  Inputs broadcast like numpy; a 1-D result has
+        the dimension ``trajectory``.  Where ``status != 0`` the impact
+        variables are NaN (z_max is the height reached).
+    """
+    physics = physics or DEFAULT_PHYSICS
+    integrator = _make_integrator(method, method_params)
+    check_inputs(e1=e1, theta1=theta1, phi1=phi1, d=d, ustar=ustar, z0=z0)
+    arrays = np.broadcast_arrays(*(np.asarray(a, dtype=float) for a in (e1, theta1, phi1, d, ustar, z0)))
+    shape = arrays[0].shape
+    e1f, th1f, ph1f, df, uf, z0f = (a.ravel() for a in arrays)
+    n = e1f.size
+    m = particle_mass(df, physics)
+    state = np.zeros((n, 6))
+    state[:, 3], state[:, 4], state[:, 5] = ejection_velocity(e1f, th1f, ph1f, m)
+    out = integrate_state(state, df, uf, z0f, integrator=integrator, physics=physics, e1=e1f,
+                          parallel=parallel)
+    return _to_dataset(out, m, shape, arrays, integrator, physics)
+
+
+def _to_dataset(out, m, shape, inputs, integrator, physics):
+    e0, theta0, phi0 = impact_state(out[:, 3], out[:, 4], out[:, 5], m)
+    data = {
+        "e0": e0, "theta0": theta0, "phi0": phi0,
+        "t_impact": out[:, 0], "x_impact": out[:, 1], "y_impact": out[:, 2],
+        "z_max": out[:, 6], "status": out[:, 7].astype(np.int8),
+    }
+    dims = _dims(shape)
+    ds = xr.Dataset(
+        {k: (dims, v.reshape(shape), VARIABLE_ATTRS[k]) for k, v in data.items()},
+        coords={k: (dims, a, VARIABLE_ATTRS[k]) for k, a in
+                zip(("e1", "theta1", "phi1", "d", "ustar", "z0"), inputs)},
+    )
+    ds.attrs.update(integrator.attrs())
+    ds.attrs["total_steps"] = int(out[:, 8].sum())
+    ds.attrs.update({f"physics_{k}": v for k, v in physics.as_dict().items()})
+    n_bad = int((out[:, 7] != 0).sum())
+    if n_bad:
+        log.warning("%d of %d grains did not land (status != 0)", n_bad, out.shape[0])
+    return ds
+
+
+def trajectory_path(e1, theta1, phi1, d, ustar, z0, *, method: str | Integrator = "newmark",
+                    physics: Physics | None = None, **method_params) -> xr.Dataset:
+    """The full path of one grain: x, y, z and velocity over time.
+
+    Newmark records every step; the adaptive method its accepted steps.  The
+    last point is the impact (z = 0).  Scalars only.
+
+    Returns
+    -------
+    xarray.Dataset over the dimension ``time`` [s] with ``x``, ``y``, ``z``
+    [m] and ``vx``, ``vy``, ``vz`` [m s-1].
+    """
+    physics = physics or DEFAULT_PHYSICS
+    integrator = _make_integrator(method, method_params)
+    check_inputs(e1=e1, theta1=theta1, phi1=phi1, d=d, ustar=ustar, z0=z0)
+    for name, v in (("e1", e1), ("theta1", theta1), ("phi1", phi1), ("d", d), ("ustar", ustar), ("z0", z0)):
+        if np.ndim(v) != 0:
+            raise ValueError(f"{name}: trajectory_path takes scalars (one grain), got shape {np.shape(v)}")
+    m = float(particle_mass(d, physics))
+    vx, vy, vz = (float(v) for v in ejection_velocity(e1, theta1, phi1, m))
+    kdrag = 3.0 * physics.rho_air / (4.0 * physics.rho_sand * d)
+    common = (float(d), float(ustar), float(z0))
+    if integrator.method == "newmark":
+        dt = float(integrator.time_steps(d, e1))
+        rec = _nm.newmark_path(0.0, 0.0, 0.0, vx, vy, vz, *common, dt, kdrag,
+                               physics.nu_air, physics.kappa, physics.g, integrator.t_max)
+    else:
+        rec = _ad.adaptive_path(0.0, 0.0, 0.0, vx, vy, vz, *common, kdrag, physics.nu_air,
+                                physics.kappa, physics.g, integrator.t_max, integrator.rtol,
+                                integrator.atol, int(min(integrator.max_steps, 1_000_000)))
+    names = ("x", "y", "z", "vx", "vy", "vz")
+    units = ("m", "m", "m", "m s-1", "m s-1", "m s-1")
+    ds = xr.Dataset(
+        {k: ("time", rec[:, i + 1], {"units": u, "long_name": f"grain {k}"})
+         for i, (k, u) in enumerate(zip(names, units))},
+        coords={"time": ("time", rec[:, 0], {"units": "s", "long_name": "time since ejection"})},
+    )
+    ds.attrs.update(integrator.attrs())
+    ds.attrs.update({"e1": float(e1), "theta1": float(theta1), "phi1": float(phi1), "d": float(d),
+                     "ustar": float(ustar), "z0": float(z0)})
+    return ds
