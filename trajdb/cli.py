@@ -10,6 +10,7 @@ import argparse
 import json
 import logging
 import math
+import re
 import sys
 
 __all__ = ["main"]
@@ -20,6 +21,11 @@ class UsageError(Exception):
 
 
 class _Parser(argparse.ArgumentParser):
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        # let "--e1 -1e-7" reach the range check instead of looking like an option
+        self._negative_number_matcher = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$|^-(inf|nan)$")
+
     def error(self, message):  # one line, exit 2 (argparse prints usage + error otherwise)
         raise UsageError(message)
 
@@ -45,7 +51,7 @@ def _print_result(ds, as_json):
         print(json.dumps(values))
     else:
         for k in names:
-            units = ds[k].attrs.get("units", "")
+            units = "" if k == "status" else ds[k].attrs.get("units", "")
             print(f"{k:9s} {values[k]!s:>24s} {units}")
 
 
@@ -70,6 +76,24 @@ def _cmd_integrate(args):
                      extra_attrs={"command": " ".join(sys.argv)})
 
 
+def _cmd_build(args):
+    from trajdb.database import build_database
+    from trajdb.grid import load_grid
+
+    spec = load_grid(args.grid)
+    kw = {"method": args.method}
+    if args.method == "newmark":
+        kw["rule"] = args.rule
+    if args.t_max is not None:
+        kw["t_max"] = args.t_max
+    if args.workers is not None and args.workers < 1:
+        raise UsageError(f"--workers = {args.workers} must be >= 1")
+    out = build_database(spec, args.out, scheduler=args.scheduler, workers=args.workers,
+                         progress=not args.quiet, overwrite=args.overwrite, **kw)
+    if not args.quiet:
+        print(f"wrote {out} ({spec.describe()})")
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="trajdb", description="Trajectories of windblown sand grains.")
     p.add_argument("-v", "--verbose", action="store_true", help="log progress at INFO level")
@@ -86,6 +110,21 @@ def build_parser() -> argparse.ArgumentParser:
     pi.add_argument("--path-out", metavar="FILE.nc", help="write the full path to this NetCDF file")
     pi.set_defaults(func=_cmd_integrate)
 
+    pb = sub.add_parser("build", help="build a trajectory database over a grid (NetCDF)")
+    pb.add_argument("--grid", required=True, help="grid TOML, e.g. pipelines/table21.toml")
+    pb.add_argument("--out", required=True, help="output NetCDF file, e.g. data/table21.nc")
+    pb.add_argument("--method", choices=["newmark", "adaptive"], default="newmark")
+    pb.add_argument("--rule", choices=["linear", "log10"], default="linear",
+                    help="e-axis of the Table 2.2 time-step rule (newmark)")
+    pb.add_argument("--t-max", type=float, default=None, help="give up after this flight time [s]")
+    pb.add_argument("--scheduler", default=None,
+                    help="threads (default), processes, synchronous, or a dask.distributed "
+                         "address such as tcp://host:8786")
+    pb.add_argument("--workers", type=int, default=None, help="local threads/processes (default: all cores)")
+    pb.add_argument("--overwrite", action="store_true", help="replace an existing output file")
+    pb.add_argument("--quiet", action="store_true", help="no progress bar")
+    pb.set_defaults(func=_cmd_build)
+
     return p
 
 
@@ -95,6 +134,10 @@ def main(argv=None) -> int:
         args = parser.parse_args(argv)
         logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                             format="%(levelname)s %(name)s: %(message)s")
+        if not args.verbose:  # dask.distributed logs cluster start-up at INFO by default
+            for name in ("distributed", "distributed.scheduler", "distributed.worker", "distributed.core",
+                         "distributed.http.proxy", "distributed.nanny"):
+                logging.getLogger(name).setLevel(logging.WARNING)
         args.func(args)
     except (UsageError, ValueError, FileNotFoundError, FileExistsError) as exc:
         msg = " ".join(str(exc).split())

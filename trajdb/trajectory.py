@@ -264,7 +264,7 @@ def integrate(e1, theta1, phi1, d, ustar, z0, *, method: str | Integrator = "new
     physics = physics or DEFAULT_PHYSICS
     integrator = _make_integrator(method, method_params)
     check_inputs(e1=e1, theta1=theta1, phi1=phi1, d=d, ustar=ustar, z0=z0)
-    arrays = np.broadcast_arrays(*(np.asarray(a, dtype=float) for a in (e1, theta1, phi1, d, ustar, z0)))
+    arrays = [np.array(a) for a in np.broadcast_arrays(*(np.asarray(v, dtype=float) for v in (e1, theta1, phi1, d, ustar, z0)))]
     shape = arrays[0].shape
     e1f, th1f, ph1f, df, uf, z0f = (a.ravel() for a in arrays)
     n = e1f.size

@@ -1,0 +1,185 @@
+"""``GridSpec``: the axes of a trajectory database, in and out of TOML.
+
+A grid is the Cartesian product of six strictly increasing axes, in the
+order of the trajectory function T(e, theta, phi; d, u*, z0) of Eq. (2.5):
+
+    e1 [J], theta1 [degree], phi1 [degree], d [m], ustar [m s-1], z0 [m]
+
+TOML layout (``pipelines/table21.toml`` is Table 2.1 of the thesis)::
+
+    [grid]
+    name = "table21"
+    e1 = [1e-9, 2e-9, ...]                         # an explicit list, or
+    theta1 = { start = 10, stop = 80, step = 10 }  # an inclusive arithmetic range, or
+    d = { start = 2e-4, stop = 1e-3, num = 9 }     # num points, linear ...
+    e1 = { start = 1e-9, stop = 1e-5, num = 41, spacing = "log" }   # ... or log
+
+Unknown keys are an error.  :meth:`GridSpec.to_toml` always writes explicit
+lists, with every float written exactly (``repr``), so a round trip is exact.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from trajdb.trajectory import INPUT_RANGES, VARIABLE_ATTRS, check_inputs
+
+__all__ = ["AXES", "GridSpec", "load_grid"]
+
+AXES = ("e1", "theta1", "phi1", "d", "ustar", "z0")
+_PHI_RANGE = (-180.0, 180.0)
+
+
+def _axis_from_toml(name: str, value: Any) -> tuple[float, ...]:
+    if isinstance(value, (list, tuple)):
+        try:
+            return tuple(float(v) for v in value)
+        except (TypeError, ValueError):
+            raise ValueError(f"grid.{name}: every value must be a number, got {value!r}") from None
+    if isinstance(value, Mapping):
+        allowed = {"start", "stop", "step", "num", "spacing"}
+        unknown = sorted(set(value) - allowed)
+        if unknown:
+            raise ValueError(f"grid.{name}: unknown key(s) {unknown}; allowed: {sorted(allowed)}")
+        if "start" not in value or "stop" not in value:
+            raise ValueError(f"grid.{name}: a range needs 'start' and 'stop'")
+        start, stop = float(value["start"]), float(value["stop"])
+        spacing = value.get("spacing", "linear")
+        if spacing not in ("linear", "log"):
+            raise ValueError(f"grid.{name}.spacing = {spacing!r}; allowed: 'linear', 'log'")
+        if ("step" in value) == ("num" in value):
+            raise ValueError(f"grid.{name}: give exactly one of 'step' and 'num'")
+        if "step" in value:
+            if spacing != "linear":
+                raise ValueError(f"grid.{name}: 'step' needs linear spacing; use 'num' for log")
+            step = float(value["step"])
+            if not step > 0:
+                raise ValueError(f"grid.{name}.step = {step!r} is outside the allowed range (0, inf)")
+            n = int(math.floor((stop - start) / step + 1e-9)) + 1
+            # integer multiples then rounding to 12 significant digits keeps 0.1 + 0.2 tidy
+            return tuple(float(f"{start + i * step:.12g}") for i in range(n))
+        num = value["num"]
+        if not (isinstance(num, int) and num >= 1):
+            raise ValueError(f"grid.{name}.num = {num!r} must be an integer >= 1")
+        pts = np.geomspace(start, stop, num) if spacing == "log" else np.linspace(start, stop, num)
+        return tuple(float(f"{v:.12g}") for v in pts)
+    if isinstance(value, (int, float)):
+        return (float(value),)
+    raise ValueError(f"grid.{name}: expected a list of numbers or a range table, got {value!r}")
+
+
+@dataclass(frozen=True)
+class GridSpec:
+    """Axes of a trajectory database (see the module docstring for TOML).
+
+    Attributes
+    ----------
+    e1 : tuple of float [J]
+    theta1 : tuple of float [degree], each in (0, 90)
+    phi1 : tuple of float [degree], each in [-180, 180]
+    d : tuple of float [m]
+    ustar : tuple of float [m s-1]
+    z0 : tuple of float [m]
+    name : str
+        A short name used in titles.
+    """
+
+    e1: tuple[float, ...]
+    theta1: tuple[float, ...]
+    phi1: tuple[float, ...]
+    d: tuple[float, ...]
+    ustar: tuple[float, ...]
+    z0: tuple[float, ...]
+    name: str = field(default="grid")
+
+    def __post_init__(self):
+        for ax in AXES:
+            vals = getattr(self, ax)
+            if np.ndim(vals) == 0:
+                vals = (vals,)
+            try:
+                vals = tuple(float(v) for v in vals)
+            except (TypeError, ValueError):
+                raise ValueError(f"grid.{ax}: every value must be a number, got {vals!r}") from None
+            object.__setattr__(self, ax, vals)
+            if len(vals) == 0:
+                raise ValueError(f"grid.{ax} is empty; it needs at least one value")
+            a = np.asarray(vals)
+            try:
+                check_inputs(**{ax: a})
+            except ValueError as exc:
+                raise ValueError(f"grid.{exc}") from None
+            if ax == "phi1" and (a.min() < _PHI_RANGE[0] or a.max() > _PHI_RANGE[1]):
+                bad = float(a[(a < _PHI_RANGE[0]) | (a > _PHI_RANGE[1])][0])
+                raise ValueError(f"grid.phi1 = {bad!r} is outside the allowed range [-180, 180] degree")
+            if len(a) > 1 and not np.all(np.diff(a) > 0):
+                i = int(np.argmin(np.diff(a) > 0))
+                raise ValueError(
+                    f"grid.{ax} must be strictly increasing; value {i + 1} ({float(a[i + 1])!r}) "
+                    f"follows {float(a[i])!r}")
+
+    # -- sizes -------------------------------------------------------------
+    @property
+    def shape(self) -> tuple[int, ...]:
+        return tuple(len(getattr(self, ax)) for ax in AXES)
+
+    @property
+    def size(self) -> int:
+        return int(np.prod(self.shape))
+
+    def axis(self, name: str) -> np.ndarray:
+        return np.asarray(getattr(self, name), dtype=float)
+
+    # -- TOML ----------------------------------------------------------------
+    @classmethod
+    def from_mapping(cls, table: Mapping[str, Any]) -> "GridSpec":
+        allowed = set(AXES) | {"name"}
+        unknown = sorted(set(table) - allowed)
+        if unknown:
+            raise ValueError(f"grid: unknown key(s) {unknown}; allowed: {sorted(allowed)}")
+        missing = [ax for ax in AXES if ax not in table]
+        if missing:
+            raise ValueError(f"grid: missing axis/axes {missing}")
+        kw = {ax: _axis_from_toml(ax, table[ax]) for ax in AXES}
+        return cls(**kw, name=str(table.get("name", "grid")))
+
+    @classmethod
+    def from_toml(cls, text: str) -> "GridSpec":
+        try:
+            doc = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as exc:
+            raise ValueError(f"grid TOML: {exc}") from None
+        unknown = sorted(set(doc) - {"grid"})
+        if unknown or "grid" not in doc:
+            raise ValueError(f"grid TOML needs one table [grid] and nothing else; found {sorted(doc)}")
+        return cls.from_mapping(doc["grid"])
+
+    def to_toml(self) -> str:
+        lines = ["[grid]", f"name = {self.name!r}".replace("'", '"')]
+        for ax in AXES:
+            units = VARIABLE_ATTRS[ax]["units"]
+            vals = ", ".join(repr(v) for v in getattr(self, ax))
+            lines.append(f"{ax} = [{vals}]  # [{units}]")
+        return "\n".join(lines) + "\n"
+
+    def describe(self) -> str:
+        dims = " x ".join(f"{len(getattr(self, ax))} {ax}" for ax in AXES)
+        return f"{self.name}: {dims} = {self.size:,} ejections"
+
+
+def load_grid(path) -> GridSpec:
+    """Read a :class:`GridSpec` from a TOML file."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"grid file {str(path)!r} does not exist")
+    return GridSpec.from_toml(path.read_text())
+
+
+# ranges of the axes, for messages elsewhere
+AXIS_RANGES = {ax: INPUT_RANGES[ax] for ax in AXES}
