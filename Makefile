@@ -25,8 +25,12 @@ test-all: $(STAMP)
 bench: $(STAMP)
 	$(PY) benchmarks/run.py
 
-database: $(STAMP)
-	$(VENV)/bin/trajdb build --grid pipelines/table21.toml --out data/table21.nc
+# The main job: the Table 2.1 database with the thesis's method (newmark, bilinear rule).
+# Rebuilt when the grid changes; an interrupted build resumes from data/table21.nc.parts/.
+database: data/table21.nc
+
+data/table21.nc: pipelines/table21.toml | $(STAMP)
+	$(VENV)/bin/trajdb build --grid pipelines/table21.toml --out data/table21.nc --overwrite
 
 figures: $(STAMP)
 	@echo "no figure chapters are implemented yet (issues 5-8)"

@@ -1,0 +1,274 @@
+"""`make bench`: speed and accuracy of trajdb, written to benchmarks/results.md.
+
+Every speed row is a ratio against a baseline measured in the same run, or
+an absolute time with the machine named at the top.  Cheap measurements are
+repeated and their median quoted; the long Newmark runs (minutes each) are
+run once and say so.  Nothing here is part of `make test`.
+
+    python benchmarks/run.py [--quick] [--repeat N] [--out benchmarks/results.md]
+
+--quick skips the long Newmark runs (whole-grid integration and `make database`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import resource  # noqa: F401 (used in the child command)
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+sys.path.insert(0, str(ROOT))
+
+import trajdb  # noqa: E402
+from trajdb.grid import load_grid  # noqa: E402
+from trajdb.reference import reference_impact  # noqa: E402
+
+
+def machine() -> str:
+    cpu = "unknown CPU"
+    try:
+        for line in open("/proc/cpuinfo"):
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    import numba
+
+    mem = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2**30
+    return (f"{cpu}, {os.cpu_count()} cores, {mem:.0f} GiB; Python {platform.python_version()}, "
+            f"numpy {np.__version__}, numba {numba.__version__}")
+
+
+def timed(fn, repeat):
+    times = []
+    result = None
+    for _ in range(repeat):
+        t = time.perf_counter()
+        result = fn()
+        times.append(time.perf_counter() - t)
+    return statistics.median(times), times, result
+
+
+def grid_points(spec):
+    G = np.meshgrid(*(spec.axis(a) for a in ("e1", "theta1", "phi1", "d", "ustar", "z0")), indexing="ij")
+    return [g.ravel() for g in G]
+
+
+_BUILD = ("import resource, sys; from trajdb.cli import main; rc = main(sys.argv[1:]);"
+          "print('MAXRSS_KIB', resource.getrusage(resource.RUSAGE_SELF).ru_maxrss); sys.exit(rc)")
+
+
+def run_cli_build(args):
+    """Run `trajdb build ...` (the CLI's main) in a child process: wall time, its peak RSS [MiB]."""
+    t = time.perf_counter()
+    r = subprocess.run([sys.executable, "-c", _BUILD, "build", *args, "--quiet", "--overwrite"],
+                       check=True, capture_output=True, text=True, cwd=ROOT)
+    wall = time.perf_counter() - t
+    kib = int(r.stdout.split("MAXRSS_KIB")[1].split()[0])
+    return wall, kib / 1024
+
+
+def rel_err(a, b):
+    return np.abs(np.asarray(a) / np.asarray(b) - 1)
+
+
+def accuracy_row(name, got, ref):
+    e0 = rel_err(got["e0"], ref["e0"])
+    t = rel_err(got["t_impact"], ref["t_impact"])
+    hop = rel_err(got["hop_length"], ref["hop_length"])
+    th = np.abs(np.asarray(got["theta0"]) - ref["theta0"])
+    ph = np.abs(np.asarray(got["phi0"]) - ref["phi0"])
+    return (f"| {name} | {np.median(e0):.1e} / {e0.max():.1e} | {np.median(t):.1e} / {t.max():.1e} | "
+            f"{np.median(hop):.1e} / {hop.max():.1e} | {th.max():.1e} | {ph.max():.1e} |")
+
+
+def as_dict(ds):
+    return {"e0": ds.e0.values, "t_impact": ds.t_impact.values, "theta0": ds.theta0.values,
+            "phi0": ds.phi0.values, "hop_length": np.hypot(ds.x_impact.values, ds.y_impact.values)}
+
+
+def compile_times():
+    """First-call time with an empty numba cache, then with the cache (fresh processes)."""
+    code = ("import time, trajdb; t=time.perf_counter();"
+            "trajdb.integrate(1e-7, 45, 0, 5e-4, 0.5, 1e-3, method='{m}');"
+            "print(time.perf_counter()-t)")
+    out = {}
+    with tempfile.TemporaryDirectory() as cache:
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+        for m in ("newmark", "adaptive"):
+            cold = float(subprocess.run([sys.executable, "-c", code.format(m=m)], env=env, check=True,
+                                        capture_output=True, text=True).stdout)
+            warm = float(subprocess.run([sys.executable, "-c", code.format(m=m)], env=env, check=True,
+                                        capture_output=True, text=True).stdout)
+            out[m] = (cold, warm)
+    return out
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="skip the long Newmark runs")
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--out", default=str(HERE / "results.md"))
+    args = ap.parse_args(argv)
+    R = args.repeat
+    rows = {}
+    spec = load_grid(ROOT / "pipelines" / "table21.toml")
+    pts = grid_points(spec)
+    print(f"machine: {machine()}", flush=True)
+
+    # warm-up: compile (or load) every kernel before timing
+    for m in ("newmark", "adaptive"):
+        trajdb.integrate(1e-7, 45, 0, 5e-4, 0.5, 1e-3, method=m)
+        trajdb.integrate([1e-7], 45, 0, 5e-4, 0.5, 1e-3, method=m, parallel=False)
+
+    # ---- engine: whole Table 2.1 grid ------------------------------------
+    t_ad, ts_ad, ds_ad = timed(lambda: trajdb.integrate(*pts, method="adaptive"), R)
+    rows["grid_adaptive"] = (t_ad, ts_ad, int(ds_ad.attrs["total_steps"]), int((ds_ad.status != 0).sum()))
+    print("adaptive grid", t_ad, flush=True)
+    if not args.quick:
+        for rule in ("linear", "log10"):
+            t, ts, ds = timed(lambda: trajdb.integrate(*pts, method="newmark", rule=rule), 1)
+            rows[f"grid_newmark_{rule}"] = (t, ts, int(ds.attrs["total_steps"]), int((ds.status != 0).sum()))
+            print("newmark", rule, t, flush=True)
+
+    # ---- per trajectory against a scipy loop, and accuracy ------------------
+    rng = np.random.default_rng(2026)
+    idx = rng.choice(spec.size, 500, replace=False)
+    sub = {k: p[idx] for k, p in zip(("e1", "theta1", "phi1", "d", "ustar", "z0"), pts)}
+    ref = reference_impact(**sub, rtol=1e-13, atol=1e-16)
+    t_sp, ts_sp, sp = timed(lambda: reference_impact(**sub, rtol=1e-10, atol=1e-13), max(1, R - 1))
+    t_ad1, ts_ad1, ad1 = timed(lambda: trajdb.integrate(**sub, method="adaptive", parallel=False), R)
+    t_adp, _, _ = timed(lambda: trajdb.integrate(**sub, method="adaptive"), R)
+    t_nm1, _, nm1 = timed(lambda: trajdb.integrate(**sub, method="newmark", parallel=False), 1)
+    t_nml, _, nml = timed(lambda: trajdb.integrate(**sub, method="newmark", rule="log10", parallel=False), 1)
+    n = len(idx)
+    print("scipy", t_sp / n, "adaptive", t_ad1 / n, flush=True)
+    comp = compile_times()
+
+    # ---- database builds (CLI, child processes) ---------------------------
+    tmp = Path(tempfile.mkdtemp(prefix="trajdb-bench-"))
+    builds = {}
+    b_ad = [run_cli_build(["--grid", "pipelines/table21.toml", "--out", str(tmp / "ad.nc"),
+                           "--method", "adaptive"]) for _ in range(R)]
+    builds["adaptive"] = (statistics.median(b[0] for b in b_ad), [b[0] for b in b_ad], b_ad[-1][1],
+                          (tmp / "ad.nc").stat().st_size)
+    print("build adaptive", builds["adaptive"][:1], flush=True)
+    big = ROOT / "pipelines" / "table21x10.toml"
+    b_big = run_cli_build(["--grid", str(big), "--out", str(tmp / "big.nc"), "--method", "adaptive"])
+    big_spec = load_grid(big)
+    builds["big"] = (b_big[0], [b_big[0]], b_big[1], (tmp / "big.nc").stat().st_size)
+    print("build 10x", builds["big"][:1], flush=True)
+    if not args.quick:
+        b_nm = run_cli_build(["--grid", "pipelines/table21.toml", "--out", str(tmp / "nm.nc")])
+        builds["newmark"] = (b_nm[0], [b_nm[0]], b_nm[1], (tmp / "nm.nc").stat().st_size)
+        print("build newmark", builds["newmark"][:1], flush=True)
+
+    # ---- optional rows contributed by other modules -----------------------
+    extra = []
+    try:
+        from benchmarks import bench_impact  # noqa: WPS433
+
+        extra += bench_impact.run()
+    except ImportError:
+        pass
+
+    write_results(Path(args.out), machine(), rows, n, t_sp, ts_sp, t_ad1, t_adp, t_nm1, t_nml, ref, sp,
+                  ad1, nm1, nml, comp, builds, spec, big_spec, extra, R)
+    for p in tmp.glob("*"):
+        p.unlink()
+    tmp.rmdir()
+
+
+def _fmt_times(ts):
+    return ", ".join(f"{t:.2f}" for t in ts)
+
+
+def write_results(out, mach, rows, n, t_sp, ts_sp, t_ad1, t_adp, t_nm1, t_nml, ref, sp, ad1, nm1, nml,
+                  comp, builds, spec, big_spec, extra, R):
+    L = []
+    L.append("# trajdb benchmark results\n")
+    L.append(f"Machine: {mach}.  Generated by `make bench` on "
+             f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}.  Times are medians of the runs "
+             "listed (seconds); single runs say so.  The machine is shared and noisy.\n")
+    L.append("## Trajectory engine: the whole Table 2.1 grid (111,888 ejections, all cores)\n")
+    L.append("| method | wall time [s] | runs [s] | target | steps | not landed |")
+    L.append("|---|---|---|---|---|---|")
+    t, ts, steps, bad = rows["grid_adaptive"]
+    L.append(f"| adaptive (DP5(4), rtol 1e-10) | {t:.2f} | {_fmt_times(ts)} | <= 10 s: "
+             f"{'met' if t <= 10 else 'MISSED'} | {steps:,} | {bad} |")
+    for rule in ("linear", "log10"):
+        if f"grid_newmark_{rule}" in rows:
+            t, ts, steps, bad = rows[f"grid_newmark_{rule}"]
+            target = ("<= 150 s: " + ("met" if t <= 150 else "MISSED")) if rule == "linear" else "(none)"
+            L.append(f"| newmark, {rule} time-step rule | {t:.1f} | 1 run | {target} | {steps:,} | {bad} |")
+    L.append("")
+    L.append(f"## Per trajectory: {n} random Table 2.1 nodes\n")
+    L.append("Baseline: a plain `scipy.integrate.solve_ivp` loop (DOP853, rtol 1e-10, atol 1e-13, "
+             "terminal event z = 0), measured in this run.\n")
+    L.append("| integrator | per trajectory [ms] | speed-up vs scipy loop |")
+    L.append("|---|---|---|")
+    base = t_sp / n
+    L.append(f"| scipy solve_ivp DOP853 loop (baseline, runs {_fmt_times(ts_sp)} s) | {1e3 * base:.3f} | 1 |")
+    L.append(f"| trajdb adaptive, one core | {1e3 * t_ad1 / n:.4f} | {base / (t_ad1 / n):.0f}x "
+             f"(target >= 50x: {'met' if base / (t_ad1 / n) >= 50 else 'MISSED'}) |")
+    L.append(f"| trajdb adaptive, all cores | {1e3 * t_adp / n:.4f} | {base / (t_adp / n):.0f}x |")
+    L.append(f"| trajdb newmark linear rule, one core (1 run) | {1e3 * t_nm1 / n:.3f} | {base / (t_nm1 / n):.1f}x |")
+    L.append(f"| trajdb newmark log10 rule, one core (1 run) | {1e3 * t_nml / n:.3f} | {base / (t_nml / n):.1f}x |")
+    L.append("")
+    L.append("Accuracy on the same points against a tight reference (solve_ivp DOP853, rtol 1e-13, "
+             "atol 1e-16): median / max relative error of e0, t_impact and hop length; max absolute "
+             "error of theta0 and phi0 [degree].\n")
+    L.append("| integrator | e0 | t_impact | hop length | theta0 max | phi0 max |")
+    L.append("|---|---|---|---|---|---|")
+    L.append(accuracy_row("scipy DOP853 rtol 1e-10 (baseline)", sp, ref))
+    L.append(accuracy_row("trajdb adaptive (rtol 1e-10)", as_dict(ad1), ref))
+    L.append(accuracy_row("trajdb newmark, linear rule", as_dict(nm1), ref))
+    L.append(accuracy_row("trajdb newmark, log10 rule", as_dict(nml), ref))
+    L.append("")
+    L.append("First call in a fresh process (compile), then in a second process (numba cache):\n")
+    L.append("| method | first call, empty cache [s] | first call, cached [s] |")
+    L.append("|---|---|---|")
+    for m, (cold, warm) in comp.items():
+        L.append(f"| {m} | {cold:.2f} | {warm:.2f} |")
+    L.append("")
+    L.append("## Database builds (`trajdb build`, child process, NetCDF write included)\n")
+    L.append("| build | ejections | wall time [s] | runs [s] | target | peak RSS [MiB] | file size [MiB] |")
+    L.append("|---|---|---|---|---|---|---|")
+    if "newmark" in builds:
+        t, ts, rss, size = builds["newmark"]
+        L.append(f"| `make database` (Table 2.1, newmark, linear rule) | {spec.size:,} | {t:.1f} | 1 run | "
+                 f"(none; engine target 150 s) | {rss:.0f} | {size / 2**20:.1f} |")
+    t, ts, rss, size = builds["adaptive"]
+    L.append(f"| Table 2.1, adaptive | {spec.size:,} | {t:.1f} | {_fmt_times(ts)} | <= 15 s: "
+             f"{'met' if t <= 15 else 'MISSED'} | {rss:.0f} | {size / 2**20:.1f} |")
+    t, ts, rss, size = builds["big"]
+    L.append(f"| `pipelines/table21x10.toml`, adaptive | {big_spec.size:,} | {t:.1f} | 1 run | "
+             f"peak RSS < 1536 MiB: {'met' if rss < 1536 else 'MISSED'} | {rss:.0f} | {size / 2**20:.1f} |")
+    L.append("\nPeak RSS: `getrusage(RUSAGE_SELF).ru_maxrss` of the build process (default scheduler: "
+             "dask.distributed threads inside that process, so it covers the workers too).\n")
+    if extra:
+        L.append("## Other components\n")
+        L.append("| benchmark | value | unit | target | notes |")
+        L.append("|---|---|---|---|---|")
+        for r in extra:
+            L.append(f"| {r['benchmark']} | {r['value']:.3g} | {r['unit']} | {r.get('target', '')} | "
+                     f"{r.get('notes', '')} |")
+        L.append("")
+    out.write_text("\n".join(L) + "\n")
+    print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,206 @@
+"""Dissipation models, §4.1 of the reference thesis: e0_post = alpha e0.
+
+The *energetic coefficient of restitution* alpha = e0_post / e0 in [0, 1)
+(Eq. 4.1) is the fraction of the impact energy left after friction, to be
+shared among the grains that leave the bed.  Two models:
+
+* :class:`DissipationUniform` (Dissipation Model 1, Eq. 4.2):
+  alpha ~ U(alpha_inf, alpha_sup), fixed bounds.
+* :class:`DissipationEnergyAngle` (Dissipation Model 2, Eqs. 4.3-4.4): the
+  bounds grow with the impact energy and with the impact angle from the
+  vertical, alpha_k = alpha0_k (1 - exp(-e0 / e_k)) sin(theta0).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from trajdb.impact.model import check_array, check_rng, check_scalar
+
+__all__ = [
+    "DissipationUniform",
+    "DissipationEnergyAngle",
+    "alpha_bound_energy_angle",
+]
+
+
+def alpha_bound_energy_angle(e0, theta0, alpha0, e_k):
+    """One bound of alpha of Dissipation Model 2, Eq. (4.3) of the reference thesis [1].
+
+    alpha_k(e0, theta0) = alpha0_k (1 - exp(-e0 / e_k)) sin(theta0).
+
+    Parameters
+    ----------
+    e0 : float or array [J]
+        Impact energy, >= 0.
+    theta0 : float or array [degree]
+        Impact angle from the vertical.
+    alpha0 : float [1]
+        Asymptotic value alpha0_k (high energy, grazing impact).
+    e_k : float [J]
+        Energy scale e_k at which the bound reaches 1 - 1/e of its asymptote.
+    """
+    e0 = np.asarray(e0, float)
+    return alpha0 * (-np.expm1(-e0 / e_k)) * np.sin(np.deg2rad(theta0))
+
+
+def _alpha(lo, hi, rng):
+    # U(lo, hi) as lo + (hi - lo) u, u in [0, 1): alpha < hi < 1 always.
+    return lo + (hi - lo) * rng.random(np.shape(lo))
+
+
+@dataclass(frozen=True)
+class DissipationUniform:
+    """Dissipation Model 1, Eq. (4.2) of the reference thesis: alpha ~ U(alpha_inf, alpha_sup).
+
+    Attributes
+    ----------
+    alpha_inf : float [1]
+        Lower bound of alpha, 0 <= alpha_inf < alpha_sup.
+    alpha_sup : float [1]
+        Upper bound of alpha, alpha_inf < alpha_sup < 1.
+
+    Examples
+    --------
+    Table 5.1 uses [0.2, 0.7], Table 5.2 [0.4, 0.6], Table 5.3 [0.2, 0.6].
+    """
+
+    alpha_inf: float
+    alpha_sup: float
+
+    def __post_init__(self) -> None:
+        lo = check_scalar("DissipationUniform.alpha_inf", self.alpha_inf, 0.0, 1.0, hi_open=True, units="1")
+        hi = check_scalar("DissipationUniform.alpha_sup", self.alpha_sup, 0.0, 1.0, hi_open=True, units="1")
+        if not lo < hi:
+            raise ValueError(f"DissipationUniform: Eq. (4.2) needs 0 <= alpha_inf < alpha_sup < 1, got "
+                             f"alpha_inf = {lo!r} >= alpha_sup = {hi!r}")
+        object.__setattr__(self, "alpha_inf", lo)
+        object.__setattr__(self, "alpha_sup", hi)
+
+    def bounds(self, e0, theta0):
+        """(alpha_inf, alpha_sup) for each impact [1] (constant here)."""
+        shape = np.broadcast_shapes(np.shape(e0), np.shape(theta0))
+        return np.full(shape, self.alpha_inf), np.full(shape, self.alpha_sup)
+
+    def mean_alpha(self, e0, theta0):
+        """Mean of alpha, (alpha_inf + alpha_sup) / 2 [1]."""
+        lo, hi = self.bounds(e0, theta0)
+        return 0.5 * (lo + hi)
+
+    def alpha(self, e0, theta0, rng: np.random.Generator) -> np.ndarray:
+        """Draw alpha for each impact [1] (one uniform draw per impact)."""
+        check_rng(rng)
+        lo, hi = self.bounds(e0, theta0)
+        return _alpha(lo, hi, rng)
+
+    def dissipate(self, e0, theta0, rng: np.random.Generator) -> np.ndarray:
+        """Energy left after dissipation, e0_post = alpha e0 [J], Eq. (4.1).
+
+        Parameters
+        ----------
+        e0 : float or array [J]
+        theta0 : float or array [degree]
+            Impact angle from the vertical (unused by this model).
+        rng : numpy.random.Generator
+        """
+        e0 = check_array("e0", e0, 0.0, math.inf, units="J")
+        return self.alpha(e0, theta0, rng) * e0
+
+
+@dataclass(frozen=True)
+class DissipationEnergyAngle:
+    """Dissipation Model 2, Eqs. (4.3)-(4.4) of the reference thesis.
+
+    alpha ~ U(alpha_inf(e0, theta0), alpha_sup(e0, theta0)) with
+    alpha_k = alpha0_k (1 - exp(-e0 / e_k)) sin(theta0), k in {inf, sup}
+    (:func:`alpha_bound_energy_angle`): grazing, energetic impacts keep more
+    energy than vertical or weak ones.
+
+    Attributes
+    ----------
+    alpha0_inf : float [1]
+        Asymptote of the lower bound, 0 < alpha0_inf < alpha0_sup.
+    alpha0_sup : float [1]
+        Asymptote of the upper bound, alpha0_inf < alpha0_sup <= 1 (so that
+        alpha < 1, Eq. 4.1).
+    e_inf : float [J]
+        Energy scale of the lower bound, e_inf >= e_sup > 0.
+    e_sup : float [J]
+        Energy scale of the upper bound, 0 < e_sup <= e_inf.
+
+    Notes
+    -----
+    Eq. (4.4), alpha0_inf < alpha0_sup and e_inf >= e_sup, all strictly
+    positive, makes alpha_inf < alpha_sup for every e0 > 0 and 0 < theta0.
+    At e0 = 0 or theta0 = 0 both bounds vanish and alpha = 0.
+
+    Fig. 4.2 uses alpha0_inf = 0.3, alpha0_sup = 0.8, e_inf = e_sup = 1e-8 J;
+    §5.2 (Fig. 5.18) uses alpha0_inf = 0.4, alpha0_sup = 0.9.
+    """
+
+    alpha0_inf: float
+    alpha0_sup: float
+    e_inf: float
+    e_sup: float
+
+    def __post_init__(self) -> None:
+        c = "DissipationEnergyAngle"
+        a_inf = check_scalar(f"{c}.alpha0_inf", self.alpha0_inf, 0.0, 1.0, lo_open=True, units="1")
+        a_sup = check_scalar(f"{c}.alpha0_sup", self.alpha0_sup, 0.0, 1.0, lo_open=True, units="1")
+        e_inf = check_scalar(f"{c}.e_inf", self.e_inf, 0.0, math.inf, lo_open=True, units="J")
+        e_sup = check_scalar(f"{c}.e_sup", self.e_sup, 0.0, math.inf, lo_open=True, units="J")
+        if not a_inf < a_sup:
+            raise ValueError(f"{c}: Eq. (4.4) needs alpha0_inf < alpha0_sup, got alpha0_inf = {a_inf!r} >= "
+                             f"alpha0_sup = {a_sup!r}")
+        if not e_inf >= e_sup:
+            raise ValueError(f"{c}: Eq. (4.4) needs e_inf >= e_sup, got e_inf = {e_inf!r} J < "
+                             f"e_sup = {e_sup!r} J")
+        for name, v in (("alpha0_inf", a_inf), ("alpha0_sup", a_sup), ("e_inf", e_inf), ("e_sup", e_sup)):
+            object.__setattr__(self, name, v)
+
+    def bounds(self, e0, theta0):
+        """(alpha_inf, alpha_sup) of Eq. (4.3) for each impact [1].
+
+        Parameters
+        ----------
+        e0 : float or array [J]
+        theta0 : float or array [degree]
+            Impact angle from the vertical.
+        """
+        lo = alpha_bound_energy_angle(e0, theta0, self.alpha0_inf, self.e_inf)
+        hi = alpha_bound_energy_angle(e0, theta0, self.alpha0_sup, self.e_sup)
+        return np.broadcast_arrays(lo, hi)
+
+    def mean_alpha(self, e0, theta0):
+        """Mean of alpha, (alpha_inf + alpha_sup) / 2 [1].
+
+        With e_inf = e_sup = e_bar this is
+        (alpha0_inf + alpha0_sup) / 2 (1 - exp(-e0 / e_bar)) sin(theta0):
+        Eq. (4.5) as printed in the thesis has a minus sign between the
+        alpha0's, a misprint (the mean of U(a, b) is (a + b) / 2).
+        """
+        lo, hi = self.bounds(e0, theta0)
+        return 0.5 * (lo + hi)
+
+    def alpha(self, e0, theta0, rng: np.random.Generator) -> np.ndarray:
+        """Draw alpha for each impact [1] (one uniform draw per impact)."""
+        check_rng(rng)
+        lo, hi = self.bounds(e0, theta0)
+        return _alpha(lo, hi, rng)
+
+    def dissipate(self, e0, theta0, rng: np.random.Generator) -> np.ndarray:
+        """Energy left after dissipation, e0_post = alpha e0 [J], Eq. (4.1).
+
+        Parameters
+        ----------
+        e0 : float or array [J]
+        theta0 : float or array [degree]
+            Impact angle from the vertical, in [0, 90].
+        rng : numpy.random.Generator
+        """
+        e0 = check_array("e0", e0, 0.0, math.inf, units="J")
+        theta0 = check_array("theta0", theta0, 0.0, 90.0, units="degree")
+        return self.alpha(e0, theta0, rng) * e0
