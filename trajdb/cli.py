@@ -94,6 +94,74 @@ def _cmd_build(args):
         print(f"wrote {out} ({spec.describe()})")
 
 
+def _read_points_csv(path):
+    import numpy as np
+
+    names = ("e1", "theta1", "phi1", "d", "ustar", "z0")
+    try:
+        data = np.genfromtxt(path, delimiter=",", names=True, dtype=float, encoding="utf-8")
+    except OSError:
+        raise FileNotFoundError(f"--in {path!r} does not exist") from None
+    missing = [n for n in names if n not in (data.dtype.names or ())]
+    if missing:
+        raise UsageError(f"--in {path}: missing column(s) {missing}; the header needs {', '.join(names)}")
+    return {n: np.atleast_1d(data[n]) for n in names}
+
+
+def _cmd_query(args):
+    from trajdb.surrogate import TrajectoryLookup
+
+    lookup = TrajectoryLookup(args.database, outside=args.outside)
+    if args.infile:
+        if any(getattr(args, k) is not None for k in ("e1", "theta1", "phi1", "d", "ustar", "z0")):
+            raise UsageError("give either --in FILE or the single-point options, not both")
+        if not args.out:
+            raise UsageError("--in needs --out (a .csv or .nc file)")
+        pts = _read_points_csv(args.infile)
+        ds = lookup.impact(**pts)
+        if args.out.endswith(".nc"):
+            from trajdb.io import write_netcdf
+
+            write_netcdf(ds, args.out, title="trajdb lookup query",
+                         extra_attrs={"database": args.database, "outside": args.outside})
+        elif args.out.endswith(".csv"):
+            import numpy as np
+
+            from trajdb.io import atomic_path
+
+            cols = ["e1", "theta1", "phi1", "d", "ustar", "z0", "e0", "theta0", "phi0", "t_impact",
+                    "x_impact", "y_impact", "z_max", "status"]
+            table = np.column_stack([ds[c].values.ravel() for c in cols])
+            tmp = atomic_path(args.out)
+            np.savetxt(tmp, table, delimiter=",", header=",".join(cols), comments="", fmt="%.17g")
+            import os
+
+            os.replace(tmp, args.out)
+        else:
+            raise UsageError(f"--out {args.out!r}: use a .csv or .nc file")
+        return
+    missing = [k for k in ("e1", "theta1", "phi1", "d", "ustar", "z0") if getattr(args, k) is None]
+    if missing:
+        raise UsageError(f"missing --{', --'.join(missing)} (or use --in FILE)")
+    ds = lookup.impact(args.e1, args.theta1, args.phi1, args.d, args.ustar, args.z0)
+    _print_result(ds, args.json)
+
+
+def _cmd_validate(args):
+    import numpy as np
+
+    from trajdb.surrogate import TrajectoryLookup
+    from trajdb.validation import errors_markdown, summarize_errors, validate_lookup, write_report
+
+    if args.n < 1:
+        raise UsageError(f"--n = {args.n} must be >= 1")
+    lookup = TrajectoryLookup(args.database)
+    ds = validate_lookup(lookup, args.n, np.random.default_rng(args.seed))
+    print(errors_markdown(summarize_errors(ds)), end="")
+    files = write_report(ds, args.out_dir)
+    print("wrote " + ", ".join(str(f) for f in files))
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="trajdb", description="Trajectories of windblown sand grains.")
     p.add_argument("-v", "--verbose", action="store_true", help="log progress at INFO level")
@@ -124,6 +192,26 @@ def build_parser() -> argparse.ArgumentParser:
     pb.add_argument("--overwrite", action="store_true", help="replace an existing output file")
     pb.add_argument("--quiet", action="store_true", help="no progress bar")
     pb.set_defaults(func=_cmd_build)
+
+    pq = sub.add_parser("query", help="impact states from a database by interpolation (the lookup)")
+    pq.add_argument("--database", required=True, help="trajectory database (NetCDF)")
+    for k, h in (("e1", "ejection energy [J]"), ("theta1", "ejection angle from the vertical [degree]"),
+                 ("phi1", "ejection angle from the wind [degree]"), ("d", "grain diameter [m]"),
+                 ("ustar", "shear velocity [m/s]"), ("z0", "roughness length [m]")):
+        pq.add_argument(f"--{k}", type=float, default=None, help=h)
+    pq.add_argument("--in", dest="infile", help="CSV of points with header e1,theta1,phi1,d,ustar,z0")
+    pq.add_argument("--out", help="result file for --in: .csv or .nc")
+    pq.add_argument("--outside", choices=["raise", "nan", "integrate"], default="raise",
+                    help="what to do outside the database grid")
+    pq.add_argument("--json", action="store_true", help="print JSON (single point)")
+    pq.set_defaults(func=_cmd_query)
+
+    pv = sub.add_parser("validate", help="measure the lookup's accuracy against direct integration")
+    pv.add_argument("--database", required=True, help="trajectory database (NetCDF)")
+    pv.add_argument("--n", type=int, default=5000, help="random ejections (default 5000)")
+    pv.add_argument("--seed", type=int, default=0, help="seed of the random ejections")
+    pv.add_argument("--out-dir", default="figures/validation", help="where the table and figure go")
+    pv.set_defaults(func=_cmd_validate)
 
     return p
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import asdict, dataclass, field
-from typing import Any
+from typing import Any, Protocol, runtime_checkable
 
 import numba
 import numpy as np
@@ -35,6 +35,8 @@ __all__ = [
     "STATUS_STEP_FAILURE",
     "VARIABLE_ATTRS",
     "check_inputs",
+    "TrajectoryModel",
+    "DirectTrajectories",
 ]
 
 log = logging.getLogger(__name__)
@@ -339,3 +341,51 @@ def trajectory_path(e1, theta1, phi1, d, ustar, z0, *, method: str | Integrator 
     ds.attrs.update({"e1": float(e1), "theta1": float(theta1), "phi1": float(phi1), "d": float(d),
                      "ustar": float(ustar), "z0": float(z0)})
     return ds
+
+
+@runtime_checkable
+class TrajectoryModel(Protocol):
+    """What the simulators need of a trajectory model: the impact of ejections.
+
+    Implemented by :class:`DirectTrajectories` (integration) and
+    :class:`trajdb.surrogate.TrajectoryLookup` (interpolation in a database),
+    so the two are swapped by configuration: that swap is the validation path.
+    """
+
+    def impact(self, e1, theta1, phi1, d, ustar, z0) -> xr.Dataset:  # pragma: no cover - protocol
+        ...
+
+
+class DirectTrajectories:
+    """A :class:`TrajectoryModel` that integrates Eq. (2.1) for every query.
+
+    Parameters
+    ----------
+    method : str or Integrator
+        ``"adaptive"`` (default) or ``"newmark"``; keyword parameters of
+        :class:`Integrator` may follow.
+    physics : Physics, optional
+    parallel : bool
+        Use all cores for each batch of queries.
+    """
+
+    def __init__(self, method: str | Integrator = "adaptive", physics: Physics | None = None,
+                 parallel: bool = True, **method_params):
+        self.integrator = _make_integrator(method, method_params)
+        self.physics = physics or DEFAULT_PHYSICS
+        self.parallel = parallel
+
+    def impact(self, e1, theta1, phi1, d, ustar, z0) -> xr.Dataset:
+        """Impact state of ejections, as :func:`integrate`."""
+        ds = integrate(e1, theta1, phi1, d, ustar, z0, method=self.integrator, physics=self.physics,
+                       parallel=self.parallel)
+        ds.attrs["trajectory_model"] = "DirectTrajectories"
+        return ds
+
+    def impact_arrays(self, e1, theta1, phi1, d, ustar, z0) -> dict[str, np.ndarray]:
+        """Like :meth:`impact`, as a dict of 1-D arrays."""
+        ds = self.impact(e1, theta1, phi1, d, ustar, z0)
+        return {k: ds[k].values.ravel() for k in OUTPUT_VARIABLES}
+
+    def __repr__(self):
+        return f"DirectTrajectories(method={self.integrator.method!r})"
