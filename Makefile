@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: all venv test test-all bench database figures clean
+.PHONY: all venv test test-all bench database surrogate figures clean
 
 all: test
 
@@ -32,8 +32,16 @@ database: data/table21.nc
 data/table21.nc: pipelines/table21.toml | $(STAMP)
 	$(VENV)/bin/trajdb build --grid pipelines/table21.toml --out data/table21.nc --overwrite
 
-figures: $(STAMP)
-	@echo "no figure chapters are implemented yet (issues 5-8)"
+# The dense surrogate database for the lookup (issue 4): adaptive build, ~2 min on 2 cores.
+surrogate: data/surrogate.nc
+
+data/surrogate.nc: pipelines/surrogate.toml | $(STAMP)
+	$(VENV)/bin/trajdb build --grid pipelines/surrogate.toml --out data/surrogate.nc --method adaptive --overwrite
+
+# Figures of the chapters implemented so far (Chapter 2 needs the database).
+figures: data/table21.nc | $(STAMP)
+	$(VENV)/bin/trajdb figures chapter2 --database data/table21.nc --out figures/chapter2
+	$(VENV)/bin/trajdb figures chapter4 --out figures/chapter4
 
 clean:
 	rm -rf $(VENV) .pytest_cache .hypothesis

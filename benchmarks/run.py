@@ -175,20 +175,112 @@ def main(argv=None):
         builds["newmark"] = (b_nm[0], [b_nm[0]], b_nm[1], (tmp / "nm.nc").stat().st_size)
         print("build newmark", builds["newmark"][:1], flush=True)
 
+    # ---- lookup ---------------------------------------------------------------
+    t21 = ROOT / "data" / "table21.nc"
+    lookup_lines = bench_lookup(R, t21 if t21.exists() else tmp / "ad.nc")
+    print("lookup done", flush=True)
+
     # ---- optional rows contributed by other modules -----------------------
     extra = []
-    try:
-        from benchmarks import bench_impact  # noqa: WPS433
-
-        extra += bench_impact.run()
-    except ImportError:
-        pass
+    for mod in ("bench_impact", "bench_sim"):
+        try:
+            module = __import__(f"benchmarks.{mod}", fromlist=["run"])
+        except ImportError:
+            continue
+        extra += module.run()
 
     write_results(Path(args.out), machine(), rows, n, t_sp, ts_sp, t_ad1, t_adp, t_nm1, t_nml, ref, sp,
-                  ad1, nm1, nml, comp, builds, spec, big_spec, extra, R)
+                  ad1, nm1, nml, comp, builds, spec, big_spec, extra, R, lookup_lines)
     for p in tmp.glob("*"):
         p.unlink()
     tmp.rmdir()
+
+
+def ensure_surrogate():
+    path = ROOT / "data" / "surrogate.nc"
+    if not path.exists():
+        print("building data/surrogate.nc (make surrogate) ...", flush=True)
+        subprocess.run([sys.executable, "-m", "trajdb.cli", "build", "--grid", "pipelines/surrogate.toml",
+                        "--out", str(path), "--method", "adaptive", "--quiet"], check=True, cwd=ROOT)
+    return path
+
+
+def bench_lookup(R, table21_path):
+    """Lookup speed against RegularGridInterpolator and direct integration; accuracy."""
+    from scipy.interpolate import RegularGridInterpolator
+
+    from trajdb.surrogate import TrajectoryLookup
+    from trajdb.validation import summarize_errors, validate_lookup
+
+    L = ["## Trajectory lookup (issue 4)\n"]
+    rng = np.random.default_rng(11)
+    n = 1_000_000
+    rows = []
+    for label, path in (("surrogate.nc (default)", ensure_surrogate()), ("table21.nc", table21_path)):
+        lk = TrajectoryLookup(path)
+        r = lk.ranges()
+        q_rand = dict(e1=np.exp(rng.uniform(np.log(1e-9), np.log(1e-5), n)), theta1=rng.uniform(10, 80, n),
+                      phi1=rng.uniform(-80, 80, n), d=rng.uniform(*r["d"], n), ustar=rng.uniform(*r["ustar"], n),
+                      z0=np.full(n, lk.axes["z0"][0]))
+        q_sim = dict(q_rand, d=np.full(n, 5e-4), ustar=np.full(n, 0.5),
+                     e1=np.exp(rng.uniform(np.log(1e-9), np.log(1e-6), n)))
+        lk.impact_arrays(**{k: v[:10] for k, v in q_rand.items()})
+        for wl, q in (("random over the domain", q_rand), ("fixed d = 0.5 mm, u* = 0.5 m/s", q_sim)):
+            t, ts, _ = timed(lambda: lk.impact_arrays(**q), max(R, 3))
+            rows.append((label, wl, n / t, ts))
+        # RegularGridInterpolator, same database, same variables, same queries (first 2e5)
+        m = 200_000
+        axes = [np.log(lk.axes["e1"]), lk.axes["theta1"], lk.axes["phi1"], np.log(lk.axes["d"]), lk.axes["ustar"]]
+        shape = tuple(len(a) for a in axes)
+        values = lk._table.reshape(*shape, -1)
+        rgi = RegularGridInterpolator(axes, values, method="linear")
+        qq = {k: v[:m] for k, v in q_rand.items()}
+        pts = np.column_stack([np.log(qq["e1"]), qq["theta1"], np.abs(qq["phi1"]), np.log(qq["d"]), qq["ustar"]])
+        t_rgi, _, raw = timed(lambda: rgi(pts), 1)
+        t_lk, _, res = timed(lambda: lk.impact_arrays(**qq), max(R, 3))
+        e0_rgi = qq["e1"] * np.exp(raw[:, 0])
+        agree = float(np.max(np.abs(e0_rgi / res["e0"] - 1)))
+        sub = {k: v[:2000] for k, v in q_rand.items()}
+        t_dir, _, _ = timed(lambda: trajdb.integrate(**sub, method="adaptive", parallel=False), 1)
+        rows.append((label, "RGI", t_rgi / m, t_lk / m, agree, t_dir / 2000))
+        val = validate_lookup(lk, 5000, np.random.default_rng(1))
+        rows.append((label, "accuracy", summarize_errors(val)[0], lk.nbytes, Path(path).stat().st_size))
+    L.append("Queries per second on one core (`TrajectoryLookup.impact_arrays`, 1e6 queries, theta1 in "
+             "[10, 80], |phi1| <= 80 degrees):\n")
+    L.append("| database | workload | queries/s | runs [s] | target |")
+    L.append("|---|---|---|---|---|")
+    for row in rows:
+        if row[1] not in ("RGI", "accuracy"):
+            L.append(f"| {row[0]} | {row[1]} | {row[2]:.3g} | {_fmt_times(row[3])} | >= 2e6: "
+                     f"{'met' if row[2] >= 2e6 else 'MISSED'} |")
+    L.append("")
+    L.append("Against `scipy.interpolate.RegularGridInterpolator` (linear, same database, same transformed "
+             "variables, same 2e5 random queries) and direct adaptive integration (2,000 of the points, one "
+             "core):\n")
+    L.append("| database | RGI [us/query] | lookup [us/query] | lookup vs RGI | max e0 difference | "
+             "direct adaptive [us/query] | lookup vs direct |")
+    L.append("|---|---|---|---|---|---|---|")
+    for row in rows:
+        if row[1] == "RGI":
+            _, _, t_rgi, t_lk, agree, t_dir = row
+            L.append(f"| {row[0]} | {1e6 * t_rgi:.2f} | {1e6 * t_lk:.3f} | {t_rgi / t_lk:.0f}x (target >= 20x: "
+                     f"{'met' if t_rgi / t_lk >= 20 else 'MISSED'}) | {agree:.1e} | {1e6 * t_dir:.1f} | "
+                     f"{t_dir / t_lk:.0f}x |")
+    L.append("")
+    L.append("Accuracy (`trajdb validate`, 5,000 random ejections of the simulators' domain against direct "
+             "integration; targets at the default settings: e0 p99 <= 1%, max <= 3%, theta0 max <= 0.5 degree):\n")
+    L.append("| database | e0 median / p95 / p99 / max | t_impact p99 / max | hop p99 / max | theta0 max [deg] | "
+             "phi0 max [deg] | table in memory [MiB] | file [MiB] |")
+    L.append("|---|---|---|---|---|---|---|---|")
+    for row in rows:
+        if row[1] == "accuracy":
+            a, nbytes, fsize = row[2], row[3], row[4]
+            L.append(f"| {row[0]} | {a['e0_median']:.2%} / {a['e0_p95']:.2%} / {a['e0_p99']:.2%} / "
+                     f"{a['e0_max']:.2%} | {a['t_impact_p99']:.2%} / {a['t_impact_max']:.2%} | "
+                     f"{a['hop_length_p99']:.2%} / {a['hop_length_max']:.2%} | {a['theta0_max']:.3f} | "
+                     f"{a['phi0_max']:.3f} | {nbytes / 2**20:.0f} | {fsize / 2**20:.0f} |")
+    L.append("")
+    return L
 
 
 def _fmt_times(ts):
@@ -196,7 +288,7 @@ def _fmt_times(ts):
 
 
 def write_results(out, mach, rows, n, t_sp, ts_sp, t_ad1, t_adp, t_nm1, t_nml, ref, sp, ad1, nm1, nml,
-                  comp, builds, spec, big_spec, extra, R):
+                  comp, builds, spec, big_spec, extra, R, lookup_lines):
     L = []
     L.append("# trajdb benchmark results\n")
     L.append(f"Machine: {mach}.  Generated by `make bench` on "
@@ -258,6 +350,7 @@ def write_results(out, mach, rows, n, t_sp, ts_sp, t_ad1, t_adp, t_nm1, t_nml, r
              f"peak RSS < 1536 MiB: {'met' if rss < 1536 else 'MISSED'} | {rss:.0f} | {size / 2**20:.1f} |")
     L.append("\nPeak RSS: `getrusage(RUSAGE_SELF).ru_maxrss` of the build process (default scheduler: "
              "dask.distributed threads inside that process, so it covers the workers too).\n")
+    L += lookup_lines
     if extra:
         L.append("## Other components\n")
         L.append("| benchmark | value | unit | target | notes |")

@@ -162,6 +162,31 @@ def _cmd_validate(args):
     print("wrote " + ", ".join(str(f) for f in files))
 
 
+def _cmd_figures(args):
+    from pathlib import Path
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    out = Path(args.out or f"figures/{args.chapter}")
+    if args.chapter == "chapter2":
+        from trajdb.plots.chapter2 import make_chapter2
+
+        files = make_chapter2(args.database or "data/table21.nc", out, formats=tuple(args.format or ["png"]))
+    elif args.chapter == "chapter4":
+        import numpy as np
+
+        from trajdb.plots.chapter4 import make_chapter4
+
+        files = make_chapter4(out, rng=None if args.seed is None else np.random.default_rng(args.seed))
+    else:
+        from trajdb.plots.chapter5_sim import make_chapter5_sim
+
+        files = make_chapter5_sim(out, database=args.database or "data/surrogate.nc", quick=args.quick)
+    for f in files:
+        print(f)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="trajdb", description="Trajectories of windblown sand grains.")
     p.add_argument("-v", "--verbose", action="store_true", help="log progress at INFO level")
@@ -213,6 +238,16 @@ def build_parser() -> argparse.ArgumentParser:
     pv.add_argument("--out-dir", default="figures/validation", help="where the table and figure go")
     pv.set_defaults(func=_cmd_validate)
 
+    pf = sub.add_parser("figures", help="regenerate the figures of a thesis chapter")
+    pf.add_argument("chapter", choices=["chapter2", "chapter4", "chapter5"])
+    pf.add_argument("--database", default=None,
+                    help="trajectory database (chapter2: data/table21.nc; chapter5: data/surrogate.nc)")
+    pf.add_argument("--out", default=None, help="output folder (default figures/<chapter>)")
+    pf.add_argument("--format", action="append", choices=["png", "pdf"], default=None,
+                    help="chapter2: image format(s), png by default")
+    pf.add_argument("--seed", type=int, default=None, help="chapter4: seed of the Monte Carlo runs")
+    pf.add_argument("--quick", action="store_true", help="chapter5: fewer seeds (a quick look)")
+    pf.set_defaults(func=_cmd_figures)
     return p
 
 

@@ -249,7 +249,7 @@ def _check_e_post(e_post):
     return np.ascontiguousarray(check_array("e_post", e_post, 0.0, math.inf, units="J"), dtype=float).ravel()
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class ExtractionSequences:
     """All residuals and extractions of Ejection Model 2 for many impacts (flat arrays).
 

@@ -47,6 +47,8 @@ logger = logging.getLogger(__name__)
 
 def _range_text(lo, hi, lo_open, hi_open, units):
     u = f" {units}" if units else ""
+    lo_open = lo_open or math.isinf(lo)
+    hi_open = hi_open or math.isinf(hi)
     return f"{'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}{u}"
 
 
@@ -358,7 +360,7 @@ class HistogramDiameter:
 # The result of many impacts
 # --------------------------------------------------------------------------
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class ImpactResult:
     """Grains leaving the bed after ``n_impacts`` impacts, as flat arrays.
 

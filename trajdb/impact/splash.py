@@ -29,7 +29,6 @@ from trajdb.impact.model import (
     DiracDiameter,
     ImpactResult,
     _empty_result,
-    check_array,
     check_impacts,
     check_interval,
     check_rng,
@@ -280,6 +279,3 @@ class SplashYouXing2019:
         return ImpactResult(e1[order], theta1[order], phi1[order], d[order], parent[order].astype(np.int64),
                             flag[order], n, np.full(n, np.nan))
 
-
-# Keep the validation helper referenced (used by callers building inputs).
-_ = check_array

@@ -1,0 +1,393 @@
+"""Fluid entrainment: grains lifted by the wind, §3.1.5 and §3.2.2 of the reference thesis.
+
+Two forms, one per simulation algorithm:
+
+* Algorithm 1 (saltation in a box), Eqs. (3.4)-(3.6): a flux of grains
+  p_wind = P exp(-phi_ground / phi0) [m-2 s-1] that falls as the grain
+  concentration near the ground rises; every ``dt_input`` the box of ground
+  area Lx Ly receives N_input = floor(p_wind Lx Ly dt_input) grains
+  (:class:`FluxEntrainment`).
+* Algorithm 3 (discrete events), Eqs. (3.7)-(3.8): one grain per event, at the
+  frequency f_wind(N) = f0 exp(-N / N_inf), so the next event comes after
+  1 / f_wind(N) (:class:`FrequencyEntrainment`).
+
+In both, a lifted grain gets a diameter from the bed's distribution and
+e1 ~ U(5e-8, 5e-7) J, theta1 ~ U(30, 80), phi1 ~ U(-80, 80) degree by default
+(:class:`FluidEjection`, Eqs. 3.6 and 3.8).
+
+Onset (§3.1.5)
+--------------
+The wind mobilises resting grains only if u* >= u*_th, the fluid threshold
+of Eq. (1.3) (Shao & Lu, default) or Eq. (1.2) (Bagnold) from
+:mod:`trajdb.physics` (:class:`FluidOnset`).  **Below the threshold both
+models entrain nothing**: p_wind = 0 and N_input = 0; f_wind = 0 and the next
+fluid event never comes (lifetime = inf).  The impact models are not
+affected: grains already moving keep splashing, so saltation started above
+the threshold can go on below it for as long as the impacts sustain it (the
+hysteresis between fluid and impact thresholds, which these models do not
+encode otherwise).  With ``onset=None`` no check is made (the thesis's
+Chapter 5 runs, all above threshold).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from trajdb.impact.model import (
+    DiracDiameter,
+    check_array,
+    check_interval,
+    check_rng,
+    check_scalar,
+    check_size,
+)
+from trajdb.physics import DEFAULT_PHYSICS, Physics, threshold_bagnold, threshold_shao_lu
+
+__all__ = [
+    "wind_flux",
+    "n_input",
+    "wind_frequency",
+    "wind_lifetime",
+    "FluidOnset",
+    "FluidEjection",
+    "FluidEjecta",
+    "FluxEntrainment",
+    "FrequencyEntrainment",
+]
+
+logger = logging.getLogger(__name__)
+
+
+# --------------------------------------------------------------------------
+# The published relations
+# --------------------------------------------------------------------------
+
+def wind_flux(phi_ground, P, phi0):
+    """Fluid-entrainment flux, Eq. (3.4) of the reference thesis [m-2 s-1].
+
+    p_wind = P exp(-phi_ground / phi0).
+
+    Parameters
+    ----------
+    phi_ground : float or array [1]
+        Volume concentration of grains near the ground, >= 0.
+    P : float [m-2 s-1]
+        Flux from an empty bed, >= 0 (Table 5.1: 1e6).
+    phi0 : float [1]
+        Concentration scale, > 0 (Table 5.1: 1e-3).
+    """
+    phi_ground = check_array("phi_ground", phi_ground, 0.0, math.inf, units="1")
+    P = check_scalar("P", P, 0.0, math.inf, units="m-2 s-1")
+    phi0 = check_scalar("phi0", phi0, 0.0, math.inf, lo_open=True, units="1")
+    return P * np.exp(-phi_ground / phi0)
+
+
+def n_input(phi_ground, P, phi0, lx, ly, dt_input):
+    """Number of grains entrained per input step, Eq. (3.5) of the reference thesis [1].
+
+    N_input = floor(p_wind(phi_ground) Lx Ly dt_input), p_wind of Eq. (3.4).
+
+    Parameters
+    ----------
+    phi_ground : float or array [1]
+    P : float [m-2 s-1]
+    phi0 : float [1]
+    lx, ly : float [m]
+        Ground dimensions of the box.
+    dt_input : float [s]
+        Input time step.
+    """
+    return np.floor(wind_flux(phi_ground, P, phi0) * lx * ly * dt_input).astype(np.int64)
+
+
+def wind_frequency(n, f0, n_inf):
+    """Fluid-entrainment frequency of Algorithm 3, Eq. (3.7) of the reference thesis [s-1].
+
+    f_wind(N) = f0 exp(-N / N_inf).
+
+    Parameters
+    ----------
+    n : int or array [1]
+        Number of grains in the system, >= 0.
+    f0 : float [s-1]
+        Frequency for an empty system (Table 5.3: 1e3 Hz).
+    n_inf : float [1]
+        Decay scale N_inf (Table 5.3: 100).
+    """
+    n = check_array("n", n, 0.0, math.inf, units="1")
+    f0 = check_scalar("f0", f0, 0.0, math.inf, units="s-1")
+    n_inf = check_scalar("n_inf", n_inf, 0.0, math.inf, lo_open=True, units="1")
+    return f0 * np.exp(-n / n_inf)
+
+
+def wind_lifetime(n, f0, n_inf):
+    """Lifetime of the next fluid-entrainment event, 1 / f_wind(N) (§3.2.2) [s]."""
+    f = wind_frequency(n, f0, n_inf)
+    with np.errstate(divide="ignore"):
+        return np.where(f > 0, 1.0 / np.where(f > 0, f, 1.0), np.inf)
+
+
+# --------------------------------------------------------------------------
+# Onset
+# --------------------------------------------------------------------------
+
+_RELATIONS = ("shao_lu", "bagnold")
+
+
+@dataclass(frozen=True)
+class FluidOnset:
+    """Whether the wind can lift resting grains: u* >= u*_th (§3.1.5).
+
+    Attributes
+    ----------
+    relation : {"shao_lu", "bagnold"}
+        Fluid threshold of Eq. (1.3) (Shao & Lu 2000) or Eq. (1.2) (Bagnold 1941),
+        with their published constants (see :mod:`trajdb.physics`).
+    d : float or None [m]
+        Diameter at which the threshold is evaluated; None (default) takes the
+        mean diameter of the bed's distribution.
+    physics : Physics
+    """
+
+    relation: str = "shao_lu"
+    d: float | None = None
+    physics: Physics = DEFAULT_PHYSICS
+
+    def __post_init__(self) -> None:
+        if self.relation not in _RELATIONS:
+            raise ValueError(f"FluidOnset.relation = {self.relation!r}; allowed: {list(_RELATIONS)}")
+        if self.d is not None:
+            object.__setattr__(self, "d", check_scalar("FluidOnset.d", self.d, 0.0, math.inf, lo_open=True,
+                                                       units="m"))
+
+    def threshold(self, d: float | None = None) -> float:
+        """u*_th [m s-1] at ``d`` (or at :attr:`d`)."""
+        d = self.d if d is None else d
+        if d is None:
+            raise ValueError("FluidOnset.threshold: no diameter (set FluidOnset.d or pass d)")
+        d = check_scalar("d", d, 0.0, math.inf, lo_open=True, units="m")
+        f = threshold_shao_lu if self.relation == "shao_lu" else threshold_bagnold
+        return float(f(d, physics=self.physics))
+
+    def is_active(self, ustar, d: float | None = None):
+        """True where u* >= u*_th (fluid entrainment possible)."""
+        ustar = check_array("ustar", ustar, 0.0, math.inf, units="m s-1")
+        return ustar >= self.threshold(d)
+
+
+def _bed_mean(diameters) -> float:
+    for name in ("truncated_mean", "mean"):
+        v = getattr(diameters, name, None)
+        if v is not None and not callable(v):
+            return float(v)
+    raise ValueError(f"cannot take a mean diameter from {type(diameters).__name__}; set FluidOnset.d")
+
+
+# --------------------------------------------------------------------------
+# What a lifted grain looks like, Eqs. (3.6) and (3.8)
+# --------------------------------------------------------------------------
+
+@dataclass(frozen=True, eq=False)
+class FluidEjecta:
+    """Grains lifted by the wind (flat arrays).
+
+    Attributes
+    ----------
+    e1 : array [J]
+    theta1 : array [degree]
+        From the vertical.
+    phi1 : array [degree]
+        From the wind direction.
+    d : array [m]
+    x, y : array [m] or None
+        Positions on the bed (Algorithm 1 only).
+    """
+
+    e1: np.ndarray
+    theta1: np.ndarray
+    phi1: np.ndarray
+    d: np.ndarray
+    x: np.ndarray | None = None
+    y: np.ndarray | None = None
+
+    def __len__(self) -> int:
+        return int(self.e1.size)
+
+
+@dataclass(frozen=True)
+class FluidEjection:
+    """Ejection state of a grain lifted by the wind, Eqs. (3.6) and (3.8) of the reference thesis.
+
+    e1 ~ U(e1[0], e1[1]), theta1 ~ U(theta[0], theta[1]), phi1 ~ U(phi[0], phi[1]).
+
+    Attributes
+    ----------
+    e1 : (float, float) [J]
+        Default (5e-8, 5e-7); 0 < low <= high.
+    theta : (float, float) [degree]
+        From the vertical, within [0, 90]; default (30, 80).
+    phi : (float, float) [degree]
+        From the wind direction, within [-180, 180]; default (-80, 80).
+    """
+
+    e1: tuple[float, float] = (5.0e-8, 5.0e-7)
+    theta: tuple[float, float] = (30.0, 80.0)
+    phi: tuple[float, float] = (-80.0, 80.0)
+
+    def __post_init__(self) -> None:
+        e = check_interval("FluidEjection.e1", self.e1, 0.0, math.inf, units="J")
+        if not e[0] > 0:
+            raise ValueError(f"FluidEjection.e1 = {self.e1!r}: the lower bound must be > 0 J")
+        object.__setattr__(self, "e1", e)
+        object.__setattr__(self, "theta", check_interval("FluidEjection.theta", self.theta, 0.0, 90.0,
+                                                         units="degree"))
+        object.__setattr__(self, "phi", check_interval("FluidEjection.phi", self.phi, -180.0, 180.0,
+                                                       units="degree"))
+
+    def sample(self, n: int, rng: np.random.Generator, diameters) -> FluidEjecta:
+        """``n`` lifted grains: e1, theta1, phi1, then d from ``diameters``, in this draw order."""
+        n = check_size(n)
+        check_rng(rng)
+        e1 = rng.uniform(self.e1[0], self.e1[1], n)
+        theta1 = rng.uniform(self.theta[0], self.theta[1], n)
+        phi1 = rng.uniform(self.phi[0], self.phi[1], n)
+        d = np.asarray(diameters.sample(n, rng), float)
+        return FluidEjecta(e1, theta1, phi1, d)
+
+
+def _check_common(obj, cname):
+    if not isinstance(obj.ejection, FluidEjection):
+        raise TypeError(f"{cname}.ejection must be a FluidEjection, got {type(obj.ejection).__name__}")
+    if not callable(getattr(obj.diameters, "sample", None)):
+        raise TypeError(f"{cname}.diameters must have a sample(n, rng) method, got {type(obj.diameters).__name__}")
+    if obj.onset is not None and not isinstance(obj.onset, FluidOnset):
+        raise TypeError(f"{cname}.onset must be a FluidOnset or None, got {type(obj.onset).__name__}")
+
+
+def _active(obj, ustar, cname) -> bool:
+    if obj.onset is None:
+        return True
+    if ustar is None:
+        raise ValueError(f"{cname}: ustar [m s-1] is required to check the fluid threshold "
+                         f"(or build it with onset=None)")
+    d = obj.onset.d if obj.onset.d is not None else _bed_mean(obj.diameters)
+    active = bool(obj.onset.is_active(check_scalar("ustar", ustar, 0.0, math.inf, units="m s-1"), d))
+    if not active:
+        logger.debug("%s: u* = %g m/s below the fluid threshold %g m/s; no fluid entrainment",
+                     cname, ustar, obj.onset.threshold(d))
+    return active
+
+
+# --------------------------------------------------------------------------
+# Algorithm 1: a flux of grains
+# --------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class FluxEntrainment:
+    """Fluid entrainment of Algorithm 1, Eqs. (3.4)-(3.6) of the reference thesis.
+
+    Attributes
+    ----------
+    P : float [m-2 s-1]
+        Flux from an empty bed, >= 0.  Default 1e6 (Table 5.1).
+    phi0 : float [1]
+        Concentration scale of Eq. (3.4), > 0.  Default 1e-3 (Table 5.1).
+    dt_input : float [s]
+        Input time step of Eq. (3.5), > 0.  Default 5e-3 s (§5.1).
+    ejection : FluidEjection
+    diameters : DiameterDistribution
+        The bed's diameter distribution.  Default: 5e-4 m, Dirac.
+    onset : FluidOnset or None
+        The fluid threshold; below it nothing is entrained.  None: no check.
+    """
+
+    P: float = 1.0e6
+    phi0: float = 1.0e-3
+    dt_input: float = 5.0e-3
+    ejection: FluidEjection = field(default_factory=FluidEjection)
+    diameters: Any = field(default_factory=DiracDiameter)
+    onset: FluidOnset | None = field(default_factory=FluidOnset)
+
+    def __post_init__(self) -> None:
+        c = "FluxEntrainment"
+        object.__setattr__(self, "P", check_scalar(f"{c}.P", self.P, 0.0, math.inf, units="m-2 s-1"))
+        object.__setattr__(self, "phi0", check_scalar(f"{c}.phi0", self.phi0, 0.0, math.inf, lo_open=True,
+                                                      units="1"))
+        object.__setattr__(self, "dt_input", check_scalar(f"{c}.dt_input", self.dt_input, 0.0, math.inf,
+                                                          lo_open=True, units="s"))
+        _check_common(self, c)
+
+    def p_wind(self, phi_ground, ustar: float | None = None):
+        """p_wind of Eq. (3.4) [m-2 s-1]; 0 below the fluid threshold."""
+        p = wind_flux(phi_ground, self.P, self.phi0)
+        return p if _active(self, ustar, "FluxEntrainment") else np.zeros_like(p)
+
+    def n_input(self, phi_ground, lx: float, ly: float, ustar: float | None = None):
+        """N_input of Eq. (3.5) for a box of ground area lx * ly [m2]; 0 below the threshold."""
+        lx = check_scalar("lx", lx, 0.0, math.inf, lo_open=True, units="m")
+        ly = check_scalar("ly", ly, 0.0, math.inf, lo_open=True, units="m")
+        return np.floor(self.p_wind(phi_ground, ustar) * lx * ly * self.dt_input).astype(np.int64)
+
+    def entrain(self, phi_ground: float, lx: float, ly: float, rng: np.random.Generator,
+                ustar: float | None = None) -> FluidEjecta:
+        """The grains of one input step: N_input of them, uniform over the bed [0, lx] x [0, ly]."""
+        check_rng(rng)
+        k = int(self.n_input(check_scalar("phi_ground", phi_ground, 0.0, math.inf), lx, ly, ustar))
+        out = self.ejection.sample(k, rng, self.diameters)
+        x = rng.uniform(0.0, lx, k)
+        y = rng.uniform(0.0, ly, k)
+        return FluidEjecta(out.e1, out.theta1, out.phi1, out.d, x, y)
+
+
+# --------------------------------------------------------------------------
+# Algorithm 3: one grain per event
+# --------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class FrequencyEntrainment:
+    """Fluid entrainment of Algorithm 3 (discrete events), Eqs. (3.7)-(3.8) of the reference thesis.
+
+    Attributes
+    ----------
+    f0 : float [s-1]
+        Frequency for an empty system, >= 0.  Default 1e3 (Table 5.3).
+    n_inf : float [1]
+        Decay scale N_inf, > 0.  Default 100 (Table 5.3).
+    ejection : FluidEjection
+    diameters : DiameterDistribution
+    onset : FluidOnset or None
+        Below the fluid threshold f_wind = 0 and the lifetime is infinite.
+    """
+
+    f0: float = 1.0e3
+    n_inf: float = 100.0
+    ejection: FluidEjection = field(default_factory=FluidEjection)
+    diameters: Any = field(default_factory=DiracDiameter)
+    onset: FluidOnset | None = field(default_factory=FluidOnset)
+
+    def __post_init__(self) -> None:
+        c = "FrequencyEntrainment"
+        object.__setattr__(self, "f0", check_scalar(f"{c}.f0", self.f0, 0.0, math.inf, units="s-1"))
+        object.__setattr__(self, "n_inf", check_scalar(f"{c}.n_inf", self.n_inf, 0.0, math.inf, lo_open=True,
+                                                       units="1"))
+        _check_common(self, c)
+
+    def frequency(self, n, ustar: float | None = None):
+        """f_wind(N) of Eq. (3.7) [s-1]; 0 below the fluid threshold."""
+        f = wind_frequency(n, self.f0, self.n_inf)
+        return f if _active(self, ustar, "FrequencyEntrainment") else np.zeros_like(f)
+
+    def lifetime(self, n, ustar: float | None = None):
+        """Lifetime of the next fluid event, 1 / f_wind(N) [s]; inf below the threshold."""
+        f = self.frequency(n, ustar)
+        with np.errstate(divide="ignore"):
+            return np.where(f > 0, 1.0 / np.where(f > 0, f, 1.0), np.inf)
+
+    def entrain(self, rng: np.random.Generator, n: int = 1) -> FluidEjecta:
+        """``n`` lifted grains (one per fluid event), Eq. (3.8)."""
+        return self.ejection.sample(n, rng, self.diameters)
