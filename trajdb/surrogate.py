@@ -106,7 +106,8 @@ def _lookup_one(e1, th, ph, d, us, z0, mirror, axis, offsets, lengths, strides, 
     ``wd`` (length 6: per-axis weights) are scratch arrays reused across queries.
     """
     # wrap phi1 into [-180, 180), then (-180, 180]; mirror phi1 < 0 onto the grid's half plane
-    ph = (ph + 180.0) % 360.0 - 180.0
+    if ph < -180.0 or ph > 180.0:
+        ph = (ph + 180.0) % 360.0 - 180.0
     if ph == -180.0:
         ph = 180.0
     flip = mirror and ph < 0.0
@@ -158,7 +159,7 @@ def _lookup_one(e1, th, ph, d, us, z0, mirror, axis, offsets, lengths, strides, 
         a6 = -a6
     v, vh, tvac, hvac = _vacuum(e1, th, d, rho_s, g)
     out[0] = e1 * math.exp(a0)
-    out[1] = math.degrees(math.atan2(math.hypot(a1, a2), a3))
+    out[1] = math.degrees(math.atan2(math.sqrt(a1 * a1 + a2 * a2), a3))
     p0 = math.degrees(math.atan2(a2, a1))
     out[2] = p0 + 360.0 if p0 <= -180.0 else p0
     out[3] = a4 * tvac
