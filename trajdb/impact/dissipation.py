@@ -52,8 +52,40 @@ def _alpha(lo, hi, rng):
     return lo + (hi - lo) * rng.random(np.shape(lo))
 
 
+class _UniformAlpha:
+    """alpha ~ U(lo, hi) between the model's :meth:`bounds`: the draw and Eq. (4.1), shared."""
+
+    _uses_theta = True
+
+    def mean_alpha(self, e0, theta0):
+        """Mean of alpha, (lo + hi) / 2 of the model's bounds [1]."""
+        lo, hi = self.bounds(e0, theta0)
+        return 0.5 * (lo + hi)
+
+    def alpha(self, e0, theta0, rng: np.random.Generator) -> np.ndarray:
+        """Draw alpha for each impact [1] (one uniform draw per impact)."""
+        check_rng(rng)
+        lo, hi = self.bounds(e0, theta0)
+        return _alpha(lo, hi, rng)
+
+    def dissipate(self, e0, theta0, rng: np.random.Generator) -> np.ndarray:
+        """Energy left after dissipation, e0_post = alpha e0 [J], Eq. (4.1).
+
+        Parameters
+        ----------
+        e0 : float or array [J]
+        theta0 : float or array [degree]
+            Impact angle from the vertical, in [0, 90] (unused by Model 1).
+        rng : numpy.random.Generator
+        """
+        e0 = check_array("e0", e0, 0.0, math.inf, units="J")
+        if self._uses_theta:
+            theta0 = check_array("theta0", theta0, 0.0, 90.0, units="degree")
+        return self.alpha(e0, theta0, rng) * e0
+
+
 @dataclass(frozen=True)
-class DissipationUniform:
+class DissipationUniform(_UniformAlpha):
     """Dissipation Model 1, Eq. (4.2) of the reference thesis: alpha ~ U(alpha_inf, alpha_sup).
 
     Attributes
@@ -85,33 +117,11 @@ class DissipationUniform:
         shape = np.broadcast_shapes(np.shape(e0), np.shape(theta0))
         return np.full(shape, self.alpha_inf), np.full(shape, self.alpha_sup)
 
-    def mean_alpha(self, e0, theta0):
-        """Mean of alpha, (alpha_inf + alpha_sup) / 2 [1]."""
-        lo, hi = self.bounds(e0, theta0)
-        return 0.5 * (lo + hi)
-
-    def alpha(self, e0, theta0, rng: np.random.Generator) -> np.ndarray:
-        """Draw alpha for each impact [1] (one uniform draw per impact)."""
-        check_rng(rng)
-        lo, hi = self.bounds(e0, theta0)
-        return _alpha(lo, hi, rng)
-
-    def dissipate(self, e0, theta0, rng: np.random.Generator) -> np.ndarray:
-        """Energy left after dissipation, e0_post = alpha e0 [J], Eq. (4.1).
-
-        Parameters
-        ----------
-        e0 : float or array [J]
-        theta0 : float or array [degree]
-            Impact angle from the vertical (unused by this model).
-        rng : numpy.random.Generator
-        """
-        e0 = check_array("e0", e0, 0.0, math.inf, units="J")
-        return self.alpha(e0, theta0, rng) * e0
+    _uses_theta = False
 
 
 @dataclass(frozen=True)
-class DissipationEnergyAngle:
+class DissipationEnergyAngle(_UniformAlpha):
     """Dissipation Model 2, Eqs. (4.3)-(4.4) of the reference thesis.
 
     alpha ~ U(alpha_inf(e0, theta0), alpha_sup(e0, theta0)) with
@@ -184,23 +194,3 @@ class DissipationEnergyAngle:
         """
         lo, hi = self.bounds(e0, theta0)
         return 0.5 * (lo + hi)
-
-    def alpha(self, e0, theta0, rng: np.random.Generator) -> np.ndarray:
-        """Draw alpha for each impact [1] (one uniform draw per impact)."""
-        check_rng(rng)
-        lo, hi = self.bounds(e0, theta0)
-        return _alpha(lo, hi, rng)
-
-    def dissipate(self, e0, theta0, rng: np.random.Generator) -> np.ndarray:
-        """Energy left after dissipation, e0_post = alpha e0 [J], Eq. (4.1).
-
-        Parameters
-        ----------
-        e0 : float or array [J]
-        theta0 : float or array [degree]
-            Impact angle from the vertical, in [0, 90].
-        rng : numpy.random.Generator
-        """
-        e0 = check_array("e0", e0, 0.0, math.inf, units="J")
-        theta0 = check_array("theta0", theta0, 0.0, 90.0, units="degree")
-        return self.alpha(e0, theta0, rng) * e0
