@@ -179,12 +179,65 @@ def _cmd_figures(args):
         from trajdb.plots.chapter4 import make_chapter4
 
         files = make_chapter4(out, rng=None if args.seed is None else np.random.default_rng(args.seed))
-    else:
-        from trajdb.plots.chapter5_sim import make_chapter5_sim
+    else:  # Algorithm 1 (Figs. 5.1-5.17), then Algorithms 2-3 (Figs. 5.18-5.22, Table 5.4)
+        from trajdb.plots.chapter5_salt import make_chapter5_salt
 
-        files = make_chapter5_sim(out, database=args.database or "data/surrogate.nc", quick=args.quick)
+        files = make_chapter5_salt(out, quick=args.quick, progress=not args.quiet)
+        try:
+            from trajdb.plots.chapter5_sim import make_chapter5_sim
+        except ImportError:  # pragma: no cover - Algorithms 2-3 not installed
+            make_chapter5_sim = None
+        if make_chapter5_sim is not None:
+            files += make_chapter5_sim(out, database=args.database or "data/surrogate.nc", quick=args.quick)
     for f in files:
         print(f)
+
+
+def _cmd_saltation(args):
+    from trajdb.simulate.saltation import run_saltation
+
+    if args.checkpoint_every is not None and args.checkpoint is None:
+        raise UsageError("--checkpoint-every needs --checkpoint FILE")
+    if args.checkpoint_every is not None and not args.checkpoint_every > 0:
+        raise UsageError(f"--checkpoint-every = {args.checkpoint_every} must be > 0 seconds")
+    ds = run_saltation(args.config, seed=args.seed, out=args.out, checkpoint=args.checkpoint,
+                       checkpoint_every=args.checkpoint_every, progress=not args.quiet,
+                       max_particles=args.max_particles)
+    if ds is None:
+        return
+    a = ds.attrs
+    print(f"Q = {a['Q']:.4g} kg m-1 s-1, saltation height = {a['saltation_height']:.4g} m, "
+          f"steady state: {'yes' if int(a['steady_state']) else 'no'} ({a.get('stop_reason', '')})")
+    if args.out:
+        print(f"wrote {args.out}")
+
+
+def _cmd_validate_sim(args):
+    if args.algorithm == "saltation":
+        from trajdb.simulate.saltation_validation import run_validate_sim
+
+        ds = run_validate_sim(args.config or "pipelines/table51.toml", seed=args.seed, out=args.out,
+                              max_pairs=args.max_pairs, progress=not args.quiet)
+        a = ds.attrs
+        print(f"{a['n_pairs_compared']} of {a['n_pairs_recorded']} ejection -> impact pairs of Algorithm 1 "
+              f"(dt = {a['algorithm1_dt_s']} s); errors: median |.| / p05 / p95")
+        print("| comparison | e0 (relative) | theta0 [degree] | flight time (relative) |")
+        print("|---|---|---|---|")
+        labels = {"sim_model": "Algorithm 1 vs trajectory model", "sim_ref": "Algorithm 1 vs adaptive",
+                  "model_ref": "trajectory model vs adaptive"}
+        for c, label in labels.items():
+            if f"{c}_e0_rel_median_abs" not in a:
+                continue
+            cells = [f"{a[f'{c}_{q}_median_abs']:.2e} / {a[f'{c}_{q}_p05']:.2e} / {a[f'{c}_{q}_p95']:.2e}"
+                     for q in ("e0_rel", "theta0_abs", "t_flight_rel")]
+            print(f"| {label} | " + " | ".join(cells) + " |")
+        if args.out:
+            print(f"wrote {args.out}")
+    else:
+        from trajdb.simulate.validation import run_validate_sim as run_validate_samplers
+
+        run_validate_samplers(args.algorithm, config=args.config, out=args.out, seeds=args.seeds,
+                              database=args.database, progress=not args.quiet)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -238,6 +291,27 @@ def build_parser() -> argparse.ArgumentParser:
     pv.add_argument("--out-dir", default="figures/validation", help="where the table and figure go")
     pv.set_defaults(func=_cmd_validate)
 
+    ps = sub.add_parser("saltation", help="Algorithm 1: the full Lagrangian saltation simulation")
+    ps.add_argument("--config", required=True, help="setup TOML, e.g. pipelines/table51.toml")
+    ps.add_argument("--seed", type=int, default=0)
+    ps.add_argument("--out", help="output NetCDF file")
+    ps.add_argument("--checkpoint", help="checkpoint file (restarts from it when it exists)")
+    ps.add_argument("--checkpoint-every", type=float, default=None, help="wall-clock seconds between checkpoints")
+    ps.add_argument("--max-particles", type=int, default=None, help="stop a runaway growth at this many grains")
+    ps.add_argument("--quiet", action="store_true", help="no progress bar")
+    ps.set_defaults(func=_cmd_saltation)
+
+    pvs = sub.add_parser("validate-sim", help="the validation path: surrogate vs direct integration in a simulation")
+    pvs.add_argument("algorithm", choices=["saltation", "genealogy", "des"])
+    pvs.add_argument("--config", default=None, help="setup TOML (default: the standard setup)")
+    pvs.add_argument("--database", default=None, help="trajectory database of the lookup")
+    pvs.add_argument("--seed", type=int, default=0)
+    pvs.add_argument("--seeds", type=int, default=None, help="genealogy/des: number of seeds")
+    pvs.add_argument("--max-pairs", type=int, default=5000, help="saltation: flights compared")
+    pvs.add_argument("--out", default=None, help="output NetCDF file")
+    pvs.add_argument("--quiet", action="store_true")
+    pvs.set_defaults(func=_cmd_validate_sim)
+
     pf = sub.add_parser("figures", help="regenerate the figures of a thesis chapter")
     pf.add_argument("chapter", choices=["chapter2", "chapter4", "chapter5"])
     pf.add_argument("--database", default=None,
@@ -246,7 +320,8 @@ def build_parser() -> argparse.ArgumentParser:
     pf.add_argument("--format", action="append", choices=["png", "pdf"], default=None,
                     help="chapter2: image format(s), png by default")
     pf.add_argument("--seed", type=int, default=None, help="chapter4: seed of the Monte Carlo runs")
-    pf.add_argument("--quick", action="store_true", help="chapter5: fewer seeds (a quick look)")
+    pf.add_argument("--quick", action="store_true", help="chapter5: fewer seeds and shorter runs (a quick look)")
+    pf.add_argument("--quiet", action="store_true", help="no progress bars")
     pf.set_defaults(func=_cmd_figures)
     return p
 

@@ -1,0 +1,104 @@
+"""Speed of Algorithm 1 (issue 7, item 6: >= 5e6 particle-steps/s on one core).
+
+``run()`` returns rows {"benchmark", "value", "unit", "target", "notes"}:
+
+* the predictor/impact kernel alone (:func:`trajdb.simulate.saltation._advance`,
+  serial numba, so one core), on ``N_KERNEL`` airborne grains, the median of
+  ``REPEATS`` timed steps after a warm-up call;
+* the whole Table 5.1 run (input, predictor, impact model, corrector,
+  records, samples) in a fresh subprocess: median wall time of
+  ``RUN_REPEATS`` runs, its effective particle-steps/s, and the peak
+  resident memory of that process (``resource.getrusage(RUSAGE_SELF).ru_maxrss``,
+  which includes the Python interpreter, numpy, xarray and numba).
+"""
+
+from __future__ import annotations
+
+import json
+import statistics
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+N_KERNEL = 200_000
+REPEATS = 7
+RUN_REPEATS = 3
+SEED = 7
+
+
+def _kernel_rate() -> tuple[float, float]:
+    from trajdb.simulate import saltation as s
+
+    cfg = s.load_saltation_config(ROOT / "pipelines" / "table51.toml", {"initial.n0": 0, "entrainment.P": 0.0})
+    sim = s.SaltationSimulation(cfg, np.random.default_rng(SEED))
+    rng = np.random.default_rng(SEED)
+    n = N_KERNEL
+    # airborne grains typical of the saltation layer: z in (1 mm, 20 cm), speeds of a few m/s
+    R = sim._rows(rng.uniform(0, 0.05, n), rng.uniform(0, 0.05, n), rng.uniform(1e-3, 0.2, n),
+                  rng.uniform(0.0, 4.0, n), rng.normal(0.0, 0.3, n), rng.uniform(-2.0, 2.0, n),
+                  np.full(n, 5e-4), 1.0, -1.0, 0.0)
+    imp = np.empty((n, s.NIMP))
+    p = sim._p
+    args = (cfg.time.dt, 0.0, *p, cfg.box.lx, cfg.box.ly, cfg.box.lz, imp)
+    s._advance(R.copy(), n, *args)  # compile / load from cache
+    times, landed = [], 0
+    for _ in range(REPEATS):
+        S = R.copy()
+        t = time.perf_counter()
+        _, nimp, _ = s._advance(S, n, *args)
+        times.append(time.perf_counter() - t)
+        landed = nimp
+    return n / statistics.median(times), landed / n
+
+
+_CHILD = textwrap.dedent("""
+    import json, resource, time, statistics
+    from trajdb.simulate.saltation import run_saltation
+    run_saltation("pipelines/table51.toml", seed=0, progress=False, overrides={"time.t_final": 0.05,
+                  "sampling.t_start": 0.0})  # compile / load the kernels
+    walls, rates, info = [], [], {}
+    for seed in range(REPEATS):
+        t = time.perf_counter()
+        ds = run_saltation("pipelines/table51.toml", seed=seed, progress=False)
+        w = time.perf_counter() - t
+        walls.append(w)
+        rates.append(ds.attrs["particle_steps"] / ds.attrs["wall_time_s"])
+        info = {"Q": ds.attrs["Q"], "h": ds.attrs["saltation_height"], "steady": ds.attrs["steady_state"]}
+    print(json.dumps({"wall": statistics.median(walls), "rate": statistics.median(rates),
+                      "maxrss_kib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, **info}))
+""")
+
+
+def _table51_run() -> dict:
+    code = _CHILD.replace("REPEATS", str(RUN_REPEATS))
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True,
+                         timeout=1200)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def run() -> list[dict]:
+    rate, landed = _kernel_rate()
+    rows = [{"benchmark": "saltation kernel (predictor + impact detection), 1 core",
+             "value": rate, "unit": "particle-steps/s", "target": ">= 5e6",
+             "notes": f"{N_KERNEL} grains, dt = 1e-3 s, serial numba, median of {REPEATS}; "
+                      f"{landed:.1%} of grains land in the step"}]
+    r = _table51_run()
+    rows.append({"benchmark": "Table 5.1 run, effective rate (whole Algorithm 1 step)", "value": r["rate"],
+                 "unit": "particle-steps/s", "target": "",
+                 "notes": f"median of {RUN_REPEATS} seeds; includes fluid input, impact model and records"})
+    rows.append({"benchmark": "Table 5.1 run wall time", "value": r["wall"], "unit": "s", "target": "",
+                 "notes": f"T_final = 3 s, median of {RUN_REPEATS} seeds; Q = {r['Q']:.4g} kg/m/s, "
+                          f"saltation height = {r['h'] * 100:.3g} cm, steady = {r['steady']}"})
+    rows.append({"benchmark": "Table 5.1 run peak memory", "value": r["maxrss_kib"] / 1024.0, "unit": "MiB",
+                 "target": "", "notes": "ru_maxrss of the subprocess (whole Python process, flights recorded)"})
+    return rows
+
+
+if __name__ == "__main__":
+    for row in run():
+        print(row)

@@ -1,0 +1,230 @@
+"""The validation path of Algorithm 1 (issue 7, item 4).
+
+Algorithm 1 integrates every flight itself (Newmark, fixed dt = 1e-3 s).
+Each ejection -> impact pair it records (``flight_*`` variables of
+:func:`trajdb.simulate.saltation.run_saltation`) is replayed through
+
+* the trajectory model under test (the surrogate lookup, or any object with
+  the ``TrajectoryModel`` face's ``impact_arrays``), and
+* a reference, direct adaptive integration
+  (``trajdb.trajectory.DirectTrajectories(method="adaptive")``),
+
+giving three error distributions of e0, theta0 and the flight time:
+simulation vs model, simulation vs reference (Algorithm 1's own integration
+error) and model vs reference (the model's own error).
+
+Caveat, stated in the output: with ``run.ejecta_position = "before_step"``
+(the thesis) rebounds and ejecta start at the impactor's height before the
+step, not on the bed, so their pairs carry that placement offset as well;
+the wind-entrained grains (and every grain with ``"impact_point"``) start on
+the bed and compare exactly.  ``ground_only=True`` keeps only those.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import tomllib
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import xarray as xr
+
+from trajdb.impact.model import check_rng
+from trajdb.simulate.saltation import (
+    SaltationConfig,
+    ValidationConfig,
+    check_lookup_coverage,
+    load_saltation_config,
+    run_saltation,
+)
+
+__all__ = ["build_trajectory_model", "flight_pairs", "compare_flights", "validate_saltation", "run_validate_sim",
+           "error_summary"]
+
+logger = logging.getLogger(__name__)
+_REPO_ROOT = Path(__file__).resolve().parents[2]
+
+
+def build_trajectory_model(vcfg: ValidationConfig, physics=None):
+    """The trajectory model a ``[validation]`` section names (configuration layer).
+
+    Returns a ``TrajectoryLookup`` for ``model = "lookup"`` (the database
+    path relative to the working directory or the repository root) and a
+    ``DirectTrajectories`` otherwise.
+    """
+    if vcfg.model == "lookup":
+        from trajdb.surrogate import TrajectoryLookup
+
+        path = Path(vcfg.database)
+        if not path.exists() and not path.is_absolute() and (_REPO_ROOT / path).exists():
+            path = _REPO_ROOT / path
+        if not path.exists():
+            raise FileNotFoundError(f"validation.database = {vcfg.database!r} does not exist "
+                                    f"(build it with `make surrogate`, or set validation.model = 'direct')")
+        return TrajectoryLookup(str(path))
+    from trajdb.trajectory import DirectTrajectories
+
+    return DirectTrajectories(method=vcfg.method, physics=physics)
+
+
+def flight_pairs(ds: xr.Dataset) -> dict[str, np.ndarray]:
+    """The recorded ejection -> impact pairs of an Algorithm 1 Dataset, as 1-D arrays."""
+    if "flight_e1" not in ds:
+        raise ValueError("the run has no flight records (set [run] flights = true)")
+    return {k[len("flight_"):]: ds[k].values for k in ds.data_vars if k.startswith("flight_")}
+
+
+def _errors(a: dict, b: dict) -> dict[str, np.ndarray]:
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return {"e0_rel": (a["e0"] - b["e0"]) / b["e0"],
+                "theta0_abs": a["theta0"] - b["theta0"],
+                "t_flight_rel": (a["t_flight"] - b["t_flight"]) / b["t_flight"]}
+
+
+def error_summary(err: np.ndarray) -> dict[str, float]:
+    """median, mean, rms, 5th and 95th percentile and median absolute value of an error sample."""
+    e = np.asarray(err, float)
+    e = e[np.isfinite(e)]
+    if e.size == 0:
+        return {k: float("nan") for k in ("n", "median", "mean", "rms", "p05", "p95", "median_abs")}
+    return {"n": float(e.size), "median": float(np.median(e)), "mean": float(e.mean()),
+            "rms": float(np.sqrt(np.mean(e * e))), "p05": float(np.percentile(e, 5)),
+            "p95": float(np.percentile(e, 95)), "median_abs": float(np.median(np.abs(e)))}
+
+
+def compare_flights(pairs: dict[str, np.ndarray], ustar: float, z0: float, model, reference=None,
+                    max_pairs: int | None = 5000, rng: np.random.Generator | None = None,
+                    ground_only: bool = False) -> xr.Dataset:
+    """Compare recorded flights with a trajectory model and a reference integrator.
+
+    Parameters
+    ----------
+    pairs : dict of arrays
+        From :func:`flight_pairs`: e1 [J], theta1, phi1 [degree], d [m], z1 [m],
+        kind, e0 [J], theta0, phi0 [degree], t_flight [s].
+    ustar : float [m s-1]
+    z0 : float [m]
+    model : object with ``impact_arrays(e1, theta1, phi1, d, ustar, z0)``
+        The trajectory model under test (the lookup).
+    reference : same face, optional
+        Default ``DirectTrajectories(method="adaptive")``; None-equivalent
+        ``False`` skips the reference.
+    max_pairs : int or None
+        Compare a random subset of at most this many pairs (None: all).
+    rng : numpy.random.Generator, optional
+        For the subset; default ``default_rng(0)``.
+    ground_only : bool
+        Keep only pairs whose grain started on the bed (z1 == 0).
+
+    Returns
+    -------
+    xarray.Dataset
+        Per pair: the inputs, the three predictions and the errors
+        (``err_sim_model_*``, ``err_sim_ref_*``, ``err_model_ref_*``:
+        ``e0_rel`` [1], ``theta0_abs`` [degree], ``t_flight_rel`` [1]); the
+        summaries as attributes.
+    """
+    rng = check_rng(rng if rng is not None else np.random.default_rng(0))
+    keep = np.isfinite(pairs["e0"]) & (pairs["theta1"] > 0) & (pairs["theta1"] < 90)
+    if ground_only:
+        keep &= pairs["z1"] == 0.0
+    ranges = model.ranges() if callable(getattr(model, "ranges", None)) else {}
+    for key, ax in (("e1", "e1"), ("theta1", "theta1"), ("phi1", "phi1"), ("d", "d")):
+        if ax in ranges:
+            lo, hi = ranges[ax]
+            keep &= (pairs[key] >= lo) & (pairs[key] <= hi)
+    n_outside = int((~keep).sum())
+    idx = np.flatnonzero(keep)
+    if max_pairs is not None and idx.size > max_pairs:
+        idx = np.sort(rng.choice(idx, size=int(max_pairs), replace=False))
+    p = {k: np.ascontiguousarray(v[idx]) for k, v in pairs.items()}
+    n = idx.size
+    args = (p["e1"], p["theta1"], p["phi1"], p["d"], np.full(n, float(ustar)), np.full(n, float(z0)))
+    sim = {"e0": p["e0"], "theta0": p["theta0"], "t_flight": p["t_flight"]}
+    out = model.impact_arrays(*args) if n else {"e0": np.empty(0), "theta0": np.empty(0), "t_impact": np.empty(0)}
+    mod = {"e0": np.asarray(out["e0"], float), "theta0": np.asarray(out["theta0"], float),
+           "t_flight": np.asarray(out["t_impact"], float)}
+    comps = {"sim_model": _errors(sim, mod)}
+    ref = None
+    if reference is None:
+        from trajdb.trajectory import DirectTrajectories
+
+        reference = DirectTrajectories(method="adaptive")
+    if reference is not False and n:
+        ro = reference.impact_arrays(*args)
+        ref = {"e0": np.asarray(ro["e0"], float), "theta0": np.asarray(ro["theta0"], float),
+               "t_flight": np.asarray(ro["t_impact"], float)}
+        comps["sim_ref"] = _errors(sim, ref)
+        comps["model_ref"] = _errors(mod, ref)
+    units = {"e0_rel": "1", "theta0_abs": "degree", "t_flight_rel": "1"}
+    data: dict[str, Any] = {}
+    for k in ("e1", "theta1", "phi1", "d", "z1", "kind", "e0", "theta0", "t_flight"):
+        data[f"sim_{k}" if k in ("e0", "theta0", "t_flight") else k] = ("pair", p[k])
+    for k in ("e0", "theta0", "t_flight"):
+        data[f"model_{k}"] = ("pair", mod[k])
+        if ref is not None:
+            data[f"ref_{k}"] = ("pair", ref[k])
+    attrs: dict[str, Any] = {"n_pairs_recorded": int(pairs["e0"].size), "n_pairs_compared": int(n),
+                             "n_pairs_outside_model": n_outside, "ground_only": int(ground_only),
+                             "model": repr(model), "reference": repr(reference) if reference is not False else "none",
+                             "ustar": float(ustar), "z0": float(z0)}
+    for cname, errs in comps.items():
+        for ek, ev in errs.items():
+            data[f"err_{cname}_{ek}"] = ("pair", ev, {"units": units[ek]})
+            for sk, sv in error_summary(ev).items():
+                attrs[f"{cname}_{ek}_{sk}"] = sv
+            on_bed = p["z1"] == 0.0
+            attrs[f"{cname}_{ek}_median_abs_bed_starts"] = error_summary(ev[on_bed])["median_abs"]
+    ds = xr.Dataset(data)
+    ds.attrs.update(attrs)
+    return ds
+
+
+def validate_saltation(ds: xr.Dataset, model, reference=None, *, max_pairs: int | None = 5000,
+                       rng: np.random.Generator | None = None, ground_only: bool = False) -> xr.Dataset:
+    """:func:`compare_flights` on an Algorithm 1 output Dataset (u*, z0 read from its setup)."""
+    doc = tomllib.loads(ds.attrs["setup_toml"])
+    cfg = load_saltation_config(doc)
+    check_lookup_coverage(cfg, model)
+    out = compare_flights(flight_pairs(ds), cfg.ustar, cfg.z0, model, reference, max_pairs=max_pairs, rng=rng,
+                          ground_only=ground_only)
+    out.attrs["ejecta_position"] = cfg.run.ejecta_position
+    out.attrs["algorithm1_dt_s"] = cfg.time.dt
+    out.attrs["setup_toml"] = cfg.toml
+    return out
+
+
+def run_validate_sim(config, seed: int = 0, out=None, model=None, reference=None, *, run=None,
+                     max_pairs: int | None = 5000, progress: bool = True, overrides=None,
+                     ground_only: bool = False) -> xr.Dataset:
+    """Run Algorithm 1 (or take its Dataset ``run``) and validate its flights.
+
+    ``model`` defaults to the ``[validation]`` section's model (the lookup
+    when it says "lookup"; a setup saying "none" uses the lookup at
+    ``validation.database``).  The coverage of the bed's diameters by the
+    lookup is checked before anything runs.
+    """
+    cfg: SaltationConfig = load_saltation_config(config, overrides)
+    if model is None:
+        vc = cfg.validation
+        if vc.model == "none":
+            vc = ValidationConfig(model="lookup", database=vc.database, method=vc.method)
+        model = build_trajectory_model(vc, physics=cfg.physics)
+    check_lookup_coverage(cfg, model)
+    if run is None:
+        run = run_saltation(cfg, seed=seed, progress=progress)
+    res = validate_saltation(run, model, reference, max_pairs=max_pairs, ground_only=ground_only)
+    res.attrs["seed"] = int(run.attrs.get("seed", seed))
+    if out is not None:
+        from trajdb.io import write_netcdf
+
+        write_netcdf(res, out, title=f"trajdb validation of Algorithm 1 flights: {cfg.name}",
+                     extra_attrs={"seed": res.attrs["seed"]})
+    for cname in ("sim_model", "sim_ref", "model_ref"):
+        if f"{cname}_e0_rel_median_abs" in res.attrs:
+            logger.info("%s: |e0 err| median %.3g, |theta0 err| median %.3g deg, |t err| median %.3g", cname,
+                        res.attrs[f"{cname}_e0_rel_median_abs"], res.attrs[f"{cname}_theta0_abs_median_abs"],
+                        res.attrs[f"{cname}_t_flight_rel_median_abs"])
+    return res
