@@ -38,10 +38,12 @@ surrogate: data/surrogate.nc
 data/surrogate.nc: pipelines/surrogate.toml | $(STAMP)
 	$(VENV)/bin/trajdb build --grid pipelines/surrogate.toml --out data/surrogate.nc --method adaptive --overwrite
 
-# Figures of the chapters implemented so far (Chapter 2 needs the database).
-figures: data/table21.nc | $(STAMP)
+# Figures of Chapters 2, 4 and 5 (Chapter 2 reads the Table 2.1 database; Chapter 5's
+# genealogy and discrete-event studies query the surrogate database).
+figures: data/table21.nc data/surrogate.nc | $(STAMP)
 	$(VENV)/bin/trajdb figures chapter2 --database data/table21.nc --out figures/chapter2
 	$(VENV)/bin/trajdb figures chapter4 --out figures/chapter4
+	$(VENV)/bin/trajdb figures chapter5 --database data/surrogate.nc --out figures/chapter5 --quiet
 
 clean:
 	rm -rf $(VENV) .pytest_cache .hypothesis
