@@ -167,7 +167,11 @@ class _Distributed:
             self._own.append(cluster)
             self.client = Client(cluster)
         elif isinstance(scheduler, str):
-            self.client = Client(scheduler, timeout="30s")
+            try:
+                self.client = Client(scheduler, timeout="15s")
+            except (OSError, TimeoutError) as exc:
+                raise ValueError(f"scheduler = {scheduler!r}: cannot reach a dask.distributed scheduler "
+                                 f"there ({type(exc).__name__}: {' '.join(str(exc).split())[:200]})") from None
         else:  # a distributed.Client
             self.client = scheduler
             return
@@ -190,12 +194,17 @@ class _Distributed:
             obj.close()
 
 
-def _make_runner(scheduler, workers):
-    if scheduler == "synchronous":
-        return _Serial()
-    if isinstance(scheduler, str) and scheduler not in ("threads", "processes") and "://" not in scheduler:
+def _check_scheduler(scheduler):
+    if isinstance(scheduler, str) and scheduler not in ("threads", "processes", "synchronous") \
+            and "://" not in scheduler:
         raise ValueError(f"scheduler = {scheduler!r}; allowed: 'threads', 'processes', 'synchronous', "
                          "a dask.distributed address such as 'tcp://host:8786', or a Client")
+
+
+def _make_runner(scheduler, workers):
+    _check_scheduler(scheduler)
+    if scheduler == "synchronous":
+        return _Serial()
     return _Distributed(scheduler, workers)
 
 
@@ -257,7 +266,12 @@ def build_database(spec: GridSpec, path, *, method: str | Integrator = "newmark"
 
     parts = path.with_name(path.name + ".parts")
     manifest = _manifest(spec, integrator, physics)
-    _prepare_parts(parts, manifest)
+    runner = _make_runner(scheduler, workers)  # fails before anything is written
+    try:
+        _prepare_parts(parts, manifest)
+    except Exception:
+        runner.close()
+        raise
     blocks = [(i, j, k) for i in range(len(spec.d)) for j in range(len(spec.ustar))
               for k in range(len(spec.z0))]
     done = {b for b in blocks if (parts / _part_name(b)).exists()}
@@ -274,7 +288,6 @@ def build_database(spec: GridSpec, path, *, method: str | Integrator = "newmark"
         bar.update(per_block)
 
     if todo:
-        runner = _make_runner(scheduler, workers)
         try:
             # the costliest blocks (small, slow-settling grains in strong wind) first
             todo.sort(key=lambda b: (spec.d[b[0]], -spec.ustar[b[1]]))
@@ -284,6 +297,7 @@ def build_database(spec: GridSpec, path, *, method: str | Integrator = "newmark"
             runner.close()
             bar.close()
     else:
+        runner.close()
         bar.close()
     compute_s = time.perf_counter() - t0
     _assemble(spec, parts, blocks, path, integrator, physics, compute_s, workers, scheduler)
