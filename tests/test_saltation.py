@@ -245,8 +245,9 @@ def test_bed_outside_lookup_range_is_an_error():
         check_lookup_coverage(bad, _FakeLookup())
 
 
-@pytest.mark.skipif(not (ROOT / "data" / "surrogate.nc").exists(), reason="no surrogate database")
 def test_run_refuses_a_bed_the_lookup_does_not_cover(monkeypatch):
+    from .conftest import SIM_DATABASE
+
     import trajdb.simulate.saltation as s
 
     def boom(*a, **k):  # pragma: no cover - must not be reached
@@ -254,7 +255,8 @@ def test_run_refuses_a_bed_the_lookup_does_not_cover(monkeypatch):
 
     monkeypatch.setattr(s.SaltationSimulation, "__init__", boom)
     with pytest.raises(ValueError, match="impact.diameters.d"):
-        run_saltation(TABLE51, overrides={"validation.model": "lookup", "impact.diameters.d": 2e-3},
+        run_saltation(TABLE51, overrides={"validation.model": "lookup", "impact.diameters.d": 2e-3,
+                                          "validation.database": str(SIM_DATABASE)},
                       progress=False)
 
 

@@ -216,7 +216,7 @@ def _cmd_validate_sim(args):
     if args.algorithm == "saltation":
         from trajdb.simulate.saltation_validation import run_validate_sim
 
-        ds = run_validate_sim(args.config or "pipelines/table51.toml", seed=args.seed, out=args.out,
+        ds = run_validate_sim(args.config or "pipelines/table51.toml", seed=args.seed or 0, out=args.out,
                               max_pairs=args.max_pairs, progress=not args.quiet)
         a = ds.attrs
         print(f"{a['n_pairs_compared']} of {a['n_pairs_recorded']} ejection -> impact pairs of Algorithm 1 "
@@ -235,9 +235,57 @@ def _cmd_validate_sim(args):
             print(f"wrote {args.out}")
     else:
         from trajdb.simulate.validation import run_validate_sim as run_validate_samplers
+        from trajdb.simulate.validation import validation_markdown
 
-        run_validate_samplers(args.algorithm, config=args.config, out=args.out, seeds=args.seeds,
-                              database=args.database, progress=not args.quiet)
+        kw = {} if args.seed is None else {"root_seed": args.seed}
+        ds = run_validate_samplers(args.algorithm, config=args.config, out=args.out, seeds=args.seeds,
+                                   database=args.database, progress=not args.quiet, workers=args.workers, **kw)
+        print(validation_markdown(ds), end="")
+        if args.out:
+            print(f"wrote {args.out}")
+
+
+def _parse_sets(pairs):
+    import tomllib
+
+    out = {}
+    for item in pairs or []:
+        if "=" not in item:
+            raise UsageError(f"--set {item!r}: expected KEY=VALUE, e.g. flow.ustar=0.6")
+        key, val = item.split("=", 1)
+        try:
+            out[key.strip()] = tomllib.loads(f"v = {val}")["v"]
+        except tomllib.TOMLDecodeError:
+            out[key.strip()] = val
+    return out
+
+
+def _cmd_sampler(args):
+    from trajdb.simulate import DEFAULT_ROOT_SEED, run_des, run_genealogy
+
+    if args.seeds < 1:
+        raise UsageError(f"--seeds = {args.seeds} must be >= 1")
+    if args.workers < 1:
+        raise UsageError(f"--workers = {args.workers} must be >= 1")
+    overrides = _parse_sets(args.set)
+    if args.direct:
+        overrides["trajectory.model"] = "direct"
+    fn = run_genealogy if args.command == "genealogy" else run_des
+    ds = fn(args.config, seeds=args.seeds, out=args.out, database=args.database, workers=args.workers,
+            root_seed=DEFAULT_ROOT_SEED if args.seed is None else args.seed, overrides=overrides or None)
+    if args.command == "genealogy":
+        import numpy as np
+
+        n = ds["N"].values
+        mean = n.mean(axis=0) if n.ndim > 1 else n
+        print("mean N(g) over seeds: " + " ".join(f"{v:.4g}" for v in np.atleast_1d(mean)))
+    else:
+        a = ds.attrs
+        print(f"mean N = {a['mean_N']:.4g}, N_in = {a['N_in']:.4g}, f_in = {a['f_in']:.4g} Hz, "
+              f"f_out = {a['f_out']:.4g} Hz, N_in*f_in = {a['N_in'] * a['f_in']:.4g} Hz, steady state: "
+              f"{'yes' if int(a['steady_state']) else 'no'} ({a.get('stop_reason', '')})")
+    if args.out:
+        print(f"wrote {args.out}")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -301,12 +349,28 @@ def build_parser() -> argparse.ArgumentParser:
     ps.add_argument("--quiet", action="store_true", help="no progress bar")
     ps.set_defaults(func=_cmd_saltation)
 
+    for name, helptext, default in (
+            ("genealogy", "Algorithm 2: genealogy trees of saltating grains", "pipelines/table52.toml"),
+            ("des", "Algorithm 3: discrete-event simulation of the number of grains", "pipelines/table53.toml")):
+        pg = sub.add_parser(name, help=helptext)
+        pg.add_argument("--config", default=default, help=f"setup TOML (default {default})")
+        pg.add_argument("--seeds", type=int, default=1, help="independent runs (SeedSequence.spawn)")
+        pg.add_argument("--seed", type=int, default=None, help="root seed")
+        pg.add_argument("--workers", type=int, default=1, help="processes for several seeds")
+        pg.add_argument("--database", default=None, help="trajectory database of the lookup")
+        pg.add_argument("--direct", action="store_true", help="integrate directly instead of the lookup")
+        pg.add_argument("--set", action="append", metavar="KEY=VALUE",
+                        help="override a setup value, e.g. --set flow.ustar=0.6 (repeatable)")
+        pg.add_argument("--out", default=None, help="output NetCDF file")
+        pg.set_defaults(func=_cmd_sampler)
+
     pvs = sub.add_parser("validate-sim", help="the validation path: surrogate vs direct integration in a simulation")
     pvs.add_argument("algorithm", choices=["saltation", "genealogy", "des"])
     pvs.add_argument("--config", default=None, help="setup TOML (default: the standard setup)")
     pvs.add_argument("--database", default=None, help="trajectory database of the lookup")
-    pvs.add_argument("--seed", type=int, default=0)
-    pvs.add_argument("--seeds", type=int, default=None, help="genealogy/des: number of seeds")
+    pvs.add_argument("--seed", type=int, default=None, help="seed (saltation) or root seed (genealogy/des)")
+    pvs.add_argument("--seeds", type=int, default=None, help="genealogy/des: runs per trajectory model (200)")
+    pvs.add_argument("--workers", type=int, default=1, help="genealogy/des: processes")
     pvs.add_argument("--max-pairs", type=int, default=5000, help="saltation: flights compared")
     pvs.add_argument("--out", default=None, help="output NetCDF file")
     pvs.add_argument("--quiet", action="store_true")

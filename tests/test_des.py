@@ -1,0 +1,262 @@
+"""Algorithm 3 (discrete-event simulation): event queue, bookkeeping, Eq. (5.1), caps, seeds, bad input."""
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import xarray as xr
+
+from trajdb.simulate import config as C
+from trajdb.simulate.des import (
+    EVENT_FLUID,
+    EVENT_IMPACT,
+    des_summary,
+    run_des,
+    simulate_des,
+    simulate_des_reference,
+)
+from trajdb.simulate.validation import compare_means
+
+ROOT = Path(__file__).resolve().parents[1]
+TABLE53 = ROOT / "pipelines" / "table53.toml"
+from .conftest import SIM_DATABASE as DATABASE  # built for the test run (conftest.py)
+needs_db = pytest.mark.skipif(not DATABASE.exists(), reason="data/surrogate.nc not built (make surrogate)")
+
+
+class FixedFlight:
+    """A stand-in trajectory model: every flight lasts ``tau`` seconds and keeps its energy times ``gain``."""
+
+    def __init__(self, tau=0.1, gain=1.0):
+        self.tau = tau
+        self.gain = gain
+
+    def impact_arrays(self, e1, theta1, phi1, d, ustar, z0):
+        n = np.size(e1)
+        return {"e0": self.gain * np.asarray(e1, float), "theta0": np.full(n, 60.0), "phi0": np.zeros(n),
+                "t_impact": np.full(n, self.tau), "x_impact": np.zeros(n), "y_impact": np.zeros(n),
+                "z_max": np.zeros(n), "status": np.zeros(n, np.int8)}
+
+
+@pytest.fixture(scope="module")
+def lookup():
+    if not DATABASE.exists():
+        pytest.skip("data/surrogate.nc not built (make surrogate)")
+    return C.TrajectoryConfig(database=str(DATABASE)).build()
+
+
+@pytest.fixture(scope="module")
+def table53():
+    return C.load_des_config(TABLE53)
+
+
+def test_table53_is_the_thesis_setup(table53):
+    s = table53
+    assert (s.flow.ustar, s.flow.z0, s.des.n0, s.des.t_final, s.des.t_transient) == (0.5, 1e-3, 1, 3.0, 1.5)
+    assert (s.impact.dissipation.alpha_inf, s.impact.dissipation.alpha_sup) == (0.2, 0.6)
+    assert s.impact.ejection.e_min == 5e-9 and s.impact.diameters.d == 5e-4
+    assert (s.entrainment.f0, s.entrainment.n_inf) == (1e3, 100.0)
+    ent = s.entrainment_model()
+    assert ent.ejection.e1 == (5e-8, 5e-7) and ent.ejection.theta == (30.0, 80.0) and ent.ejection.phi == (-80, 80)
+    assert ent.frequency(100.0) == pytest.approx(1e3 * math.exp(-1.0))
+
+
+def _replay(times0, tau, t_final, f0, n_inf, n0):
+    """The event sequence of the deterministic case, by an independent little simulation."""
+    fluid, impacts = [], [tau] * n0
+    N, t = n0, 1.0 / (f0 * math.exp(-n0 / n_inf))
+    events = []
+    while True:
+        nxt_imp = min(impacts) if impacts else math.inf
+        if min(t, nxt_imp) > t_final:
+            break
+        if nxt_imp <= t:
+            impacts.remove(nxt_imp)
+            N -= 1
+            events.append((nxt_imp, EVENT_IMPACT, N))
+        else:
+            N += 1
+            events.append((t, EVENT_FLUID, N))
+            impacts.append(t + tau)
+            t = t + 1.0 / (f0 * math.exp(-N / n_inf))
+    return events
+
+
+@pytest.mark.parametrize("engine", [simulate_des, simulate_des_reference])
+def test_event_queue_order_in_a_deterministic_case(table53, engine):
+    """Flights of exactly tau and no grain ever ejected: every event time is known in advance."""
+    s = table53.replace({"impact.ejection.e_min": 1.0, "des.t_final": 0.5, "des.t_transient": 0.25, "des.n0": 3,
+                         "entrainment.n_inf": 20.0})
+    ds = engine(s, FixedFlight(tau=0.037), np.random.default_rng(0))
+    expect = _replay(None, 0.037, 0.5, 1e3, 20.0, 3)
+    assert ds.sizes["event"] == len(expect)
+    np.testing.assert_allclose(ds.event_time.values, [e[0] for e in expect], rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(ds.event_kind.values, [e[1] for e in expect])
+    np.testing.assert_array_equal(ds.event_N.values, [e[2] for e in expect])
+    assert (np.diff(ds.event_time.values) >= 0).all()
+
+
+@pytest.mark.parametrize("engine, budget", [(simulate_des, 4_000_000), (simulate_des, 40),
+                                            (simulate_des_reference, 4_000_000)])
+def test_every_impact_ends_a_flight_launched_earlier(table53, engine, budget):
+    """Flights of exactly tau with random ejections: the impacts are the launches shifted by tau
+    (also when every growth of a batch is cut short by a tiny pool_budget)."""
+    tau = 0.023
+    s = table53.replace({"des.t_final": 0.8, "des.t_transient": 0.4, "des.n0": 2, "des.pool_budget": budget,
+                         "des.pool_roots": 64})
+    ds = engine(s, FixedFlight(tau=tau, gain=1.4), np.random.default_rng(9))
+    t, kind = ds.event_time.values, ds.event_kind.values
+    n_in, n_out = ds.event_n_in.values, ds.event_n_out.values
+    launched = np.where(kind == EVENT_FLUID, 1, np.where(n_out == 1, 0, n_in + 1))
+    starts = np.concatenate([np.zeros(2), np.repeat(t, launched)])
+    expect = np.sort(starts + tau)
+    expect = expect[expect <= 0.8]
+    got = np.sort(t[kind == EVENT_IMPACT])
+    assert got.size == expect.size and got.size > 200
+    np.testing.assert_allclose(got, expect, rtol=0, atol=1e-9)
+    assert (n_in[kind == EVENT_IMPACT] > 0).any() and (n_out == 1).any()
+
+
+@needs_db
+def test_same_seed_same_run_different_seed_different_run(table53, lookup):
+    s = table53.replace({"des.t_final": 1.0, "des.t_transient": 0.5})
+    a = simulate_des(s, lookup, np.random.default_rng(3))
+    b = simulate_des(s, lookup, np.random.default_rng(3))
+    xr.testing.assert_identical(a, b)
+    c = simulate_des(s, lookup, np.random.default_rng(4))
+    assert not np.array_equal(a.N.values, c.N.values)
+
+
+@needs_db
+def test_bookkeeping_and_balance(table53, lookup):
+    ds = simulate_des(table53, lookup, np.random.default_rng(1))
+    t, kind = ds.event_time.values, ds.event_kind.values
+    n_in, n_out, N = ds.event_n_in.values, ds.event_n_out.values, ds.event_N.values
+    assert (np.diff(t) >= 0).all() and t[-1] <= 3.0
+    np.testing.assert_array_equal(N, 1 + np.cumsum(n_in - n_out))  # N_in - N_out = change in N
+    assert ds.attrs["N_final"] - 1 == n_in.sum() - n_out.sum()
+    assert ((kind == EVENT_FLUID) <= (n_in == 1)).all() and (n_out[kind == EVENT_FLUID] == 0).all()
+    # fluid events follow each other by 1 / f_wind(N) of Eq. (3.7), N just after the event
+    tf, Nf = t[kind == EVENT_FLUID], N[kind == EVENT_FLUID]
+    np.testing.assert_allclose(np.diff(tf), np.exp(Nf[:-1] / 100.0) / 1e3, rtol=1e-9)
+    # N(t) on the grid is N after the last event at or before each time
+    grid = ds.time.values
+    i = np.searchsorted(t, grid, side="right")
+    np.testing.assert_array_equal(ds.N.values, np.where(i > 0, N[np.maximum(i - 1, 0)], 1))
+    # Eq. (5.1) as a bookkeeping identity over the window [1.5, 3]
+    a = ds.attrs
+    N15 = N[np.searchsorted(t, 1.5, side="left") - 1]
+    assert a["balance"] - a["f_out"] == pytest.approx((N[-1] - N15) / 1.5, abs=1e-9)
+    assert a["steady_state"] == 1 and a["stop_reason"] == "t_final"
+    # the standard setup is in the thesis's range (Table 5.4: N_in 1.8-1.9, f_out 1350-1450 Hz)
+    assert 1.6 < a["N_in"] < 2.0 and 1150 < a["f_out"] < 1650 and 100 < a["mean_N"] < 300
+
+
+def test_des_summary_by_hand():
+    times = np.array([0.5, 1.0, 1.2, 1.6, 2.0])
+    kind = np.array([EVENT_IMPACT, EVENT_FLUID, EVENT_IMPACT, EVENT_IMPACT, EVENT_FLUID])
+    n_in = np.array([2, 1, 0, 0, 1])
+    n_out = np.array([0, 0, 1, 0, 0])
+    N = 1 + np.cumsum(n_in - n_out)  # 3, 4, 3, 3, 4
+    s = des_summary(times, kind, n_in, n_out, N, 1, t_transient=1.0, t_end=2.0, reached_t_final=True,
+                    tolerance=0.05)
+    assert s["f_in"] == pytest.approx(2.0) and s["N_in"] == pytest.approx(1.0) and s["f_out"] == pytest.approx(1.0)
+    # N = 4 on [1.0, 1.2), 3 on [1.2, 2.0): mean 3.2
+    assert s["mean_N"] == pytest.approx(3.2)
+    assert s["imbalance"] == pytest.approx(1.0) and s["steady_state"] == 0
+
+
+@needs_db
+def test_runaway_stops_at_the_particle_cap(table53, lookup):
+    s = table53.replace({"flow.ustar": 0.7, "impact.dissipation.alpha_inf": 0.5,
+                         "impact.dissipation.alpha_sup": 0.9, "des.max_particles": 3000})
+    ds = simulate_des(s, lookup, np.random.default_rng(0))
+    a = ds.attrs
+    assert a["stop_reason"] == "particle_cap" and a["steady_state"] == 0 and a["N_final"] >= 3000
+    assert a["t_end"] < 3.0 and np.isnan(ds.N.values[ds.time.values > a["t_end"]]).all()
+    ev = simulate_des(s.replace({"des.max_particles": 100_000, "des.max_events": 2000}), lookup,
+                      np.random.default_rng(0))
+    assert ev.attrs["stop_reason"] == "event_cap" and ev.attrs["n_events"] == 2000
+
+
+@needs_db
+def test_batched_engine_agrees_with_the_one_event_at_a_time_reference(table53, lookup):
+    s = table53.replace({"des.t_final": 1.0, "des.t_transient": 0.5})
+    n = 12
+    fast = [simulate_des(s, lookup, np.random.default_rng(100 + i)).attrs for i in range(n)]
+    slow = [simulate_des_reference(s, lookup, np.random.default_rng(200 + i)).attrs for i in range(n)]
+    for q in ("mean_N", "f_out"):
+        c = compare_means([a[q] for a in fast], [a[q] for a in slow])
+        assert c["within"], (q, c)
+
+
+def test_seeds_do_not_depend_on_workers(table53, tmp_path):
+    s = table53.replace({"des.t_final": 0.6, "des.t_transient": 0.3})
+    model = FixedFlight(tau=0.05, gain=1.5)
+    one = run_des(s, seeds=3, trajectory_model=model, workers=1, root_seed=5)
+    two = run_des(s, seeds=3, trajectory_model=model, workers=2, root_seed=5, out=tmp_path / "des.nc")
+    np.testing.assert_array_equal(one.N.values, two.N.values)
+    np.testing.assert_array_equal(one.event_time.values, two.event_time.values)
+    assert not np.array_equal(one.N.values[0], one.N.values[1])
+    back = xr.open_dataset(tmp_path / "des.nc")
+    try:
+        assert back.N.dims == ("seed", "time")
+        for k in ("mean_N", "N_in", "f_in", "f_out", "steady_state", "setup_toml", "root_seed", "trajectory_model"):
+            assert k in back.attrs
+        assert back.attrs["steady_state"] in (0, 1)
+    finally:
+        back.close()
+
+
+@needs_db
+def test_single_seed_file_has_the_summary_attributes(tmp_path, lookup):
+    ds = run_des(TABLE53, out=tmp_path / "d.nc", trajectory_model=lookup, overrides={"des.t_final": 1.0,
+                                                                                     "des.t_transient": 0.5})
+    back = xr.open_dataset(tmp_path / "d.nc")
+    try:
+        assert back.N.dims == ("time",) and back.time.attrs["units"] == "s"
+        for k in ("mean_N", "N_in", "f_in", "f_out"):
+            assert back.attrs[k] == pytest.approx(ds.attrs[k])
+        assert back.attrs["steady_state"] in (0, 1) and back.attrs["database"].endswith("surrogate.nc")
+        assert "event_time" in back
+    finally:
+        back.close()
+
+
+@pytest.mark.parametrize("overrides, words", [
+    ({"entrainment.f0": 0.0}, ["entrainment.f0", "0.0"]),
+    ({"entrainment.f0": -5.0}, ["entrainment.f0", "-5"]),
+    ({"entrainment.n_inf": 0.0}, ["entrainment.n_inf"]),
+    ({"des.t_final": 0.0}, ["des.t_final"]),
+    ({"des.t_final": -1.0}, ["des.t_final", "-1"]),
+    ({"des.t_transient": 3.0}, ["des.t_transient", "3.0"]),
+    ({"des.speed": 2}, ["unknown", "speed", "[des]"]),
+    ({"entrainment.onset": "magic"}, ["entrainment.onset", "magic"]),
+    ({"impact.dissipation.model": "friction"}, ["impact.dissipation.model", "friction"]),
+    ({"trajectory.model": "oracle"}, ["trajectory.model", "oracle"]),
+])
+def test_bad_setups_are_named(table53, overrides, words):
+    with pytest.raises(ValueError) as err:
+        table53.replace(overrides)
+    for w in words:
+        assert w in str(err.value)
+
+
+def test_unknown_section_and_algorithm(tmp_path):
+    text = TABLE53.read_text()
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text + "\n[wind]\nspeed = 3\n")
+    with pytest.raises(ValueError, match=r"unknown section\(s\) \['wind'\]"):
+        C.load_des_config(bad)
+    with pytest.raises(ValueError, match="'genealogy' setup is needed"):
+        C.load_genealogy_config(TABLE53)
+
+
+@needs_db
+def test_database_must_cover_the_setup(table53, lookup):
+    with pytest.raises(ValueError, match=r"flow.ustar = 0.75 .*ustar range \[0.2, 0.7\]"):
+        run_des(table53, trajectory_model=lookup, overrides={"flow.ustar": 0.75})
+    with pytest.raises(ValueError, match="impact.diameters.d"):
+        simulate_des(table53.replace({"impact.diameters.d": 1.2e-3}), lookup, np.random.default_rng(0))
+    with pytest.raises(ValueError, match=r"entrainment.e1 \(high\)"):
+        simulate_des(table53.replace({"entrainment.e1": [5e-8, 5e-5]}), lookup, np.random.default_rng(0))

@@ -1,0 +1,95 @@
+"""The validation path: the same setups with the lookup and with direct integration agree statistically."""
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from trajdb.simulate import config as C
+from trajdb.simulate.validation import compare_means, validate_sim, validation_markdown, write_sim_validation
+
+ROOT = Path(__file__).resolve().parents[1]
+from .conftest import SIM_DATABASE as DATABASE  # built for the test run (conftest.py)
+pytestmark = pytest.mark.skipif(not DATABASE.exists(), reason="data/surrogate.nc not built (make surrogate)")
+
+# A small version of the standard setups: four generations, DES to 1 s (statistics from 0.5 s).
+SMALL_GENEALOGY = {"genealogy.g_max": 4}
+SMALL_DES = {"des.t_final": 1.0, "des.t_transient": 0.5}
+
+
+class BiasedModel:
+    """A trajectory model that gives every grain 15 % more impact energy than the one it wraps."""
+
+    def __init__(self, model, factor=1.15):
+        self.model = model
+        self.factor = factor
+
+    def ranges(self):
+        return self.model.ranges()
+
+    def impact_arrays(self, *args):
+        out = dict(self.model.impact_arrays(*args))
+        out["e0"] = out["e0"] * self.factor
+        return out
+
+
+@pytest.fixture(scope="module")
+def lookup():
+    return C.TrajectoryConfig(database=str(DATABASE)).build()
+
+
+def test_compare_means():
+    c = compare_means([1.0, 2.0, 3.0], [1.0, 2.0, 3.0, np.nan])
+    assert c["z"] == 0 and c["within"] == 1 and c["n_b"] == 3
+    c = compare_means([1.0, 1.0], [1.0, 1.0])
+    assert c["z"] == 0 and c["within"] == 1  # no spread, no difference
+    c = compare_means([2.0, 2.0], [1.0, 1.0])
+    assert math.isinf(c["z"]) and c["within"] == 0
+    a, b = np.array([1.0, 3.0, 5.0]), np.array([10.0, 12.0])
+    c = compare_means(a, b)
+    se = math.hypot(a.std(ddof=1) / math.sqrt(3), b.std(ddof=1) / math.sqrt(2))
+    assert c["z"] == pytest.approx((3.0 - 11.0) / se) and c["within"] == 0
+
+
+def test_lookup_and_direct_integration_are_indistinguishable(lookup, tmp_path):
+    ds = validate_sim(seeds_genealogy=200, seeds_des=24, lookup=lookup, genealogy_overrides=SMALL_GENEALOGY,
+                      des_overrides=SMALL_DES, root_seed=2026)
+    names = list(ds.quantity.values)
+    assert names == [f"genealogy N(g={g})" for g in range(5)] + ["des mean_N", "des f_out"]
+    assert ds.attrs["genealogy_seeds"] == 200 and ds.attrs["lookup_trajectory_model"] == "TrajectoryLookup"
+    assert ds.attrs["direct_trajectory_model"] == "DirectTrajectories"
+    assert ds.attrs["all_within"] == 1, validation_markdown(ds)
+    assert (ds.lookup_se.values[1:] > 0).all() and (ds.direct_se.values[1:] > 0).all()
+    files = write_sim_validation(ds, tmp_path)
+    assert [f.name for f in files] == ["sim_validation.nc", "sim_validation.md", "sim_validation.csv"]
+    assert "des f_out" in files[1].read_text()
+
+
+def test_the_comparison_detects_a_biased_model(lookup):
+    """The negative control: 15 % more impact energy is caught by the same comparison."""
+    ds = validate_sim(seeds_genealogy=200, seeds_des=8, lookup=lookup, direct=BiasedModel(lookup),
+                      genealogy_overrides=SMALL_GENEALOGY, des_overrides=SMALL_DES, root_seed=2026)
+    assert ds.attrs["all_within"] == 0
+    assert ds.z.sel(quantity="des f_out") < -2 and ds.z.sel(quantity="genealogy N(g=2)") < -2
+
+
+def test_validate_sim_checks_before_running(lookup):
+    with pytest.raises(ValueError, match="flow.ustar"):
+        validate_sim(des_config=None, lookup=lookup, genealogy_overrides={"flow.ustar": 0.9})
+    with pytest.raises(ValueError, match="seeds_des"):
+        validate_sim(genealogy_config=None, seeds_des=1, lookup=lookup, des_overrides=SMALL_DES)
+
+
+def test_run_validate_sim_writes_the_comparison(tmp_path, lookup):
+    from trajdb.simulate.validation import run_validate_sim
+
+    setup = C.load_genealogy_config(ROOT / "pipelines" / "table52.toml", {"genealogy.g_max": 3})
+    cfg = tmp_path / "small.toml"
+    cfg.write_text(setup.toml)
+    ds = run_validate_sim("genealogy", config=cfg, out=tmp_path / "v.nc", seeds=30, database=DATABASE)
+    assert list(ds.quantity.values) == [f"genealogy N(g={g})" for g in range(4)]
+    for suffix in (".nc", ".md", ".csv"):
+        assert (tmp_path / f"v{suffix}").stat().st_size > 0
+    with pytest.raises(ValueError, match="algorithm"):
+        run_validate_sim("saltation")

@@ -1,0 +1,333 @@
+"""The validation path of Algorithms 2 and 3: the lookup against direct integration.
+
+The same setup is run with the database lookup and with direct integration
+of Eq. (2.1); the two must be statistically indistinguishable: the mean
+N(g) of every generation (genealogy tree) and the mean N and f_out of the
+discrete-event simulation, each within two combined standard errors,
+|mean_lookup - mean_direct| <= 2 sqrt(se_lookup^2 + se_direct^2).
+
+The two paths use independent seed trees (``SeedSequence(root_seed).spawn(2)``:
+the first for the lookup, the second for direct integration), so their
+standard errors combine as independent samples.  With many compared
+quantities a few may fall outside two standard errors by chance (about 5%
+each under the null); :func:`validate_sim` reports every z-score and the
+largest.  Conversely, with enough seeds the comparison resolves the lookup's
+own systematic interpolation error (multilinear interpolation of a convex
+function is biased): the ``rel_diff`` column says how large a difference is,
+beside whether it is significant.
+
+Both models are built from the setup's ``[trajectory]`` section
+(:class:`~trajdb.simulate.config.TrajectoryConfig`), never imported here.
+"""
+
+from __future__ import annotations
+
+import csv
+import logging
+import math
+import time
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+import xarray as xr
+
+from trajdb.simulate.config import (
+    _REPO_ROOT,
+    TrajectoryConfig,
+    check_coverage,
+    load_des_config,
+    load_genealogy_config,
+)
+from trajdb.simulate.des import combine_des, simulate_des
+from trajdb.simulate.genealogy import (
+    DEFAULT_ROOT_SEED,
+    _root_entropy,
+    combine_genealogies,
+    model_description,
+    run_seeds,
+    simulate_genealogy,
+)
+
+__all__ = ["compare_means", "validate_sim", "run_validate_sim", "validation_markdown", "write_sim_validation"]
+
+logger = logging.getLogger(__name__)
+
+
+def compare_means(a, b) -> dict[str, float]:
+    """Means, standard errors and z-score of two independent samples.
+
+    Parameters
+    ----------
+    a, b : array
+        Samples (one value per seed); NaN values are left out.
+
+    Returns
+    -------
+    dict
+        mean_a, se_a, mean_b, se_b, diff = mean_a - mean_b, combined_se =
+        sqrt(se_a^2 + se_b^2), z = diff / combined_se (0 when both are equal
+        with no spread, +-inf when they differ with none) and within = 1 if
+        |z| <= 2.
+    """
+    out = {}
+    for key, x in (("a", a), ("b", b)):
+        x = np.asarray(x, float)
+        x = x[np.isfinite(x)]
+        out[f"mean_{key}"] = float(x.mean()) if x.size else float("nan")
+        out[f"se_{key}"] = float(x.std(ddof=1) / math.sqrt(x.size)) if x.size > 1 else float("nan")
+        out[f"n_{key}"] = int(x.size)
+    diff = out["mean_a"] - out["mean_b"]
+    se = math.hypot(out["se_a"], out["se_b"])
+    if se > 0:
+        z = diff / se
+    elif diff == 0:
+        z = 0.0
+    else:
+        z = math.copysign(math.inf, diff) if math.isfinite(diff) else float("nan")
+    out.update(diff=diff, combined_se=se, z=z, within=int(abs(z) <= 2.0))
+    return out
+
+
+def _run(fn, combine, setup, model, seqs, workers, kwargs):
+    t = time.perf_counter()
+    runs = run_seeds(fn, setup, model, seqs, workers=workers, kwargs=kwargs)
+    return combine(runs), time.perf_counter() - t
+
+
+_STANDARD = {"genealogy": "pipelines/table52.toml", "des": "pipelines/table53.toml"}
+
+
+def _standard(kind: str) -> str:
+    # the standard setup, from the working directory or else from the source checkout
+    rel = _STANDARD[kind]
+    return rel if Path(rel).is_file() or not (_REPO_ROOT / rel).is_file() else str(_REPO_ROOT / rel)
+
+
+def validate_sim(genealogy_config="standard", des_config="standard", *,
+                 seeds_genealogy: int = 200, seeds_des: int = 200, database=None, lookup=None, direct=None,
+                 workers: int = 1, root_seed=DEFAULT_ROOT_SEED,
+                 genealogy_overrides: Mapping[str, Any] | None = None,
+                 des_overrides: Mapping[str, Any] | None = None) -> xr.Dataset:
+    """Run the setups with the lookup and with direct integration and compare them.
+
+    Parameters
+    ----------
+    genealogy_config, des_config : path, mapping, setup, "standard" or None
+        The setups ("standard": ``pipelines/table52.toml`` and
+        ``pipelines/table53.toml``); None skips one.
+    seeds_genealogy, seeds_des : int
+        Independent runs per trajectory model (>= 200 for the genealogy in
+        the issue's validation path).
+    database : path, optional
+        Database of the lookup (default: the setup's ``trajectory.database``).
+    lookup, direct : TrajectoryModel, optional
+        The two models (default: the setup's lookup, and direct adaptive
+        integration on one core).
+    workers : int
+        Processes over seeds (results do not depend on it).
+    root_seed : int or numpy.random.SeedSequence
+        Root of the seed trees (lookup: spawn(2)[0], direct: spawn(2)[1]).
+    genealogy_overrides, des_overrides : mapping, optional
+        Dotted-key overrides of the setups (a small setup for tests).
+
+    Returns
+    -------
+    xarray.Dataset
+        Over ``quantity`` (``"genealogy N(g=3)"``, ``"des mean_N"``,
+        ``"des f_out"``, ...): ``lookup_mean``, ``lookup_se``, ``direct_mean``,
+        ``direct_se``, ``diff``, ``rel_diff``, ``combined_se``, ``z`` and ``within`` (1 if
+        |z| <= 2).  Attributes: ``all_within``, ``max_abs_z``, the seeds,
+        both models and the wall times of both paths.
+    """
+    root = root_seed if isinstance(root_seed, np.random.SeedSequence) else np.random.SeedSequence(root_seed)
+    seq_lookup, seq_direct = root.spawn(2)
+    # genealogy and DES get their own subtree of each path's sequence
+    streams = {"lookup": dict(zip(("genealogy", "des"), seq_lookup.spawn(2))),
+               "direct": dict(zip(("genealogy", "des"), seq_direct.spawn(2)))}
+    rows: list[tuple[str, str, dict]] = []
+    attrs: dict[str, Any] = {"root_seed": _root_entropy(root_seed),
+                             "seed_streams": "path p (0 lookup, 1 direct), algorithm a (0 genealogy, 1 des), seed i: "
+                                             "SeedSequence(root_seed).spawn(2)[p].spawn(2)[a].spawn(n)[i]",
+                             "criterion": "|mean_lookup - mean_direct| <= 2 sqrt(se_lookup^2 + se_direct^2)"}
+    if genealogy_config == "standard":
+        genealogy_config = _standard("genealogy")
+    if des_config == "standard":
+        des_config = _standard("des")
+    setups = []
+    if genealogy_config is not None:
+        setups.append(("genealogy", load_genealogy_config(genealogy_config, genealogy_overrides)))
+    if des_config is not None:
+        setups.append(("des", load_des_config(des_config, des_overrides)))
+    if not setups:
+        raise ValueError("validate_sim: give a genealogy setup, a DES setup or both")
+    # build and check both models before anything runs
+    base = setups[0][1].trajectory
+    if lookup is None:
+        lookup = TrajectoryConfig(model="lookup", database=base.database, outside=base.outside,
+                                  method=base.method).build(database)
+    if direct is None:
+        direct = TrajectoryConfig(model="direct", method="adaptive", parallel=False).build()
+    for _, s in setups:
+        check_coverage(s, lookup)
+    for kind, setup in setups:
+        if kind == "genealogy":
+            n = int(seeds_genealogy)
+            fn, combine, kw = simulate_genealogy, combine_genealogies, {"record_grains": False}
+        else:
+            n = int(seeds_des)
+            fn, combine, kw = simulate_des, combine_des, {"record_events": False}
+        if n < 2:
+            raise ValueError(f"seeds_{kind} = {n} must be >= 2 (standard errors need two runs)")
+        a, ta = _run(fn, combine, setup, lookup, streams["lookup"][kind].spawn(n), workers, kw)
+        b, tb = _run(fn, combine, setup, direct, streams["direct"][kind].spawn(n), workers, kw)
+        logger.info("validate-sim %s: lookup %.2f s, direct %.2f s (%d seeds each)", setup.name, ta, tb, n)
+        attrs.update({f"{kind}_setup": setup.name, f"{kind}_setup_toml": setup.toml, f"{kind}_seeds": n,
+                      f"{kind}_lookup_wall_s": ta, f"{kind}_direct_wall_s": tb})
+        if kind == "genealogy":
+            Na, Nb = a.N.values, b.N.values
+            for g in range(Na.shape[1]):
+                rows.append((f"genealogy N(g={g})", setup.name, compare_means(Na[:, g], Nb[:, g])))
+        else:
+            for q in ("mean_N", "f_out"):
+                rows.append((f"des {q}", setup.name, compare_means(a[q].values, b[q].values)))
+            attrs["des_lookup_steady_runs"] = int(a.attrs["n_steady"])
+            attrs["des_direct_steady_runs"] = int(b.attrs["n_steady"])
+    names = [r[0] for r in rows]
+    data = {
+        "setup": ("quantity", np.array([r[1] for r in rows]), {"long_name": "setup name"}),
+        "lookup_mean": ("quantity", [r[2]["mean_a"] for r in rows], {"long_name": "mean over seeds, lookup"}),
+        "lookup_se": ("quantity", [r[2]["se_a"] for r in rows], {"long_name": "standard error, lookup"}),
+        "direct_mean": ("quantity", [r[2]["mean_b"] for r in rows],
+                        {"long_name": "mean over seeds, direct integration"}),
+        "direct_se": ("quantity", [r[2]["se_b"] for r in rows], {"long_name": "standard error, direct"}),
+        "diff": ("quantity", [r[2]["diff"] for r in rows], {"long_name": "lookup_mean - direct_mean"}),
+        "rel_diff": ("quantity", [r[2]["diff"] / r[2]["mean_b"] if r[2]["mean_b"] else float("nan") for r in rows],
+                     {"units": "1", "long_name": "(lookup_mean - direct_mean) / direct_mean"}),
+        "combined_se": ("quantity", [r[2]["combined_se"] for r in rows],
+                        {"long_name": "sqrt(lookup_se^2 + direct_se^2)"}),
+        "z": ("quantity", [r[2]["z"] for r in rows], {"units": "1", "long_name": "diff / combined_se"}),
+        "within": ("quantity", np.array([r[2]["within"] for r in rows], np.int8),
+                   {"units": "1", "long_name": "1 if |z| <= 2"}),
+    }
+    ds = xr.Dataset(data, coords={"quantity": ("quantity", np.array(names))})
+    z = np.abs(ds.z.values)
+    ds.attrs.update(attrs)
+    ds.attrs.update({"all_within": int(bool(ds.within.values.all())), "n_within": int(ds.within.values.sum()),
+                     "n_quantities": len(rows), "max_abs_z": float(np.nanmax(z)) if z.size else float("nan")})
+    for tag, m in (("lookup", lookup), ("direct", direct)):
+        for k, v in model_description(m).items():
+            ds.attrs[f"{tag}_{k}"] = v
+    return ds
+
+
+def run_validate_sim(algorithm: str, config=None, out=None, seeds: int | None = None, database=None,
+                     progress: bool = True, root_seed=DEFAULT_ROOT_SEED, workers: int = 1) -> xr.Dataset:
+    """The validation path of one algorithm, as ``trajdb validate-sim genealogy|des`` runs it.
+
+    Parameters
+    ----------
+    algorithm : {"genealogy", "des"}
+    config : path, optional
+        The setup (default: the standard setup, Table 5.2 or 5.3).
+    out : path, optional
+        NetCDF file of the comparison; its Markdown and CSV versions are
+        written beside it (same name, ``.md`` and ``.csv``).
+    seeds : int, optional
+        Runs per trajectory model (default 200).
+    database : path, optional
+        Database of the lookup.
+    progress : bool
+        Log the start and end of each path at INFO level (nothing is printed).
+    root_seed : int
+    workers : int
+
+    Returns
+    -------
+    xarray.Dataset
+        As :func:`validate_sim`; print :func:`validation_markdown` of it.
+    """
+    if algorithm not in _STANDARD:
+        raise ValueError(f"algorithm = {algorithm!r} is not known; allowed: {sorted(_STANDARD)}")
+    n = 200 if seeds is None else int(seeds)
+    cfg = config if config is not None else _standard(algorithm)
+    if progress:
+        logger.info("validate-sim %s: %s, %d seeds per model", algorithm, cfg, n)
+    if algorithm == "genealogy":
+        ds = validate_sim(cfg, None, seeds_genealogy=n, database=database, root_seed=root_seed, workers=workers)
+    else:
+        ds = validate_sim(None, cfg, seeds_des=n, database=database, root_seed=root_seed, workers=workers)
+    if out is not None:
+        from trajdb.io import atomic_path, write_netcdf
+
+        out = Path(out)
+        write_netcdf(ds, out, title=f"trajdb validation path ({algorithm}): lookup against direct integration")
+        md = out.with_suffix(".md")
+        tmp = atomic_path(md)
+        tmp.write_text(validation_markdown(ds))
+        tmp.replace(md)
+        _write_csv(ds, out.with_suffix(".csv"))
+    return ds
+
+
+def validation_markdown(ds: xr.Dataset) -> str:
+    """The comparison as a Markdown table."""
+    lines = ["| quantity | setup | lookup (mean ± se) | direct (mean ± se) | relative difference | z | within 2 se |",
+             "|---|---|---|---|---|---|---|"]
+    for q in ds.quantity.values:
+        r = ds.sel(quantity=q)
+        lines.append(f"| {q} | {r.setup.item()} | {float(r.lookup_mean):.5g} ± {float(r.lookup_se):.2g} | "
+                     f"{float(r.direct_mean):.5g} ± {float(r.direct_se):.2g} | {float(r.rel_diff):+.2%} | "
+                     f"{float(r.z):+.2f} | "
+                     f"{'yes' if int(r.within) else 'NO'} |")
+    lines.append("")
+    lines.append(f"{int(ds.attrs['n_within'])} of {int(ds.attrs['n_quantities'])} quantities within two "
+                 f"combined standard errors; largest |z| = {ds.attrs['max_abs_z']:.2f}.")
+    return "\n".join(lines) + "\n"
+
+
+def write_sim_validation(ds: xr.Dataset, outdir) -> list[Path]:
+    """Write the comparison as NetCDF (with provenance), Markdown and CSV into ``outdir``."""
+    from trajdb.io import atomic_path, provenance_attrs, write_netcdf
+
+    outdir = Path(outdir)
+    outdir.mkdir(parents=True, exist_ok=True)
+    nc = write_netcdf(ds, outdir / "sim_validation.nc",
+                      title="trajdb validation path: lookup against direct integration (Algorithms 2, 3)")
+    prov = provenance_attrs("validation path of Algorithms 2 and 3")
+    header = [f"<!-- {k}: {v} -->" for k, v in prov.items()]
+    header += ["", "# Validation path: lookup against direct integration", "",
+               f"Seeds per model: genealogy {ds.attrs.get('genealogy_seeds', '-')}, "
+               f"DES {ds.attrs.get('des_seeds', '-')}; root seed {ds.attrs['root_seed']}. "
+               f"Criterion: {ds.attrs['criterion']}.", ""]
+    for kind in ("genealogy", "des"):
+        if f"{kind}_lookup_wall_s" in ds.attrs:
+            header.append(f"- {kind}: lookup {ds.attrs[f'{kind}_lookup_wall_s']:.2f} s, direct "
+                          f"{ds.attrs[f'{kind}_direct_wall_s']:.2f} s")
+    header.append("")
+    md = outdir / "sim_validation.md"
+    tmp = atomic_path(md)
+    tmp.write_text("\n".join(header) + "\n" + validation_markdown(ds))
+    tmp.replace(md)
+    cs = _write_csv(ds, outdir / "sim_validation.csv")
+    return [nc, md, cs]
+
+
+def _write_csv(ds: xr.Dataset, path) -> Path:
+    from trajdb.io import atomic_path, provenance_attrs
+
+    path = Path(path)
+    prov = provenance_attrs("validation path of Algorithms 2 and 3")
+    tmp = atomic_path(path)
+    cols = ["setup", "lookup_mean", "lookup_se", "direct_mean", "direct_se", "diff", "rel_diff", "combined_se", "z",
+            "within"]
+    with open(tmp, "w", newline="") as f:
+        for k, v in prov.items():
+            f.write(f"# {k}: {v}\n")
+        w = csv.writer(f)
+        w.writerow(["quantity"] + cols)
+        for q in ds.quantity.values:
+            r = ds.sel(quantity=q)
+            w.writerow([q] + [r[c].item() for c in cols])
+    tmp.replace(path)
+    return path
