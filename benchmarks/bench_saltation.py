@@ -8,8 +8,9 @@
 * the whole Table 5.1 run (input, predictor, impact model, corrector,
   records, samples) in a fresh subprocess: median wall time of
   ``RUN_REPEATS`` runs, its effective particle-steps/s, and the peak
-  resident memory of that process (``resource.getrusage(RUSAGE_SELF).ru_maxrss``,
-  which includes the Python interpreter, numpy, xarray and numba).
+  resident memory of that whole process, interpreter, numpy, xarray and numba
+  included (``VmHWM`` of ``/proc/self/status``; ru_maxrss would carry the
+  parent's peak over fork + exec on Linux).
 """
 
 from __future__ import annotations
@@ -70,7 +71,8 @@ _CHILD = textwrap.dedent("""
         rates.append(ds.attrs["particle_steps"] / ds.attrs["wall_time_s"])
         info = {"Q": ds.attrs["Q"], "h": ds.attrs["saltation_height"], "steady": ds.attrs["steady_state"]}
     print(json.dumps({"wall": statistics.median(walls), "rate": statistics.median(rates),
-                      "maxrss_kib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, **info}))
+                      "maxrss_kib": int([l for l in open("/proc/self/status")
+                                         if l.startswith("VmHWM")][0].split()[1]), **info}))
 """)
 
 
@@ -95,7 +97,7 @@ def run() -> list[dict]:
                  "notes": f"T_final = 3 s, median of {RUN_REPEATS} seeds; Q = {r['Q']:.4g} kg/m/s, "
                           f"saltation height = {r['h'] * 100:.3g} cm, steady = {r['steady']}"})
     rows.append({"benchmark": "Table 5.1 run peak memory", "value": r["maxrss_kib"] / 1024.0, "unit": "MiB",
-                 "target": "", "notes": "ru_maxrss of the subprocess (whole Python process, flights recorded)"})
+                 "target": "", "notes": "VmHWM of the subprocess (whole Python process, flights recorded)"})
     return rows
 
 

@@ -16,7 +16,6 @@ import argparse
 import json
 import os
 import platform
-import resource  # noqa: F401 (used in the child command)
 import statistics
 import subprocess
 import sys
@@ -66,8 +65,11 @@ def grid_points(spec):
     return [g.ravel() for g in G]
 
 
-_BUILD = ("import resource, sys; from trajdb.cli import main; rc = main(sys.argv[1:]);"
-          "print('MAXRSS_KIB', resource.getrusage(resource.RUSAGE_SELF).ru_maxrss); sys.exit(rc)")
+# Peak RSS of the child itself: VmHWM of /proc/self/status (ru_maxrss would carry over the
+# parent's peak through fork + exec on Linux).
+_BUILD = ("import sys; from trajdb.cli import main; rc = main(sys.argv[1:]);"
+          "hwm = [l for l in open('/proc/self/status') if l.startswith('VmHWM')][0].split()[1];"
+          "print('MAXRSS_KIB', hwm); sys.exit(rc)")
 
 
 def run_cli_build(args):
@@ -182,7 +184,7 @@ def main(argv=None):
 
     # ---- optional rows contributed by other modules -----------------------
     extra = []
-    for mod in ("bench_impact", "bench_sim"):
+    for mod in ("bench_impact", "bench_sim", "bench_saltation"):
         try:
             module = __import__(f"benchmarks.{mod}", fromlist=["run"])
         except ImportError:
@@ -348,7 +350,7 @@ def write_results(out, mach, rows, n, t_sp, ts_sp, t_ad1, t_adp, t_nm1, t_nml, r
     t, ts, rss, size = builds["big"]
     L.append(f"| `pipelines/table21x10.toml`, adaptive | {big_spec.size:,} | {t:.1f} | 1 run | "
              f"peak RSS < 1536 MiB: {'met' if rss < 1536 else 'MISSED'} | {rss:.0f} | {size / 2**20:.1f} |")
-    L.append("\nPeak RSS: `getrusage(RUSAGE_SELF).ru_maxrss` of the build process (default scheduler: "
+    L.append("\nPeak RSS: `VmHWM` of the build process (`/proc/self/status`; default scheduler: "
              "dask.distributed threads inside that process, so it covers the workers too).\n")
     L += lookup_lines
     if extra:
