@@ -115,6 +115,25 @@ DEFAULT_DATABASE = "data/surrogate.nc"
 TRAJECTORY_MODELS = ("lookup", "direct")
 _ALGORITHMS = ("genealogy", "des")
 _ONSETS = ("none", "shao_lu", "bagnold")
+
+
+def check_fluid_ejection(section) -> None:
+    """Validate (and normalise in place) the lifted-grain ranges of an ``[entrainment]`` section.
+
+    Shared by Algorithm 3's and Algorithm 1's setups: ``e1`` [J] with a lower
+    bound > 0, ``theta`` in [0, 90] and ``phi`` in [-180, 180] degrees, and a
+    known fluid-threshold ``onset``.
+    """
+    e1 = check_interval("entrainment.e1", section.e1, 0.0, math.inf, units="J")
+    if not e1[0] > 0:
+        raise ValueError(f"entrainment.e1 = {section.e1!r}: the lower bound must be > 0 J")
+    object.__setattr__(section, "e1", e1)
+    object.__setattr__(section, "theta", check_interval("entrainment.theta", section.theta, 0.0, 90.0,
+                                                        units="degree"))
+    object.__setattr__(section, "phi", check_interval("entrainment.phi", section.phi, -180.0, 180.0,
+                                                      units="degree"))
+    if section.onset not in _ONSETS:
+        raise ValueError(f"entrainment.onset = {section.onset!r} is not known; allowed: {list(_ONSETS)}")
 _REPO_ROOT = Path(__file__).resolve().parents[2]
 
 
@@ -275,16 +294,7 @@ class EntrainmentConfig:
                                                     units="Hz"))
         object.__setattr__(self, "n_inf", check_scalar("entrainment.n_inf", self.n_inf, 0.0, math.inf,
                                                        lo_open=True, units="1"))
-        e1 = check_interval("entrainment.e1", self.e1, 0.0, math.inf, units="J")
-        if not e1[0] > 0:
-            raise ValueError(f"entrainment.e1 = {self.e1!r}: the lower bound must be > 0 J")
-        object.__setattr__(self, "e1", e1)
-        object.__setattr__(self, "theta", check_interval("entrainment.theta", self.theta, 0.0, 90.0,
-                                                         units="degree"))
-        object.__setattr__(self, "phi", check_interval("entrainment.phi", self.phi, -180.0, 180.0,
-                                                       units="degree"))
-        if self.onset not in _ONSETS:
-            raise ValueError(f"entrainment.onset = {self.onset!r} is not known; allowed: {list(_ONSETS)}")
+        check_fluid_ejection(self)
 
     def model(self, diameters) -> FrequencyEntrainment:
         """The :class:`~trajdb.entrainment.FrequencyEntrainment` of this section on a bed."""

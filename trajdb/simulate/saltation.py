@@ -94,7 +94,6 @@ logger = logging.getLogger(__name__)
 
 CHECKPOINT_VERSION = 1
 _PLACEMENTS = ("before_step", "impact_point")
-_ONSETS = ("none", "shao_lu", "bagnold")
 _VALIDATION_MODELS = ("none", "lookup", "direct")
 _SECTIONS = {"setup", "box", "time", "flow", "physics", "initial", "impact", "entrainment", "sampling",
              "run", "validation"}
@@ -234,16 +233,9 @@ class FluxEntrainmentConfig:
         object.__setattr__(self, "P", check_scalar("entrainment.P", self.P, 0.0, math.inf, units="m-2 s-1"))
         object.__setattr__(self, "phi0", _pos("entrainment.phi0", self.phi0, "1"))
         object.__setattr__(self, "z_ground", _pos("entrainment.z_ground", self.z_ground, "m"))
-        e1 = check_interval("entrainment.e1", self.e1, 0.0, math.inf, units="J")
-        if not e1[0] > 0:
-            raise ValueError(f"entrainment.e1 = {self.e1!r}: the lower bound must be > 0 J")
-        object.__setattr__(self, "e1", e1)
-        object.__setattr__(self, "theta", check_interval("entrainment.theta", self.theta, 0.0, 90.0,
-                                                         units="degree"))
-        object.__setattr__(self, "phi", check_interval("entrainment.phi", self.phi, -180.0, 180.0,
-                                                       units="degree"))
-        if self.onset not in _ONSETS:
-            raise ValueError(f"entrainment.onset = {self.onset!r} is not known; allowed: {list(_ONSETS)}")
+        from trajdb.simulate.config import check_fluid_ejection
+
+        check_fluid_ejection(self)
 
 
 @dataclass(frozen=True)
