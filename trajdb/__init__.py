@@ -9,7 +9,12 @@ except PackageNotFoundError:  # pragma: no cover - running from a source tree
 
 from trajdb.physics import Physics, DEFAULT_PHYSICS  # noqa: E402
 from trajdb.integrators.newmark import TimeStepRule, THESIS_RULE  # noqa: E402
-from trajdb.trajectory import Integrator, integrate, trajectory_path  # noqa: E402
+from trajdb.trajectory import (DirectTrajectories, Integrator, TrajectoryModel, integrate,  # noqa: E402
+                               trajectory_path)
+from trajdb.grid import GridSpec, load_grid  # noqa: E402
+from trajdb.database import build_database, open_database  # noqa: E402
+from trajdb.surrogate import TrajectoryLookup  # noqa: E402
 
 __all__ = ["__version__", "Physics", "DEFAULT_PHYSICS", "TimeStepRule", "THESIS_RULE",
-           "Integrator", "integrate", "trajectory_path"]
+           "Integrator", "integrate", "trajectory_path", "TrajectoryModel", "DirectTrajectories",
+           "GridSpec", "load_grid", "build_database", "open_database", "TrajectoryLookup"]
