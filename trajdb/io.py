@@ -89,3 +89,26 @@ def write_netcdf(ds: xr.Dataset, path, *, title: str, extra_attrs: Mapping[str, 
         if tmp.exists():
             tmp.unlink()
     return path
+
+
+def write_table(outdir, stem: str, markdown: str, rows: list[dict], provenance: Mapping[str, Any]) -> list[Path]:
+    """Write a table as ``<stem>.md`` (the given Markdown) and ``<stem>.csv`` (``rows``,
+    preceded by ``# key: value`` provenance lines), each atomically.  Returns both paths."""
+    import csv
+
+    outdir = Path(outdir)
+    outdir.mkdir(parents=True, exist_ok=True)
+    md = outdir / f"{stem}.md"
+    tmp = atomic_path(md)
+    tmp.write_text(markdown)
+    os.replace(tmp, md)
+    csv_path = outdir / f"{stem}.csv"
+    tmp = atomic_path(csv_path)
+    with open(tmp, "w", newline="") as f:
+        for k, v in provenance.items():
+            f.write(f"# {k}: {v}\n")
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    os.replace(tmp, csv_path)
+    return [md, csv_path]

@@ -10,7 +10,6 @@ Table 4.1 as Markdown and CSV).
 
 from __future__ import annotations
 
-import csv
 import json
 import logging
 import math
@@ -420,25 +419,14 @@ def make_chapter4(outdir, rng: np.random.Generator | None = None, n: int = 10_00
     header = [f"<!-- {k}: {v} -->" for k, v in prov.items()]
     header += ["", "Table 4.1 of the reference thesis, regenerated: Ejection Model 2, "
                f"{n} tests per S (thesis: 10000); thesis values in parentheses.", ""]
-    md = outdir / "table4_1.md"
-    tmp = atomic_path(md)
     notes = ["", "Notes: the closed form of the mean is derived in "
              "`trajdb.impact.ejection.mean_n_ejected` (E[N_ej] = -ln S). The thesis prints a theoretical "
              "N_ej^max of 4 at S = 0.2, but floor(1/0.2) = 5 (Eq. 4.14); as for 2 at S = 0.5, the bound is "
              "reached only with probability zero (every extraction exactly S). The numerical maximum and the "
              "most likely value are sample statistics of this run."]
-    tmp.write_text(table_4_1_markdown(rows, header) + "\n".join(notes) + "\n")
-    tmp.replace(md)
-    written.append(md)
-    csvp = outdir / "table4_1.csv"
-    tmp = atomic_path(csvp)
-    with open(tmp, "w", newline="") as f:
-        for k, v in prov.items():
-            f.write(f"# {k}: {v}\n")
-        w = csv.DictWriter(f, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
-    tmp.replace(csvp)
-    written.append(csvp)
-    logger.info("wrote %s and %s", md, csvp)
+    from trajdb.io import write_table
+
+    md, cs = write_table(outdir, "table4_1", table_4_1_markdown(rows, header) + "\n".join(notes) + "\n", rows, prov)
+    written += [md, cs]
+    logger.info("wrote %s and %s", md, cs)
     return written

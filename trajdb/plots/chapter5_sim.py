@@ -429,20 +429,9 @@ def make_chapter5_sim(outdir, database="data/surrogate.nc", seeds: int | None = 
              "the case column are inferred (see pipelines/sweeps/fig5_22.toml). Steady: the run reached "
              "T_final and |N_in f_in - f_out| <= 0.05 f_out; a run stopped at the particle cap is not steady "
              "and its statistics cover [1.5 s, stop]."]
-    md = outdir / "table5_4.md"
-    tmp = atomic_path(md)
-    tmp.write_text(table_5_4_markdown(rows, header) + "\n".join(notes) + "\n")
-    tmp.replace(md)
-    written.append(md)
-    cs = outdir / "table5_4.csv"
-    tmp = atomic_path(cs)
-    with open(tmp, "w", newline="") as f:
-        for k, v in prov.items():
-            f.write(f"# {k}: {v}\n")
-        w = csv.DictWriter(f, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
-    tmp.replace(cs)
-    written.append(cs)
+    from trajdb.io import write_table
+
+    md, cs = write_table(outdir, "table5_4", table_5_4_markdown(rows, header) + "\n".join(notes) + "\n", rows, prov)
+    written += [md, cs]
     logger.info("wrote %s and %s", md, cs)
     return written

@@ -149,7 +149,7 @@ def _check_keys(section: str, table: Mapping[str, Any], allowed, required=()) ->
         raise ValueError(f"unknown key(s) {unknown} in [{section}]; allowed: {sorted(allowed)}")
     missing = [k for k in required if k not in table]
     if missing:
-        raise ValueError(f"[{section}] is missing {missing}")
+        raise ValueError(f"[{section}] is missing required key(s) {missing}")
 
 
 def _check_int(name: str, value: Any, lo: int, hi: float = math.inf) -> int:

@@ -69,6 +69,7 @@ from trajdb.impact.model import (
 from trajdb.integrators.newmark import impact_in_step, newmark_step
 from trajdb.kinematics import ejection_velocity, impact_state
 from trajdb.physics import Physics, acceleration_kernel, particle_mass, wind_speed
+from trajdb.simulate.config import _check_keys
 
 __all__ = [
     "BoxConfig",
@@ -102,17 +103,6 @@ _SECTIONS = {"setup", "box", "time", "flow", "physics", "initial", "impact", "en
 # --------------------------------------------------------------------------
 # Configuration as data
 # --------------------------------------------------------------------------
-
-def _check_keys(section: str, table: Mapping[str, Any], allowed, required=()) -> None:
-    if not isinstance(table, Mapping):
-        raise ValueError(f"[{section}] must be a table, got {table!r}")
-    unknown = sorted(set(table) - set(allowed))
-    if unknown:
-        raise ValueError(f"unknown key(s) {unknown} in [{section}]; allowed: {sorted(allowed)}")
-    missing = [k for k in required if k not in table]
-    if missing:
-        raise ValueError(f"[{section}] is missing required key(s) {missing}")
-
 
 def _pos(name, v, units):
     return check_scalar(name, v, 0.0, math.inf, lo_open=True, units=units)
