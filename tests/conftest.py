@@ -47,5 +47,13 @@ def pytest_configure(config):
     build_database(_sim_grid(), SIM_DATABASE, method="adaptive", scheduler="synchronous", progress=False)
 
 
+@pytest.fixture(scope="session")
+def lookup():
+    """The trajectory lookup of the simulator tests, on :data:`SIM_DATABASE`."""
+    from trajdb.simulate.config import TrajectoryConfig
+
+    return TrajectoryConfig(database=str(SIM_DATABASE)).build()
+
+
 def pytest_unconfigure(config):
     shutil.rmtree(_SIM_DIR, ignore_errors=True)

@@ -20,8 +20,6 @@ from trajdb.simulate.validation import compare_means
 
 ROOT = Path(__file__).resolve().parents[1]
 TABLE53 = ROOT / "pipelines" / "table53.toml"
-from .conftest import SIM_DATABASE as DATABASE  # built for the test run (conftest.py)
-needs_db = pytest.mark.skipif(not DATABASE.exists(), reason="data/surrogate.nc not built (make surrogate)")
 
 
 class FixedFlight:
@@ -36,13 +34,6 @@ class FixedFlight:
         return {"e0": self.gain * np.asarray(e1, float), "theta0": np.full(n, 60.0), "phi0": np.zeros(n),
                 "t_impact": np.full(n, self.tau), "x_impact": np.zeros(n), "y_impact": np.zeros(n),
                 "z_max": np.zeros(n), "status": np.zeros(n, np.int8)}
-
-
-@pytest.fixture(scope="module")
-def lookup():
-    if not DATABASE.exists():
-        pytest.skip("data/surrogate.nc not built (make surrogate)")
-    return C.TrajectoryConfig(database=str(DATABASE)).build()
 
 
 @pytest.fixture(scope="module")
@@ -117,7 +108,6 @@ def test_every_impact_ends_a_flight_launched_earlier(table53, engine, budget):
     assert (n_in[kind == EVENT_IMPACT] > 0).any() and (n_out == 1).any()
 
 
-@needs_db
 def test_same_seed_same_run_different_seed_different_run(table53, lookup):
     s = table53.replace({"des.t_final": 1.0, "des.t_transient": 0.5})
     a = simulate_des(s, lookup, np.random.default_rng(3))
@@ -127,7 +117,6 @@ def test_same_seed_same_run_different_seed_different_run(table53, lookup):
     assert not np.array_equal(a.N.values, c.N.values)
 
 
-@needs_db
 def test_bookkeeping_and_balance(table53, lookup):
     ds = simulate_des(table53, lookup, np.random.default_rng(1))
     t, kind = ds.event_time.values, ds.event_kind.values
@@ -166,7 +155,6 @@ def test_des_summary_by_hand():
     assert s["imbalance"] == pytest.approx(1.0) and s["steady_state"] == 0
 
 
-@needs_db
 def test_runaway_stops_at_the_particle_cap(table53, lookup):
     s = table53.replace({"flow.ustar": 0.7, "impact.dissipation.alpha_inf": 0.5,
                          "impact.dissipation.alpha_sup": 0.9, "des.max_particles": 3000})
@@ -179,7 +167,6 @@ def test_runaway_stops_at_the_particle_cap(table53, lookup):
     assert ev.attrs["stop_reason"] == "event_cap" and ev.attrs["n_events"] == 2000
 
 
-@needs_db
 def test_batched_engine_agrees_with_the_one_event_at_a_time_reference(table53, lookup):
     s = table53.replace({"des.t_final": 1.0, "des.t_transient": 0.5})
     n = 12
@@ -208,7 +195,6 @@ def test_seeds_do_not_depend_on_workers(table53, tmp_path):
         back.close()
 
 
-@needs_db
 def test_single_seed_file_has_the_summary_attributes(tmp_path, lookup):
     ds = run_des(TABLE53, out=tmp_path / "d.nc", trajectory_model=lookup, overrides={"des.t_final": 1.0,
                                                                                      "des.t_transient": 0.5})
@@ -252,7 +238,6 @@ def test_unknown_section_and_algorithm(tmp_path):
         C.load_genealogy_config(TABLE53)
 
 
-@needs_db
 def test_database_must_cover_the_setup(table53, lookup):
     with pytest.raises(ValueError, match=r"flow.ustar = 0.75 .*ustar range \[0.2, 0.7\]"):
         run_des(table53, trajectory_model=lookup, overrides={"flow.ustar": 0.75})

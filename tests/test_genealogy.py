@@ -13,8 +13,6 @@ from trajdb.simulate.genealogy import run_genealogy, simulate_genealogy
 
 ROOT = Path(__file__).resolve().parents[1]
 TABLE52 = ROOT / "pipelines" / "table52.toml"
-from .conftest import SIM_DATABASE as DATABASE  # built for the test run (conftest.py)
-needs_db = pytest.mark.skipif(not DATABASE.exists(), reason="data/surrogate.nc not built (make surrogate)")
 
 
 class VacuumModel:
@@ -52,13 +50,6 @@ class SpyModel(VacuumModel):
 
 
 @pytest.fixture(scope="module")
-def lookup():
-    if not DATABASE.exists():
-        pytest.skip("data/surrogate.nc not built (make surrogate)")
-    return C.TrajectoryConfig(database=str(DATABASE)).build()
-
-
-@pytest.fixture(scope="module")
 def table52():
     return C.load_genealogy_config(TABLE52)
 
@@ -77,7 +68,6 @@ def test_table52_is_the_thesis_setup(table52):
     assert again.toml == s.toml and again.impact == s.impact and again.ancestors == s.ancestors
 
 
-@needs_db
 def test_same_seed_same_tree_different_seed_different_tree(table52, lookup):
     s = table52.replace({"flow.ustar": 0.7, "genealogy.g_max": 8})
     a = simulate_genealogy(s, lookup, np.random.default_rng(5))
@@ -87,7 +77,6 @@ def test_same_seed_same_tree_different_seed_different_tree(table52, lookup):
     assert not np.array_equal(a.grain_e1.values, c.grain_e1.values)
 
 
-@needs_db
 def test_bookkeeping_identities(table52, lookup):
     s = table52.replace({"flow.ustar": 0.6, "ancestors.n": 50, "genealogy.g_max": 6})
     ds = simulate_genealogy(s, lookup, np.random.default_rng(1))
@@ -109,7 +98,6 @@ def test_bookkeeping_identities(table52, lookup):
     assert ds.attrs["stop_reason"] == "g_max"
 
 
-@needs_db
 def test_first_generation_matches_the_closed_form(table52, lookup):
     """N(1) per ancestor against E[N_ej] = ln(e_post / e_min) (trajdb.impact.mean_n_ejected) averaged
     over alpha ~ U(0.4, 0.6), for the ancestor's impact energy."""
@@ -123,7 +111,6 @@ def test_first_generation_matches_the_closed_form(table52, lookup):
     assert abs(per.mean() - theory) < 4 * per.std() / math.sqrt(n)
 
 
-@needs_db
 def test_particle_cap_and_extinction(table52, lookup):
     capped = simulate_genealogy(table52.replace({"flow.ustar": 0.7, "genealogy.max_grains": 30}), lookup,
                                 np.random.default_rng(0))
@@ -166,7 +153,6 @@ def test_netcdf_output_has_provenance(tmp_path, table52):
         back.close()
 
 
-@needs_db
 def test_netcdf_names_the_database(tmp_path, lookup):
     ds = run_genealogy(TABLE52, out=tmp_path / "g.nc", trajectory_model=lookup, overrides={"genealogy.g_max": 2})
     assert ds.attrs["database"].endswith("surrogate.nc") and ds.attrs["trajectory_model"] == "TrajectoryLookup"

@@ -65,7 +65,6 @@ def test_fig_5_22_and_table_5_4_from_datasets():
     assert md.count("\n") == 4 and "| (b) | x | 1.8 | 1.838 |" in md
 
 
-@pytest.mark.skipif(not DATABASE.exists(), reason="data/surrogate.nc not built (make surrogate)")
 def test_make_chapter5_sim_writes_everything(tmp_path):
     from matplotlib import image
     from PIL import Image

@@ -11,7 +11,6 @@ from trajdb.simulate.validation import compare_means, validate_sim, validation_m
 
 ROOT = Path(__file__).resolve().parents[1]
 from .conftest import SIM_DATABASE as DATABASE  # built for the test run (conftest.py)
-pytestmark = pytest.mark.skipif(not DATABASE.exists(), reason="data/surrogate.nc not built (make surrogate)")
 
 # A small version of the standard setups: four generations, DES to 1 s (statistics from 0.5 s).
 SMALL_GENEALOGY = {"genealogy.g_max": 4}
@@ -32,11 +31,6 @@ class BiasedModel:
         out = dict(self.model.impact_arrays(*args))
         out["e0"] = out["e0"] * self.factor
         return out
-
-
-@pytest.fixture(scope="module")
-def lookup():
-    return C.TrajectoryConfig(database=str(DATABASE)).build()
 
 
 def test_compare_means():

@@ -116,6 +116,13 @@ def fig_sweep(runs: Runs, title: str = "") -> Figure:
         _series_axes(axes[:, j], ds, label_rows=j == 0)
         axes[0, j].set_title(f"({chr(97 + j)}) {label}", fontsize=9)
     a, b = sub[1].subplots(2, 1, sharey=True)
+    _profile_pair(a, b, runs)
+    fig.suptitle(title)
+    return fig
+
+
+def _profile_pair(a, b, runs: Runs) -> None:
+    """Concentration (log axis) and mass-flux profiles of several runs on two axes."""
     for label, ds in runs:
         _profile(a, ds, "concentration", label)
         _profile(b, ds, "mass_flux", label)
@@ -123,21 +130,13 @@ def fig_sweep(runs: Runs, title: str = "") -> Figure:
     a.set_xlabel("concentration [1]")
     b.set_xlabel("q [kg m-2 s-1]")
     a.legend(fontsize=7)
-    fig.suptitle(title)
-    return fig
 
 
 def fig_sweep_profiles(runs: Runs, title: str = "") -> Figure:
     """Fig. 5.5: concentration and mass flux of several cases."""
     fig = Figure(figsize=(9, 4), layout="constrained")
     a, b = fig.subplots(1, 2, sharey=True)
-    for label, ds in runs:
-        _profile(a, ds, "concentration", label)
-        _profile(b, ds, "mass_flux", label)
-    a.set_xscale("log")
-    a.set_xlabel("concentration [1]")
-    b.set_xlabel("q [kg m-2 s-1]")
-    a.legend(fontsize=7)
+    _profile_pair(a, b, runs)
     fig.suptitle(title)
     return fig
 

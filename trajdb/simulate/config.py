@@ -422,8 +422,21 @@ class TrajectoryConfig:
 # Whole setups
 # --------------------------------------------------------------------------
 
+class _Setup:
+    """What every setup offers: its effective mapping and validated overrides."""
+
+    @property
+    def mapping(self) -> dict:
+        """The effective setup as a plain mapping (parsed back from :attr:`toml`)."""
+        return tomllib.loads(self.toml)
+
+    def replace(self, overrides: Mapping[str, Any]):
+        """A new setup with dotted-key overrides applied (and validated)."""
+        return _from_mapping(apply_overrides(self.mapping, overrides), self.source, self.algorithm)
+
+
 @dataclass(frozen=True)
-class GenealogyConfig:
+class GenealogyConfig(_Setup):
     """A setup of Algorithm 2 (genealogy tree), e.g. Table 5.2.
 
     Attributes
@@ -453,22 +466,13 @@ class GenealogyConfig:
 
     algorithm = "genealogy"
 
-    @property
-    def mapping(self) -> dict:
-        """The effective setup as a plain mapping (parsed back from :attr:`toml`)."""
-        return tomllib.loads(self.toml)
-
-    def replace(self, overrides: Mapping[str, Any]) -> "GenealogyConfig":
-        """A new setup with dotted-key overrides applied (and validated)."""
-        return _from_mapping(apply_overrides(self.mapping, overrides), self.source, "genealogy")
-
     def diameters_used(self) -> list[tuple[str, float]]:
         """Every diameter [m] a run may fly, with the setup field it comes from."""
         return [("ancestors.d", self.ancestors.d)] + _bed_diameters(self.impact.diameters)
 
 
 @dataclass(frozen=True)
-class DESConfig:
+class DESConfig(_Setup):
     """A setup of Algorithm 3 (discrete events), e.g. Table 5.3.
 
     Attributes
@@ -494,13 +498,6 @@ class DESConfig:
     source: str = "<mapping>"
 
     algorithm = "des"
-
-    @property
-    def mapping(self) -> dict:
-        return tomllib.loads(self.toml)
-
-    def replace(self, overrides: Mapping[str, Any]) -> "DESConfig":
-        return _from_mapping(apply_overrides(self.mapping, overrides), self.source, "des")
 
     def entrainment_model(self) -> FrequencyEntrainment:
         """The fluid-entrainment model on the impact model's bed."""
