@@ -33,10 +33,12 @@ SEED = 7
 
 
 def _kernel_rate() -> tuple[float, float]:
-    from trajdb.simulate import saltation as s
+    from trajdb.setup import load_saltation_config
+    from trajdb.simulate.saltation import kernels as s
+    from trajdb.simulate.saltation import SaltationSimulation
 
-    cfg = s.load_saltation_config(ROOT / "pipelines" / "table51.toml", {"initial.n0": 0, "entrainment.P": 0.0})
-    sim = s.SaltationSimulation(cfg, np.random.default_rng(SEED))
+    cfg = load_saltation_config(ROOT / "pipelines" / "table51.toml", {"initial.n0": 0, "entrainment.P": 0.0})
+    sim = SaltationSimulation(cfg, np.random.default_rng(SEED))
     rng = np.random.default_rng(SEED)
     n = N_KERNEL
     # airborne grains typical of the saltation layer: z in (1 mm, 20 cm), speeds of a few m/s
@@ -46,12 +48,12 @@ def _kernel_rate() -> tuple[float, float]:
     imp = np.empty((n, s.NIMP))
     p = sim._p
     args = (cfg.time.dt, 0.0, *p, cfg.box.lx, cfg.box.ly, cfg.box.lz, imp)
-    s._advance(R.copy(), n, *args)  # compile / load from cache
+    s.advance(R.copy(), n, *args)  # compile / load from cache
     times, landed = [], 0
     for _ in range(REPEATS):
         S = R.copy()
         t = time.perf_counter()
-        _, nimp, _ = s._advance(S, n, *args)
+        _, nimp, _ = s.advance(S, n, *args)
         times.append(time.perf_counter() - t)
         landed = nimp
     return n / statistics.median(times), landed / n

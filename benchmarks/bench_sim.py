@@ -31,8 +31,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from trajdb.simulate.config import TrajectoryConfig, load_des_config, load_genealogy_config  # noqa: E402
-from trajdb.simulate.des import simulate_des, simulate_des_reference  # noqa: E402
+from trajdb.setup import TrajectoryConfig, load_des_config, load_genealogy_config, trajectory_model  # noqa: E402
+from trajdb.simulate.des import simulate_des  # noqa: E402
+from trajdb.simulate.des_reference import simulate_des_reference  # noqa: E402
 from trajdb.simulate.genealogy import simulate_genealogy  # noqa: E402
 
 REPEATS = 5
@@ -64,8 +65,8 @@ def _des_rate(setup, model, engine=simulate_des, repeats=REPEATS):
 
 def run() -> list[dict]:
     """Benchmark rows: {"benchmark", "value", "unit", "target", "notes"}."""
-    lookup = TrajectoryConfig(database=str(DATABASE)).build()
-    direct = TrajectoryConfig(model="direct", method="adaptive", parallel=False).build()
+    lookup = trajectory_model(TrajectoryConfig(database=str(DATABASE)))
+    direct = trajectory_model(TrajectoryConfig(model="direct", method="adaptive", parallel=False))
     des = load_des_config(ROOT / "pipelines" / "table53.toml")
     rows = []
 

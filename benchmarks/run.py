@@ -13,7 +13,6 @@ run once and say so.  Nothing here is part of `make test`.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import statistics

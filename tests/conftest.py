@@ -20,18 +20,13 @@ def table21_random(rng, n, phi_range=(-180.0, 180.0), z0_log_range=(-4.0, -2.0))
 
 
 # ---------------------------------------------------------------------------
-# A small surrogate database for the simulator tests, built once per test run
-# so that `make test` on a fresh clone (no data/ built) runs them instead of
-# skipping them.  Same ranges as pipelines/surrogate.toml, coarser in d and u*
-# (nodes at the standard setups' d = 5e-4 m and u* = 0.5 m/s).
+# A small surrogate database for the simulator tests, built once per test run,
+# and only when a test asks for it (so `make test` on a fresh clone, with no
+# data/ built, runs those tests instead of skipping them, and a single
+# unrelated test file does not pay for it).  Same ranges as
+# pipelines/surrogate.toml, coarser in d and u* (nodes at the standard setups'
+# d = 5e-4 m and u* = 0.5 m/s).
 # ---------------------------------------------------------------------------
-import shutil  # noqa: E402
-import tempfile  # noqa: E402
-from pathlib import Path  # noqa: E402
-
-_SIM_DIR = Path(tempfile.mkdtemp(prefix="trajdb-tests-"))
-SIM_DATABASE = _SIM_DIR / "test_surrogate.nc"
-
 
 def _sim_grid():
     from trajdb.grid import GridSpec
@@ -41,19 +36,42 @@ def _sim_grid():
                     z0=(1e-3,), name="test_surrogate")
 
 
-def pytest_configure(config):
+@pytest.fixture(scope="session")
+def sim_database(tmp_path_factory):
+    """Path of the small surrogate database of the simulator tests (built on first use)."""
     from trajdb.database import build_database
 
-    build_database(_sim_grid(), SIM_DATABASE, method="adaptive", scheduler="synchronous", progress=False)
+    path = tmp_path_factory.mktemp("sim-database") / "test_surrogate.nc"
+    build_database(_sim_grid(), path, method="adaptive", scheduler="synchronous", progress=False)
+    return path
 
 
 @pytest.fixture(scope="session")
-def lookup():
-    """The trajectory lookup of the simulator tests, on :data:`SIM_DATABASE`."""
-    from trajdb.simulate.config import TrajectoryConfig
+def lookup(sim_database):
+    """The trajectory lookup of the simulator tests, on :func:`sim_database`."""
+    from trajdb.setup import TrajectoryConfig, trajectory_model
 
-    return TrajectoryConfig(database=str(SIM_DATABASE)).build()
+    return trajectory_model(TrajectoryConfig(database=str(sim_database)))
 
 
-def pytest_unconfigure(config):
-    shutil.rmtree(_SIM_DIR, ignore_errors=True)
+class StandInModel:
+    """Base of the tests' stand-in trajectory models: the whole ``TrajectoryModel`` face.
+
+    Subclasses define ``impact_arrays``; ``impact`` wraps it in a Dataset,
+    ``ranges`` is unbounded and ``describe`` names the class.
+    """
+
+    def impact_arrays(self, e1, theta1, phi1, d, ustar, z0):  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def impact(self, e1, theta1, phi1, d, ustar, z0):
+        import xarray as xr
+
+        res = self.impact_arrays(e1, theta1, phi1, d, ustar, z0)
+        return xr.Dataset({k: ("trajectory", np.asarray(v)) for k, v in res.items()})
+
+    def ranges(self):
+        return {}
+
+    def describe(self):
+        return {"trajectory_model": type(self).__name__, "trajectory_model_repr": repr(self)}

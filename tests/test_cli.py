@@ -62,3 +62,40 @@ def test_missing_arguments_and_unknown_command():
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "required" in r.stderr
     r = run("fly")
     assert r.returncode == 2 and r.stderr.count("\n") == 1
+
+
+QUICK_SALTATION = ["--set", "time.t_final=0.2", "--set", "sampling.t_start=0.1", "--set", "sampling.n_samples=5",
+                   "--set", "initial.n0=10", "--set", "initial.z_max=0.05"]
+
+
+def test_saltation_takes_the_options_of_every_simulator(tmp_path):
+    """--set, --seeds, --workers, --seed, --out, --quiet: the same options as genealogy and des."""
+    out = tmp_path / "two.nc"
+    r = run("saltation", "--config", "pipelines/table51.toml", "--set", "flow.ustar=0.6", *QUICK_SALTATION,
+            "--seeds", "2", "--seed", "3", "--workers", "1", "--out", str(out), "--quiet")
+    assert r.returncode == 0, r.stderr
+    assert "mean over 2 seeds" in r.stdout
+    with xr.open_dataset(out) as ds:
+        assert list(ds.seed.values) == [3, 4] and ds.Q_per_seed.attrs["units"] == "kg m-1 s-1"
+        assert "ustar = 0.6" in ds.attrs["setup_toml"]
+        two = ds.load()
+    from trajdb.simulate.saltation import run_saltation
+
+    over = {"flow.ustar": 0.6, "time.t_final": 0.2, "sampling.t_start": 0.1, "sampling.n_samples": 5,
+            "initial.n0": 10, "initial.z_max": 0.05}
+    single = run_saltation("pipelines/table51.toml", seed=4, progress=False, overrides=over)
+    assert float(two.Q_per_seed.sel(seed=4)) == single.attrs["Q"]  # run i of N is the single run with seed S+i
+    assert (two.n_airborne.sel(seed=4).values == single.n_airborne.values).all()
+
+
+@pytest.mark.parametrize("args,fragment", [
+    (["--set", "flow.ustar=-1"], "flow.ustar = -1 is outside the allowed range (0, inf) m s-1"),
+    (["--set", "box.width=1"], "unknown key(s) ['width'] in [box]; allowed:"),
+    (["--set", "nonsense"], "expected KEY=VALUE"),
+    (["--seeds", "0"], "--seeds = 0 must be >= 1"),
+    (["--seeds", "2", "--checkpoint", "c.npz"], "--checkpoint is for a single run"),
+])
+def test_saltation_bad_options_one_line(args, fragment):
+    r = run("saltation", *QUICK_SALTATION, *args, "--quiet")
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "Traceback" not in r.stderr, r.stderr
+    assert fragment in r.stderr

@@ -7,6 +7,7 @@ import subprocess
 import sys
 import textwrap
 import time
+import tomllib
 
 import numpy as np
 import pytest
@@ -15,6 +16,7 @@ import xarray as xr
 import trajdb
 from trajdb.database import DATABASE_VARIABLES, build_database, open_database
 from trajdb.grid import GridSpec
+from trajdb.io import to_toml
 
 SMALL = GridSpec(e1=(1e-8, 1e-7, 1e-6), theta1=(20.0, 45.0, 70.0), phi1=(0.0, 90.0, 180.0),
                  d=(3e-4, 6e-4), ustar=(0.3, 0.6), z0=(1e-3, 5e-3), name="small")
@@ -176,7 +178,9 @@ def test_cli_build_and_errors(tmp_path):
                         str(tmp_path / "q.nc"), "--method", "adaptive", "--quiet"], capture_output=True, text=True)
     assert q.returncode == 0 and q.stderr == "" and q.stdout == ""
     bad = tmp_path / "bad.toml"
-    bad.write_text(SMALL.to_toml().replace("theta1 = [20.0", "theta1 = [95.0"))
+    doc = tomllib.loads(SMALL.to_toml())
+    doc["grid"]["theta1"][0] = 95.0
+    bad.write_text(to_toml(doc))
     r = subprocess.run([sys.executable, "-m", "trajdb.cli", "build", "--grid", str(bad), "--out",
                         str(tmp_path / "b.nc")], capture_output=True, text=True)
     assert r.returncode == 2

@@ -7,22 +7,19 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from trajdb.simulate import config as C
-from trajdb.simulate.des import (
-    EVENT_FLUID,
-    EVENT_IMPACT,
-    des_summary,
-    run_des,
-    simulate_des,
-    simulate_des_reference,
-)
+from trajdb import setup as C
+from trajdb.simulate.des import run_des, simulate_des
+from trajdb.simulate.des_events import EVENT_FLUID, EVENT_IMPACT, des_summary
+from trajdb.simulate.des_reference import simulate_des_reference
 from trajdb.simulate.validation import compare_means
+
+from .conftest import StandInModel
 
 ROOT = Path(__file__).resolve().parents[1]
 TABLE53 = ROOT / "pipelines" / "table53.toml"
 
 
-class FixedFlight:
+class FixedFlight(StandInModel):
     """A stand-in trajectory model: every flight lasts ``tau`` seconds and keeps its energy times ``gain``."""
 
     def __init__(self, tau=0.1, gain=1.0):

@@ -8,14 +8,16 @@ import pytest
 import xarray as xr
 
 from trajdb.impact import mean_n_ejected
-from trajdb.simulate import config as C
+from trajdb import setup as C
 from trajdb.simulate.genealogy import run_genealogy, simulate_genealogy
+
+from .conftest import StandInModel
 
 ROOT = Path(__file__).resolve().parents[1]
 TABLE52 = ROOT / "pipelines" / "table52.toml"
 
 
-class VacuumModel:
+class VacuumModel(StandInModel):
     """A cheap stand-in trajectory model: no gain, a fixed impact angle, the vacuum flight time."""
 
     def __init__(self, gain=1.0, theta0=60.0):
@@ -36,6 +38,9 @@ class VacuumModel:
 
     def impact(self, *args):  # pragma: no cover - the fast path is used
         raise AssertionError("impact_arrays should be used")
+
+    def describe(self):
+        return {"trajectory_model": "VacuumModel", "trajectory_model_repr": repr(self)}
 
 
 class SpyModel(VacuumModel):
@@ -197,11 +202,20 @@ def test_rng_must_be_a_generator(table52):
 
 
 def test_simulators_do_not_import_the_models_by_name():
+    """Every simulator takes a TrajectoryModel; none imports a model or an integrator by name.
+
+    The one exception is Algorithm 1's box kernels, which step grains themselves with the
+    Newmark step they share with the engine (``trajdb.integrators.newmark_step``).
+    """
     import ast
 
     src = ROOT / "trajdb" / "simulate"
-    for name in ("genealogy.py", "des.py"):
-        tree = ast.parse((src / name).read_text())
+    files = sorted(src.rglob("*.py"))
+    assert len(files) >= 10
+    allowed = {"saltation/kernels.py": {"trajdb.integrators.newmark_step"}}
+    for path in files:
+        name = str(path.relative_to(src))
+        tree = ast.parse(path.read_text())
         for node in ast.walk(tree):
             if isinstance(node, ast.ImportFrom):
                 mods, names = [node.module or ""], [a.name for a in node.names]
@@ -210,5 +224,19 @@ def test_simulators_do_not_import_the_models_by_name():
             else:
                 continue
             for m in mods:
+                if m in allowed.get(name, ()):
+                    continue
                 assert not m.startswith(("trajdb.surrogate", "trajdb.integrators", "trajdb.trajectory")), (name, m)
             assert not {"TrajectoryLookup", "DirectTrajectories", "integrate"} & set(names), (name, names)
+
+
+def test_every_model_has_the_declared_face(lookup):
+    from trajdb.trajectory import DirectTrajectories, TrajectoryModel
+
+    from .conftest import StandInModel
+
+    for model in (lookup, DirectTrajectories(), VacuumModel(), SpyModel(), StandInModel()):
+        assert isinstance(model, TrajectoryModel), type(model).__name__
+    d = lookup.describe()
+    assert d["trajectory_model"] == "TrajectoryLookup" and d["database"].endswith("test_surrogate.nc")
+    assert DirectTrajectories().ranges() == {} and "integrator_method" in DirectTrajectories().describe()

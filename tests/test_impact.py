@@ -73,8 +73,8 @@ def chisquare_pooled(observed_values, expected_pmf, n, support_start=0):
         exp[1] += exp[0]
         obs[1] += obs[0]
         exp, obs = exp[1:], obs[1:]
-    if exp.size < 2:
-        return 1.0
+    if exp.size < 2:  # nothing left to compare: a test that cannot fail must not pass
+        pytest.fail(f"chi-square test with {exp.size} bin(s) after pooling: the samples cannot be tested")
     return stats.chisquare(obs, exp * obs.sum() / exp.sum()).pvalue
 
 
@@ -122,6 +122,11 @@ def test_n_extractions_chisquare(S):
     assert chisquare_pooled(N, pmf, n, support_start=1) > P_MIN
     # and the mean 1 - ln S within N_SE standard errors
     assert abs(N.mean() - mean_n_extractions(S)) < N_SE * N.std(ddof=1) / math.sqrt(n)
+
+
+def test_chisquare_pooled_refuses_a_degenerate_comparison():
+    with pytest.raises(pytest.fail.Exception, match="bin"):
+        chisquare_pooled(np.ones(10, int), [0.0, 1.0], 10)
 
 
 def test_n_extractions_chisquare_negative_control():

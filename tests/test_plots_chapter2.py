@@ -1,12 +1,14 @@
 """Chapter 2 figures: every figure function draws from a tiny database, with labelled axes."""
 
 import io
+import json
 import logging
 
 import numpy as np
 import pytest
 from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
+from PIL import Image
 
 from trajdb.database import build_database, open_database
 from trajdb.grid import GridSpec
@@ -101,7 +103,7 @@ def test_contours_red_lines(tiny):
 
 
 def test_contours_nearest_value_noted(tiny, caplog):
-    with caplog.at_level(logging.WARNING, logger="trajdb.plots.chapter2"):
+    with caplog.at_level(logging.WARNING, logger="trajdb.plots"):
         fig = c2.fig_contours(tiny, "hop_length", vary="ustar", d=5e-4)
     assert "nearest to 0.0005" in fig.get_suptitle()
     assert "6.0e-04" in fig.get_suptitle()
@@ -165,13 +167,30 @@ def test_make_chapter2(tiny_path, tmp_path):
         assert p.is_file() and p.stat().st_size > 1000
     png = next(p for p in paths if p.suffix == ".png")
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    assert b"tiny.nc" in png.read_bytes()  # provenance in the PNG text chunks
+    info = Image.open(png).info  # provenance in the PNG text chunks
+    assert info["Title"] == f"{png.stem}, reference thesis Chapter 2"
+    assert info["Software"].startswith("trajdb ")
+    prov = json.loads(info["Comment"])
+    assert "tiny.nc" in prov["database"] and prov["figure_module"] == "trajdb.plots.chapter2"
+    assert not list(out.glob(".*tmp*"))  # atomic writes leave nothing behind
+
+
+def test_chapter2_reexports_the_figure_functions():
+    from trajdb.plots import fields, maps, style, trajectories
+
+    assert c2.fig_timestep_rule is trajectories.fig_timestep_rule
+    assert c2.fig_trajectories is trajectories.fig_trajectories
+    assert c2.fig_contours is maps.fig_contours and c2.fig_energy_gain is maps.fig_energy_gain
+    assert c2.fig_inputs is maps.fig_inputs and c2.fig_outputs is maps.fig_outputs
+    assert c2.fig_vector_field is fields.fig_vector_field
+    assert c2.InsufficientData is style.InsufficientData
+    assert all(hasattr(c2, name) for name in c2.__all__)
 
 
 def test_make_chapter2_skips_what_a_small_database_cannot_draw(tmp_path, caplog):
     path = tmp_path / "thin.nc"
     build_database(THIN, path, method="adaptive", scheduler="synchronous", progress=False)
-    with caplog.at_level(logging.WARNING, logger="trajdb.plots.chapter2"):
+    with caplog.at_level(logging.WARNING, logger="trajdb.plots"):
         paths = c2.make_chapter2(path, tmp_path / "figs", formats=("pdf",), dpi=30)
     stems = {p.stem for p in paths}
     assert "fig2_04_timestep_rule" in stems and "fig2_18_inputs" in stems
@@ -184,3 +203,18 @@ def test_make_chapter2_skips_what_a_small_database_cannot_draw(tmp_path, caplog)
 def test_make_chapter2_rejects_unknown_format(tiny_path, tmp_path):
     with pytest.raises(ValueError, match="formats"):
         c2.make_chapter2(tiny_path, tmp_path, formats=("gif",))
+
+
+def test_nearest_value_and_levels(tiny, caplog):
+    from trajdb.plots.style import auto_levels, default_levels, nearest_value, nearest_values
+
+    assert nearest_value(tiny, "d", 3e-4) == (3e-4, "")
+    with caplog.at_level(logging.WARNING, logger="trajdb.plots"):
+        assert nearest_value(tiny, "d", 5e-4) == (6e-4, "nearest to 0.0005")  # nearest in log d
+    assert "nearest value" in caplog.text
+    assert nearest_values(tiny, "ustar", [0.3, 0.31, 0.6]) == [(0.3, ""), (0.6, "")]  # 0.31 -> 0.3 dropped
+    np.testing.assert_allclose(auto_levels([0.013, 0.4, np.nan, -1.0]), [0.01, 0.02, 0.05, 0.1, 0.2, 0.5])
+    np.testing.assert_allclose(default_levels("energy_gain", [0.05, 2.0]),
+                               [0.1, 0.125, 0.16, 0.2, 0.25, 0.32, 0.4, 0.5, 0.63, 0.8, 1.0, 1.25, 1.6, 2.0])
+    with pytest.raises(c2.InsufficientData):
+        auto_levels([np.nan, 0.0])

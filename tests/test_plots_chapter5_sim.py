@@ -11,7 +11,6 @@ from matplotlib.figure import Figure
 from trajdb.plots import chapter5_sim as c5
 
 ROOT = Path(__file__).resolve().parents[1]
-from .conftest import SIM_DATABASE as DATABASE  # built for the test run (conftest.py)
 
 EXPECTED = ["fig5_18.png", "fig5_19.png", "fig5_20.png", "fig5_21.png", "fig5_22.png", "table5_4.md",
             "table5_4.csv"]
@@ -65,17 +64,18 @@ def test_fig_5_22_and_table_5_4_from_datasets():
     assert md.count("\n") == 4 and "| (b) | x | 1.8 | 1.838 |" in md
 
 
-def test_make_chapter5_sim_writes_everything(tmp_path):
+def test_make_chapter5_sim_writes_everything(tmp_path, sim_database):
     from matplotlib import image
     from PIL import Image
 
-    paths = c5.make_chapter5_sim(tmp_path / "chapter5", database=DATABASE, quick=True, genealogy_seeds=6)
+    paths = c5.make_chapter5_sim(tmp_path / "chapter5", database=sim_database, quick=True, genealogy_seeds=6)
     assert [p.name for p in paths] == EXPECTED
     for p in paths[:5]:
         img = image.imread(p)
         assert img.ndim == 3 and img.shape[0] > 300 and img.shape[1] > 500
         info = Image.open(p).info
         assert "trajdb" in info["Software"] and "surrogate.nc" in info["Comment"]
+        assert info["Title"].startswith("Fig. 5.")
     rows = list(csv.DictReader(line for line in open(tmp_path / "chapter5" / "table5_4.csv")
                                if not line.startswith("#")))
     assert [r["test"] for r in rows] == ["(b)"] * 4 + ["(c)"] * 4 + ["(d)"] * 4 + ["(f)"] * 3

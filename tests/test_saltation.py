@@ -9,13 +9,10 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from trajdb.simulate.saltation import (
-    SaltationSimulation,
-    check_lookup_coverage,
-    load_saltation_config,
-    run_saltation,
-    saltation_height,
-)
+from trajdb.setup import check_coverage, load_saltation_config
+from trajdb.simulate.saltation import SaltationSimulation, run_saltation, saltation_height
+
+from .conftest import StandInModel
 
 ROOT = Path(__file__).resolve().parents[1]
 TABLE51 = ROOT / "pipelines" / "table51.toml"
@@ -38,7 +35,7 @@ def test_table51_loads_with_thesis_values():
     cfg = load_saltation_config(TABLE51)
     assert (cfg.box.lx, cfg.box.ly, cfg.box.lz) == (0.05, 0.05, 1.0)
     assert (cfg.time.t_final, cfg.time.dt, cfg.time.dt_input) == (3.0, 1e-3, 5e-3)
-    assert cfg.initial.n0 == 100 and cfg.ustar == 0.5 and cfg.z0 == 1e-3
+    assert cfg.initial.n0 == 100 and cfg.flow.ustar == 0.5 and cfg.flow.z0 == 1e-3
     assert cfg.physics.rho_air == 1.225 and cfg.physics.rho_sand == 2700.0
     assert (cfg.impact.dissipation.alpha_inf, cfg.impact.dissipation.alpha_sup) == (0.2, 0.7)
     assert cfg.impact.ejection.e_min == 5e-8 and cfg.impact.diameters.d == 5e-4
@@ -116,8 +113,9 @@ def test_restart_after_a_killed_subprocess(tmp_path):
     ck = tmp_path / "killed.ckpt"
     script = textwrap.dedent(f"""
         import os, signal
+        from trajdb.setup import load_saltation_config
         from trajdb.simulate import saltation as s
-        cfg = s.load_saltation_config({str(TABLE51)!r}, {SHORT!r})
+        cfg = load_saltation_config({str(TABLE51)!r}, {SHORT!r})
         real = s.SaltationSimulation.save_checkpoint
         def save_and_die(self, path, seed):
             real(self, path, seed)
@@ -228,8 +226,7 @@ def test_unknown_section_and_wrong_algorithm():
         load_saltation_config({**doc, "setup": {"algorithm": "des"}})
 
 
-class _FakeLookup:
-    path = "fake.nc"
+class _FakeLookup(StandInModel):
 
     def ranges(self):
         return {"d": (2e-4, 1e-3), "ustar": (0.2, 0.7), "z0": (1e-3, 1e-3)}
@@ -237,17 +234,15 @@ class _FakeLookup:
 
 def test_bed_outside_lookup_range_is_an_error():
     ok = load_saltation_config(TABLE51)
-    check_lookup_coverage(ok, _FakeLookup())
+    check_coverage(ok, _FakeLookup())
     bad = load_saltation_config(TABLE51, {"impact.diameters.model": "truncated_normal",
                                           "impact.diameters.mean": 5e-4, "impact.diameters.std": 2e-4,
                                           "impact.diameters.low": 1e-4, "impact.diameters.high": 1e-3})
     with pytest.raises(ValueError, match=r"impact.diameters.low = 0.0001 m .*\[0.0002, 0.001\]"):
-        check_lookup_coverage(bad, _FakeLookup())
+        check_coverage(bad, _FakeLookup())
 
 
-def test_run_refuses_a_bed_the_lookup_does_not_cover(monkeypatch):
-    from .conftest import SIM_DATABASE
-
+def test_run_refuses_a_bed_the_lookup_does_not_cover(monkeypatch, sim_database):
     import trajdb.simulate.saltation as s
 
     def boom(*a, **k):  # pragma: no cover - must not be reached
@@ -256,7 +251,7 @@ def test_run_refuses_a_bed_the_lookup_does_not_cover(monkeypatch):
     monkeypatch.setattr(s.SaltationSimulation, "__init__", boom)
     with pytest.raises(ValueError, match="impact.diameters.d"):
         run_saltation(TABLE51, overrides={"validation.model": "lookup", "impact.diameters.d": 2e-3,
-                                          "validation.database": str(SIM_DATABASE)},
+                                          "validation.database": str(sim_database)},
                       progress=False)
 
 
@@ -271,7 +266,7 @@ def test_polydisperse_bed_profiles():
 
 
 def test_validation_path_small():
-    from trajdb.simulate.saltation_validation import compare_flights, flight_pairs
+    from trajdb.simulate.saltation.validation import compare_flights, flight_pairs
     from trajdb.trajectory import DirectTrajectories
 
     ds = run_saltation(short(**{"run.ejecta_position": "impact_point"}), seed=0, progress=False)

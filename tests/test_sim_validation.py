@@ -6,18 +6,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from trajdb.simulate import config as C
+from trajdb import setup as C
 from trajdb.simulate.validation import compare_means, validate_sim, validation_markdown, write_sim_validation
 
 ROOT = Path(__file__).resolve().parents[1]
-from .conftest import SIM_DATABASE as DATABASE  # built for the test run (conftest.py)
+from .conftest import StandInModel
 
 # A small version of the standard setups: four generations, DES to 1 s (statistics from 0.5 s).
 SMALL_GENEALOGY = {"genealogy.g_max": 4}
 SMALL_DES = {"des.t_final": 1.0, "des.t_transient": 0.5}
 
 
-class BiasedModel:
+class BiasedModel(StandInModel):
     """A trajectory model that gives every grain 15 % more impact energy than the one it wraps."""
 
     def __init__(self, model, factor=1.15):
@@ -75,13 +75,13 @@ def test_validate_sim_checks_before_running(lookup):
         validate_sim(genealogy_config=None, seeds_des=1, lookup=lookup, des_overrides=SMALL_DES)
 
 
-def test_run_validate_sim_writes_the_comparison(tmp_path, lookup):
+def test_run_validate_sim_writes_the_comparison(tmp_path, sim_database):
     from trajdb.simulate.validation import run_validate_sim
 
     setup = C.load_genealogy_config(ROOT / "pipelines" / "table52.toml", {"genealogy.g_max": 3})
     cfg = tmp_path / "small.toml"
     cfg.write_text(setup.toml)
-    ds = run_validate_sim("genealogy", config=cfg, out=tmp_path / "v.nc", seeds=30, database=DATABASE)
+    ds = run_validate_sim("genealogy", config=cfg, out=tmp_path / "v.nc", seeds=30, database=sim_database)
     assert list(ds.quantity.values) == [f"genealogy N(g={g})" for g in range(4)]
     for suffix in (".nc", ".md", ".csv"):
         assert (tmp_path / f"v{suffix}").stat().st_size > 0

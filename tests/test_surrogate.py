@@ -149,7 +149,8 @@ def test_cli_query_single_and_batch(local_db, tmp_path):
 
 
 def test_validate_reports(lookup, tmp_path):
-    from trajdb.validation import summarize_errors, validate_lookup, write_report
+    from trajdb.plots.validation import write_report
+    from trajdb.validation import summarize_errors, validate_lookup
 
     ds = validate_lookup(lookup, 200, np.random.default_rng(3))
     rows = summarize_errors(ds)

@@ -1,11 +1,6 @@
 """trajdb: trajectories of windblown sand grains (reference thesis, Chapters 2-5)."""
 
-from importlib.metadata import PackageNotFoundError, version as _version
-
-try:
-    __version__ = _version("trajdb")
-except PackageNotFoundError:  # pragma: no cover - running from a source tree
-    __version__ = "0.0.0+unknown"
+from trajdb._version import __version__
 
 from trajdb.physics import Physics, DEFAULT_PHYSICS  # noqa: E402
 from trajdb.integrators.newmark import TimeStepRule, THESIS_RULE  # noqa: E402

@@ -151,7 +151,8 @@ def _cmd_validate(args):
     import numpy as np
 
     from trajdb.surrogate import TrajectoryLookup
-    from trajdb.validation import errors_markdown, summarize_errors, validate_lookup, write_report
+    from trajdb.plots.validation import write_report
+    from trajdb.validation import errors_markdown, summarize_errors, validate_lookup
 
     if args.n < 1:
         raise UsageError(f"--n = {args.n} must be >= 1")
@@ -167,12 +168,14 @@ def _cmd_figures(args):
 
     import matplotlib
 
+    from trajdb.paths import DEFAULT_DATABASE, TABLE21_DATABASE
+
     matplotlib.use("Agg")
     out = Path(args.out or f"figures/{args.chapter}")
     if args.chapter == "chapter2":
         from trajdb.plots.chapter2 import make_chapter2
 
-        files = make_chapter2(args.database or "data/table21.nc", out, formats=tuple(args.format or ["png"]))
+        files = make_chapter2(args.database or TABLE21_DATABASE, out, formats=tuple(args.format or ["png"]))
     elif args.chapter == "chapter4":
         import numpy as np
 
@@ -188,25 +191,40 @@ def _cmd_figures(args):
         except ImportError:  # pragma: no cover - Algorithms 2-3 not installed
             make_chapter5_sim = None
         if make_chapter5_sim is not None:
-            files += make_chapter5_sim(out, database=args.database or "data/surrogate.nc", quick=args.quick)
+            files += make_chapter5_sim(out, database=args.database or DEFAULT_DATABASE, quick=args.quick)
     for f in files:
         print(f)
 
 
+def _check_runs(args):
+    if args.seeds < 1:
+        raise UsageError(f"--seeds = {args.seeds} must be >= 1")
+    if args.workers < 1:
+        raise UsageError(f"--workers = {args.workers} must be >= 1")
+    if args.seed is not None and args.seed < 0:
+        raise UsageError(f"--seed = {args.seed} must be a non-negative integer")
+
+
 def _cmd_saltation(args):
+    from trajdb.setup import parse_assignments
     from trajdb.simulate.saltation import run_saltation
 
+    _check_runs(args)
     if args.checkpoint_every is not None and args.checkpoint is None:
         raise UsageError("--checkpoint-every needs --checkpoint FILE")
     if args.checkpoint_every is not None and not args.checkpoint_every > 0:
         raise UsageError(f"--checkpoint-every = {args.checkpoint_every} must be > 0 seconds")
-    ds = run_saltation(args.config, seed=args.seed, out=args.out, checkpoint=args.checkpoint,
+    if args.seeds > 1 and args.checkpoint is not None:
+        raise UsageError(f"--checkpoint is for a single run; got --seeds {args.seeds}")
+    ds = run_saltation(args.config, seed=args.seed or 0, out=args.out, checkpoint=args.checkpoint,
                        checkpoint_every=args.checkpoint_every, progress=not args.quiet,
-                       max_particles=args.max_particles)
+                       max_particles=args.max_particles, overrides=parse_assignments(args.set) or None,
+                       seeds=args.seeds, workers=args.workers)
     if ds is None:
         return
     a = ds.attrs
-    print(f"Q = {a['Q']:.4g} kg m-1 s-1, saltation height = {a['saltation_height']:.4g} m, "
+    what = f"mean over {a['n_seeds']} seeds: " if a.get("n_seeds", 1) > 1 else ""
+    print(f"{what}Q = {a['Q']:.4g} kg m-1 s-1, saltation height = {a['saltation_height']:.4g} m, "
           f"steady state: {'yes' if int(a['steady_state']) else 'no'} ({a.get('stop_reason', '')})")
     if args.out:
         print(f"wrote {args.out}")
@@ -214,9 +232,11 @@ def _cmd_saltation(args):
 
 def _cmd_validate_sim(args):
     if args.algorithm == "saltation":
-        from trajdb.simulate.saltation_validation import run_validate_sim
+        from trajdb.simulate.saltation.validation import run_validate_sim
 
-        ds = run_validate_sim(args.config or "pipelines/table51.toml", seed=args.seed or 0, out=args.out,
+        from trajdb.paths import preset_path
+
+        ds = run_validate_sim(args.config or preset_path("table51.toml"), seed=args.seed or 0, out=args.out,
                               max_pairs=args.max_pairs, progress=not args.quiet)
         a = ds.attrs
         print(f"{a['n_pairs_compared']} of {a['n_pairs_recorded']} ejection -> impact pairs of Algorithm 1 "
@@ -245,29 +265,12 @@ def _cmd_validate_sim(args):
             print(f"wrote {args.out}")
 
 
-def _parse_sets(pairs):
-    import tomllib
-
-    out = {}
-    for item in pairs or []:
-        if "=" not in item:
-            raise UsageError(f"--set {item!r}: expected KEY=VALUE, e.g. flow.ustar=0.6")
-        key, val = item.split("=", 1)
-        try:
-            out[key.strip()] = tomllib.loads(f"v = {val}")["v"]
-        except tomllib.TOMLDecodeError:
-            out[key.strip()] = val
-    return out
-
-
 def _cmd_sampler(args):
+    from trajdb.setup import parse_assignments
     from trajdb.simulate import DEFAULT_ROOT_SEED, run_des, run_genealogy
 
-    if args.seeds < 1:
-        raise UsageError(f"--seeds = {args.seeds} must be >= 1")
-    if args.workers < 1:
-        raise UsageError(f"--workers = {args.workers} must be >= 1")
-    overrides = _parse_sets(args.set)
+    _check_runs(args)
+    overrides = parse_assignments(args.set)
     if args.direct:
         overrides["trajectory.model"] = "direct"
     fn = run_genealogy if args.command == "genealogy" else run_des
@@ -286,6 +289,21 @@ def _cmd_sampler(args):
               f"{'yes' if int(a['steady_state']) else 'no'} ({a.get('stop_reason', '')})")
     if args.out:
         print(f"wrote {args.out}")
+
+
+def _add_run_args(p, preset: str, seed_help: str):
+    """The options every simulator command takes: setup, overrides, seeds, workers, output, quiet."""
+    from trajdb.paths import PIPELINES, preset_path
+
+    p.add_argument("--config", default=str(preset_path(preset)),
+                   help=f"setup TOML (default {PIPELINES}/{preset})")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="override a setup value, e.g. --set flow.ustar=0.6 (repeatable)")
+    p.add_argument("--seeds", type=int, default=1, help="independent runs (default 1)")
+    p.add_argument("--seed", type=int, default=None, help=seed_help)
+    p.add_argument("--workers", type=int, default=1, help="processes for several seeds (results do not change)")
+    p.add_argument("--out", default=None, help="output NetCDF file")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -340,28 +358,19 @@ def build_parser() -> argparse.ArgumentParser:
     pv.set_defaults(func=_cmd_validate)
 
     ps = sub.add_parser("saltation", help="Algorithm 1: the full Lagrangian saltation simulation")
-    ps.add_argument("--config", required=True, help="setup TOML, e.g. pipelines/table51.toml")
-    ps.add_argument("--seed", type=int, default=0)
-    ps.add_argument("--out", help="output NetCDF file")
+    _add_run_args(ps, "table51.toml", seed_help="seed of the run (several: seed, seed+1, ...)")
     ps.add_argument("--checkpoint", help="checkpoint file (restarts from it when it exists)")
     ps.add_argument("--checkpoint-every", type=float, default=None, help="wall-clock seconds between checkpoints")
     ps.add_argument("--max-particles", type=int, default=None, help="stop a runaway growth at this many grains")
-    ps.add_argument("--quiet", action="store_true", help="no progress bar")
     ps.set_defaults(func=_cmd_saltation)
 
     for name, helptext, default in (
-            ("genealogy", "Algorithm 2: genealogy trees of saltating grains", "pipelines/table52.toml"),
-            ("des", "Algorithm 3: discrete-event simulation of the number of grains", "pipelines/table53.toml")):
+            ("genealogy", "Algorithm 2: genealogy trees of saltating grains", "table52.toml"),
+            ("des", "Algorithm 3: discrete-event simulation of the number of grains", "table53.toml")):
         pg = sub.add_parser(name, help=helptext)
-        pg.add_argument("--config", default=default, help=f"setup TOML (default {default})")
-        pg.add_argument("--seeds", type=int, default=1, help="independent runs (SeedSequence.spawn)")
-        pg.add_argument("--seed", type=int, default=None, help="root seed")
-        pg.add_argument("--workers", type=int, default=1, help="processes for several seeds")
+        _add_run_args(pg, default, seed_help="root seed (run i uses SeedSequence(seed).spawn(seeds)[i])")
         pg.add_argument("--database", default=None, help="trajectory database of the lookup")
         pg.add_argument("--direct", action="store_true", help="integrate directly instead of the lookup")
-        pg.add_argument("--set", action="append", metavar="KEY=VALUE",
-                        help="override a setup value, e.g. --set flow.ustar=0.6 (repeatable)")
-        pg.add_argument("--out", default=None, help="output NetCDF file")
         pg.set_defaults(func=_cmd_sampler)
 
     pvs = sub.add_parser("validate-sim", help="the validation path: surrogate vs direct integration in a simulation")
@@ -379,7 +388,8 @@ def build_parser() -> argparse.ArgumentParser:
     pf = sub.add_parser("figures", help="regenerate the figures of a thesis chapter")
     pf.add_argument("chapter", choices=["chapter2", "chapter4", "chapter5"])
     pf.add_argument("--database", default=None,
-                    help="trajectory database (chapter2: data/table21.nc; chapter5: data/surrogate.nc)")
+                    help="trajectory database (chapter2: the Table 2.1 database of `make database`; chapter5: "
+                         "the surrogate database of `make surrogate`)")
     pf.add_argument("--out", default=None, help="output folder (default figures/<chapter>)")
     pf.add_argument("--format", action="append", choices=["png", "pdf"], default=None,
                     help="chapter2: image format(s), png by default")

@@ -335,7 +335,7 @@ def _assemble(spec, parts, blocks, path, integrator, physics, compute_s, workers
                 "build_scheduler": "distributed cluster" if not isinstance(scheduler, (str, type(None)))
                 else str(scheduler or "threads"),
                 **integrator.attrs(),
-                **{f"physics_{k}": v for k, v in physics.as_dict().items()},
+                **physics.to_attrs(),
                 "grid_spec_toml": spec.to_toml(),
                 "comment": "trajectory function T(e1, theta1, phi1; d, ustar, z0) of Eq. (2.5); "
                            "phi1 < 0 follows by mirror symmetry (y_impact, phi0 change sign)",

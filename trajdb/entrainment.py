@@ -38,14 +38,8 @@ from typing import Any
 
 import numpy as np
 
-from trajdb.impact.model import (
-    DiracDiameter,
-    check_array,
-    check_interval,
-    check_rng,
-    check_scalar,
-    check_size,
-)
+from trajdb.beds import DiracDiameter
+from trajdb.checks import check_array, check_interval, check_rng, check_scalar, check_size
 from trajdb.physics import DEFAULT_PHYSICS, Physics, threshold_bagnold, threshold_shao_lu
 
 __all__ = [
@@ -54,6 +48,7 @@ __all__ = [
     "wind_frequency",
     "wind_lifetime",
     "FluidOnset",
+    "ONSET_RELATIONS",
     "FluidEjection",
     "FluidEjecta",
     "FluxEntrainment",
@@ -136,7 +131,8 @@ def wind_lifetime(n, f0, n_inf):
 # Onset
 # --------------------------------------------------------------------------
 
-_RELATIONS = ("shao_lu", "bagnold")
+#: Fluid-threshold relations of :class:`FluidOnset`.
+ONSET_RELATIONS = ("shao_lu", "bagnold")
 
 
 @dataclass(frozen=True)
@@ -159,8 +155,8 @@ class FluidOnset:
     physics: Physics = DEFAULT_PHYSICS
 
     def __post_init__(self) -> None:
-        if self.relation not in _RELATIONS:
-            raise ValueError(f"FluidOnset.relation = {self.relation!r}; allowed: {list(_RELATIONS)}")
+        if self.relation not in ONSET_RELATIONS:
+            raise ValueError(f"FluidOnset.relation = {self.relation!r}; allowed: {list(ONSET_RELATIONS)}")
         if self.d is not None:
             object.__setattr__(self, "d", check_scalar("FluidOnset.d", self.d, 0.0, math.inf, lo_open=True,
                                                        units="m"))

@@ -15,7 +15,7 @@ TOML layout (``pipelines/table21.toml`` is Table 2.1 of the thesis)::
     e1 = { start = 1e-9, stop = 1e-5, num = 41, spacing = "log" }   # ... or log
 
 Unknown keys are an error.  :meth:`GridSpec.to_toml` always writes explicit
-lists, with every float written exactly (``repr``), so a round trip is exact.
+lists, with every float written exactly, so a round trip is exact.
 """
 
 from __future__ import annotations
@@ -28,7 +28,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from trajdb.trajectory import INPUT_RANGES, VARIABLE_ATTRS, check_inputs
+from trajdb.io import to_toml
+from trajdb.trajectory import INPUT_RANGES, check_inputs
 
 __all__ = ["AXES", "GridSpec", "load_grid"]
 
@@ -161,12 +162,8 @@ class GridSpec:
         return cls.from_mapping(doc["grid"])
 
     def to_toml(self) -> str:
-        lines = ["[grid]", f"name = {self.name!r}".replace("'", '"')]
-        for ax in AXES:
-            units = VARIABLE_ATTRS[ax]["units"]
-            vals = ", ".join(repr(v) for v in getattr(self, ax))
-            lines.append(f"{ax} = [{vals}]  # [{units}]")
-        return "\n".join(lines) + "\n"
+        """The grid as TOML text with explicit lists (units: see the module docstring); exact round trip."""
+        return to_toml({"grid": {"name": self.name, **{ax: list(getattr(self, ax)) for ax in AXES}}})
 
     def describe(self) -> str:
         dims = " x ".join(f"{len(getattr(self, ax))} {ax}" for ax in AXES)

@@ -1,4 +1,4 @@
-"""NetCDF output with provenance, written atomically.
+"""Files in and out: NetCDF with provenance (written atomically), tables, and TOML text.
 
 Every file trajdb writes says how it was made (CONVENTIONS.md, item 4):
 ``Conventions``, ``title``, ``history``, ``date_created``, the trajdb
@@ -14,13 +14,17 @@ import functools
 import os
 import subprocess
 import sys
+import tomllib
 from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
+import tomli_w
 import xarray as xr
 
-__all__ = ["provenance_attrs", "write_netcdf", "git_commit", "atomic_path"]
+from trajdb._version import __version__
+
+__all__ = ["provenance_attrs", "write_netcdf", "write_table", "git_commit", "atomic_path", "read_toml", "to_toml"]
 
 
 @functools.lru_cache(maxsize=1)
@@ -39,8 +43,6 @@ def git_commit() -> str:
 
 def provenance_attrs(title: str, extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """Global attributes common to every trajdb output file."""
-    from trajdb import __version__
-
     now = _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).isoformat()
     attrs: dict[str, Any] = {
         "Conventions": "CF-1.8",
@@ -112,3 +114,46 @@ def write_table(outdir, stem: str, markdown: str, rows: list[dict], provenance: 
         w.writerows(rows)
     os.replace(tmp, csv_path)
     return [md, csv_path]
+
+
+# --------------------------------------------------------------------------
+# TOML: the one reader and writer of setups and grids
+# --------------------------------------------------------------------------
+
+def read_toml(path, what: str = "setup file") -> dict:
+    """The TOML file at ``path`` as a dict; ``FileNotFoundError``/``ValueError`` naming it otherwise."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{what} {str(path)!r} does not exist")
+    try:
+        return tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"{path}: {exc}") from None
+    except UnicodeDecodeError:
+        raise ValueError(f"{path}: not a text (TOML) file") from None
+
+
+def _plain(v):
+    """Python scalars, lists and dicts that tomli-w writes (numpy scalars and tuples converted)."""
+    if isinstance(v, Mapping):
+        return {str(k): _plain(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple, np.ndarray)):
+        return [_plain(x) for x in v]
+    if isinstance(v, (bool, np.bool_)):
+        return bool(v)
+    if isinstance(v, (int, np.integer)):
+        return int(v)
+    if isinstance(v, (float, np.floating)):
+        return float(v)
+    if isinstance(v, (str, Path)):
+        return str(v)
+    raise ValueError(f"cannot write {v!r} ({type(v).__name__}) as a TOML value")
+
+
+def to_toml(doc: Mapping[str, Any]) -> str:
+    """A nested mapping of scalars and lists as TOML text (exact round trip through ``tomllib``).
+
+    Written by the maintained ``tomli-w``; numpy scalars, tuples and paths are
+    converted first.
+    """
+    return tomli_w.dumps(_plain(doc))

@@ -25,6 +25,9 @@ __all__ = [
     "Physics",
     "DEFAULT_PHYSICS",
     "particle_mass",
+    "drag_prefactor",
+    "particle_mass_kernel",
+    "grain_volume_kernel",
     "reynolds_number",
     "drag_coefficient",
     "drag_force",
@@ -124,6 +127,22 @@ class Physics:
     def as_dict(self) -> dict[str, float]:
         return dataclasses.asdict(self)
 
+    #: prefix of the NetCDF global attributes that record a Physics
+    ATTR_PREFIX = "physics_"
+
+    def to_attrs(self) -> dict[str, float]:
+        """The fields as NetCDF global attributes, ``physics_rho_air`` etc. (read back by :meth:`from_attrs`)."""
+        return {f"{self.ATTR_PREFIX}{k}": v for k, v in self.as_dict().items()}
+
+    @classmethod
+    def from_attrs(cls, attrs: Mapping[str, Any]) -> "Physics":
+        """The Physics recorded in a file's attributes by :meth:`to_attrs` (missing fields: defaults).
+
+        Raises ``ValueError`` on an unknown ``physics_*`` attribute or a value out of range.
+        """
+        p = cls.ATTR_PREFIX
+        return cls.from_mapping({k[len(p):]: float(v) for k, v in attrs.items() if k.startswith(p)})
+
     @staticmethod
     def describe() -> dict[str, tuple[str, tuple[float, float], str]]:
         """Units, allowed range and description of each field."""
@@ -188,6 +207,18 @@ def acceleration_kernel(z, vx, vy, vz, ustar, z0, kdrag, d, nu, kappa, g):
     return f * rx, f * ry, f * rz - g
 
 
+@jit
+def grain_volume_kernel(d):
+    """Volume of a spherical grain, pi d^3 / 6 [m3] (Eq. 2.2 without the density)."""
+    return math.pi / 6.0 * d * d * d
+
+
+@jit
+def particle_mass_kernel(d, rho_s):
+    """Mass of a spherical grain, Eq. (2.2): rho_s pi d^3 / 6 [kg] (scalar kernel of :func:`particle_mass`)."""
+    return rho_s * math.pi / 6.0 * d * d * d
+
+
 # --------------------------------------------------------------------------
 # Public relations (numpy in, numpy out)
 # --------------------------------------------------------------------------
@@ -211,6 +242,21 @@ def particle_mass(d, physics: Physics | None = None):
     """
     p = physics or DEFAULT_PHYSICS
     return p.rho_sand * np.pi / 6.0 * _arr(d) ** 3
+
+
+def drag_prefactor(d, physics: Physics | None = None):
+    """Drag prefactor k = 3 rho_a / (4 rho_s d) of Eq. (2.1) [m-1].
+
+    The drag force of Eq. (1.4) divided by the mass of Eq. (2.2) is
+    k C_D |u_rel| u_rel; the kernels take k per grain (``kdrag``).
+
+    Parameters
+    ----------
+    d : float or array [m]
+    physics : Physics, optional
+    """
+    p = physics or DEFAULT_PHYSICS
+    return 3.0 * p.rho_air / (4.0 * p.rho_sand * _arr(d))
 
 
 def reynolds_number(relative_speed, d, physics: Physics | None = None):

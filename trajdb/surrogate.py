@@ -35,15 +35,15 @@ import logging
 import math
 from pathlib import Path
 
-import numba
 import numpy as np
 import xarray as xr
 from numba import prange
 
 from trajdb._jit import jit, jit_parallel
 from trajdb.grid import AXES
+from trajdb.physics import Physics, particle_mass, particle_mass_kernel
 from trajdb.trajectory import (OUTPUT_VARIABLES, STATUS_ATTRS, VARIABLE_ATTRS, DirectTrajectories,
-                               check_inputs)
+                               check_inputs, result_dims)
 
 __all__ = ["TrajectoryLookup", "STATUS_OUTSIDE", "OUTSIDE_POLICIES"]
 
@@ -91,7 +91,7 @@ def _locate(axis, lo, n, x):
 @jit
 def _vacuum(e1, th_deg, d, rho_s, g):
     """Speed, horizontal speed, flight time and apex height of the vacuum parabola."""
-    v = math.sqrt(2.0 * e1 / (rho_s * math.pi / 6.0 * d * d * d))
+    v = math.sqrt(2.0 * e1 / particle_mass_kernel(d, rho_s))
     t = math.radians(th_deg)
     vz = v * math.cos(t)
     return v, v * math.sin(t), 2.0 * vz / g, vz * vz / (2.0 * g)
@@ -249,10 +249,7 @@ class TrajectoryLookup:
 
     # -- setup ---------------------------------------------------------------
     def _build_table(self, ds):
-        phys = {k[len("physics_"):]: v for k, v in self.attrs.items() if k.startswith("physics_")}
-        from trajdb.physics import Physics
-
-        self.physics = Physics.from_mapping(phys)
+        self.physics = Physics.from_attrs(self.attrs)
         if not self.physics.g > 0:
             raise ValueError(f"physics_g = {self.physics.g!r}: the lookup needs gravity > 0")
         self._rho_s = float(self.physics.rho_sand)
@@ -262,7 +259,7 @@ class TrajectoryLookup:
         e1 = ds.e1.values[:, None, None, None, None, None]
         th1 = np.deg2rad(ds.theta1.values)[None, :, None, None, None, None]
         d = ds.d.values[None, None, None, :, None, None]
-        v = np.sqrt(2.0 * e1 / (self._rho_s * np.pi / 6.0 * d**3))
+        v = np.sqrt(2.0 * e1 / particle_mass(d, self.physics))
         vz, vh = v * np.cos(th1), v * np.sin(th1)
         tvac = 2.0 * vz / self._g
         hvac = vz * vz / (2.0 * self._g)
@@ -317,9 +314,7 @@ class TrajectoryLookup:
         shape = arrays[0].shape
         cols = [np.array(a).ravel() for a in arrays]
         res = self._query(cols)
-        from trajdb.trajectory import _dims
-
-        dims = _dims(shape)
+        dims = result_dims(shape)
         data = {k: (dims, res[k].reshape(shape), dict(VARIABLE_ATTRS[k])) for k in OUTPUT_VARIABLES}
         data["status"] = (dims, res["status"].reshape(shape), LOOKUP_STATUS_ATTRS)
         ds = xr.Dataset(data, coords={k: (dims, a, VARIABLE_ATTRS[k]) for k, a in zip(AXES, arrays)})
@@ -368,11 +363,17 @@ class TrajectoryLookup:
 
     def _direct_model(self):
         if self._direct is None:
-            from trajdb.physics import Physics
-
-            phys = {k[len("physics_"):]: v for k, v in self.attrs.items() if k.startswith("physics_")}
-            self._direct = DirectTrajectories(method="adaptive", physics=Physics.from_mapping(phys))
+            self._direct = DirectTrajectories(method="adaptive", physics=self.physics)
         return self._direct
+
+    def describe(self) -> dict[str, str]:
+        """Kind, repr, the database path and how the database was made (``database_*``)."""
+        desc = {"trajectory_model": type(self).__name__, "trajectory_model_repr": repr(self),
+                "database": str(self.path)}
+        for k in ("title", "date_created", "trajdb_git_commit", "method"):
+            if k in self.attrs:
+                desc[f"database_{k}"] = str(self.attrs[k])
+        return desc
 
     def __repr__(self):
         r = self.ranges()

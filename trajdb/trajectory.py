@@ -22,7 +22,8 @@ from trajdb.integrators import adaptive as _ad
 from trajdb.integrators import newmark as _nm
 from trajdb.integrators.newmark import THESIS_RULE, TimeStepRule
 from trajdb.kinematics import ejection_velocity, impact_state
-from trajdb.physics import DEFAULT_PHYSICS, Physics, particle_mass
+from trajdb.checks import check_array
+from trajdb.physics import DEFAULT_PHYSICS, Physics, drag_prefactor, particle_mass
 
 __all__ = [
     "integrate",
@@ -84,24 +85,11 @@ INPUT_RANGES = {
 }
 
 
-def _range_text(lo, hi, lo_open, hi_open, units):
-    return f"{'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'} {units}"
-
-
 def check_inputs(**values) -> None:
-    """Raise ``ValueError`` naming the argument, the bad value and the allowed range."""
+    """Raise ``ValueError`` naming the argument, the bad value and the allowed range (:data:`INPUT_RANGES`)."""
     for name, value in values.items():
         lo, hi, lo_open, hi_open, units = INPUT_RANGES[name]
-        a = np.asarray(value, dtype=float)
-        ok = np.isfinite(a)
-        ok &= (a > lo) if lo_open else (a >= lo)
-        ok &= (a < hi) if hi_open else (a <= hi)
-        if not ok.all():
-            bad = float(a[~ok].flat[0]) if a.ndim else float(a)
-            raise ValueError(
-                f"{name} = {bad!r} is outside the allowed range "
-                f"{_range_text(lo, hi, lo_open, hi_open, units)} (finite values only)"
-            )
+        check_array(name, value, lo, hi, lo_open=lo_open, hi_open=hi_open, units=units)
 
 
 @dataclass(frozen=True)
@@ -187,7 +175,7 @@ def integrate_state(state, d, ustar, z0, *, integrator: Integrator, physics: Phy
     d = np.ascontiguousarray(d, dtype=float)
     ustar = np.ascontiguousarray(ustar, dtype=float)
     z0 = np.ascontiguousarray(z0, dtype=float)
-    kdrag = 3.0 * physics.rho_air / (4.0 * physics.rho_sand * d)
+    kdrag = drag_prefactor(d, physics)
     p = (physics.nu_air, physics.kappa, physics.g, float(integrator.t_max))
     with numba.parallel_chunksize(PARALLEL_CHUNK):
         return _run_kernel(state, d, ustar, z0, kdrag, p, integrator, physics, e1, parallel)
@@ -218,7 +206,8 @@ def _make_integrator(method, kwargs) -> Integrator:
     return Integrator(method=method, **kwargs)
 
 
-def _dims(shape):
+def result_dims(shape) -> tuple[str, ...]:
+    """Dimension names of a result of this shape: (), ("trajectory",) or ("dim_0", "dim_1", ...)."""
     if len(shape) == 0:
         return ()
     if len(shape) == 1:
@@ -285,7 +274,7 @@ def _to_dataset(out, m, shape, inputs, integrator, physics):
         "t_impact": out[:, 0], "x_impact": out[:, 1], "y_impact": out[:, 2],
         "z_max": out[:, 6], "status": out[:, 7].astype(np.int8),
     }
-    dims = _dims(shape)
+    dims = result_dims(shape)
     ds = xr.Dataset(
         {k: (dims, v.reshape(shape), VARIABLE_ATTRS[k]) for k, v in data.items()},
         coords={k: (dims, a, VARIABLE_ATTRS[k]) for k, a in
@@ -293,7 +282,7 @@ def _to_dataset(out, m, shape, inputs, integrator, physics):
     )
     ds.attrs.update(integrator.attrs())
     ds.attrs["total_steps"] = int(out[:, 8].sum())
-    ds.attrs.update({f"physics_{k}": v for k, v in physics.as_dict().items()})
+    ds.attrs.update(physics.to_attrs())
     n_bad = int((out[:, 7] != 0).sum())
     if n_bad:
         log.warning("%d of %d grains did not land (status != 0)", n_bad, out.shape[0])
@@ -320,7 +309,7 @@ def trajectory_path(e1, theta1, phi1, d, ustar, z0, *, method: str | Integrator 
             raise ValueError(f"{name}: trajectory_path takes scalars (one grain), got shape {np.shape(v)}")
     m = float(particle_mass(d, physics))
     vx, vy, vz = (float(v) for v in ejection_velocity(e1, theta1, phi1, m))
-    kdrag = 3.0 * physics.rho_air / (4.0 * physics.rho_sand * d)
+    kdrag = float(drag_prefactor(d, physics))
     common = (float(d), float(ustar), float(z0))
     if integrator.method == "newmark":
         dt = float(integrator.time_steps(d, e1))
@@ -345,14 +334,30 @@ def trajectory_path(e1, theta1, phi1, d, ustar, z0, *, method: str | Integrator 
 
 @runtime_checkable
 class TrajectoryModel(Protocol):
-    """What the simulators need of a trajectory model: the impact of ejections.
+    """What the simulators need of a trajectory model: everything they call, declared here.
 
     Implemented by :class:`DirectTrajectories` (integration) and
     :class:`trajdb.surrogate.TrajectoryLookup` (interpolation in a database),
-    so the two are swapped by configuration: that swap is the validation path.
+    so the two are swapped by configuration (:func:`trajdb.setup.trajectory_model`):
+    that swap is the validation path.  The simulators call only these four
+    methods, never a model's other attributes.
     """
 
     def impact(self, e1, theta1, phi1, d, ustar, z0) -> xr.Dataset:  # pragma: no cover - protocol
+        """Impact state of ejections as a Dataset (the variables of :data:`OUTPUT_VARIABLES`)."""
+        ...
+
+    def impact_arrays(self, e1, theta1, phi1, d, ustar, z0) -> dict[str, np.ndarray]:  # pragma: no cover
+        """The same for 1-D arrays, as a dict of 1-D arrays (the samplers' fast path)."""
+        ...
+
+    def ranges(self) -> dict[str, tuple[float, float]]:  # pragma: no cover - protocol
+        """The input ranges the model answers, per axis (e1, theta1, phi1, d, ustar, z0);
+        an axis left out is unbounded.  Direct integration: ``{}``."""
+        ...
+
+    def describe(self) -> dict[str, str]:  # pragma: no cover - protocol
+        """Provenance of the model (kind, parameters, database) as flat string attributes."""
         ...
 
 
@@ -386,6 +391,16 @@ class DirectTrajectories:
         """Like :meth:`impact`, as a dict of 1-D arrays."""
         ds = self.impact(e1, theta1, phi1, d, ustar, z0)
         return {k: ds[k].values.ravel() for k in OUTPUT_VARIABLES}
+
+    def ranges(self) -> dict[str, tuple[float, float]]:
+        """Direct integration answers every valid ejection: no limits (``{}``)."""
+        return {}
+
+    def describe(self) -> dict[str, str]:
+        """Kind, repr and the integrator's parameters (``integrator_*``)."""
+        desc = {"trajectory_model": type(self).__name__, "trajectory_model_repr": repr(self)}
+        desc.update({f"integrator_{k}": str(v) for k, v in self.integrator.attrs().items()})
+        return desc
 
     def __repr__(self):
         return f"DirectTrajectories(method={self.integrator.method!r})"

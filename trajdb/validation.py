@@ -9,13 +9,13 @@ to ~1e-9; see ``benchmarks/results.md``), and compares.
 
 Errors: e0, t_impact and hop length relative; theta0 and phi0 absolute in
 degrees.  Summaries: median, p95, p99 and max, overall and broken down by e1
-decade and by d.
+decade and by d.  The report files (Markdown and CSV tables, a PNG of the
+error distributions) are written by :func:`trajdb.plots.validation.write_report`.
 """
 
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 import xarray as xr
@@ -152,21 +152,3 @@ def errors_csv(rows: list[dict]) -> str:
     for r in rows:
         out.append(",".join(f'"{r[k]}"' if isinstance(r[k], str) else f"{r[k]:.6g}" for k in keys))
     return "\n".join(out) + "\n"
-
-
-def write_report(ds: xr.Dataset, out_dir, stem: str = "lookup_validation") -> list[Path]:
-    """Markdown and CSV tables and a PNG of the error distributions into ``out_dir``."""
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    rows = summarize_errors(ds)
-    md = out_dir / f"{stem}.md"
-    md.write_text(f"# Lookup accuracy: {ds.attrs.get('database', '')}\n\n{ds.attrs['n']} random ejections "
-                  "over theta1 in [10, 80], |phi1| <= 80 degrees, against direct adaptive integration "
-                  "(rtol 1e-10).\n\n" + errors_markdown(rows))
-    csv = out_dir / f"{stem}.csv"
-    csv.write_text(errors_csv(rows))
-    from trajdb.plots.validation import fig_error_distributions
-
-    png = out_dir / f"{stem}.png"
-    fig_error_distributions(ds).savefig(png, dpi=110)
-    return [md, csv, png]

@@ -21,16 +21,9 @@ from trajdb.impact.ejection import (
     residual_cdf,
     residual_pdf,
 )
-from trajdb.impact.model import (
-    DiameterDistribution,
-    DiracDiameter,
-    EjectionAngles,
-    HistogramDiameter,
-    ImpactModel,
-    ImpactResult,
-    TruncatedNormalDiameter,
-    impact_model_from_mapping,
-)
+from trajdb.beds import DiameterDistribution, DiracDiameter, HistogramDiameter, TruncatedNormalDiameter
+from trajdb.impact.model import EjectionAngles, ImpactModel, ImpactResult
+from trajdb.impact.registry import impact_model_from_mapping
 from trajdb.impact.splash import SplashYouXing2019
 
 __all__ = [

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from trajdb.impact.model import check_array, check_rng, check_scalar
+from trajdb.checks import check_array, check_rng, check_scalar
 
 __all__ = [
     "DissipationUniform",

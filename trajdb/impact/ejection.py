@@ -31,7 +31,7 @@ import numpy as np
 from scipy import special
 
 from trajdb._jit import jit
-from trajdb.impact.model import check_array, check_rng, check_scalar
+from trajdb.checks import check_array, check_rng, check_scalar
 
 __all__ = [
     "EjectionEquipartition",

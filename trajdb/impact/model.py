@@ -22,94 +22,22 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import dataclass, field
-from typing import Any, Mapping, Protocol, runtime_checkable
+from typing import Any
 
 import numpy as np
-from scipy import special
+
+from trajdb.beds import DiameterDistribution, DiracDiameter
+from trajdb.checks import check_array, check_interval, check_rng, check_size
 
 __all__ = [
     "ImpactModel",
     "ImpactResult",
     "EjectionAngles",
-    "DiameterDistribution",
-    "DiracDiameter",
-    "TruncatedNormalDiameter",
-    "HistogramDiameter",
-    "impact_model_from_mapping",
+    "empty_result",
+    "check_impacts",
 ]
 
 logger = logging.getLogger(__name__)
-
-
-# --------------------------------------------------------------------------
-# Validation helpers (shared by the impact and entrainment modules)
-# --------------------------------------------------------------------------
-
-def _range_text(lo, hi, lo_open, hi_open, units):
-    u = f" {units}" if units else ""
-    lo_open = lo_open or math.isinf(lo)
-    hi_open = hi_open or math.isinf(hi)
-    return f"{'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}{u}"
-
-
-def check_scalar(name: str, value: Any, lo: float = -math.inf, hi: float = math.inf, *,
-                 lo_open: bool = False, hi_open: bool = False, units: str = "") -> float:
-    """Return ``value`` as a float, or raise ``ValueError`` naming it, its value and the range."""
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number in {_range_text(lo, hi, lo_open, hi_open, units)}, "
-                         f"got {value!r}") from None
-    ok = math.isfinite(v) and ((v > lo) if lo_open else (v >= lo)) and ((v < hi) if hi_open else (v <= hi))
-    if not ok:
-        raise ValueError(f"{name} = {value!r} is outside the allowed range "
-                         f"{_range_text(lo, hi, lo_open, hi_open, units)}")
-    return v
-
-
-def check_array(name: str, value: Any, lo: float = -math.inf, hi: float = math.inf, *,
-                lo_open: bool = False, hi_open: bool = False, units: str = "") -> np.ndarray:
-    """Return ``value`` as a float array, or raise ``ValueError`` on the first bad entry."""
-    a = np.asarray(value, dtype=float)
-    ok = np.isfinite(a)
-    ok &= (a > lo) if lo_open else (a >= lo)
-    ok &= (a < hi) if hi_open else (a <= hi)
-    if not ok.all():
-        bad = a[~ok].flat[0] if a.ndim else a.item()
-        raise ValueError(f"{name} = {float(bad)!r} is outside the allowed range "
-                         f"{_range_text(lo, hi, lo_open, hi_open, units)} (finite values only)")
-    return a
-
-
-def check_interval(name: str, value: Any, lo: float, hi: float, *, units: str = "",
-                   strict: bool = False) -> tuple[float, float]:
-    """A pair ``(a, b)`` with ``lo <= a <= b <= hi`` (``a < b`` if ``strict``)."""
-    try:
-        a, b = (float(v) for v in value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a pair (low, high) within [{lo:g}, {hi:g}] {units}, "
-                         f"got {value!r}") from None
-    rel = "<" if strict else "<="
-    if not (math.isfinite(a) and math.isfinite(b) and lo <= a and b <= hi and (a < b if strict else a <= b)):
-        raise ValueError(f"{name} = {value!r} must satisfy {lo:g} <= low {rel} high <= {hi:g} [{units}]")
-    return a, b
-
-
-def check_rng(rng: Any) -> np.random.Generator:
-    if not isinstance(rng, np.random.Generator):
-        raise TypeError(f"rng must be a numpy.random.Generator (e.g. numpy.random.default_rng(seed)), "
-                        f"got {type(rng).__name__}")
-    return rng
-
-
-def check_size(n: Any) -> int:
-    try:
-        k = int(n)
-    except (TypeError, ValueError):
-        raise ValueError(f"n must be a non-negative integer, got {n!r}") from None
-    if k != n or k < 0:
-        raise ValueError(f"n = {n!r} must be a non-negative integer")
-    return k
 
 
 # --------------------------------------------------------------------------
@@ -153,208 +81,6 @@ class EjectionAngles:
 # --------------------------------------------------------------------------
 # Diameter distributions of the bed (Figs. 3.2, 3.3, 5.14)
 # --------------------------------------------------------------------------
-
-@runtime_checkable
-class DiameterDistribution(Protocol):
-    """What an impact or entrainment model needs from a bed's diameter distribution."""
-
-    def sample(self, n: int, rng: np.random.Generator) -> np.ndarray:  # pragma: no cover - protocol
-        ...
-
-
-@dataclass(frozen=True)
-class DiracDiameter:
-    """A single grain diameter (the *monodisperse* case, Fig. 3.2-a).
-
-    Attributes
-    ----------
-    d : float [m]
-        The diameter, > 0.  Default 5e-4 m (Tables 5.1-5.3).
-    """
-
-    d: float = 5.0e-4
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "d", check_scalar("DiracDiameter.d", self.d, 0.0, math.inf,
-                                                   lo_open=True, units="m"))
-
-    @property
-    def mean(self) -> float:
-        """Mean diameter [m]."""
-        return self.d
-
-    def sample(self, n: int, rng: np.random.Generator) -> np.ndarray:
-        """``n`` diameters [m] (draws nothing from ``rng``)."""
-        check_rng(rng)
-        return np.full(check_size(n), self.d)
-
-
-@dataclass(frozen=True)
-class TruncatedNormalDiameter:
-    """A normal distribution truncated to [low, high] (the *polydisperse* case, Figs. 3.2-b, 5.14).
-
-    Sampled by inversion of the normal CDF restricted to the bounds, so every
-    draw lies in [low, high] and no draw is rejected.
-
-    Attributes
-    ----------
-    mean : float [m]
-        Location of the parent (untruncated) normal; Fig. 5.14 uses 5e-4 m.
-        The mean of the truncated distribution is :attr:`truncated_mean`.
-    std : float [m]
-        Scale of the parent normal, > 0.
-    low, high : float [m]
-        Bounds, 0 < low < high; Fig. 5.14 uses [2e-4, 1e-3] m.
-    """
-
-    mean: float
-    std: float
-    low: float
-    high: float
-
-    def __post_init__(self) -> None:
-        c = "TruncatedNormalDiameter"
-        object.__setattr__(self, "mean", check_scalar(f"{c}.mean", self.mean, 0.0, math.inf,
-                                                      lo_open=True, units="m"))
-        object.__setattr__(self, "std", check_scalar(f"{c}.std", self.std, 0.0, math.inf,
-                                                     lo_open=True, units="m"))
-        object.__setattr__(self, "low", check_scalar(f"{c}.low", self.low, 0.0, math.inf,
-                                                     lo_open=True, units="m"))
-        object.__setattr__(self, "high", check_scalar(f"{c}.high", self.high, self.low, math.inf,
-                                                      lo_open=True, units="m"))
-        if not (self._cdf_high - self._cdf_low > 0.0):
-            raise ValueError(f"{c}: the bounds [{self.low:g}, {self.high:g}] m hold no probability for "
-                             f"mean = {self.mean:g} m, std = {self.std:g} m")
-
-    @property
-    def _cdf_low(self) -> float:
-        return float(special.ndtr((self.low - self.mean) / self.std))
-
-    @property
-    def _cdf_high(self) -> float:
-        return float(special.ndtr((self.high - self.mean) / self.std))
-
-    @property
-    def truncated_mean(self) -> float:
-        """Mean of the truncated distribution [m]."""
-        a = (self.low - self.mean) / self.std
-        b = (self.high - self.mean) / self.std
-        z = self._cdf_high - self._cdf_low
-        pdf = lambda x: math.exp(-0.5 * x * x) / math.sqrt(2.0 * math.pi)  # noqa: E731
-        return self.mean + self.std * (pdf(a) - pdf(b)) / z
-
-    def pdf(self, d) -> np.ndarray:
-        """Probability density [m-1]."""
-        d = np.asarray(d, float)
-        z = self._cdf_high - self._cdf_low
-        x = (d - self.mean) / self.std
-        out = np.exp(-0.5 * x * x) / (math.sqrt(2.0 * math.pi) * self.std * z)
-        return np.where((d >= self.low) & (d <= self.high), out, 0.0)
-
-    def sample(self, n: int, rng: np.random.Generator) -> np.ndarray:
-        """``n`` diameters [m] in [low, high]."""
-        n = check_size(n)
-        check_rng(rng)
-        u = rng.uniform(self._cdf_low, self._cdf_high, n)
-        d = self.mean + self.std * special.ndtri(u)
-        return np.clip(d, self.low, self.high)  # guards the last ulp of ndtri only
-
-
-@dataclass(frozen=True)
-class HistogramDiameter:
-    """An empirical diameter distribution: a histogram, uniform within each bin.
-
-    For a sieving curve (cumulative fraction finer than each sieve size, as in
-    Fig. 3.3) use :meth:`from_sieving`.
-
-    Attributes
-    ----------
-    edges : tuple of float [m]
-        Bin edges, strictly increasing, > 0, at least two.
-    weights : tuple of float [1]
-        Non-negative weight (mass or count fraction) of each bin, one fewer than
-        the edges, not all zero; normalised on construction.
-    """
-
-    edges: tuple[float, ...]
-    weights: tuple[float, ...]
-    _cdf: np.ndarray = field(init=False, repr=False, compare=False)
-
-    def __post_init__(self) -> None:
-        c = "HistogramDiameter"
-        edges = np.asarray(self.edges, dtype=float).ravel()
-        weights = np.asarray(self.weights, dtype=float).ravel()
-        if edges.size < 2:
-            raise ValueError(f"{c}.edges must hold at least two bin edges [m], got {edges.size}")
-        check_array(f"{c}.edges", edges, 0.0, math.inf, lo_open=True, units="m")
-        if np.any(np.diff(edges) <= 0):
-            i = int(np.argmax(np.diff(edges) <= 0))
-            raise ValueError(f"{c}.edges must be strictly increasing; edges[{i}] = {edges[i]!r} >= "
-                             f"edges[{i + 1}] = {edges[i + 1]!r}")
-        if weights.size != edges.size - 1:
-            raise ValueError(f"{c}.weights must hold one value per bin ({edges.size - 1}), got {weights.size}")
-        check_array(f"{c}.weights", weights, 0.0, math.inf, units="1")
-        total = weights.sum()
-        if not total > 0:
-            raise ValueError(f"{c}.weights: the distribution is empty (all weights are zero)")
-        weights = weights / total
-        object.__setattr__(self, "edges", tuple(edges.tolist()))
-        object.__setattr__(self, "weights", tuple(weights.tolist()))
-        cdf = np.concatenate([[0.0], np.cumsum(weights)])
-        cdf[-1] = 1.0
-        object.__setattr__(self, "_cdf", cdf)
-
-    @classmethod
-    def from_sieving(cls, sizes, passing) -> "HistogramDiameter":
-        """Build from a sieving curve.
-
-        Parameters
-        ----------
-        sizes : array [m]
-            Sieve openings, strictly increasing, > 0.
-        passing : array [1] or [%]
-            Cumulative fraction (or percentage) of the sample finer than each
-            sieve, non-decreasing, >= 0; the first value is taken as the fraction
-            finer than ``sizes[0]`` and is discarded (no lower bound is known).
-        """
-        sizes = np.asarray(sizes, float).ravel()
-        passing = np.asarray(passing, float).ravel()
-        if sizes.size != passing.size:
-            raise ValueError(f"HistogramDiameter.from_sieving: sizes ({sizes.size}) and passing "
-                             f"({passing.size}) differ in length")
-        check_array("HistogramDiameter.from_sieving passing", passing, 0.0, math.inf)
-        w = np.diff(passing)
-        if np.any(w < 0):
-            i = int(np.argmax(w < 0))
-            raise ValueError(f"HistogramDiameter.from_sieving: passing must be non-decreasing; "
-                             f"passing[{i}] = {passing[i]!r} > passing[{i + 1}] = {passing[i + 1]!r}")
-        return cls(edges=tuple(sizes), weights=tuple(w))
-
-    @property
-    def mean(self) -> float:
-        """Mean diameter [m]."""
-        e = np.asarray(self.edges)
-        return float(np.sum(np.asarray(self.weights) * 0.5 * (e[1:] + e[:-1])))
-
-    def pdf(self, d) -> np.ndarray:
-        """Probability density [m-1] (piecewise constant)."""
-        e = np.asarray(self.edges)
-        dens = np.asarray(self.weights) / np.diff(e)
-        d = np.asarray(d, float)
-        i = np.searchsorted(e, d, side="right") - 1
-        inside = (i >= 0) & (i < dens.size)
-        return np.where(inside, dens[np.clip(i, 0, dens.size - 1)], 0.0)
-
-    def sample(self, n: int, rng: np.random.Generator) -> np.ndarray:
-        """``n`` diameters [m]: a bin by its weight, then uniform within it."""
-        n = check_size(n)
-        check_rng(rng)
-        e = np.asarray(self.edges)
-        u = rng.random(n)
-        i = np.clip(np.searchsorted(self._cdf, u, side="right") - 1, 0, e.size - 2)
-        lo = e[i]
-        return lo + (e[i + 1] - lo) * rng.random(n)
-
 
 # --------------------------------------------------------------------------
 # The result of many impacts
@@ -433,7 +159,7 @@ class ImpactResult:
         return xr.Dataset(data)
 
 
-def _empty_result(n_impacts: int, e_post: np.ndarray) -> ImpactResult:
+def empty_result(n_impacts: int, e_post: np.ndarray) -> ImpactResult:
     z = np.empty(0)
     return ImpactResult(z, z.copy(), z.copy(), z.copy(), np.empty(0, np.int64), np.empty(0, bool),
                         n_impacts, e_post)
@@ -536,7 +262,7 @@ class ImpactModel:
         energies, parent = self.ejection.eject_many(e_post, rng)
         m = energies.size
         if m == 0:
-            return _empty_result(n, e_post)
+            return empty_result(n, e_post)
         is_rebound = np.empty(m, dtype=bool)
         is_rebound[0] = True
         np.not_equal(parent[1:], parent[:-1], out=is_rebound[1:])
@@ -548,73 +274,3 @@ class ImpactModel:
             d[is_rebound] = d0[parent[is_rebound]]
             d[~is_rebound] = self.diameters.sample(int(m - is_rebound.sum()), rng)
         return ImpactResult(energies, theta1, phi1, d, parent, is_rebound, n, e_post)
-
-
-# --------------------------------------------------------------------------
-# Configuration as data
-# --------------------------------------------------------------------------
-
-def _build(kind_name: str, table: Mapping[str, Any], registry: Mapping[str, type]):
-    table = dict(table)
-    model = table.pop("model", None)
-    if model not in registry:
-        raise ValueError(f"{kind_name}.model = {model!r}; allowed: {sorted(registry)}")
-    cls = registry[model]
-    import dataclasses
-
-    known = {f.name for f in dataclasses.fields(cls) if f.init}
-    unknown = sorted(set(table) - known)
-    if unknown:
-        raise ValueError(f"unknown {kind_name} parameter(s) {unknown} for model {model!r}; "
-                         f"allowed: {sorted(known)}")
-    return cls(**table)
-
-
-def impact_model_from_mapping(config: Mapping[str, Any]) -> ImpactModel:
-    """Build an :class:`ImpactModel` from a mapping such as a TOML table.
-
-    Example (TOML)::
-
-        [impact.dissipation]
-        model = "uniform"          # or "energy_angle"
-        alpha_inf = 0.4
-        alpha_sup = 0.6
-        [impact.ejection]
-        model = "sequential"       # or "equipartition"
-        e_min = 5e-9
-        [impact.angles]
-        theta = [10, 80]
-        phi = [-30, 30]
-        [impact.diameters]
-        model = "dirac"            # or "truncated_normal", "histogram"
-        d = 5e-4
-
-    Unknown keys are an error, never ignored.
-    """
-    from trajdb.impact.dissipation import DissipationEnergyAngle, DissipationUniform
-    from trajdb.impact.ejection import EjectionEquipartition, EjectionSequential
-
-    config = dict(config)
-    allowed = {"dissipation", "ejection", "angles", "diameters"}
-    unknown = sorted(set(config) - allowed)
-    if unknown:
-        raise ValueError(f"unknown impact section(s) {unknown}; allowed: {sorted(allowed)}")
-    for key in ("dissipation", "ejection"):
-        if key not in config:
-            raise ValueError(f"impact.{key} is required")
-    diss = _build("impact.dissipation", config["dissipation"],
-                  {"uniform": DissipationUniform, "energy_angle": DissipationEnergyAngle})
-    ej = _build("impact.ejection", config["ejection"],
-                {"equipartition": EjectionEquipartition, "sequential": EjectionSequential})
-    ang = dict(config.get("angles", {}))
-    unknown = sorted(set(ang) - {"theta", "phi"})
-    if unknown:
-        raise ValueError(f"unknown impact.angles parameter(s) {unknown}; allowed: ['phi', 'theta']")
-    angles = EjectionAngles(**{k: tuple(v) for k, v in ang.items()})
-    diam_cfg = dict(config.get("diameters", {"model": "dirac"}))
-    if diam_cfg.get("model") == "histogram":
-        diam_cfg = {**diam_cfg, **{k: tuple(diam_cfg[k]) for k in ("edges", "weights") if k in diam_cfg}}
-    diameters = _build("impact.diameters", diam_cfg,
-                       {"dirac": DiracDiameter, "truncated_normal": TruncatedNormalDiameter,
-                        "histogram": HistogramDiameter})
-    return ImpactModel(diss, ej, angles, diameters)

@@ -25,15 +25,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from trajdb.impact.model import (
-    DiracDiameter,
-    ImpactResult,
-    _empty_result,
-    check_impacts,
-    check_interval,
-    check_rng,
-    check_scalar,
-)
+from trajdb.beds import DiracDiameter
+from trajdb.checks import check_interval, check_rng, check_scalar
+from trajdb.impact.model import ImpactResult, check_impacts, empty_result
 from trajdb.physics import DEFAULT_PHYSICS, Physics, particle_mass
 
 __all__ = [
@@ -268,7 +262,7 @@ class SplashYouXing2019:
         parent = np.concatenate([reb_idx, par_ej[keep]])
         flag = np.concatenate([np.ones(reb_idx.size, bool), np.zeros(int(keep.sum()), bool)])
         if parent.size == 0:
-            return _empty_result(n, np.full(n, np.nan))
+            return empty_result(n, np.full(n, np.nan))
         th_r, ph_r = _to_thesis_angles(ang_r[reb_idx], phi0[reb_idx])
         th_e, ph_e = _to_thesis_angles(ang_ej[keep], plane[keep])
         e1 = np.concatenate([e_reb[reb_idx], e_ej[keep]])

@@ -243,7 +243,7 @@ def adaptive_one(x, y0, z, vx, vy, vz, d, ustar, z0, kdrag, nu, kappa, g, t_max,
         # Apex inside the step.
         if y[5] > 0.0 and ynew[5] <= 0.0:
             th = _dense_root(y, K, h, 5, True)
-            ha = _refine(y, K0, th * h, h, 5, K, ev, tmp, ustar, z0, kdrag, d, nu, kappa, g)
+            _refine(y, K0, th * h, h, 5, K, ev, tmp, ustar, z0, kdrag, d, nu, kappa, g)
             z_max = max(z_max, ev[2])
             # _refine overwrote K; redo the accepted step (cheap, once per trajectory).
             for i in range(6):

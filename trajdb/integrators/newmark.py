@@ -19,6 +19,9 @@ Hermite interpolant of (z_n, vz_n, z_{n+1}, vz_{n+1}) (exact for a parabola),
 its root s (fraction of the step) found by bisection to machine precision;
 x and y use the same interpolant, and the impact velocity is that of a
 Newmark sub-step of length s dt from the start of the step.
+
+The step and the crossing are in :mod:`trajdb.integrators.newmark_step`, the
+one kernel module this integrator shares with Algorithm 1's box.
 """
 
 from __future__ import annotations
@@ -30,6 +33,7 @@ import numpy as np
 from numba import prange
 
 from trajdb._jit import jit, jit_parallel
+from trajdb.integrators.newmark_step import hermite_apex, impact_in_step, newmark_step
 from trajdb.physics import acceleration_kernel
 
 __all__ = ["TimeStepRule", "THESIS_RULE", "newmark_batch", "newmark_batch_serial", "newmark_path"]
@@ -108,110 +112,6 @@ class TimeStepRule:
 
 
 THESIS_RULE = TimeStepRule()
-
-
-# --------------------------------------------------------------------------
-# Interpolation inside a step
-# --------------------------------------------------------------------------
-
-@jit
-def hermite_coeffs(z0, v0, z1, v1, h):
-    """Cubic p(s) = a s^3 + b s^2 + c s + e, s in [0, 1], with p(0)=z0,
-    p'(0)=h v0, p(1)=z1, p'(1)=h v1."""
-    a = 2.0 * z0 + h * v0 - 2.0 * z1 + h * v1
-    b = -3.0 * z0 - 2.0 * h * v0 + 3.0 * z1 - h * v1
-    return a, b, h * v0, z0
-
-
-@jit
-def hermite_eval(a, b, c, e, s):
-    return ((a * s + b) * s + c) * s + e
-
-
-@jit
-def hermite_root(z0, v0, z1, v1, h):
-    """s in (0, 1] where the Hermite cubic crosses zero downwards.
-
-    Requires z0 >= 0 >= z1 (z0 = 0 only with v0 > 0, a grain leaving the
-    bed).  When z0 == 0 the trivial root s = 0 is divided out.  Bisection to
-    machine precision: robust and only done once per trajectory.
-    """
-    a, b, c, e = hermite_coeffs(z0, v0, z1, v1, h)
-    lo = 0.0
-    hi = 1.0
-    for _ in range(64):
-        mid = 0.5 * (lo + hi)
-        if mid <= lo or mid >= hi:
-            break
-        if e > 0.0:
-            f = hermite_eval(a, b, c, e, mid)
-        else:
-            f = (a * mid + b) * mid + c
-        if f > 0.0:
-            lo = mid
-        else:
-            hi = mid
-    return hi
-
-
-@jit
-def hermite_apex(z0, v0, z1, v1, h):
-    """Maximum of the Hermite cubic on [0, 1] when v0 > 0 >= v1."""
-    a, b, c, e = hermite_coeffs(z0, v0, z1, v1, h)
-    lo = 0.0
-    hi = 1.0
-    for _ in range(64):
-        mid = 0.5 * (lo + hi)
-        if mid <= lo or mid >= hi:
-            break
-        if (3.0 * a * mid + 2.0 * b) * mid + c > 0.0:
-            lo = mid
-        else:
-            hi = mid
-    return max(z0, z1, hermite_eval(a, b, c, e, 0.5 * (lo + hi)))
-
-
-# --------------------------------------------------------------------------
-# One step, and the impact inside a step
-# --------------------------------------------------------------------------
-
-@jit
-def newmark_step(x, y, z, vx, vy, vz, ax, ay, az, dt, d, ustar, z0, kdrag, nu, kappa, g):
-    """One explicit Newmark step (beta = 0, gamma = 1/2, predictor v* = v + dt a).
-
-    Returns the new (x, y, z, vx, vy, vz, ax, ay, az).
-    """
-    h2 = 0.5 * dt * dt
-    x1 = x + dt * vx + h2 * ax
-    y1 = y + dt * vy + h2 * ay
-    z1 = z + dt * vz + h2 * az
-    ax1, ay1, az1 = acceleration_kernel(z1, vx + dt * ax, vy + dt * ay, vz + dt * az,
-                                        ustar, z0, kdrag, d, nu, kappa, g)
-    return (x1, y1, z1,
-            vx + 0.5 * dt * (ax + ax1), vy + 0.5 * dt * (ay + ay1), vz + 0.5 * dt * (az + az1),
-            ax1, ay1, az1)
-
-
-@jit
-def impact_in_step(x, y, z, vx, vy, vz, ax, ay, az, x1, y1, vx1, vy1, z1, vz1, dt,
-                   d, ustar, z0, kdrag, nu, kappa, g):
-    """Locate z = 0 inside a Newmark step that ends below the bed.
-
-    The crossing time and position come from the cubic Hermite interpolant
-    of the step; the velocity there from a Newmark sub-step of length s dt
-    from the start of the step (so it carries the scheme's own second-order
-    error, with no extra interpolation error).  Returns (s, x, y, vx, vy, vz)
-    at the crossing, s in (0, 1] the fraction of the step.
-    """
-    s = hermite_root(z, vz, z1, vz1, dt)
-    ca, cb, cc, ce = hermite_coeffs(x, vx, x1, vx1, dt)
-    xi = hermite_eval(ca, cb, cc, ce, s)
-    ca, cb, cc, ce = hermite_coeffs(y, vy, y1, vy1, dt)
-    yi = hermite_eval(ca, cb, cc, ce, s)
-    h = s * dt
-    bx, by, bz = acceleration_kernel(0.0, vx + h * ax, vy + h * ay, vz + h * az,
-                                     ustar, z0, kdrag, d, nu, kappa, g)
-    return (s, xi, yi, vx + 0.5 * h * (ax + bx), vy + 0.5 * h * (ay + by), vz + 0.5 * h * (az + bz))
 
 
 # --------------------------------------------------------------------------

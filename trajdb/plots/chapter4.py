@@ -10,7 +10,6 @@ Table 4.1 as Markdown and CSV).
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 from dataclasses import dataclass
@@ -384,7 +383,8 @@ def make_chapter4(outdir, rng: np.random.Generator | None = None, n: int = 10_00
     list of Path
         The files written.
     """
-    from trajdb.io import atomic_path, provenance_attrs
+    from trajdb.io import provenance_attrs
+    from trajdb.plots.writer import save_figure
 
     outdir = Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)
@@ -406,12 +406,8 @@ def make_chapter4(outdir, rng: np.random.Generator | None = None, n: int = 10_00
     }
     written: list[Path] = []
     for name, (fig, title) in figures.items():
-        path = outdir / name
-        tmp = atomic_path(path)
-        meta = {"Title": f"Reference thesis Fig. {name[3:].split('.')[0].replace('_', '.')}: {title}",
-                "Software": prov["source"], "Comment": json.dumps({k: str(v) for k, v in prov.items()})}
-        fig.savefig(tmp, format="png", dpi=110, metadata=meta)
-        tmp.replace(path)
+        path = save_figure(fig, outdir / name, provenance=prov, dpi=110,
+                           title=f"Reference thesis Fig. {name[3:].split('.')[0].replace('_', '.')}: {title}")
         written.append(path)
         logger.info("wrote %s", path)
 

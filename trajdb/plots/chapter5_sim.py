@@ -15,8 +15,6 @@ first few trees, and the bottom row pools the grains of the first trees.
 
 from __future__ import annotations
 
-import csv
-import json
 import logging
 import math
 from pathlib import Path
@@ -25,6 +23,8 @@ from typing import Mapping, Sequence
 import numpy as np
 import xarray as xr
 from matplotlib.figure import Figure
+
+from trajdb.paths import DEFAULT_DATABASE, preset_path
 
 __all__ = [
     "FATHER_COLOUR",
@@ -46,7 +46,7 @@ logger = logging.getLogger(__name__)
 FATHER_COLOUR = "#e6a700"  # yellow dots of Figs. 5.18-5.21
 CHILDLESS_COLOUR = "#8c8c8c"  # grey dots
 _MAX_POINTS = 20_000  # grains drawn per panel (a deterministic subsample beyond)
-_SWEEPS_DIR = Path(__file__).resolve().parents[2] / "pipelines" / "sweeps"
+_SWEEPS_DIR = preset_path("sweeps")
 _GENEALOGY_FIGS = ("fig5_18", "fig5_19", "fig5_20", "fig5_21")
 _TITLES = {
     "fig5_18": "Fig. 5.18 (Algorithm 2): energy dissipation",
@@ -285,7 +285,8 @@ def table_5_4_markdown(rows: Sequence[Mapping], header_lines: Sequence[str] = ()
 # --------------------------------------------------------------------------
 
 def _genealogy_case(setup, model, n, root_seed, n_grains, workers):
-    from trajdb.simulate.genealogy import combine_genealogies, run_seeds, simulate_genealogy
+    from trajdb.simulate.common import run_seeds
+    from trajdb.simulate.genealogy import combine_genealogies, simulate_genealogy
 
     seqs = np.random.SeedSequence(root_seed).spawn(n)
     k = min(n_grains, n)
@@ -325,9 +326,9 @@ def compute_chapter5_sim(model, *, genealogy_seeds: int = 200, des_seeds: int = 
         ``genealogy``: {fig: [(label, Dataset)]}; ``des``: {panel id: (title,
         [(label, Dataset, thesis row)])}; ``sweeps``: the loaded sweeps.
     """
-    from trajdb.simulate.config import load_sweep
+    from trajdb.setup import load_sweep
+    from trajdb.simulate.common import DEFAULT_ROOT_SEED
     from trajdb.simulate.des import run_des
-    from trajdb.simulate.genealogy import DEFAULT_ROOT_SEED
 
     root_seed = DEFAULT_ROOT_SEED if root_seed is None else root_seed
     sweeps_dir = Path(sweeps_dir) if sweeps_dir is not None else _SWEEPS_DIR
@@ -352,17 +353,7 @@ def compute_chapter5_sim(model, *, genealogy_seeds: int = 200, des_seeds: int = 
     return out
 
 
-def _save_png(fig, path, title, prov):
-    from trajdb.io import atomic_path
-
-    tmp = atomic_path(path)
-    meta = {"Title": title, "Software": prov["source"],
-            "Comment": json.dumps({k: str(v) for k, v in prov.items()})}
-    fig.savefig(tmp, format="png", dpi=100, metadata=meta)
-    tmp.replace(path)
-
-
-def make_chapter5_sim(outdir, database="data/surrogate.nc", seeds: int | None = None, quick: bool = False, *,
+def make_chapter5_sim(outdir, database=DEFAULT_DATABASE, seeds: int | None = None, quick: bool = False, *,
                       genealogy_seeds: int | None = None, workers: int = 1, root_seed=None,
                       trajectory_model=None) -> list[Path]:
     """Run the Chapter 5 sweeps and write Figs. 5.18-5.22 (PNG) and Table 5.4 (Markdown, CSV).
@@ -372,7 +363,7 @@ def make_chapter5_sim(outdir, database="data/surrogate.nc", seeds: int | None = 
     outdir : path
         Created if missing (e.g. ``figures/chapter5``).
     database : path
-        Trajectory database of the lookup (default ``data/surrogate.nc``).
+        Trajectory database of the lookup (default :data:`trajdb.setup.DEFAULT_DATABASE`).
     seeds : int, optional
         DES runs per case of Fig. 5.22 / Table 5.4 (default 5; quick: 1).
     quick : bool
@@ -391,32 +382,33 @@ def make_chapter5_sim(outdir, database="data/surrogate.nc", seeds: int | None = 
     list of Path
         fig5_18.png ... fig5_22.png, table5_4.md, table5_4.csv.
     """
-    from trajdb.io import atomic_path, provenance_attrs
-    from trajdb.simulate.config import TrajectoryConfig
-    from trajdb.simulate.genealogy import DEFAULT_ROOT_SEED, model_description
+    from trajdb.io import provenance_attrs
+    from trajdb.plots.writer import save_figure
+    from trajdb.setup import TrajectoryConfig, trajectory_model as build_model
+    from trajdb.simulate.common import DEFAULT_ROOT_SEED
 
     outdir = Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)
     des_seeds = int(seeds) if seeds is not None else (1 if quick else 5)
     gen_seeds = int(genealogy_seeds) if genealogy_seeds is not None else (20 if quick else 200)
     root_seed = DEFAULT_ROOT_SEED if root_seed is None else root_seed
-    model = trajectory_model if trajectory_model is not None else TrajectoryConfig(database=str(database)).build()
+    model = trajectory_model if trajectory_model is not None else build_model(TrajectoryConfig(database=str(database)))
     data = compute_chapter5_sim(model, genealogy_seeds=gen_seeds, des_seeds=des_seeds, root_seed=root_seed,
                                 workers=workers, des_overrides={"des.max_particles": 20_000} if quick else None)
     prov = provenance_attrs("Chapter 5 of the reference thesis: Algorithms 2 and 3",
                             {"root_seed": root_seed, "genealogy_seeds": gen_seeds, "des_seeds": des_seeds,
-                             "quick": int(quick), **model_description(model),
+                             "quick": int(quick), **model.describe(),
                              "sweeps": ", ".join(str(s.source) for s in data["sweeps"].values())})
     written: list[Path] = []
     figs = {"fig5_18": fig_5_18, "fig5_19": fig_5_19, "fig5_20": fig_5_20, "fig5_21": fig_5_21}
     for name, fn in figs.items():
         path = outdir / f"{name}.png"
-        _save_png(fn(data["genealogy"][name]), path, _TITLES[name], prov)
+        save_figure(fn(data["genealogy"][name]), path, title=_TITLES[name], provenance=prov, dpi=100)
         written.append(path)
         logger.info("wrote %s", path)
     panels = {pid: (title, [(lab, ds) for lab, ds, _ in cases]) for pid, (title, cases, _) in data["des"].items()}
     path = outdir / "fig5_22.png"
-    _save_png(fig_5_22(panels), path, "Fig. 5.22 (Algorithm 3): N(t)", prov)
+    save_figure(fig_5_22(panels), path, title="Fig. 5.22 (Algorithm 3): N(t)", provenance=prov, dpi=100)
     written.append(path)
     results = [(pid, lab, ds, th) for pid, (_, cases, table) in data["des"].items() if table
                for lab, ds, th in cases]

@@ -1,43 +1,34 @@
-"""Simulators of the number of saltating grains: Algorithms 2 and 3 of the reference thesis.
+"""The simulators: Algorithms 1, 2 and 3 of the reference thesis.
 
 * :mod:`trajdb.simulate.genealogy`: the genealogy tree (Algorithm 2, §3.2.1,
   §5.3), :func:`run_genealogy` and :func:`simulate_genealogy`;
 * :mod:`trajdb.simulate.des`: the discrete-event simulation (Algorithm 3,
-  §3.2.2, §5.4), :func:`run_des` and :func:`simulate_des`;
-* :mod:`trajdb.simulate.config`: their setups, frozen and validated, from TOML
-  (``pipelines/table52.toml``, ``pipelines/table53.toml``, sweeps in
-  ``pipelines/sweeps/``);
-* :mod:`trajdb.simulate.validation`: the validation path, the lookup against
-  direct integration (:func:`validate_sim`).
+  §3.2.2, §5.4), :func:`run_des` and :func:`simulate_des`, with its event log
+  (:mod:`~trajdb.simulate.des_events`) and the one-event-at-a-time reference
+  (:mod:`~trajdb.simulate.des_reference`);
+* :mod:`trajdb.simulate.saltation`: the Lagrangian saltation simulation in a
+  periodic box (Algorithm 1, §3.1, §5.1-5.2), :func:`run_saltation`;
+* :mod:`trajdb.simulate.common`: what they share (flights from a trajectory
+  model, seed streams, runs over seeds, provenance);
+* :mod:`trajdb.simulate.validation`: the validation path of Algorithms 2-3,
+  the lookup against direct integration (:func:`validate_sim`).
 
-The simulators take any object with the
-:class:`~trajdb.trajectory.TrajectoryModel` face and an explicit
+Their setups are in :mod:`trajdb.setup`.  Algorithms 2 and 3 take any object
+with the :class:`~trajdb.trajectory.TrajectoryModel` face and an explicit
 ``numpy.random.Generator``; several seeds run with streams from
 ``numpy.random.SeedSequence(root_seed).spawn(n)``.
 """
 
-from trajdb.simulate.config import (
-    DEFAULT_DATABASE,
-    DESConfig,
-    GenealogyConfig,
-    load_config,
-    load_des_config,
-    load_genealogy_config,
-    load_sweep,
-)
-from trajdb.simulate.des import combine_des, des_summary, run_des, simulate_des, simulate_des_reference
-from trajdb.simulate.genealogy import DEFAULT_ROOT_SEED, combine_genealogies, run_genealogy, simulate_genealogy
+from trajdb.simulate.common import DEFAULT_ROOT_SEED
+from trajdb.simulate.des import run_des, simulate_des
+from trajdb.simulate.des_events import combine_des, des_summary
+from trajdb.simulate.des_reference import simulate_des_reference
+from trajdb.simulate.genealogy import combine_genealogies, run_genealogy, simulate_genealogy
+from trajdb.simulate.saltation import run_saltation
 from trajdb.simulate.validation import validate_sim, validation_markdown, write_sim_validation
 
 __all__ = [
-    "DEFAULT_DATABASE",
     "DEFAULT_ROOT_SEED",
-    "GenealogyConfig",
-    "DESConfig",
-    "load_config",
-    "load_genealogy_config",
-    "load_des_config",
-    "load_sweep",
     "simulate_genealogy",
     "run_genealogy",
     "combine_genealogies",
@@ -46,6 +37,7 @@ __all__ = [
     "run_des",
     "combine_des",
     "des_summary",
+    "run_saltation",
     "validate_sim",
     "validation_markdown",
     "write_sim_validation",

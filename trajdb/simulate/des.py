@@ -65,43 +65,16 @@ from typing import Any, Mapping
 import numpy as np
 import xarray as xr
 
-from trajdb.impact.model import check_rng
-from trajdb.simulate.config import DESConfig, check_coverage, load_des_config
-from trajdb.simulate.genealogy import (
-    DEFAULT_ROOT_SEED,
-    _prepare,
-    _seed_sequences,
-    provenance,
-    run_seeds,
-    trajectory_flights,
-)
+from trajdb.checks import check_rng
+from trajdb.setup import DESConfig, check_coverage
+from trajdb.simulate.common import (DEFAULT_ROOT_SEED, prepare_run, run_provenance, run_seeds, seed_sequences,
+                                    trajectory_flights)
+from trajdb.simulate.des_events import combine_des, des_dataset, lifetimes
+from trajdb.simulate.des_reference import simulate_des_reference
 
-__all__ = [
-    "EVENT_IMPACT",
-    "EVENT_FLUID",
-    "simulate_des",
-    "simulate_des_reference",
-    "des_summary",
-    "combine_des",
-    "run_des",
-]
+__all__ = ["simulate_des", "run_des"]
 
 logger = logging.getLogger(__name__)
-
-#: event kinds in the event log
-EVENT_IMPACT = 0
-EVENT_FLUID = 1
-
-_SUMMARY_KEYS = ("mean_N", "N_in", "f_in", "f_out", "balance", "imbalance", "steady_state")
-_SUMMARY_ATTRS = {
-    "mean_N": ("1", "time-averaged number of grains after the transient"),
-    "N_in": ("1", "mean number of grains entering per input event"),
-    "f_in": ("Hz", "frequency of input events (fluid entrainment or impact ejecting >= 1 new grain)"),
-    "f_out": ("Hz", "frequency of output events (impact with no grain leaving)"),
-    "balance": ("Hz", "N_in * f_in, the input side of Eq. (5.1)"),
-    "imbalance": ("1", "(N_in f_in - f_out) / f_out"),
-    "steady_state": ("1", "1 if the run reached T_final and Eq. (5.1) holds within steady_tolerance"),
-}
 
 
 # --------------------------------------------------------------------------
@@ -285,7 +258,7 @@ def simulate_des(setup: DESConfig, trajectory_model, rng: np.random.Generator, *
     impact = setup.impact
     ent = setup.entrainment_model()
     # lifetimes 1/f_wind(N) of Eq. (3.7), tabulated as far as N goes
-    life = _lifetimes(ent, us, 0, min(cap + 2, 1024))
+    life = lifetimes(ent, us, 0, min(cap + 2, 1024))
     f0 = setup.entrainment.f0
     min_life = 1.0 / f0
     budget = p.pool_budget
@@ -393,7 +366,7 @@ def simulate_des(setup: DESConfig, trajectory_model, rng: np.random.Generator, *
             append_t(t)
             append_c(-1)
             if N >= len(life):
-                life += _lifetimes(ent, us, len(life), min(cap + 2, 2 * N))
+                life += lifetimes(ent, us, len(life), min(cap + 2, 2 * N))
             t_fluid = t + life[N]
             ev[0] = t_fluid
             ev[1] = seq
@@ -415,225 +388,8 @@ def simulate_des(setup: DESConfig, trajectory_model, rng: np.random.Generator, *
     if stop_reason != "t_final":
         logger.warning("des %s: stopped at t = %.4g s (%s, N = %d): no steady state", setup.name, t_end,
                        stop_reason, N)
-    return _des_dataset(setup, np.asarray(times, float), np.asarray(codes, np.int64), stop_reason, t_end,
+    return des_dataset(setup, np.asarray(times, float), np.asarray(codes, np.int64), stop_reason, t_end,
                         flights, record_events)
-
-
-def _lifetimes(ent, ustar, lo, hi) -> list:
-    """1 / f_wind(N) [s] of Eq. (3.7) for N = lo .. hi - 1 (inf where f_wind underflows or is 0)."""
-    with np.errstate(over="ignore"):
-        return ent.lifetime(np.arange(lo, hi, dtype=float), ustar=ustar).tolist()
-
-
-def _event_columns(codes):
-    fluid = codes < 0
-    n_in = np.where(fluid, 1, np.maximum(codes - 1, 0))
-    n_out = np.where(fluid, 0, (codes == 0).astype(np.int64))
-    kind = np.where(fluid, EVENT_FLUID, EVENT_IMPACT).astype(np.int8)
-    return kind, n_in.astype(np.int64), n_out.astype(np.int64)
-
-
-def des_summary(times, kind, n_in, n_out, N_after, n0: int, t_transient: float, t_end: float,
-                reached_t_final: bool, tolerance: float) -> dict[str, float]:
-    """Statistics of Table 5.4 and the balance of Eq. (5.1) over [t_transient, t_end].
-
-    Parameters
-    ----------
-    times : array [s]
-        Event times, non-decreasing.
-    kind, n_in, n_out : arrays [1]
-        Event kind (:data:`EVENT_IMPACT`, :data:`EVENT_FLUID`), grains in, grains out.
-    N_after : array [1]
-        N just after each event.
-    n0 : int
-        N before the first event.
-    t_transient, t_end : float [s]
-        The window.
-    reached_t_final : bool
-        False after an early stop (particle or event cap): never steady.
-    tolerance : float [1]
-        Relative tolerance of the balance for the steady-state verdict.
-
-    Returns
-    -------
-    dict
-        mean_N, N_in, f_in [Hz], f_out [Hz], balance = N_in f_in [Hz],
-        imbalance = (N_in f_in - f_out) / f_out, steady_state (1 or 0).
-    """
-    width = t_end - t_transient
-    nan = float("nan")
-    if not width > 0:
-        return {"mean_N": nan, "N_in": nan, "f_in": nan, "f_out": nan, "balance": nan, "imbalance": nan,
-                "steady_state": 0}
-    sel = (times >= t_transient) & (times <= t_end)
-    inputs = sel & (n_in > 0)
-    n_inputs = int(inputs.sum())
-    f_in = n_inputs / width
-    N_in = float(n_in[inputs].sum() / n_inputs) if n_inputs else nan
-    f_out = float(n_out[sel].sum()) / width
-    # time average of the piecewise-constant N(t)
-    i0 = int(np.searchsorted(times, t_transient, side="left"))
-    N_start = float(N_after[i0 - 1]) if i0 > 0 else float(n0)
-    t_sel = times[sel]
-    N_sel = N_after[sel]
-    edges = np.concatenate([[t_transient], t_sel, [t_end]])
-    levels = np.concatenate([[N_start], N_sel])
-    mean_N = float(np.sum(levels * np.diff(edges)) / width)
-    balance = N_in * f_in if n_inputs else 0.0
-    imbalance = (balance - f_out) / f_out if f_out > 0 else nan
-    steady = int(bool(reached_t_final) and f_out > 0 and abs(imbalance) <= tolerance)
-    return {"mean_N": mean_N, "N_in": N_in, "f_in": f_in, "f_out": f_out, "balance": balance,
-            "imbalance": imbalance, "steady_state": steady}
-
-
-def _des_dataset(setup, times, codes, stop_reason, t_end, flights, record_events) -> xr.Dataset:
-    p = setup.des
-    kind, n_in, n_out = _event_columns(codes)
-    N_after = p.n0 + np.cumsum(n_in - n_out)
-    n_grid = int(math.floor(p.t_final / p.record_dt + 1e-9)) + 1
-    tgrid = np.arange(n_grid) * p.record_dt
-    idx = np.searchsorted(times, tgrid, side="right")
-    N_grid = np.where(idx > 0, N_after[np.maximum(idx - 1, 0)] if N_after.size else p.n0, p.n0).astype(float)
-    N_grid[tgrid > t_end] = np.nan
-    summ = des_summary(times, kind, n_in, n_out, N_after, p.n0, p.t_transient, t_end,
-                       stop_reason == "t_final", p.steady_tolerance)
-    data = {"N": ("time", N_grid, {"units": "1", "long_name": "number of grains N(t)"})}
-    if record_events:
-        data.update({
-            "event_time": ("event", times, {"units": "s", "long_name": "time of the event"}),
-            "event_kind": ("event", kind, {"units": "1", "long_name": "kind of event",
-                                           "flag_values": np.array([EVENT_IMPACT, EVENT_FLUID], np.int8),
-                                           "flag_meanings": "impact fluid_entrainment"}),
-            "event_n_in": ("event", n_in.astype(np.int32),
-                           {"units": "1", "long_name": "grains entering the system at the event"}),
-            "event_n_out": ("event", n_out.astype(np.int8),
-                            {"units": "1", "long_name": "grains leaving the system at the event"}),
-            "event_N": ("event", N_after.astype(np.int64), {"units": "1", "long_name": "N just after the event"}),
-        })
-    ds = xr.Dataset(data, coords={"time": ("time", tgrid, {"units": "s", "long_name": "time"})})
-    ds.attrs.update({"algorithm": "discrete-event simulation (Algorithm 3 of the reference thesis)",
-                     **summ, "stop_reason": stop_reason, "t_end": float(t_end), "t_transient": p.t_transient,
-                     "n_events": int(times.size), "n_impacts": int((kind == EVENT_IMPACT).sum()),
-                     "n_fluid": int((kind == EVENT_FLUID).sum()),
-                     "N_final": int(N_after[-1]) if N_after.size else p.n0, "flights": int(flights)})
-    return ds
-
-
-# --------------------------------------------------------------------------
-# The reference: one event at a time
-# --------------------------------------------------------------------------
-
-def simulate_des_reference(setup: DESConfig, trajectory_model, rng: np.random.Generator, *,
-                           record_events: bool = True) -> xr.Dataset:
-    """Algorithm 3 as the thesis writes it: every new grain is flown when it appears, one call per impact.
-
-    Same output as :func:`simulate_des` (its ``flights`` attribute counts the
-    grains flown); a different random stream, the same distribution.  Slow
-    (two model calls per impact): the baseline of the benchmark and the
-    reference of the tests.
-    """
-    check_rng(rng)
-    check_coverage(setup, trajectory_model)
-    p = setup.des
-    T, cap = p.t_final, p.max_particles
-    us, z0 = setup.flow.ustar, setup.flow.z0
-    impact = setup.impact
-    ent = setup.entrainment_model()
-    life = _lifetimes(ent, us, 0, cap + 2)
-    heap: list = []
-    seq = 0
-    flights = 0
-    times: list[float] = []
-    codes: list[int] = []
-
-    def launch(t0, e1, th1, ph1, d):
-        nonlocal seq, flights
-        fl = trajectory_flights(trajectory_model, e1, th1, ph1, d, us, z0)
-        flights += e1.size
-        for i in range(e1.size):
-            if fl["landed"][i]:
-                heapq.heappush(heap, (t0 + fl["t_impact"][i], seq, EVENT_IMPACT,
-                                      (fl["e0"][i], fl["theta0"][i], fl["phi0"][i], d[i])))
-                seq += 1
-
-    N = p.n0
-    if p.n0:
-        g = ent.entrain(rng, p.n0)
-        launch(0.0, g.e1, g.theta1, g.phi1, g.d)
-    heapq.heappush(heap, (life[N], seq, EVENT_FLUID, None))
-    seq += 1
-    stop_reason, t_end = "t_final", T
-    while True:
-        t, _, kind, payload = heap[0]
-        if t > T:
-            break
-        heapq.heappop(heap)
-        if kind == EVENT_IMPACT:
-            e0, th0, ph0, d0 = payload
-            res = impact.impact(np.array([e0]), np.array([th0]), np.array([ph0]), rng, d0=np.array([d0]))
-            k = len(res)
-            N += k - 1
-            times.append(t)
-            codes.append(k)
-            if k:
-                launch(t, res.e1, res.theta1, res.phi1, res.d)
-        else:
-            N += 1
-            times.append(t)
-            codes.append(-1)
-            heapq.heappush(heap, (t + life[min(N, cap + 1)], seq, EVENT_FLUID, None))
-            seq += 1
-            g = ent.entrain(rng, 1)
-            launch(t, g.e1, g.theta1, g.phi1, g.d)
-        if N >= cap:
-            stop_reason, t_end = "particle_cap", t
-            break
-        if len(times) >= p.max_events:
-            stop_reason, t_end = "event_cap", t
-            break
-    return _des_dataset(setup, np.asarray(times, float), np.asarray(codes, np.int64), stop_reason, t_end,
-                        flights, record_events)
-
-
-# --------------------------------------------------------------------------
-# Several seeds and the runner (what the CLI calls)
-# --------------------------------------------------------------------------
-
-def combine_des(runs) -> xr.Dataset:
-    """Stack single-seed runs: ``N`` over (seed, time), the summary per seed as variables, the
-    event logs concatenated with ``event_seed``; global summary attributes are means over seeds
-    (``steady_state`` = 1 only if every seed is steady)."""
-    runs = list(runs)
-    if len(runs) == 1:
-        return runs[0]
-    data = {"N": (("seed", "time"), np.stack([r.N.values for r in runs]), dict(runs[0].N.attrs))}
-    for k in _SUMMARY_KEYS:
-        u, ln = _SUMMARY_ATTRS[k]
-        data[k] = ("seed", np.array([r.attrs[k] for r in runs], float), {"units": u, "long_name": ln})
-    data["stop_reason"] = ("seed", np.array([r.attrs["stop_reason"] for r in runs]),
-                           {"long_name": "why the run stopped"})
-    data["t_end"] = ("seed", np.array([r.attrs["t_end"] for r in runs]), {"units": "s", "long_name": "end time"})
-    ev_vars = [k for k in runs[0].data_vars if runs[0][k].dims == ("event",)]
-    for k in ev_vars:
-        data[k] = ("event", np.concatenate([r[k].values for r in runs]), dict(runs[0][k].attrs))
-    if ev_vars:
-        data["event_seed"] = ("event", np.concatenate([np.full(r.sizes["event"], i, np.int32)
-                                                       for i, r in enumerate(runs)]),
-                              {"units": "1", "long_name": "index of the seed of the event"})
-    ds = xr.Dataset(data, coords={"time": runs[0].time,
-                                  "seed": ("seed", np.arange(len(runs)), {"units": "1", "long_name": "seed index"})})
-    ds.attrs["algorithm"] = runs[0].attrs["algorithm"]
-    for k in ("mean_N", "N_in", "f_in", "f_out", "balance", "imbalance"):
-        v = ds[k].values
-        ds.attrs[k] = float(np.nanmean(v)) if np.isfinite(v).any() else float("nan")
-        ds.attrs[f"{k}_se"] = (float(np.nanstd(v, ddof=1) / math.sqrt(np.isfinite(v).sum()))
-                               if np.isfinite(v).sum() > 1 else float("nan"))
-    ds.attrs["steady_state"] = int(all(r.attrs["steady_state"] == 1 for r in runs))
-    ds.attrs["n_steady"] = int(sum(r.attrs["steady_state"] == 1 for r in runs))
-    ds.attrs["t_transient"] = runs[0].attrs["t_transient"]
-    for k in ("n_events", "flights"):
-        ds.attrs[k] = int(sum(r.attrs[k] for r in runs))
-    return ds
 
 
 def run_des(config, seeds: int = 1, out=None, trajectory_model=None, database=None, workers: int = 1,
@@ -673,16 +429,16 @@ def run_des(config, seeds: int = 1, out=None, trajectory_model=None, database=No
     """
     if engine not in ("batched", "reference"):
         raise ValueError(f"engine = {engine!r} is not known; allowed: ['batched', 'reference']")
-    setup, model, spec = _prepare(config, overrides, trajectory_model, database, load_des_config)
+    setup, model, spec = prepare_run(config, overrides, trajectory_model, database, "des")
     if record_events is None:
         record_events = int(seeds) <= 20
-    seqs = _seed_sequences(root_seed, seeds)
+    seqs = seed_sequences(root_seed, seeds)
     fn = simulate_des if engine == "batched" else simulate_des_reference
     logger.info("des %s: %d seed(s), %s, %d worker(s)", setup.name, len(seqs), type(model).__name__, workers)
     runs = run_seeds(fn, setup, model, seqs, workers=workers, model_spec=spec,
                      kwargs={"record_events": bool(record_events)})
     ds = combine_des(runs)
-    ds.attrs.update(provenance(setup, model, root_seed, len(seqs)))
+    ds.attrs.update(run_provenance(setup, model, root_seed, len(seqs)))
     ds.attrs["des_engine"] = engine
     if out is not None:
         from trajdb.io import write_netcdf

@@ -7,187 +7,37 @@ the bed form the next generation.  The run stops after generation G_max or
 when a generation is empty; a particle cap stops runaway trees.
 
 The trajectory model is any object with the
-:class:`~trajdb.trajectory.TrajectoryModel` face (``impact_arrays`` is used
-when it has one): the database lookup and direct integration are swapped by
+:class:`~trajdb.trajectory.TrajectoryModel` face: the database lookup and direct integration are swapped by
 configuration, never imported here.  All randomness comes from the
 ``numpy.random.Generator`` passed in, so the same seed gives the same tree.
 
 :func:`simulate_genealogy` runs one tree; :func:`run_genealogy` runs several
 seeds (in parallel processes if asked, with streams from
 ``SeedSequence(root_seed).spawn(n)``, so results do not depend on the number
-of workers) and writes NetCDF with provenance.  :func:`trajectory_flights` and
-:func:`run_seeds` are shared with :mod:`trajdb.simulate.des`.
+of workers) and writes NetCDF with provenance (the shared parts are in
+:mod:`trajdb.simulate.common`).
 """
 
 from __future__ import annotations
 
-import concurrent.futures as cf
 import logging
-import multiprocessing
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 import xarray as xr
 
-from trajdb.impact.model import check_rng
-from trajdb.simulate.config import GenealogyConfig, check_coverage, load_genealogy_config
+from trajdb.checks import check_rng
+from trajdb.setup import GenealogyConfig, check_coverage
+from trajdb.simulate.common import (DEFAULT_ROOT_SEED, prepare_run, run_provenance, run_seeds, seed_sequences,
+                                    trajectory_flights)
 
 __all__ = [
-    "DEFAULT_ROOT_SEED",
     "simulate_genealogy",
     "run_genealogy",
     "combine_genealogies",
-    "trajectory_flights",
-    "run_seeds",
-    "model_description",
 ]
 
 logger = logging.getLogger(__name__)
-
-#: Root of the seed tree when the caller gives none (recorded in every output).
-DEFAULT_ROOT_SEED = 20210521
-
-_FLIGHT_KEYS = ("e0", "theta0", "phi0", "t_impact")
-
-
-# --------------------------------------------------------------------------
-# Shared with the DES
-# --------------------------------------------------------------------------
-
-def trajectory_flights(model, e1, theta1, phi1, d, ustar: float, z0: float) -> dict[str, np.ndarray]:
-    """Impact state of many ejections from any trajectory model, as 1-D arrays.
-
-    Parameters
-    ----------
-    model : TrajectoryModel
-        Anything with ``impact(e1, theta1, phi1, d, ustar, z0) -> Dataset``;
-        its ``impact_arrays`` fast path is used when present.
-    e1 : array (n,) [J]
-    theta1, phi1 : array (n,) [degree]
-    d : array (n,) [m]
-    ustar : float [m s-1]
-    z0 : float [m]
-
-    Returns
-    -------
-    dict
-        ``e0`` [J], ``theta0``, ``phi0`` [degree], ``t_impact`` [s] and a
-        boolean ``landed``.  Where a grain did not land (status != 0 or NaN
-        output) ``landed`` is False; the other values there are undefined.
-    """
-    n = int(np.size(e1))
-    if n == 0:
-        out = {k: np.empty(0) for k in _FLIGHT_KEYS}
-        out["landed"] = np.empty(0, bool)
-        return out
-    fast = getattr(model, "impact_arrays", None)
-    if callable(fast):
-        res = fast(e1, theta1, phi1, d, ustar, z0)
-        out = {k: np.asarray(res[k], float).ravel() for k in _FLIGHT_KEYS}
-        status = np.asarray(res["status"]).ravel()
-    else:
-        ds = model.impact(e1, theta1, phi1, d, ustar, z0)
-        out = {k: np.asarray(ds[k].values, float).ravel() for k in _FLIGHT_KEYS}
-        status = np.asarray(ds["status"].values).ravel()
-    landed = (status == 0) & np.isfinite(out["e0"]) & np.isfinite(out["t_impact"]) & np.isfinite(out["theta0"])
-    # interpolated directions may overshoot the closed range by rounding only
-    out["theta0"] = np.clip(np.where(landed, out["theta0"], 45.0), 0.0, 90.0)
-    out["phi0"] = np.where(landed, out["phi0"], 0.0)
-    out["e0"] = np.where(landed, out["e0"], 0.0)
-    out["landed"] = landed
-    return out
-
-
-def model_description(model) -> dict[str, str]:
-    """Provenance of a trajectory model: its kind, its database path and parameters."""
-    desc = {"trajectory_model": type(model).__name__, "trajectory_model_repr": repr(model)}
-    path = getattr(model, "path", None)
-    if path:
-        desc["database"] = str(path)
-        attrs = getattr(model, "attrs", {}) or {}
-        for k in ("title", "date_created", "trajdb_git_commit", "method"):
-            if k in attrs:
-                desc[f"database_{k}"] = str(attrs[k])
-    integ = getattr(model, "integrator", None)
-    if integ is not None and hasattr(integ, "attrs"):
-        for k, v in integ.attrs().items():
-            desc[f"integrator_{k}"] = str(v)
-    return desc
-
-
-_WORKER_MODEL = None
-
-
-def _worker_init(model_or_spec):
-    global _WORKER_MODEL
-    if isinstance(model_or_spec, tuple) and model_or_spec and model_or_spec[0] == "__config__":
-        _, traj_cfg, database = model_or_spec
-        _WORKER_MODEL = traj_cfg.build(database)
-    else:
-        _WORKER_MODEL = model_or_spec
-
-
-def _worker_task(fn, setup, seed_seq, kwargs):
-    return fn(setup, _WORKER_MODEL, np.random.default_rng(seed_seq), **kwargs)
-
-
-def run_seeds(fn: Callable, setup, model, seed_seqs: Sequence[np.random.SeedSequence], *, workers: int = 1,
-              model_spec=None, kwargs: Mapping[str, Any] | None = None) -> list:
-    """Run ``fn(setup, model, rng, **kwargs)`` once per seed, in order, maybe in parallel.
-
-    Parameters
-    ----------
-    fn : callable
-        A module-level function (picklable), e.g. :func:`simulate_genealogy`.
-    setup : GenealogyConfig or DESConfig
-    model : TrajectoryModel or None
-        Used in this process (``workers == 1``), or sent to each worker.
-    seed_seqs : sequence of numpy.random.SeedSequence
-        One per run; run i gets ``numpy.random.default_rng(seed_seqs[i])``,
-        whatever the number of workers.
-    workers : int
-        Processes (spawned, so numba's threads are never forked); 1 runs here.
-        As with any spawned pool, a script that asks for several workers must
-        guard its entry point with ``if __name__ == "__main__":``.
-    model_spec : tuple, optional
-        ``(TrajectoryConfig, database)``: workers build the model themselves
-        instead of receiving ``model`` (cheaper than pickling a database).
-    kwargs : mapping
-        Passed to ``fn``.
-
-    Returns
-    -------
-    list
-        The results, in the order of ``seed_seqs``.
-    """
-    kwargs = dict(kwargs or {})
-    workers = int(workers)
-    if workers < 1:
-        raise ValueError(f"workers = {workers} must be >= 1")
-    if workers == 1 or len(seed_seqs) == 1:
-        if model is None:
-            model = model_spec[0].build(model_spec[1])
-        return [fn(setup, model, np.random.default_rng(s), **kwargs) for s in seed_seqs]
-    init = ("__config__", *model_spec) if model_spec is not None else model
-    ctx = multiprocessing.get_context("spawn")
-    with cf.ProcessPoolExecutor(max_workers=min(workers, len(seed_seqs)), mp_context=ctx,
-                                initializer=_worker_init, initargs=(init,)) as ex:
-        futures = [ex.submit(_worker_task, fn, setup, s, kwargs) for s in seed_seqs]
-        return [f.result() for f in futures]
-
-
-def _seed_sequences(root_seed, n: int) -> list[np.random.SeedSequence]:
-    n = int(n)
-    if n < 1:
-        raise ValueError(f"seeds = {n} must be >= 1")
-    root = root_seed if isinstance(root_seed, np.random.SeedSequence) else np.random.SeedSequence(root_seed)
-    return root.spawn(n)
-
-
-def _root_entropy(root_seed):
-    if isinstance(root_seed, np.random.SeedSequence):
-        return str(root_seed.entropy)
-    return str(root_seed)
 
 
 # --------------------------------------------------------------------------
@@ -357,28 +207,6 @@ def combine_genealogies(runs: Sequence[xr.Dataset]) -> xr.Dataset:
 # Runner (what the CLI calls)
 # --------------------------------------------------------------------------
 
-def _prepare(config, overrides, trajectory_model, database, loader):
-    setup = loader(config, overrides)
-    spec = None
-    if trajectory_model is None:
-        model = setup.trajectory.build(database)
-        spec = (setup.trajectory, database)
-    else:
-        model = trajectory_model
-    check_coverage(setup, model)
-    return setup, model, spec
-
-
-def provenance(setup, model, root_seed, seeds: int) -> dict[str, Any]:
-    """Global attributes naming the setup (as TOML), the seeds and the trajectory model."""
-    attrs = {"setup_name": setup.name, "setup_description": setup.description, "setup_source": setup.source,
-             "setup_toml": setup.toml, "root_seed": _root_entropy(root_seed), "n_seeds": int(seeds),
-             "seed_streams": "seed i uses numpy.random.default_rng(numpy.random.SeedSequence(root_seed).spawn("
-                             "n_seeds)[i])"}
-    attrs.update(model_description(model))
-    return attrs
-
-
 def run_genealogy(config, seeds: int = 1, out=None, trajectory_model=None, database=None, workers: int = 1,
                   root_seed=DEFAULT_ROOT_SEED, overrides: Mapping[str, Any] | None = None,
                   record_grains: bool | None = None) -> xr.Dataset:
@@ -414,15 +242,15 @@ def run_genealogy(config, seeds: int = 1, out=None, trajectory_model=None, datab
         As :func:`simulate_genealogy`; with several seeds the per-generation
         variables have dimensions (seed, generation).
     """
-    setup, model, spec = _prepare(config, overrides, trajectory_model, database, load_genealogy_config)
+    setup, model, spec = prepare_run(config, overrides, trajectory_model, database, "genealogy")
     if record_grains is None:
         record_grains = int(seeds) <= 20
-    seqs = _seed_sequences(root_seed, seeds)
+    seqs = seed_sequences(root_seed, seeds)
     logger.info("genealogy %s: %d seed(s), %s, %d worker(s)", setup.name, len(seqs), type(model).__name__, workers)
     runs = run_seeds(simulate_genealogy, setup, model, seqs, workers=workers,
                      model_spec=spec, kwargs={"record_grains": bool(record_grains)})
     ds = combine_genealogies(runs)
-    ds.attrs.update(provenance(setup, model, root_seed, len(seqs)))
+    ds.attrs.update(run_provenance(setup, model, root_seed, len(seqs)))
     if out is not None:
         from trajdb.io import write_netcdf
 

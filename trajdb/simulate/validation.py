@@ -16,13 +16,14 @@ own systematic interpolation error (multilinear interpolation of a convex
 function is biased): the ``rel_diff`` column says how large a difference is,
 beside whether it is significant.
 
-Both models are built from the setup's ``[trajectory]`` section
-(:class:`~trajdb.simulate.config.TrajectoryConfig`), never imported here.
+Both models are built from the setup's ``[trajectory]`` section by
+:func:`trajdb.setup.trajectory_model`, never imported here.
 """
 
 from __future__ import annotations
 
 import csv
+import dataclasses
 import logging
 import math
 import time
@@ -32,22 +33,12 @@ from typing import Any, Mapping
 import numpy as np
 import xarray as xr
 
-from trajdb.simulate.config import (
-    _REPO_ROOT,
-    TrajectoryConfig,
-    check_coverage,
-    load_des_config,
-    load_genealogy_config,
-)
-from trajdb.simulate.des import combine_des, simulate_des
-from trajdb.simulate.genealogy import (
-    DEFAULT_ROOT_SEED,
-    _root_entropy,
-    combine_genealogies,
-    model_description,
-    run_seeds,
-    simulate_genealogy,
-)
+from trajdb.setup import check_coverage, load_des_config, load_genealogy_config, trajectory_model
+from trajdb.paths import preset_path
+from trajdb.simulate.common import DEFAULT_ROOT_SEED, root_entropy, run_seeds
+from trajdb.simulate.des import simulate_des
+from trajdb.simulate.des_events import combine_des
+from trajdb.simulate.genealogy import combine_genealogies, simulate_genealogy
 
 __all__ = ["compare_means", "validate_sim", "run_validate_sim", "validation_markdown", "write_sim_validation"]
 
@@ -95,13 +86,12 @@ def _run(fn, combine, setup, model, seqs, workers, kwargs):
     return combine(runs), time.perf_counter() - t
 
 
-_STANDARD = {"genealogy": "pipelines/table52.toml", "des": "pipelines/table53.toml"}
+_STANDARD = {"genealogy": "table52.toml", "des": "table53.toml"}
 
 
 def _standard(kind: str) -> str:
     # the standard setup, from the working directory or else from the source checkout
-    rel = _STANDARD[kind]
-    return rel if Path(rel).is_file() or not (_REPO_ROOT / rel).is_file() else str(_REPO_ROOT / rel)
+    return str(preset_path(_STANDARD[kind]))
 
 
 def validate_sim(genealogy_config="standard", des_config="standard", *,
@@ -146,7 +136,7 @@ def validate_sim(genealogy_config="standard", des_config="standard", *,
     streams = {"lookup": dict(zip(("genealogy", "des"), seq_lookup.spawn(2))),
                "direct": dict(zip(("genealogy", "des"), seq_direct.spawn(2)))}
     rows: list[tuple[str, str, dict]] = []
-    attrs: dict[str, Any] = {"root_seed": _root_entropy(root_seed),
+    attrs: dict[str, Any] = {"root_seed": root_entropy(root_seed),
                              "seed_streams": "path p (0 lookup, 1 direct), algorithm a (0 genealogy, 1 des), seed i: "
                                              "SeedSequence(root_seed).spawn(2)[p].spawn(2)[a].spawn(n)[i]",
                              "criterion": "|mean_lookup - mean_direct| <= 2 sqrt(se_lookup^2 + se_direct^2)"}
@@ -164,10 +154,9 @@ def validate_sim(genealogy_config="standard", des_config="standard", *,
     # build and check both models before anything runs
     base = setups[0][1].trajectory
     if lookup is None:
-        lookup = TrajectoryConfig(model="lookup", database=base.database, outside=base.outside,
-                                  method=base.method).build(database)
+        lookup = trajectory_model(base, database=database, model="lookup")
     if direct is None:
-        direct = TrajectoryConfig(model="direct", method="adaptive", parallel=False).build()
+        direct = trajectory_model(dataclasses.replace(base, method="adaptive", parallel=False), model="direct")
     for _, s in setups:
         check_coverage(s, lookup)
     for kind, setup in setups:
@@ -216,7 +205,7 @@ def validate_sim(genealogy_config="standard", des_config="standard", *,
     ds.attrs.update({"all_within": int(bool(ds.within.values.all())), "n_within": int(ds.within.values.sum()),
                      "n_quantities": len(rows), "max_abs_z": float(np.nanmax(z)) if z.size else float("nan")})
     for tag, m in (("lookup", lookup), ("direct", direct)):
-        for k, v in model_description(m).items():
+        for k, v in m.describe().items():
             ds.attrs[f"{tag}_{k}"] = v
     return ds
 

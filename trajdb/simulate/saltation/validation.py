@@ -6,8 +6,8 @@ Each ejection -> impact pair it records (``flight_*`` variables of
 
 * the trajectory model under test (the surrogate lookup, or any object with
   the ``TrajectoryModel`` face's ``impact_arrays``), and
-* a reference, direct adaptive integration
-  (``trajdb.trajectory.DirectTrajectories(method="adaptive")``),
+* a reference, direct adaptive integration (built by
+  :func:`trajdb.setup.trajectory_model`),
 
 giving three error distributions of e0, theta0 and the flight time:
 simulation vs model, simulation vs reference (Algorithm 1's own integration
@@ -23,50 +23,19 @@ the bed and compare exactly.  ``ground_only=True`` keeps only those.
 from __future__ import annotations
 
 import logging
-import math
 import tomllib
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 import xarray as xr
 
-from trajdb.impact.model import check_rng
-from trajdb.simulate.saltation import (
-    SaltationConfig,
-    ValidationConfig,
-    check_lookup_coverage,
-    load_saltation_config,
-    run_saltation,
-)
+from trajdb.checks import check_rng
+from trajdb.setup import SaltationConfig, check_coverage, load_saltation_config, trajectory_model
+from trajdb.simulate.saltation.runner import run_saltation
 
-__all__ = ["build_trajectory_model", "flight_pairs", "compare_flights", "validate_saltation", "run_validate_sim",
-           "error_summary"]
+__all__ = ["flight_pairs", "compare_flights", "validate_saltation", "run_validate_sim", "error_summary"]
 
 logger = logging.getLogger(__name__)
-_REPO_ROOT = Path(__file__).resolve().parents[2]
-
-
-def build_trajectory_model(vcfg: ValidationConfig, physics=None):
-    """The trajectory model a ``[validation]`` section names (configuration layer).
-
-    Returns a ``TrajectoryLookup`` for ``model = "lookup"`` (the database
-    path relative to the working directory or the repository root) and a
-    ``DirectTrajectories`` otherwise.
-    """
-    if vcfg.model == "lookup":
-        from trajdb.surrogate import TrajectoryLookup
-
-        path = Path(vcfg.database)
-        if not path.exists() and not path.is_absolute() and (_REPO_ROOT / path).exists():
-            path = _REPO_ROOT / path
-        if not path.exists():
-            raise FileNotFoundError(f"validation.database = {vcfg.database!r} does not exist "
-                                    f"(build it with `make surrogate`, or set validation.model = 'direct')")
-        return TrajectoryLookup(str(path))
-    from trajdb.trajectory import DirectTrajectories
-
-    return DirectTrajectories(method=vcfg.method, physics=physics)
 
 
 def flight_pairs(ds: xr.Dataset) -> dict[str, np.ndarray]:
@@ -130,7 +99,7 @@ def compare_flights(pairs: dict[str, np.ndarray], ustar: float, z0: float, model
     keep = np.isfinite(pairs["e0"]) & (pairs["theta1"] > 0) & (pairs["theta1"] < 90)
     if ground_only:
         keep &= pairs["z1"] == 0.0
-    ranges = model.ranges() if callable(getattr(model, "ranges", None)) else {}
+    ranges = model.ranges()
     for key, ax in (("e1", "e1"), ("theta1", "theta1"), ("phi1", "phi1"), ("d", "d")):
         if ax in ranges:
             lo, hi = ranges[ax]
@@ -149,9 +118,9 @@ def compare_flights(pairs: dict[str, np.ndarray], ustar: float, z0: float, model
     comps = {"sim_model": _errors(sim, mod)}
     ref = None
     if reference is None:
-        from trajdb.trajectory import DirectTrajectories
+        from trajdb.setup import ValidationConfig
 
-        reference = DirectTrajectories(method="adaptive")
+        reference = trajectory_model(ValidationConfig(model="direct", method="adaptive"))
     if reference is not False and n:
         ro = reference.impact_arrays(*args)
         ref = {"e0": np.asarray(ro["e0"], float), "theta0": np.asarray(ro["theta0"], float),
@@ -187,8 +156,8 @@ def validate_saltation(ds: xr.Dataset, model, reference=None, *, max_pairs: int 
     """:func:`compare_flights` on an Algorithm 1 output Dataset (u*, z0 read from its setup)."""
     doc = tomllib.loads(ds.attrs["setup_toml"])
     cfg = load_saltation_config(doc)
-    check_lookup_coverage(cfg, model)
-    out = compare_flights(flight_pairs(ds), cfg.ustar, cfg.z0, model, reference, max_pairs=max_pairs, rng=rng,
+    check_coverage(cfg, model)
+    out = compare_flights(flight_pairs(ds), cfg.flow.ustar, cfg.flow.z0, model, reference, max_pairs=max_pairs, rng=rng,
                           ground_only=ground_only)
     out.attrs["ejecta_position"] = cfg.run.ejecta_position
     out.attrs["algorithm1_dt_s"] = cfg.time.dt
@@ -209,10 +178,8 @@ def run_validate_sim(config, seed: int = 0, out=None, model=None, reference=None
     cfg: SaltationConfig = load_saltation_config(config, overrides)
     if model is None:
         vc = cfg.validation
-        if vc.model == "none":
-            vc = ValidationConfig(model="lookup", database=vc.database, method=vc.method)
-        model = build_trajectory_model(vc, physics=cfg.physics)
-    check_lookup_coverage(cfg, model)
+        model = trajectory_model(vc, physics=cfg.physics, model="lookup" if vc.model == "none" else None)
+    check_coverage(cfg, model)
     if run is None:
         run = run_saltation(cfg, seed=seed, progress=progress)
     res = validate_saltation(run, model, reference, max_pairs=max_pairs, ground_only=ground_only)

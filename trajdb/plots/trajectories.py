@@ -1,0 +1,249 @@
+"""Figs. 2.4-2.7 of the reference thesis: the time-step rule and trajectories by direct integration.
+
+These figures integrate trajectories (or evaluate the time-step rule)
+directly rather than reading a database; each function returns a
+:class:`matplotlib.figure.Figure` built without pyplot.  Shared style:
+:mod:`trajdb.plots.style`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+from matplotlib import colormaps
+from matplotlib import colors as mcolors
+from matplotlib.collections import LineCollection
+from matplotlib.figure import Figure
+from matplotlib.ticker import FuncFormatter
+
+from trajdb.integrators.newmark import THESIS_RULE, TimeStepRule
+from trajdb.physics import Physics
+from trajdb.plots.style import (
+    CMAP,
+    FONT,
+    LABELS,
+    PAGE_WIDTH,
+    SMALL,
+    THESIS_Z0,
+    InsufficientData,
+    format_coord,
+    log_levels,
+    style_axes,
+)
+from trajdb.trajectory import Integrator, trajectory_path
+
+__all__ = ["FIG_2_5_7_E1", "FIG_2_5_7_THETA1", "FIG_2_5_7_PHI1", "fig_timestep_rule", "fig_trajectories"]
+
+#: Ejection energies [J] and angles [degree] of Figs. 2.5-2.7 (from the captions:
+#: six energies and "five equally spaced values of angles theta1 in [10, 80] and
+#: phi1 in [0, 175]").
+FIG_2_5_7_E1 = (1e-9, 5e-9, 1e-8, 5e-8, 1e-7, 5e-7)
+FIG_2_5_7_THETA1 = tuple(float(v) for v in np.linspace(10.0, 80.0, 5))
+FIG_2_5_7_PHI1 = tuple(float(v) for v in np.linspace(0.0, 175.0, 5))
+
+
+# --------------------------------------------------------------------------
+# Fig. 2.4: the time-step rule
+# --------------------------------------------------------------------------
+
+def fig_timestep_rule(rule: TimeStepRule = THESIS_RULE, *, d: Sequence[float] | None = None,
+                      e1: Sequence[float] | None = None) -> Figure:
+    """Fig. 2.4: the Newmark time step over (d, e1), Table 2.2 of the thesis.
+
+    Left, dt as a colour map over the rectangle of the rule (log e1 axis,
+    linear d axis) with labelled contours; right, dt against e1 for each
+    diameter in ``d``.
+
+    Parameters
+    ----------
+    rule : TimeStepRule
+        The bilinear rule (default: the thesis's, Table 2.2).
+    d : sequence of float [m], optional
+        Diameters of the line plot (default: the Table 2.1 diameters 2e-4 ... 1e-3).
+    e1 : sequence of float [J], optional
+        Energies of the map's e-axis (default: 200 log-spaced values over the rule's range).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    e_axis = (np.logspace(math.log10(rule.e_min), math.log10(rule.e_max), 200)
+              if e1 is None else np.asarray(e1, dtype=float))
+    d_lines = np.linspace(rule.d_min, rule.d_max, 9) if d is None else np.asarray(d, dtype=float)
+    d_axis = np.linspace(rule.d_min, rule.d_max, 100)
+    E, D = np.meshgrid(e_axis, d_axis)
+    dt = rule(D, E)
+
+    fig = Figure(figsize=(PAGE_WIDTH, 2.9), layout="constrained")
+    ax_map, ax_lines = fig.subplots(1, 2)
+    norm = mcolors.LogNorm(vmin=float(dt.min()), vmax=float(dt.max()))
+    mesh = ax_map.pcolormesh(E, D * 1e3, dt, cmap=CMAP, norm=norm, shading="auto", rasterized=True)
+    levels = log_levels(float(dt.min()), float(dt.max()))
+    levels = levels[(levels > dt.min()) & (levels < dt.max())]
+    if levels.size:
+        cs = ax_map.contour(E, D * 1e3, dt, levels=levels, colors="white", linewidths=0.6)
+        ax_map.clabel(cs, fmt=lambda v: f"{v:.0e}", fontsize=6)
+    ax_map.set_xscale("log")
+    ax_map.set_xlabel(LABELS["e1"], fontsize=FONT)
+    ax_map.set_ylabel(r"$d$ [mm]", fontsize=FONT)
+    ax_map.set_title("(a) time step over the rule's rectangle", fontsize=FONT)
+    cb = fig.colorbar(mesh, ax=ax_map)
+    cb.set_label(r"$\Delta t$ [s]", fontsize=FONT)
+    cb.ax.tick_params(labelsize=SMALL)
+    style_axes(ax_map)
+
+    line_colors = _colors(len(d_lines))
+    for dd, c in zip(d_lines, line_colors):
+        ax_lines.plot(e_axis, rule(dd, e_axis), color=c, lw=1.2, label=f"{dd * 1e3:.1f}")
+    ax_lines.set_xscale("log")
+    ax_lines.set_yscale("log")
+    ax_lines.set_xlabel(LABELS["e1"], fontsize=FONT)
+    ax_lines.set_ylabel(r"$\Delta t$ [s]", fontsize=FONT)
+    ax_lines.set_title(f"(b) per diameter (e-axis: {rule.e_axis})", fontsize=FONT)
+    ax_lines.legend(title="d [mm]", fontsize=6, title_fontsize=6, ncols=2, frameon=False)
+    ax_lines.grid(True, which="major", lw=0.3, alpha=0.5)
+    style_axes(ax_lines)
+    return fig
+
+
+def _colors(n: int):
+    """``n`` colours spread over :data:`CMAP` (its yellow end left out, for contrast)."""
+    cmap = colormaps[CMAP]
+    return [cmap(x) for x in (np.linspace(0.0, 0.9, n) if n > 1 else [0.4])]
+
+
+# --------------------------------------------------------------------------
+# Figs. 2.5-2.7: trajectories in the x-z plane and impact points in the x-y plane
+# --------------------------------------------------------------------------
+
+def _symlog_label(every: int):
+    """Tick labels of a symlog axis as plain numbers; only every ``every``-th decade labelled."""
+    def label(v, _pos):
+        if v == 0:
+            return "0"
+        k = math.log10(abs(v))
+        if abs(k - round(k)) > 1e-9 or round(k) % every:
+            return ""
+        return f"{v:g}"
+    return label
+
+
+def _decimate(n: int, max_points: int) -> np.ndarray:
+    if n <= max_points:
+        return np.arange(n)
+    return np.unique(np.linspace(0, n - 1, max_points).round().astype(int))
+
+
+def fig_trajectories(d: float, ustars: Sequence[float] = (0.3, 0.5, 0.7), *,
+                     e1: Sequence[float] = FIG_2_5_7_E1,
+                     theta1: Sequence[float] = FIG_2_5_7_THETA1,
+                     phi1: Sequence[float] = FIG_2_5_7_PHI1,
+                     z0: float = THESIS_Z0, method: str | Integrator = "newmark",
+                     physics: Physics | None = None, max_points: int = 300,
+                     scale: str = "symlog", linthresh: float = 1e-3,
+                     **method_params) -> Figure:
+    """Figs. 2.5-2.7: trajectories of one grain size for several shear velocities.
+
+    One column per ``u*``: the upper panel shows the paths projected on the
+    x-z plane, the lower one the impact points on the x-y plane.  Every
+    combination of ``e1``, ``theta1`` and ``phi1`` is integrated with
+    :func:`trajdb.trajectory_path` (a direct integration, not the database),
+    coloured by e1.  The hops span several decades of length over the
+    captions' energies, so by default the axes are symmetric-logarithmic
+    (linear within ``linthresh`` of zero, logarithmic beyond), which keeps
+    the short low-energy hops visible next to the long ones at the cost of
+    distorting the path shapes; ``scale="linear"`` draws them true to shape
+    (as in the thesis), with the short hops collapsed near the origin.
+
+    Parameters
+    ----------
+    d : float [m]
+        Grain diameter (thesis: 3e-4, 5e-4, 8e-4 for Figs. 2.5, 2.6, 2.7).
+    ustars : sequence of float [m s-1]
+        Shear velocities, one column each.
+    e1 : sequence of float [J]
+        Ejection energies (default: the captions' six).
+    theta1, phi1 : sequence of float [degree]
+        Ejection angles (default: five equally spaced in [10, 80] and [0, 175]).
+    z0 : float [m]
+        Roughness length.
+    method : {"newmark", "adaptive"} or Integrator
+        Integration method.  The default, "newmark" with the Table 2.2
+        time-step rule, follows the thesis; "adaptive" is faster and as
+        accurate (its paths are drawn through its accepted steps, so they
+        look coarser).
+    physics : Physics, optional
+        Air and sand properties (thesis defaults).
+    max_points : int
+        Points kept per drawn path (paths are decimated for drawing; the
+        impact point is always kept).
+    scale : {"symlog", "linear"}
+        Scale of the x, y and z axes.
+    linthresh : float [m]
+        Half-width of the linear zone around zero of the "symlog" scale.
+    **method_params
+        Parameters of :class:`~trajdb.trajectory.Integrator` (``t_max``, ``rule`` ...).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    if scale not in ("symlog", "linear"):
+        raise ValueError(f"scale = {scale!r}; allowed: 'symlog', 'linear'")
+    ustars = [float(u) for u in ustars]
+    e1 = np.asarray(e1, dtype=float)
+    if not ustars or e1.size == 0 or len(theta1) == 0 or len(phi1) == 0:
+        raise InsufficientData("fig_trajectories needs at least one u*, e1, theta1 and phi1")
+    norm = mcolors.LogNorm(vmin=float(e1.min()), vmax=float(e1.max()) * (1.0001 if e1.size == 1 else 1))
+    cmap = colormaps[CMAP]
+
+    ncols = len(ustars)
+    fig = Figure(figsize=(min(PAGE_WIDTH, 2.4 * ncols + 1.0), 4.6), layout="constrained")
+    axes = fig.subplots(2, ncols, squeeze=False, sharex="col", gridspec_kw={"height_ratios": (1, 1.25)})
+    for j, u in enumerate(ustars):
+        ax_xz, ax_xy = axes[0, j], axes[1, j]
+        segments, seg_colors, impacts = [], [], []
+        for e in e1:
+            for th in theta1:
+                for ph in phi1:
+                    p = trajectory_path(float(e), float(th), float(ph), float(d), u, float(z0),
+                                        method=method, physics=physics, **method_params)
+                    x, y, z = p["x"].values, p["y"].values, p["z"].values
+                    keep = _decimate(x.size, max_points)
+                    segments.append(np.column_stack([x[keep], z[keep]]))
+                    seg_colors.append(cmap(norm(e)))
+                    impacts.append((x[-1], y[-1], e))
+        # Draw the high energies first so the short low-energy paths stay on top.
+        order = np.argsort([-imp[2] for imp in impacts], kind="stable")
+        lc = LineCollection([segments[i] for i in order], colors=[seg_colors[i] for i in order],
+                            linewidths=0.6, alpha=0.85)
+        ax_xz.add_collection(lc)
+        ax_xz.autoscale_view()
+        ax_xz.set_ylim(bottom=0.0)
+        imp = np.array(impacts)[order]
+        sc = ax_xy.scatter(imp[:, 0], imp[:, 1], c=imp[:, 2], cmap=CMAP, norm=norm, s=6,
+                           edgecolors="none")
+        ax_xy.scatter([0.0], [0.0], marker="+", color="black", s=30, lw=0.8)
+        ax_xz.set_title(rf"$d$ = {d:.1e} m, $u_*$ = {u:.2g} m/s", fontsize=FONT)
+        ax_xy.set_xlabel(r"$x$ [m]", fontsize=FONT)
+        if j == 0:
+            ax_xz.set_ylabel(r"$z$ [m]", fontsize=FONT)
+            ax_xy.set_ylabel(r"$y$ [m] (impact)", fontsize=FONT)
+        for ax in (ax_xz, ax_xy):
+            if scale == "symlog":
+                ax.set_xscale("symlog", linthresh=linthresh, linscale=0.5)
+                ax.set_yscale("symlog", linthresh=linthresh, linscale=0.5)
+                ax.xaxis.set_major_formatter(FuncFormatter(_symlog_label(every=2)))
+                ax.yaxis.set_major_formatter(FuncFormatter(_symlog_label(every=1)))
+            ax.grid(True, lw=0.3, alpha=0.5)
+            style_axes(ax)
+    cb = fig.colorbar(sc, ax=list(axes.ravel()), aspect=30)
+    cb.set_label(LABELS["e1"], fontsize=FONT)
+    cb.ax.tick_params(labelsize=SMALL)
+    name = method.method if isinstance(method, Integrator) else method
+    axes_text = f"; symlog axes, linear for |x| < {linthresh:g} m" if scale == "symlog" else ""
+    fig.suptitle(f"Paths (top) and impact points (bottom), {format_coord('z0', float(z0))}, {name}{axes_text}",
+                 fontsize=FONT)
+    return fig

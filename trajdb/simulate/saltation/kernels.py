@@ -1,0 +1,179 @@
+"""Numba kernels of Algorithm 1's box: the particle table, one step for every grain, totals and samples.
+
+The airborne grains are rows of a table ``S`` (columns :data:`X` ...
+:data:`TEJ`).  :func:`advance` steps every row by one explicit Newmark step
+and finds the rows that reach the bed inside the step, with the step and the
+crossing of :mod:`trajdb.integrators.newmark_step` -- the one kernel module
+Algorithm 1 shares with the trajectory engine, so a grain in the box flies
+exactly as :func:`trajdb.integrate` (``method="newmark"``, the same dt) flies
+it.  Algorithm 1 imports no other integrator.
+"""
+
+from __future__ import annotations
+
+import math
+
+from trajdb._jit import jit
+from trajdb.integrators.newmark_step import impact_in_step, newmark_step
+from trajdb.physics import acceleration_kernel, grain_volume_kernel, particle_mass_kernel
+
+__all__ = ["X", "Y", "Z", "VX", "VY", "VZ", "AX", "AY", "AZ", "D", "KD", "FRAC", "EID", "TEJ", "NCOL",
+           "I_X0", "I_Y0", "I_Z0", "I_XI", "I_YI", "I_VX", "I_VY", "I_VZ", "I_T", "I_D", "I_EID", "I_TEJ",
+           "I_FRAC", "NIMP", "NACC", "A_N", "A_VOL", "A_VX", "A_VX2", "A_VY", "A_VY2", "A_VZ", "A_VZ2", "A_SP",
+           "A_SP2", "A_D", "A_D2", "init_acceleration", "advance", "totals", "ground_volume", "sample_slices"]
+
+# Columns of the particle table.
+X, Y, Z, VX, VY, VZ, AX, AY, AZ, D, KD, FRAC, EID, TEJ = range(14)
+NCOL = 14
+# Columns of the impact buffer.
+(I_X0, I_Y0, I_Z0, I_XI, I_YI, I_VX, I_VY, I_VZ, I_T, I_D, I_EID, I_TEJ, I_FRAC) = range(13)
+NIMP = 13
+
+
+@jit
+def init_acceleration(S, start, stop, ustar, z0, nu, kappa, g):
+    """Set the acceleration columns of rows start..stop-1 from their state (Eq. 2.1)."""
+    for i in range(start, stop):
+        ax, ay, az = acceleration_kernel(S[i, Z], S[i, VX], S[i, VY], S[i, VZ], ustar, z0, S[i, KD],
+                                         S[i, D], nu, kappa, g)
+        S[i, AX] = ax
+        S[i, AY] = ay
+        S[i, AZ] = az
+
+
+@jit
+def advance(S, n, dt, t0, ustar, z0, nu, kappa, g, lx, ly, lz, imp):
+    """Predictor + impact detection for rows 0..n-1 of S, compacted in place.
+
+    Each row is stepped by ``FRAC * dt`` (it starts at t0 + (1 - FRAC) dt).
+    Rows that reach z <= 0 are written to ``imp`` (crossing state, position
+    before the step, impact time) and removed; rows above ``lz`` are removed.
+    Returns (n_alive, n_impacts, n_escaped_top).
+    """
+    j = 0
+    nimp = 0
+    ntop = 0
+    for i in range(n):
+        x = S[i, X]
+        y = S[i, Y]
+        z = S[i, Z]
+        vx = S[i, VX]
+        vy = S[i, VY]
+        vz = S[i, VZ]
+        ax = S[i, AX]
+        ay = S[i, AY]
+        az = S[i, AZ]
+        d = S[i, D]
+        kd = S[i, KD]
+        frac = S[i, FRAC]
+        h = frac * dt
+        x1, y1, z1, vx1, vy1, vz1, ax1, ay1, az1 = newmark_step(
+            x, y, z, vx, vy, vz, ax, ay, az, h, d, ustar, z0, kd, nu, kappa, g)
+        if z1 <= 0.0:
+            s, xi, yi, vxi, vyi, vzi = impact_in_step(
+                x, y, z, vx, vy, vz, ax, ay, az, x1, y1, vx1, vy1, z1, vz1, h,
+                d, ustar, z0, kd, nu, kappa, g)
+            imp[nimp, I_X0] = x
+            imp[nimp, I_Y0] = y
+            imp[nimp, I_Z0] = z
+            imp[nimp, I_XI] = xi % lx
+            imp[nimp, I_YI] = yi % ly
+            imp[nimp, I_VX] = vxi
+            imp[nimp, I_VY] = vyi
+            imp[nimp, I_VZ] = vzi
+            imp[nimp, I_T] = t0 + (1.0 - frac) * dt + s * h
+            imp[nimp, I_D] = d
+            imp[nimp, I_EID] = S[i, EID]
+            imp[nimp, I_TEJ] = S[i, TEJ]
+            imp[nimp, I_FRAC] = frac
+            nimp += 1
+        elif z1 > lz:
+            ntop += 1
+        else:
+            S[j, X] = x1 % lx
+            S[j, Y] = y1 % ly
+            S[j, Z] = z1
+            S[j, VX] = vx1
+            S[j, VY] = vy1
+            S[j, VZ] = vz1
+            S[j, AX] = ax1
+            S[j, AY] = ay1
+            S[j, AZ] = az1
+            S[j, D] = d
+            S[j, KD] = kd
+            S[j, FRAC] = 1.0
+            S[j, EID] = S[i, EID]
+            S[j, TEJ] = S[i, TEJ]
+            j += 1
+    return j, nimp, ntop
+
+
+@jit
+def totals(S, n, rho_s, g, z_ground):
+    """Kinetic and potential energy [J] of rows 0..n-1 and grain volume below z_ground [m3]."""
+    ke = 0.0
+    pe = 0.0
+    vol = 0.0
+    for i in range(n):
+        d = S[i, D]
+        m = particle_mass_kernel(d, rho_s)
+        ke += 0.5 * m * (S[i, VX] ** 2 + S[i, VY] ** 2 + S[i, VZ] ** 2)
+        pe += m * g * S[i, Z]
+        if S[i, Z] < z_ground:
+            vol += grain_volume_kernel(d)
+    return ke, pe, vol
+
+
+@jit
+def ground_volume(S, n, z_ground):
+    vol = 0.0
+    for i in range(n):
+        if S[i, Z] < z_ground:
+            vol += grain_volume_kernel(S[i, D])
+    return vol
+
+
+# accumulator columns
+A_N, A_VOL, A_VX, A_VX2, A_VY, A_VY2, A_VZ, A_VZ2, A_SP, A_SP2, A_D, A_D2 = range(12)
+NACC = 12
+
+
+@jit
+def sample_slices(S, n, z_max, n_slices, acc, d_lo, d_hi, accd):
+    """Add the grains below z_max to the slice accumulators (one sample)."""
+    dz = z_max / n_slices
+    nb = accd.shape[1]
+    for i in range(n):
+        z = S[i, Z]
+        if z >= z_max or z < 0.0:
+            continue
+        k = int(z / dz)
+        if k >= n_slices:
+            k = n_slices - 1
+        d = S[i, D]
+        vx = S[i, VX]
+        vy = S[i, VY]
+        vz = S[i, VZ]
+        sp = math.sqrt(vx * vx + vy * vy + vz * vz)
+        vol = grain_volume_kernel(d)
+        acc[k, A_N] += 1.0
+        acc[k, A_VOL] += vol
+        acc[k, A_VX] += vx
+        acc[k, A_VX2] += vx * vx
+        acc[k, A_VY] += vy
+        acc[k, A_VY2] += vy * vy
+        acc[k, A_VZ] += vz
+        acc[k, A_VZ2] += vz * vz
+        acc[k, A_SP] += sp
+        acc[k, A_SP2] += sp * sp
+        acc[k, A_D] += d
+        acc[k, A_D2] += d * d
+        if d_hi > d_lo:
+            b = int((d - d_lo) / (d_hi - d_lo) * nb)
+            if b < 0:
+                b = 0
+            if b >= nb:
+                b = nb - 1
+        else:
+            b = 0
+        accd[k, b] += vol

@@ -1,0 +1,124 @@
+"""The output of an Algorithm 1 run: records, profiles, flights and summary numbers as a Dataset.
+
+From the accumulated samples (§5 intro) come the profiles of concentration,
+velocity, diameter and horizontal mass flux q(z) = rho_s phi(z) mean(vx)(z)
+(Figs. 5.2-5.4, 5.15-5.17), the total Q = int q dz and the saltation height
+(below which half of Q flows).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import xarray as xr
+
+from trajdb.physics import wind_speed
+from trajdb.simulate.saltation.kernels import (A_D, A_D2, A_N, A_SP, A_SP2, A_VOL, A_VX, A_VX2, A_VY, A_VY2,
+                                               A_VZ, A_VZ2)
+from trajdb.simulate.saltation.simulation import FLIGHT_FIELDS, RECORDS
+
+__all__ = ["saltation_dataset", "saltation_height"]
+
+
+def saltation_dataset(sim) -> xr.Dataset:
+    """Records, profiles, flights and the summary numbers of a :class:`SaltationSimulation` as a Dataset."""
+    cfg = sim.cfg
+    s = cfg.sampling
+    nt = sim.step_index + 1
+    time = np.arange(nt) * sim.dt
+    data = {}
+    for k, (u, ln, _) in RECORDS.items():
+        data[k] = ("time", sim.records[k][:nt], {"units": u, "long_name": ln})
+    dz = s.z_max / s.n_slices
+    z = (np.arange(s.n_slices) + 0.5) * dz
+    a = sim.acc
+    ns = max(sim.n_sampled, 1)
+    cnt = a[:, A_N]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        def mean_std(c1, c2):
+            m = a[:, c1] / cnt
+            v = np.maximum(a[:, c2] / cnt - m * m, 0.0)
+            return m, np.sqrt(v)
+
+        conc = a[:, A_VOL] / (ns * cfg.box.lx * cfg.box.ly * dz)
+        prof = {}
+        for name, c1, c2, u, ln in (("vx", A_VX, A_VX2, "m s-1", "grain velocity along the wind"),
+                                    ("vy", A_VY, A_VY2, "m s-1", "grain velocity across the wind"),
+                                    ("vz", A_VZ, A_VZ2, "m s-1", "vertical grain velocity"),
+                                    ("speed", A_SP, A_SP2, "m s-1", "grain speed |v|"),
+                                    ("d", A_D, A_D2, "m", "grain diameter")):
+            m, sd = mean_std(c1, c2)
+            prof[f"{name}_mean"] = (m, u, f"mean {ln}")
+            prof[f"{name}_std"] = (sd, u, f"standard deviation of {ln}")
+    if sim.n_sampled == 0:
+        conc = np.full(s.n_slices, np.nan)
+    q = cfg.physics.rho_sand * conc * np.nan_to_num(prof["vx_mean"][0])
+    data["concentration"] = ("z", conc, {"units": "1", "long_name": "grain volume concentration phi(z)"})
+    data["mass_flux"] = ("z", q, {"units": "kg m-2 s-1",
+                                  "long_name": "horizontal mass flux q(z) = rho_s phi(z) mean(vx)(z)"})
+    for k, (v, u, ln) in prof.items():
+        data[k] = ("z", v, {"units": u, "long_name": ln})
+    data["n_grains_sampled"] = ("z", cnt.astype(np.int64), {"units": "1",
+                                                            "long_name": "grains counted over all samples"})
+    data["wind_speed"] = ("z", wind_speed(z, cfg.flow.ustar, cfg.flow.z0, cfg.physics),
+                          {"units": "m s-1", "long_name": "log-law wind speed U(z), Eq. (1.13)"})
+    db_edges = np.linspace(sim.d_lo, sim.d_hi, sim.n_dbins + 1)
+    conc_d = sim.accd / (ns * cfg.box.lx * cfg.box.ly * dz)
+    data["concentration_by_d"] = (("z", "d_bin"), conc_d,
+                                  {"units": "1", "long_name": "volume concentration per diameter interval"})
+    coords = {
+        "time": ("time", time, {"units": "s", "long_name": "simulated time"}),
+        "z": ("z", z, {"units": "m", "long_name": "height of the slice centre above the bed",
+                       "positive": "up"}),
+        "z_bounds": (("z", "nv"), np.stack([z - dz / 2, z + dz / 2], axis=1), {"units": "m"}),
+        "d_bin": ("d_bin", 0.5 * (db_edges[1:] + db_edges[:-1]), {"units": "m",
+                                                                  "long_name": "diameter interval centre"}),
+    }
+    if cfg.run.flights:
+        fl = sim.flights_table()
+        fmeta = {"e1": ("J", "ejection energy"), "theta1": ("degree", "ejection angle from the vertical"),
+                 "phi1": ("degree", "ejection angle from the wind"), "d": ("m", "grain diameter"),
+                 "z1": ("m", "ejection height"), "t1": ("s", "ejection time"),
+                 "kind": ("1", "0 wind-entrained, 1 rebound, 2 ejected by an impact"),
+                 "e0": ("J", "impact energy, Eq. (2.4)"), "theta0": ("degree", "impact angle from the vertical"),
+                 "phi0": ("degree", "impact angle from the wind"), "t_flight": ("s", "flight time")}
+        for k in FLIGHT_FIELDS:
+            v = fl[k].astype(np.int8) if k == "kind" else fl[k]
+            data[f"flight_{k}"] = ("flight", v, {"units": fmeta[k][0], "long_name": fmeta[k][1]})
+    ds = xr.Dataset(data, coords=coords)
+    Q = float(np.nansum(q) * dz) if sim.n_sampled else float("nan")
+    h = saltation_height(q, dz) if sim.n_sampled else float("nan")
+    ds.attrs.update({
+        "Q": Q, "Q_units": "kg m-1 s-1",
+        "saltation_height": h, "saltation_height_units": "m",
+        "steady_state": int(sim.is_steady()),
+        "stop_reason": sim.stop_reason,
+        "n_samples_taken": sim.n_sampled,
+        "grains_dropped": sim.dropped,
+        "algorithm": "Algorithm 1 (saltation in a periodic box), reference thesis §3.1",
+        "integrator": "explicit Newmark beta=0 gamma=1/2, fixed dt; impact at the Hermite crossing of z=0",
+        "dt_s": sim.dt, "ejecta_position": cfg.run.ejecta_position,
+        "setup_name": cfg.name, "setup_toml": cfg.toml,
+    })
+    ds.attrs.update(cfg.physics.to_attrs())
+    return ds
+
+def saltation_height(q, dz: float) -> float:
+    """Height below which half of the flux flows [m], q piecewise constant over slices of width dz.
+
+    Parameters
+    ----------
+    q : array [kg m-2 s-1]
+        Mass flux of each slice, from the bed up.
+    dz : float [m]
+        Slice width.
+    """
+    q = np.nan_to_num(np.asarray(q, float))
+    cum = np.concatenate([[0.0], np.cumsum(q) * dz])
+    total = cum[-1]
+    if not total > 0:
+        return float("nan")
+    half = 0.5 * total
+    k = int(np.searchsorted(cum, half))
+    k = min(max(k, 1), len(cum) - 1)
+    frac = (half - cum[k - 1]) / (cum[k] - cum[k - 1]) if cum[k] > cum[k - 1] else 0.0
+    return float((k - 1 + frac) * dz)
