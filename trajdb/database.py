@@ -32,7 +32,7 @@ import xarray as xr
 from trajdb.grid import AXES, GridSpec
 from trajdb.io import atomic_path, write_netcdf
 from trajdb.physics import DEFAULT_PHYSICS, Physics
-from trajdb.trajectory import OUTPUT_VARIABLES, VARIABLE_ATTRS, Integrator, integrate
+from trajdb.trajectory import OUTPUT_VARIABLES, VARIABLE_ATTRS, Integrator, check_wind, integrate, wind_attrs
 
 __all__ = ["build_database", "open_database", "compute_block", "LAYOUT", "DATABASE_VARIABLES"]
 
@@ -56,7 +56,7 @@ _MANIFEST = "manifest.json"
 # --------------------------------------------------------------------------
 
 def compute_block(spec: GridSpec, i_d: int, i_u: int, i_z: int, integrator: Integrator,
-                  physics: Physics, parallel: bool = False) -> dict[str, np.ndarray]:
+                  physics: Physics, parallel: bool = False, wind=None) -> dict[str, np.ndarray]:
     """Integrate the (e1, theta1, phi1) block at d[i_d], ustar[i_u], z0[i_z].
 
     Returns arrays of shape (n_e1, n_theta1, n_phi1) for every database
@@ -65,7 +65,7 @@ def compute_block(spec: GridSpec, i_d: int, i_u: int, i_z: int, integrator: Inte
     """
     e1, th, ph = np.meshgrid(spec.axis("e1"), spec.axis("theta1"), spec.axis("phi1"), indexing="ij")
     ds = integrate(e1, th, ph, spec.d[i_d], spec.ustar[i_u], spec.z0[i_z], method=integrator,
-                   physics=physics, parallel=parallel)
+                   physics=physics, parallel=parallel, wind=wind)
     out = {k: ds[k].values for k in OUTPUT_VARIABLES}
     out["energy_gain"] = out["e0"] / e1
     out["hop_length"] = np.hypot(out["x_impact"], out["y_impact"])
@@ -90,9 +90,10 @@ def _block_dataset(spec: GridSpec, idx, arrays) -> xr.Dataset:
 # Parts folder: manifest and part files
 # --------------------------------------------------------------------------
 
-def _manifest(spec: GridSpec, integrator: Integrator, physics: Physics) -> dict[str, Any]:
+def _manifest(spec: GridSpec, integrator: Integrator, physics: Physics, wind=None) -> dict[str, Any]:
     return {"layout": LAYOUT, "grid_toml": spec.to_toml(), "integrator": integrator.attrs(),
-            "physics": physics.as_dict()}
+            "physics": physics.as_dict(),
+            "wind": {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in wind_attrs(wind).items()}}
 
 
 def _part_name(idx) -> str:
@@ -214,7 +215,7 @@ def _make_runner(scheduler, workers):
 
 def build_database(spec: GridSpec, path, *, method: str | Integrator = "newmark", scheduler=None,
                    workers: int | None = None, physics: Physics | None = None, progress: bool = True,
-                   overwrite: bool = False, keep_parts: bool = False, **method_params) -> Path:
+                   overwrite: bool = False, keep_parts: bool = False, wind=None, **method_params) -> Path:
     """Build the trajectory database of ``spec`` into the NetCDF file ``path``.
 
     Parameters
@@ -239,6 +240,10 @@ def build_database(spec: GridSpec, path, *, method: str | Integrator = "newmark"
         Replace an existing file at ``path``.
     keep_parts : bool
         Keep ``<path>.parts/`` after assembly (removed by default).
+    wind : TabulatedWind, optional
+        A tabulated mean wind (:mod:`trajdb.wind`) instead of the log law of
+        each (u*, z0) node; the grid must then hold one u* (the label of the
+        run) and one z0, the profile's.  Recorded in the file's attributes.
     **method_params
         Parameters of :class:`~trajdb.trajectory.Integrator` (``t_max``,
         ``rule``, ``dt``, ``rtol``, ``atol``).
@@ -264,8 +269,13 @@ def build_database(spec: GridSpec, path, *, method: str | Integrator = "newmark"
     if path.suffix != ".nc":
         raise ValueError(f"out = {str(path)!r}: the database is a NetCDF file and needs the suffix .nc")
 
+    if wind is not None:
+        if len(spec.z0) != 1 or len(spec.ustar) != 1:
+            raise ValueError(f"a tabulated wind profile sets the wind of every trajectory: the grid must hold one "
+                             f"ustar and one z0 (it holds {len(spec.ustar)} and {len(spec.z0)})")
+        check_wind(wind, np.asarray(spec.z0))
     parts = path.with_name(path.name + ".parts")
-    manifest = _manifest(spec, integrator, physics)
+    manifest = _manifest(spec, integrator, physics, wind)
     runner = _make_runner(scheduler, workers)  # fails before anything is written
     try:
         _prepare_parts(parts, manifest)
@@ -291,7 +301,7 @@ def build_database(spec: GridSpec, path, *, method: str | Integrator = "newmark"
         try:
             # the costliest blocks (small, slow-settling grains in strong wind) first
             todo.sort(key=lambda b: (spec.d[b[0]], -spec.ustar[b[1]]))
-            tasks = [(b, compute_block, (spec, *b, integrator, physics, False)) for b in todo]
+            tasks = [(b, compute_block, (spec, *b, integrator, physics, False, wind)) for b in todo]
             runner.run(tasks, on_result)
         finally:
             runner.close()
@@ -300,13 +310,13 @@ def build_database(spec: GridSpec, path, *, method: str | Integrator = "newmark"
         runner.close()
         bar.close()
     compute_s = time.perf_counter() - t0
-    _assemble(spec, parts, blocks, path, integrator, physics, compute_s, workers, scheduler)
+    _assemble(spec, parts, blocks, path, integrator, physics, compute_s, workers, scheduler, wind)
     if not keep_parts:
         shutil.rmtree(parts)
     return path
 
 
-def _assemble(spec, parts, blocks, path, integrator, physics, compute_s, workers, scheduler):
+def _assemble(spec, parts, blocks, path, integrator, physics, compute_s, workers, scheduler, wind=None):
     import dask
 
     files = [parts / _part_name(b) for b in blocks]
@@ -336,6 +346,7 @@ def _assemble(spec, parts, blocks, path, integrator, physics, compute_s, workers
                 else str(scheduler or "threads"),
                 **integrator.attrs(),
                 **physics.to_attrs(),
+                **wind_attrs(wind),
                 "grid_spec_toml": spec.to_toml(),
                 "comment": "trajectory function T(e1, theta1, phi1; d, ustar, z0) of Eq. (2.5); "
                            "phi1 < 0 follows by mirror symmetry (y_impact, phi0 change sign)",

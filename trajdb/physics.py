@@ -192,14 +192,43 @@ def wind_speed_kernel(z, ustar, z0, kappa):
     return ustar / kappa * math.log((z + z0) / z0)
 
 
+#: Layout of a tabulated wind profile as a kernel array (see :mod:`trajdb.wind`):
+#: [kind = 1, z0, ln z0, dl, n, a_top, u_0 ... u_{n-1}], nodes at z_k = z0 (exp(k dl) - 1).
+WIND_HEADER = 6
+
+
 @jit
-def acceleration_kernel(z, vx, vy, vz, ustar, z0, kdrag, d, nu, kappa, g):
+def wind_kernel(z, ustar, z0, kappa, wind):
+    """Mean wind U(z) [m s-1] of a wind-profile kernel array; 0 at and below the bed.
+
+    ``wind`` empty: the log law of Eq. (1.13) with ``ustar``, ``z0``
+    (:func:`wind_speed_kernel`, bit for bit).  Otherwise a tabulated profile
+    (:class:`trajdb.wind.TabulatedWind`): nodes uniform in ln(z + z0), u
+    linear in ln(z + z0) between them (exact for a log law), and above the
+    top node the log law with slope ``a_top`` = u*_top / kappa.
+    """
+    if wind.shape[0] == 0:
+        return wind_speed_kernel(z, ustar, z0, kappa)
+    if z <= 0.0:
+        return 0.0
+    n = int(wind[4])
+    s = (math.log(z + wind[1]) - wind[2]) / wind[3]
+    k = int(s)
+    if k >= n - 1:
+        return wind[WIND_HEADER + n - 1] + wind[5] * (s - (n - 1)) * wind[3]
+    u0 = wind[WIND_HEADER + k]
+    return u0 + (s - k) * (wind[WIND_HEADER + k + 1] - u0)
+
+
+@jit
+def acceleration_kernel(z, vx, vy, vz, ustar, z0, wind, kdrag, d, nu, kappa, g):
     """Acceleration of Eq. (2.1) divided by the mass (2.2) [m s-2].
 
     ``kdrag = 3 rho_a / (4 rho_s d)`` is the drag prefactor (pi d^2 / 8 rho_a)
-    / m of Eq. (2.1) with m from Eq. (2.2).  Returns (ax, ay, az).
+    / m of Eq. (2.1) with m from Eq. (2.2) (:func:`drag_prefactor`); the wind
+    is :func:`wind_kernel` of ``wind`` (empty: the log law).  Returns (ax, ay, az).
     """
-    rx = wind_speed_kernel(z, ustar, z0, kappa) - vx
+    rx = wind_kernel(z, ustar, z0, kappa, wind) - vx
     ry = -vy
     rz = -vz
     speed = math.sqrt(rx * rx + ry * ry + rz * rz)

@@ -24,6 +24,7 @@ from trajdb.integrators.newmark import THESIS_RULE, TimeStepRule
 from trajdb.kinematics import ejection_velocity, impact_state
 from trajdb.checks import check_array
 from trajdb.physics import DEFAULT_PHYSICS, Physics, drag_prefactor, particle_mass
+from trajdb.wind import LOG_LAW, LogLawWind, TabulatedWind
 
 __all__ = [
     "integrate",
@@ -163,11 +164,12 @@ class Integrator:
 
 
 def integrate_state(state, d, ustar, z0, *, integrator: Integrator, physics: Physics,
-                    e1=None, parallel: bool = True) -> np.ndarray:
+                    e1=None, parallel: bool = True, wind=None) -> np.ndarray:
     """Run the kernel on start states (n, 6) = (x, y, z, vx, vy, vz).
 
     Low-level: no validation, 1-D arrays of length n for d, ustar, z0.
-    ``e1`` [J] picks the Newmark time step (the rule's e-axis).  Returns the
+    ``e1`` [J] picks the Newmark time step (the rule's e-axis); ``wind`` is a
+    wind profile (:mod:`trajdb.wind`; None: the log law).  Returns the
     kernel's (n, 9) table: t_impact, x, y, vx, vy, vz at impact, z_max,
     status, steps.
     """
@@ -177,8 +179,9 @@ def integrate_state(state, d, ustar, z0, *, integrator: Integrator, physics: Phy
     z0 = np.ascontiguousarray(z0, dtype=float)
     kdrag = drag_prefactor(d, physics)
     p = (physics.nu_air, physics.kappa, physics.g, float(integrator.t_max))
+    w = LOG_LAW if wind is None else wind.kernel_array()
     with numba.parallel_chunksize(PARALLEL_CHUNK):
-        return _run_kernel(state, d, ustar, z0, kdrag, p, integrator, physics, e1, parallel)
+        return _run_kernel(state, d, ustar, z0, w, kdrag, p, integrator, physics, e1, parallel)
 
 
 #: Trajectories per work item handed to a core: costs differ by orders of
@@ -186,15 +189,15 @@ def integrate_state(state, d, ustar, z0, *, integrator: Integrator, physics: Phy
 PARALLEL_CHUNK = 16
 
 
-def _run_kernel(state, d, ustar, z0, kdrag, p, integrator, physics, e1, parallel):
+def _run_kernel(state, d, ustar, z0, wind, kdrag, p, integrator, physics, e1, parallel):
     if integrator.method == "newmark":
         if e1 is None:
             e1 = 0.5 * particle_mass(d, physics) * np.sum(state[:, 3:] ** 2, axis=1)
         dt = np.ascontiguousarray(integrator.time_steps(d, e1), dtype=float)
         kern = _nm.newmark_batch if parallel else _nm.newmark_batch_serial
-        return kern(state, d, ustar, z0, dt, kdrag, *p)
+        return kern(state, d, ustar, z0, wind, dt, kdrag, *p)
     kern = _ad.adaptive_batch if parallel else _ad.adaptive_batch_serial
-    return kern(state, d, ustar, z0, kdrag, *p, float(integrator.rtol), float(integrator.atol),
+    return kern(state, d, ustar, z0, wind, kdrag, *p, float(integrator.rtol), float(integrator.atol),
                 int(integrator.max_steps))
 
 
@@ -216,7 +219,8 @@ def result_dims(shape) -> tuple[str, ...]:
 
 
 def integrate(e1, theta1, phi1, d, ustar, z0, *, method: str | Integrator = "newmark",
-              physics: Physics | None = None, parallel: bool = True, **method_params) -> xr.Dataset:
+              physics: Physics | None = None, parallel: bool = True, wind=None,
+              **method_params) -> xr.Dataset:
     """Integrate Eq. (2.1) from ejection to impact for many grains at once.
 
     Parameters
@@ -239,6 +243,10 @@ def integrate(e1, theta1, phi1, d, ustar, z0, *, method: str | Integrator = "new
         Air and sand properties (thesis defaults).
     parallel : bool
         Run the kernel on all cores (numba ``prange``).
+    wind : LogLawWind or TabulatedWind, optional
+        The mean wind (:mod:`trajdb.wind`); default: the log law of
+        Eq. (1.13) with ``ustar`` and ``z0``.  A tabulated profile sets the
+        wind alone (every ``z0`` must be its z0; ``ustar`` only labels the run).
     **method_params
         ``t_max``, ``dt``, ``rule``, ``rtol``, ``atol``, ``max_steps`` of
         :class:`Integrator`.
@@ -258,16 +266,37 @@ def integrate(e1, theta1, phi1, d, ustar, z0, *, method: str | Integrator = "new
     arrays = [np.array(a) for a in np.broadcast_arrays(*(np.asarray(v, dtype=float) for v in (e1, theta1, phi1, d, ustar, z0)))]
     shape = arrays[0].shape
     e1f, th1f, ph1f, df, uf, z0f = (a.ravel() for a in arrays)
+    wind = check_wind(wind, z0f)
     n = e1f.size
     m = particle_mass(df, physics)
     state = np.zeros((n, 6))
     state[:, 3], state[:, 4], state[:, 5] = ejection_velocity(e1f, th1f, ph1f, m)
     out = integrate_state(state, df, uf, z0f, integrator=integrator, physics=physics, e1=e1f,
-                          parallel=parallel)
-    return _to_dataset(out, m, shape, arrays, integrator, physics)
+                          parallel=parallel, wind=wind)
+    return _to_dataset(out, m, shape, arrays, integrator, physics, wind)
 
 
-def _to_dataset(out, m, shape, inputs, integrator, physics):
+def check_wind(wind, z0):
+    """``wind`` (None, or a profile whose z0 equals every ``z0`` [m]) or ``ValueError``."""
+    if wind is None or isinstance(wind, LogLawWind):
+        if wind is not None and not np.all(np.asarray(z0) == wind.z0):
+            raise ValueError(f"z0 = {float(np.ravel(z0)[0])!r} m differs from the wind profile's z0 = {wind.z0!r} m")
+        return None  # the kernels evaluate the log law from their own u*, z0
+    if not isinstance(wind, TabulatedWind):
+        raise TypeError(f"wind must be a trajdb.wind.LogLawWind or TabulatedWind, got {type(wind).__name__}")
+    bad = np.asarray(z0) != wind.z0
+    if np.any(bad):
+        raise ValueError(f"z0 = {float(np.asarray(z0)[bad].flat[0])!r} m differs from the tabulated wind "
+                         f"profile's z0 = {wind.z0!r} m")
+    return wind
+
+
+def wind_attrs(wind) -> dict[str, Any]:
+    """Provenance of the wind (the log law unless a tabulated profile is given)."""
+    return wind.attrs() if wind is not None else {"wind_profile": "log law, Eq. (1.13)"}
+
+
+def _to_dataset(out, m, shape, inputs, integrator, physics, wind=None):
     e0, theta0, phi0 = impact_state(out[:, 3], out[:, 4], out[:, 5], m)
     data = {
         "e0": e0, "theta0": theta0, "phi0": phi0,
@@ -283,6 +312,7 @@ def _to_dataset(out, m, shape, inputs, integrator, physics):
     ds.attrs.update(integrator.attrs())
     ds.attrs["total_steps"] = int(out[:, 8].sum())
     ds.attrs.update(physics.to_attrs())
+    ds.attrs.update(wind_attrs(wind))
     n_bad = int((out[:, 7] != 0).sum())
     if n_bad:
         log.warning("%d of %d grains did not land (status != 0)", n_bad, out.shape[0])
@@ -290,7 +320,7 @@ def _to_dataset(out, m, shape, inputs, integrator, physics):
 
 
 def trajectory_path(e1, theta1, phi1, d, ustar, z0, *, method: str | Integrator = "newmark",
-                    physics: Physics | None = None, **method_params) -> xr.Dataset:
+                    physics: Physics | None = None, wind=None, **method_params) -> xr.Dataset:
     """The full path of one grain: x, y, z and velocity over time.
 
     Newmark records every step; the adaptive method its accepted steps.  The
@@ -307,10 +337,11 @@ def trajectory_path(e1, theta1, phi1, d, ustar, z0, *, method: str | Integrator 
     for name, v in (("e1", e1), ("theta1", theta1), ("phi1", phi1), ("d", d), ("ustar", ustar), ("z0", z0)):
         if np.ndim(v) != 0:
             raise ValueError(f"{name}: trajectory_path takes scalars (one grain), got shape {np.shape(v)}")
+    wind = check_wind(wind, z0)
     m = float(particle_mass(d, physics))
     vx, vy, vz = (float(v) for v in ejection_velocity(e1, theta1, phi1, m))
     kdrag = float(drag_prefactor(d, physics))
-    common = (float(d), float(ustar), float(z0))
+    common = (float(d), float(ustar), float(z0), LOG_LAW if wind is None else wind.kernel_array())
     if integrator.method == "newmark":
         dt = float(integrator.time_steps(d, e1))
         rec = _nm.newmark_path(0.0, 0.0, 0.0, vx, vy, vz, *common, dt, kdrag,
@@ -327,6 +358,7 @@ def trajectory_path(e1, theta1, phi1, d, ustar, z0, *, method: str | Integrator 
         coords={"time": ("time", rec[:, 0], {"units": "s", "long_name": "time since ejection"})},
     )
     ds.attrs.update(integrator.attrs())
+    ds.attrs.update(wind_attrs(wind))
     ds.attrs.update({"e1": float(e1), "theta1": float(theta1), "phi1": float(phi1), "d": float(d),
                      "ustar": float(ustar), "z0": float(z0)})
     return ds
@@ -375,15 +407,16 @@ class DirectTrajectories:
     """
 
     def __init__(self, method: str | Integrator = "adaptive", physics: Physics | None = None,
-                 parallel: bool = True, **method_params):
+                 parallel: bool = True, wind=None, **method_params):
         self.integrator = _make_integrator(method, method_params)
         self.physics = physics or DEFAULT_PHYSICS
         self.parallel = parallel
+        self.wind = wind
 
     def impact(self, e1, theta1, phi1, d, ustar, z0) -> xr.Dataset:
         """Impact state of ejections, as :func:`integrate`."""
         ds = integrate(e1, theta1, phi1, d, ustar, z0, method=self.integrator, physics=self.physics,
-                       parallel=self.parallel)
+                       parallel=self.parallel, wind=self.wind)
         ds.attrs["trajectory_model"] = "DirectTrajectories"
         return ds
 
@@ -400,6 +433,7 @@ class DirectTrajectories:
         """Kind, repr and the integrator's parameters (``integrator_*``)."""
         desc = {"trajectory_model": type(self).__name__, "trajectory_model_repr": repr(self)}
         desc.update({f"integrator_{k}": str(v) for k, v in self.integrator.attrs().items()})
+        desc.update({k: str(v) for k, v in wind_attrs(self.wind).items()})
         return desc
 
     def __repr__(self):

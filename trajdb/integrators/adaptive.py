@@ -66,15 +66,15 @@ _P = np.array([
 
 
 @jit
-def _rhs(y, f, ustar, z0, kdrag, d, nu, kappa, g):
+def _rhs(y, f, ustar, z0, wind, kdrag, d, nu, kappa, g):
     f[0] = y[3]
     f[1] = y[4]
     f[2] = y[5]
-    f[3], f[4], f[5] = acceleration_kernel(y[2], y[3], y[4], y[5], ustar, z0, kdrag, d, nu, kappa, g)
+    f[3], f[4], f[5] = acceleration_kernel(y[2], y[3], y[4], y[5], ustar, z0, wind, kdrag, d, nu, kappa, g)
 
 
 @jit
-def _step(y, h, K, ynew, tmp, ustar, z0, kdrag, d, nu, kappa, g):
+def _step(y, h, K, ynew, tmp, ustar, z0, wind, kdrag, d, nu, kappa, g):
     """One DP5 step of length h from y, with K[0] = f(y) given.
 
     Fills K[1..6] (K[6] = f(ynew), first-same-as-last) and ynew.
@@ -86,10 +86,10 @@ def _step(y, h, K, ynew, tmp, ustar, z0, kdrag, d, nu, kappa, g):
                 acc += _A[s, j] * K[j, i]
             tmp[i] = y[i] + h * acc
         if s < 6:
-            _rhs(tmp, K[s], ustar, z0, kdrag, d, nu, kappa, g)
+            _rhs(tmp, K[s], ustar, z0, wind, kdrag, d, nu, kappa, g)
     for i in range(6):
         ynew[i] = tmp[i]  # stage 7 argument is the 5th-order solution (row 7 of A = B)
-    _rhs(ynew, K[6], ustar, z0, kdrag, d, nu, kappa, g)
+    _rhs(ynew, K[6], ustar, z0, wind, kdrag, d, nu, kappa, g)
 
 
 @jit
@@ -135,7 +135,7 @@ def _dense_root(y, K, h, i, lo_val_positive):
 
 
 @jit
-def _refine(y, K0, h_guess, h_full, comp, K, ynew, tmp, ustar, z0, kdrag, d, nu, kappa, g):
+def _refine(y, K0, h_guess, h_full, comp, K, ynew, tmp, ustar, z0, wind, kdrag, d, nu, kappa, g):
     """Newton on the step length so that component ``comp`` of ynew is 0.
 
     ``comp`` is 2 (z, derivative vz) or 5 (vz, derivative az).  K[0] must be
@@ -145,7 +145,7 @@ def _refine(y, K0, h_guess, h_full, comp, K, ynew, tmp, ustar, z0, kdrag, d, nu,
     for _ in range(8):
         for i in range(6):
             K[0, i] = K0[i]
-        _step(y, h, K, ynew, tmp, ustar, z0, kdrag, d, nu, kappa, g)
+        _step(y, h, K, ynew, tmp, ustar, z0, wind, kdrag, d, nu, kappa, g)
         deriv = K[6, comp]
         if deriv == 0.0:
             break
@@ -158,12 +158,12 @@ def _refine(y, K0, h_guess, h_full, comp, K, ynew, tmp, ustar, z0, kdrag, d, nu,
             break
     for i in range(6):
         K[0, i] = K0[i]
-    _step(y, h, K, ynew, tmp, ustar, z0, kdrag, d, nu, kappa, g)
+    _step(y, h, K, ynew, tmp, ustar, z0, wind, kdrag, d, nu, kappa, g)
     return h
 
 
 @jit
-def _initial_step(y, f0, rtol, atol, ustar, z0, kdrag, d, nu, kappa, g):
+def _initial_step(y, f0, rtol, atol, ustar, z0, wind, kdrag, d, nu, kappa, g):
     """Hairer, Norsett & Wanner (1993) II.4 starting step for order 5."""
     tmp = np.empty(6)
     f1 = np.empty(6)
@@ -178,7 +178,7 @@ def _initial_step(y, f0, rtol, atol, ustar, z0, kdrag, d, nu, kappa, g):
     h0 = 1e-6 if (d0 < 1e-5 or d1 < 1e-5) else 0.01 * d0 / d1
     for i in range(6):
         tmp[i] = y[i] + h0 * f0[i]
-    _rhs(tmp, f1, ustar, z0, kdrag, d, nu, kappa, g)
+    _rhs(tmp, f1, ustar, z0, wind, kdrag, d, nu, kappa, g)
     d2 = 0.0
     for i in range(6):
         sc = atol + abs(y[i]) * rtol
@@ -192,7 +192,7 @@ def _initial_step(y, f0, rtol, atol, ustar, z0, kdrag, d, nu, kappa, g):
 
 
 @jit
-def adaptive_one(x, y0, z, vx, vy, vz, d, ustar, z0, kdrag, nu, kappa, g, t_max, rtol, atol,
+def adaptive_one(x, y0, z, vx, vy, vz, d, ustar, z0, wind, kdrag, nu, kappa, g, t_max, rtol, atol,
                  max_steps, out, rec):
     """Integrate one grain until z <= 0.  Same ``out`` layout as Newmark's.
 
@@ -211,8 +211,8 @@ def adaptive_one(x, y0, z, vx, vy, vz, d, ustar, z0, kdrag, nu, kappa, g, t_max,
     y[3] = vx
     y[4] = vy
     y[5] = vz
-    _rhs(y, K[0], ustar, z0, kdrag, d, nu, kappa, g)
-    h = _initial_step(y, K[0], rtol, atol, ustar, z0, kdrag, d, nu, kappa, g)
+    _rhs(y, K[0], ustar, z0, wind, kdrag, d, nu, kappa, g)
+    h = _initial_step(y, K[0], rtol, atol, ustar, z0, wind, kdrag, d, nu, kappa, g)
     t = 0.0
     z_max = z
     n_rec = 0
@@ -232,7 +232,7 @@ def adaptive_one(x, y0, z, vx, vy, vz, d, ustar, z0, kdrag, nu, kappa, g, t_max,
             break
         for i in range(6):
             K0[i] = K[0, i]
-        _step(y, h, K, ynew, tmp, ustar, z0, kdrag, d, nu, kappa, g)
+        _step(y, h, K, ynew, tmp, ustar, z0, wind, kdrag, d, nu, kappa, g)
         err = _error_norm(y, ynew, K, h, rtol, atol)
         if err > 1.0:
             h *= max(0.2, 0.9 * err ** -0.2)
@@ -243,18 +243,18 @@ def adaptive_one(x, y0, z, vx, vy, vz, d, ustar, z0, kdrag, nu, kappa, g, t_max,
         # Apex inside the step.
         if y[5] > 0.0 and ynew[5] <= 0.0:
             th = _dense_root(y, K, h, 5, True)
-            _refine(y, K0, th * h, h, 5, K, ev, tmp, ustar, z0, kdrag, d, nu, kappa, g)
+            _refine(y, K0, th * h, h, 5, K, ev, tmp, ustar, z0, wind, kdrag, d, nu, kappa, g)
             z_max = max(z_max, ev[2])
             # _refine overwrote K; redo the accepted step (cheap, once per trajectory).
             for i in range(6):
                 K[0, i] = K0[i]
-            _step(y, h, K, ynew, tmp, ustar, z0, kdrag, d, nu, kappa, g)
+            _step(y, h, K, ynew, tmp, ustar, z0, wind, kdrag, d, nu, kappa, g)
         if ynew[2] <= 0.0:
             if y[2] > 0.0:
                 th = _dense_root(y, K, h, 2, True)
             else:  # leaving the bed in this very step: bracket away from 0
                 th = 1.0
-            hi = _refine(y, K0, th * h, h, 2, K, ev, tmp, ustar, z0, kdrag, d, nu, kappa, g)
+            hi = _refine(y, K0, th * h, h, 2, K, ev, tmp, ustar, z0, wind, kdrag, d, nu, kappa, g)
             out[0] = t + hi
             out[1] = ev[0]
             out[2] = ev[1]
@@ -290,13 +290,13 @@ def adaptive_one(x, y0, z, vx, vy, vz, d, ustar, z0, kdrag, nu, kappa, g, t_max,
     return n_rec
 
 
-def _batch(state, d, ustar, z0, kdrag, nu, kappa, g, t_max, rtol, atol, max_steps):
+def _batch(state, d, ustar, z0, wind, kdrag, nu, kappa, g, t_max, rtol, atol, max_steps):
     n = state.shape[0]
     out = np.empty((n, 9))
     rec = np.empty((0, 7))
     for i in prange(n):
         adaptive_one(state[i, 0], state[i, 1], state[i, 2], state[i, 3], state[i, 4], state[i, 5],
-                     d[i], ustar[i], z0[i], kdrag[i], nu, kappa, g, t_max, rtol, atol,
+                     d[i], ustar[i], z0[i], wind, kdrag[i], nu, kappa, g, t_max, rtol, atol,
                      max_steps, out[i], rec)
     return out
 
@@ -308,11 +308,11 @@ adaptive_batch_serial = jit(_batch)
 
 
 @jit
-def adaptive_path(x, y, z, vx, vy, vz, d, ustar, z0, kdrag, nu, kappa, g, t_max, rtol, atol,
+def adaptive_path(x, y, z, vx, vy, vz, d, ustar, z0, wind, kdrag, nu, kappa, g, t_max, rtol, atol,
                   max_steps):
     """Accepted step points of one trajectory, impact included: (n, 7) t, x, y, z, vx, vy, vz."""
     out = np.empty(9)
     rec = np.empty((max_steps + 2, 7))
-    n = adaptive_one(x, y, z, vx, vy, vz, d, ustar, z0, kdrag, nu, kappa, g, t_max, rtol, atol,
+    n = adaptive_one(x, y, z, vx, vy, vz, d, ustar, z0, wind, kdrag, nu, kappa, g, t_max, rtol, atol,
                      max_steps, out, rec)
     return rec[:n].copy()

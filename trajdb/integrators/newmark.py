@@ -119,24 +119,24 @@ THESIS_RULE = TimeStepRule()
 # --------------------------------------------------------------------------
 
 @jit
-def newmark_one(x, y, z, vx, vy, vz, d, ustar, z0, dt, kdrag, nu, kappa, g, t_max, out):
+def newmark_one(x, y, z, vx, vy, vz, d, ustar, z0, wind, dt, kdrag, nu, kappa, g, t_max, out):
     """Integrate one grain from (x, y, z, v) until it reaches z <= 0.
 
     Writes into ``out`` (length 9): t_impact, x, y, vx, vy, vz at impact,
     z_max, status, number of steps.
     """
-    ax, ay, az = acceleration_kernel(z, vx, vy, vz, ustar, z0, kdrag, d, nu, kappa, g)
+    ax, ay, az = acceleration_kernel(z, vx, vy, vz, ustar, z0, wind, kdrag, d, nu, kappa, g)
     z_max = z
     n_max = int(math.ceil(t_max / dt))
     for n in range(n_max):
         x1, y1, z1, vx1, vy1, vz1, ax1, ay1, az1 = newmark_step(
-            x, y, z, vx, vy, vz, ax, ay, az, dt, d, ustar, z0, kdrag, nu, kappa, g)
+            x, y, z, vx, vy, vz, ax, ay, az, dt, d, ustar, z0, wind, kdrag, nu, kappa, g)
         if vz > 0.0 and vz1 <= 0.0:
             z_max = max(z_max, hermite_apex(z, vz, z1, vz1, dt))
         if z1 <= 0.0:
             s, out[1], out[2], out[3], out[4], out[5] = impact_in_step(
                 x, y, z, vx, vy, vz, ax, ay, az, x1, y1, vx1, vy1, z1, vz1, dt,
-                d, ustar, z0, kdrag, nu, kappa, g)
+                d, ustar, z0, wind, kdrag, nu, kappa, g)
             out[0] = (n + s) * dt
             out[6] = max(z_max, z)
             out[7] = LANDED
@@ -152,12 +152,12 @@ def newmark_one(x, y, z, vx, vy, vz, d, ustar, z0, dt, kdrag, nu, kappa, g, t_ma
     out[8] = n_max
 
 
-def _batch(state, d, ustar, z0, dt, kdrag, nu, kappa, g, t_max):
+def _batch(state, d, ustar, z0, wind, dt, kdrag, nu, kappa, g, t_max):
     n = state.shape[0]
     out = np.empty((n, 9))
     for i in prange(n):
         newmark_one(state[i, 0], state[i, 1], state[i, 2], state[i, 3], state[i, 4], state[i, 5],
-                    d[i], ustar[i], z0[i], dt[i], kdrag[i], nu, kappa, g, t_max, out[i])
+                    d[i], ustar[i], z0[i], wind, dt[i], kdrag[i], nu, kappa, g, t_max, out[i])
     return out
 
 
@@ -172,7 +172,7 @@ PATH_CAP = 1 << 22
 
 
 @jit
-def newmark_path(x, y, z, vx, vy, vz, d, ustar, z0, dt, kdrag, nu, kappa, g, t_max):
+def newmark_path(x, y, z, vx, vy, vz, d, ustar, z0, wind, dt, kdrag, nu, kappa, g, t_max):
     """Every step of one trajectory up to and including the impact point.
 
     Returns an array (n_points, 7): t, x, y, z, vx, vy, vz.
@@ -180,14 +180,14 @@ def newmark_path(x, y, z, vx, vy, vz, d, ustar, z0, dt, kdrag, nu, kappa, g, t_m
     n_max = min(int(math.ceil(t_max / dt)), PATH_CAP - 2)
     rec = np.empty((n_max + 2, 7))
     rec[0] = (0.0, x, y, z, vx, vy, vz)
-    ax, ay, az = acceleration_kernel(z, vx, vy, vz, ustar, z0, kdrag, d, nu, kappa, g)
+    ax, ay, az = acceleration_kernel(z, vx, vy, vz, ustar, z0, wind, kdrag, d, nu, kappa, g)
     for n in range(n_max):
         x1, y1, z1, vx1, vy1, vz1, ax1, ay1, az1 = newmark_step(
-            x, y, z, vx, vy, vz, ax, ay, az, dt, d, ustar, z0, kdrag, nu, kappa, g)
+            x, y, z, vx, vy, vz, ax, ay, az, dt, d, ustar, z0, wind, kdrag, nu, kappa, g)
         if z1 <= 0.0:
             s, xi, yi, vxi, vyi, vzi = impact_in_step(
                 x, y, z, vx, vy, vz, ax, ay, az, x1, y1, vx1, vy1, z1, vz1, dt,
-                d, ustar, z0, kdrag, nu, kappa, g)
+                d, ustar, z0, wind, kdrag, nu, kappa, g)
             rec[n + 1] = ((n + s) * dt, xi, yi, 0.0, vxi, vyi, vzi)
             return rec[: n + 2].copy()
         x, y, z, vx, vy, vz, ax, ay, az = x1, y1, z1, vx1, vy1, vz1, ax1, ay1, az1

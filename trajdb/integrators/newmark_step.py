@@ -89,7 +89,7 @@ def hermite_apex(z0, v0, z1, v1, h):
 # --------------------------------------------------------------------------
 
 @jit
-def newmark_step(x, y, z, vx, vy, vz, ax, ay, az, dt, d, ustar, z0, kdrag, nu, kappa, g):
+def newmark_step(x, y, z, vx, vy, vz, ax, ay, az, dt, d, ustar, z0, wind, kdrag, nu, kappa, g):
     """One explicit Newmark step (beta = 0, gamma = 1/2, predictor v* = v + dt a).
 
     Returns the new (x, y, z, vx, vy, vz, ax, ay, az).
@@ -99,7 +99,7 @@ def newmark_step(x, y, z, vx, vy, vz, ax, ay, az, dt, d, ustar, z0, kdrag, nu, k
     y1 = y + dt * vy + h2 * ay
     z1 = z + dt * vz + h2 * az
     ax1, ay1, az1 = acceleration_kernel(z1, vx + dt * ax, vy + dt * ay, vz + dt * az,
-                                        ustar, z0, kdrag, d, nu, kappa, g)
+                                        ustar, z0, wind, kdrag, d, nu, kappa, g)
     return (x1, y1, z1,
             vx + 0.5 * dt * (ax + ax1), vy + 0.5 * dt * (ay + ay1), vz + 0.5 * dt * (az + az1),
             ax1, ay1, az1)
@@ -107,7 +107,7 @@ def newmark_step(x, y, z, vx, vy, vz, ax, ay, az, dt, d, ustar, z0, kdrag, nu, k
 
 @jit
 def impact_in_step(x, y, z, vx, vy, vz, ax, ay, az, x1, y1, vx1, vy1, z1, vz1, dt,
-                   d, ustar, z0, kdrag, nu, kappa, g):
+                   d, ustar, z0, wind, kdrag, nu, kappa, g):
     """Locate z = 0 inside a Newmark step that ends below the bed.
 
     The crossing time and position come from the cubic Hermite interpolant
@@ -123,5 +123,5 @@ def impact_in_step(x, y, z, vx, vy, vz, ax, ay, az, x1, y1, vx1, vy1, z1, vz1, d
     yi = hermite_eval(ca, cb, cc, ce, s)
     h = s * dt
     bx, by, bz = acceleration_kernel(0.0, vx + h * ax, vy + h * ay, vz + h * az,
-                                     ustar, z0, kdrag, d, nu, kappa, g)
+                                     ustar, z0, wind, kdrag, d, nu, kappa, g)
     return (s, xi, yi, vx + 0.5 * h * (ax + bx), vy + 0.5 * h * (ay + by), vz + 0.5 * h * (az + bz))

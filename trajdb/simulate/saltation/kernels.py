@@ -31,10 +31,10 @@ NIMP = 13
 
 
 @jit
-def init_acceleration(S, start, stop, ustar, z0, nu, kappa, g):
+def init_acceleration(S, start, stop, ustar, z0, wind, nu, kappa, g):
     """Set the acceleration columns of rows start..stop-1 from their state (Eq. 2.1)."""
     for i in range(start, stop):
-        ax, ay, az = acceleration_kernel(S[i, Z], S[i, VX], S[i, VY], S[i, VZ], ustar, z0, S[i, KD],
+        ax, ay, az = acceleration_kernel(S[i, Z], S[i, VX], S[i, VY], S[i, VZ], ustar, z0, wind, S[i, KD],
                                          S[i, D], nu, kappa, g)
         S[i, AX] = ax
         S[i, AY] = ay
@@ -42,7 +42,7 @@ def init_acceleration(S, start, stop, ustar, z0, nu, kappa, g):
 
 
 @jit
-def advance(S, n, dt, t0, ustar, z0, nu, kappa, g, lx, ly, lz, imp):
+def advance(S, n, dt, t0, ustar, z0, wind, nu, kappa, g, lx, ly, lz, imp):
     """Predictor + impact detection for rows 0..n-1 of S, compacted in place.
 
     Each row is stepped by ``FRAC * dt`` (it starts at t0 + (1 - FRAC) dt).
@@ -68,11 +68,11 @@ def advance(S, n, dt, t0, ustar, z0, nu, kappa, g, lx, ly, lz, imp):
         frac = S[i, FRAC]
         h = frac * dt
         x1, y1, z1, vx1, vy1, vz1, ax1, ay1, az1 = newmark_step(
-            x, y, z, vx, vy, vz, ax, ay, az, h, d, ustar, z0, kd, nu, kappa, g)
+            x, y, z, vx, vy, vz, ax, ay, az, h, d, ustar, z0, wind, kd, nu, kappa, g)
         if z1 <= 0.0:
             s, xi, yi, vxi, vyi, vzi = impact_in_step(
                 x, y, z, vx, vy, vz, ax, ay, az, x1, y1, vx1, vy1, z1, vz1, h,
-                d, ustar, z0, kd, nu, kappa, g)
+                d, ustar, z0, wind, kd, nu, kappa, g)
             imp[nimp, I_X0] = x
             imp[nimp, I_Y0] = y
             imp[nimp, I_Z0] = z

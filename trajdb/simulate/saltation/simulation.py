@@ -19,6 +19,7 @@ from trajdb.checks import check_rng
 from trajdb.kinematics import ejection_velocity, impact_state
 from trajdb.physics import drag_prefactor, particle_mass
 from trajdb.setup import SaltationConfig
+from trajdb.wind import LOG_LAW
 from trajdb.simulate.saltation.kernels import (D, EID, FRAC, I_D, I_EID, I_FRAC, I_T, I_TEJ, I_VX, I_VY, I_VZ, I_X0,
                                                I_XI, I_Y0, I_YI, I_Z0, KD, NACC, NCOL, NIMP, TEJ, VX, VY, VZ, X, Y,
                                                Z, advance, ground_volume, init_acceleration, sample_slices, totals)
@@ -69,7 +70,8 @@ class SaltationSimulation:
         self.rng = check_rng(rng)
         self.max_particles = int(max_particles if max_particles is not None else cfg.run.max_particles)
         ph = cfg.physics
-        self._p = (float(cfg.flow.ustar), float(cfg.flow.z0), ph.nu_air, ph.kappa, ph.g)
+        self.wind = LOG_LAW  # the kernel array of the mean wind (trajdb.wind); updated by the feedback
+        self._p = (float(cfg.flow.ustar), float(cfg.flow.z0), self.wind, ph.nu_air, ph.kappa, ph.g)
         self.entrainment = cfg.flux_entrainment()
         self.n_steps = cfg.time.n_steps
         self.dt = cfg.time.dt
