@@ -24,6 +24,7 @@ from trajdb.impact.ejection import (
 from trajdb.beds import DiameterDistribution, DiracDiameter, HistogramDiameter, TruncatedNormalDiameter
 from trajdb.impact.model import EjectionAngles, ImpactModel, ImpactResult
 from trajdb.impact.registry import impact_model_from_mapping
+from trajdb.impact.kokrenno import SplashKokRenno2009
 from trajdb.impact.splash import SplashYouXing2019
 
 __all__ = [
@@ -49,4 +50,5 @@ __all__ = [
     "HistogramDiameter",
     "impact_model_from_mapping",
     "SplashYouXing2019",
+    "SplashKokRenno2009",
 ]

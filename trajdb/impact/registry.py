@@ -6,15 +6,18 @@ The one place that knows every dissipation, ejection and bed model, so that
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any, Mapping
 
 from trajdb.beds import bed_from_mapping
 from trajdb.checks import build_named
 from trajdb.impact.dissipation import DissipationEnergyAngle, DissipationUniform
 from trajdb.impact.ejection import EjectionEquipartition, EjectionSequential
+from trajdb.impact.kokrenno import SplashKokRenno2009
 from trajdb.impact.model import EjectionAngles, ImpactModel
+from trajdb.impact.splash import SplashYouXing2019
 
-__all__ = ["DISSIPATION_MODELS", "EJECTION_MODELS", "impact_model_from_mapping"]
+__all__ = ["IMPACT_MODELS", "DISSIPATION_MODELS", "EJECTION_MODELS", "impact_model_from_mapping"]
 
 #: ``[impact.dissipation] model = ...``
 DISSIPATION_MODELS = {"uniform": DissipationUniform, "energy_angle": DissipationEnergyAngle}
@@ -23,10 +26,15 @@ EJECTION_MODELS = {"equipartition": EjectionEquipartition, "sequential": Ejectio
 _SECTIONS = ("dissipation", "ejection", "angles", "diameters")
 
 
-def impact_model_from_mapping(config: Mapping[str, Any]) -> ImpactModel:
-    """Build an :class:`~trajdb.impact.model.ImpactModel` from a mapping such as a TOML table.
+#: ``[impact] model = ...``: the thesis's dissipation + ejection (default) or an empirical splash function.
+IMPACT_MODELS = ("thesis", "kok_renno_2009", "you_xing_2019")
+_SPLASH = {"kok_renno_2009": SplashKokRenno2009, "you_xing_2019": SplashYouXing2019}
 
-    Example (TOML)::
+
+def impact_model_from_mapping(config: Mapping[str, Any]):
+    """Build an impact model from a mapping such as a TOML table.
+
+    Example (TOML), the thesis's model (``model = "thesis"``, the default)::
 
         [impact.dissipation]
         model = "uniform"          # or "energy_angle"
@@ -42,9 +50,31 @@ def impact_model_from_mapping(config: Mapping[str, Any]) -> ImpactModel:
         model = "dirac"            # or "truncated_normal", "histogram"
         d = 5e-4
 
+    or an empirical splash function with its parameters beside ``model``::
+
+        [impact]
+        model = "kok_renno_2009"   # or "you_xing_2019"
+        a = 0.020
+        [impact.diameters]
+        model = "dirac"
+        d = 2.42e-4
+
     Unknown keys are an error, never ignored.
     """
     config = dict(config)
+    kind = config.pop("model", "thesis")
+    if kind not in IMPACT_MODELS:
+        raise ValueError(f"impact.model = {kind!r} is not known; allowed: {list(IMPACT_MODELS)}")
+    if kind != "thesis":
+        bed = bed_from_mapping(config.pop("diameters", {"model": "dirac"}))
+        cls = _SPLASH[kind]
+        known = {f.name for f in dataclasses.fields(cls) if f.init} - {"diameters", "physics"}
+        unknown = sorted(set(config) - known)
+        if unknown:
+            raise ValueError(f"unknown impact parameter(s) {unknown} for model {kind!r}; allowed: "
+                             f"{sorted(known | {'diameters', 'model'})}")
+        kw = {k: (tuple(v) if isinstance(v, list) else v) for k, v in config.items()}
+        return cls(diameters=bed, **kw)
     unknown = sorted(set(config) - set(_SECTIONS))
     if unknown:
         raise ValueError(f"unknown impact section(s) {unknown}; allowed: {sorted(_SECTIONS)}")

@@ -26,10 +26,13 @@ __all__ = [
     "TrajectoryConfig",
     "ValidationConfig",
     "TRAJECTORY_MODELS",
+    "FEEDBACK_MODELS",
     "trajectory_model",
     "check_coverage",
 ]
 
+#: Wind-feedback models of ``flow.feedback``.
+FEEDBACK_MODELS = ("none", "kok2009")
 #: Names of the trajectory models a setup may ask for.
 TRAJECTORY_MODELS = ("lookup", "direct")
 _METHODS = ("adaptive", "newmark")
@@ -43,6 +46,9 @@ class FlowConfig(Section):
     SECTION = "flow"
     ustar: float = number(units="m s-1", lo=0.0, lo_open=True, doc="shear velocity u* (Tables 5.1-5.3: 0.5)")
     z0: float = number(units="m", lo=0.0, lo_open=True, doc="aerodynamic roughness length (Tables 5.1-5.3: 1e-3)")
+    feedback: str = choice("none", FEEDBACK_MODELS,
+                           doc="'none': the log law whatever the grains do (the thesis); 'kok2009': the grains "
+                               "take momentum from the wind (Kok & Renno 2009), see [feedback]")
 
 
 @dataclass(frozen=True)

@@ -18,7 +18,7 @@ from trajdb.setup.common import FlowConfig, LiftedGrains, ValidationConfig, bed_
 from trajdb.setup.schema import Section, Setup, built, choice, flag, integer, number, section
 
 __all__ = ["BoxConfig", "TimeConfig", "InitialConfig", "FluxEntrainmentConfig", "SamplingConfig", "RunParams",
-           "SaltationConfig", "EJECTA_POSITIONS"]
+           "FeedbackConfig", "SaltationConfig", "EJECTA_POSITIONS"]
 
 #: Where rebounds and ejecta start (``run.ejecta_position``).
 EJECTA_POSITIONS = ("before_step", "impact_point")
@@ -99,6 +99,27 @@ class RunParams(Section):
                                         doc="re-impacts allowed within one corrector step")
 
 
+@dataclass(frozen=True)
+class FeedbackConfig(Section):
+    """The wind feedback of ``flow.feedback = "kok2009"`` (Kok & Renno 2009): the grid and the averaging.
+
+    The grain-borne stress tau_p is counted at ``n_levels`` heights z_k =
+    z0 (exp(k dl) - 1) from the bed to ``z_top`` (the nodes of the wind
+    profile, :mod:`trajdb.wind`), averaged exponentially over ``relax_time``
+    (the box is small and one step's count is noisy), and the wind is
+    recomputed from it every step.
+    """
+
+    SECTION = "feedback"
+    n_levels: int = integer(96, lo=8, hi=10_000, doc="heights of the stress and wind grid, log-spaced in z + z0")
+    z_top: float = number(0.5, units="m", lo=0.0, lo_open=True,
+                          doc="top of the grid; above it the grains' stress is taken as 0 (log law of u*)")
+    relax_time: float = number(0.1, units="s", lo=0.0,
+                               doc="time constant of the exponential average of tau_p (0: no averaging)")
+    record_dt: float = number(0.01, units="s", lo=0.0, lo_open=True,
+                              doc="spacing of the recorded tau_p(z) and u(z) over time")
+
+
 @dataclass(frozen=True, kw_only=True)
 class SaltationConfig(Setup):
     """A full Algorithm 1 setup (Table 5.1 and its variations), validated on construction.
@@ -118,8 +139,14 @@ class SaltationConfig(Setup):
     sampling: SamplingConfig = section(SamplingConfig)
     run: RunParams = section(RunParams)
     validation: ValidationConfig = section(ValidationConfig)
+    feedback: FeedbackConfig = section(FeedbackConfig)
 
     def check(self) -> None:
+        import dataclasses
+
+        # an empirical splash function converts energies to speeds with the run's own grain density
+        if getattr(self.impact, "physics", self.physics) != self.physics:
+            object.__setattr__(self, "impact", dataclasses.replace(self.impact, physics=self.physics))
         s, lz = self.sampling, self.box.lz
         if s.z_max > lz:
             raise ValueError(f"sampling.z_max = {s.z_max!r} m is outside the allowed range (0, box.lz = {lz!r}] m")

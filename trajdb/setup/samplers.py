@@ -110,6 +110,11 @@ class _SamplerSetup:
 
     MODEL_SECTION = "trajectory"
 
+    def check(self) -> None:
+        if self.flow.feedback != "none":
+            raise ValueError(f"flow.feedback = {self.flow.feedback!r}: wind feedback is available in Algorithm 1 "
+                             f"(trajdb saltation) only, not yet in the {self.ALGORITHM} sampler; allowed here: 'none'")
+
     def _common_items(self):
         yield from flow_items(self.flow)
         yield from bed_items(self.impact.diameters)

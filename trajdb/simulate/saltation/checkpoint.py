@@ -25,7 +25,7 @@ __all__ = ["FORMAT", "FORMAT_VERSION", "save_checkpoint", "load_checkpoint"]
 FORMAT = "trajdb-saltation-checkpoint"
 FORMAT_VERSION = 2
 _ARRAYS = ("S", "acc", "accd")
-_GROUPS = ("records", "flights", "ejections")
+_GROUPS = ("records", "flights", "ejections", "feedback")
 
 
 def _pack(state: dict, seed: int) -> dict[str, np.ndarray]:
@@ -92,6 +92,7 @@ def load_checkpoint(path, seed: int | None = None) -> dict:
     state["records"] = groups["records"]
     state["flights"] = {k: [v] if v.size else [] for k, v in groups["flights"].items()}
     state["ejections"] = {k: [v] if v.size else [] for k, v in groups["ejections"].items()}
+    state["feedback"] = groups["feedback"]
     if seed is not None and state.get("seed") != seed:
         raise ValueError(f"checkpoint {str(path)!r} was written with seed {state.get('seed')!r}, not {seed!r}")
     return state

@@ -19,12 +19,16 @@ from trajdb.physics import acceleration_kernel, grain_volume_kernel, particle_ma
 
 __all__ = ["X", "Y", "Z", "VX", "VY", "VZ", "AX", "AY", "AZ", "D", "KD", "FRAC", "EID", "TEJ", "NCOL",
            "I_X0", "I_Y0", "I_Z0", "I_XI", "I_YI", "I_VX", "I_VY", "I_VZ", "I_T", "I_D", "I_EID", "I_TEJ",
-           "I_FRAC", "NIMP", "NACC", "A_N", "A_VOL", "A_VX", "A_VX2", "A_VY", "A_VY2", "A_VZ", "A_VZ2", "A_SP",
+           "I_FRAC", "NIMP", "NACC", "KL", "LEV_Z0", "LEV_LNZ0", "LEV_DL", "LEV_N", "levels_below", "cross_levels",
+           "launch", "A_N", "A_VOL", "A_VX", "A_VX2", "A_VY", "A_VY2", "A_VZ", "A_VZ2", "A_SP",
            "A_SP2", "A_D", "A_D2", "init_acceleration", "advance", "totals", "ground_volume", "sample_slices"]
 
-# Columns of the particle table.
-X, Y, Z, VX, VY, VZ, AX, AY, AZ, D, KD, FRAC, EID, TEJ = range(14)
-NCOL = 14
+# Columns of the particle table (KL: number of stress levels at or below the grain, feedback only).
+X, Y, Z, VX, VY, VZ, AX, AY, AZ, D, KD, FRAC, EID, TEJ, KL = range(15)
+NCOL = 15
+# The stress levels of the wind feedback: lev = [z0, ln z0, dl, n_levels] (n_levels = 0: no feedback);
+# level k is at z_k = z0 (exp(k dl) - 1), k = 0 .. n_levels - 1 (level 0 is the bed).
+LEV_Z0, LEV_LNZ0, LEV_DL, LEV_N = range(4)
 # Columns of the impact buffer.
 (I_X0, I_Y0, I_Z0, I_XI, I_YI, I_VX, I_VY, I_VZ, I_T, I_D, I_EID, I_TEJ, I_FRAC) = range(13)
 NIMP = 13
@@ -42,14 +46,54 @@ def init_acceleration(S, start, stop, ustar, z0, wind, nu, kappa, g):
 
 
 @jit
-def advance(S, n, dt, t0, ustar, z0, wind, nu, kappa, g, lx, ly, lz, imp):
+def levels_below(z, lev):
+    """Number of stress levels at or below the height z (0 below the bed; at most n_levels)."""
+    if z < 0.0:
+        return 0
+    s = (math.log(z + lev[LEV_Z0]) - lev[LEV_LNZ0]) / lev[LEV_DL]
+    k = int(s) + 1
+    nl = int(lev[LEV_N])
+    return k if k < nl else nl
+
+
+@jit
+def cross_levels(flux, k_from, k_to, p):
+    """A grain of horizontal momentum p [kg m s-1] moves from k_from to k_to levels below it:
+    downward crossings add p to each level crossed, upward crossings subtract it."""
+    if k_to < k_from:
+        for k in range(k_to, k_from):
+            flux[k] += p
+    elif k_to > k_from:
+        for k in range(k_from, k_to):
+            flux[k] -= p
+
+
+@jit
+def launch(S, start, stop, lev, flux, rho_s):
+    """New grains (rows start..stop-1) leave the bed: each crosses every level from the bed up to its
+    start height upward with its horizontal momentum, and remembers how many levels are below it."""
+    if lev[LEV_N] == 0.0:
+        return
+    for i in range(start, stop):
+        k = levels_below(S[i, Z], lev)
+        cross_levels(flux, 0, k, particle_mass_kernel(S[i, D], rho_s) * S[i, VX])
+        S[i, KL] = k
+
+
+@jit
+def advance(S, n, dt, t0, ustar, z0, wind, nu, kappa, g, lx, ly, lz, imp, lev, flux, rho_s):
     """Predictor + impact detection for rows 0..n-1 of S, compacted in place.
 
     Each row is stepped by ``FRAC * dt`` (it starts at t0 + (1 - FRAC) dt).
     Rows that reach z <= 0 are written to ``imp`` (crossing state, position
     before the step, impact time) and removed; rows above ``lz`` are removed.
+    With feedback (``lev[3] > 0``) every crossing of a stress level adds the
+    grain's horizontal momentum m vx to ``flux`` (downward +, upward -; vx the
+    mean of the step, at an impact the impact velocity): the grain-borne
+    stress tau_p(z_k) is ``flux[k]`` per bed area and time.
     Returns (n_alive, n_impacts, n_escaped_top).
     """
+    feedback = lev[LEV_N] > 0.0
     j = 0
     nimp = 0
     ntop = 0
@@ -69,10 +113,13 @@ def advance(S, n, dt, t0, ustar, z0, wind, nu, kappa, g, lx, ly, lz, imp):
         h = frac * dt
         x1, y1, z1, vx1, vy1, vz1, ax1, ay1, az1 = newmark_step(
             x, y, z, vx, vy, vz, ax, ay, az, h, d, ustar, z0, wind, kd, nu, kappa, g)
+        k1 = 0
         if z1 <= 0.0:
             s, xi, yi, vxi, vyi, vzi = impact_in_step(
                 x, y, z, vx, vy, vz, ax, ay, az, x1, y1, vx1, vy1, z1, vz1, h,
                 d, ustar, z0, wind, kd, nu, kappa, g)
+            if feedback:
+                cross_levels(flux, int(S[i, KL]), 0, particle_mass_kernel(d, rho_s) * vxi)
             imp[nimp, I_X0] = x
             imp[nimp, I_Y0] = y
             imp[nimp, I_Z0] = z
@@ -88,8 +135,16 @@ def advance(S, n, dt, t0, ustar, z0, wind, nu, kappa, g, lx, ly, lz, imp):
             imp[nimp, I_FRAC] = frac
             nimp += 1
         elif z1 > lz:
+            if feedback:
+                cross_levels(flux, int(S[i, KL]), levels_below(z1, lev),
+                             particle_mass_kernel(d, rho_s) * 0.5 * (vx + vx1))
             ntop += 1
         else:
+            if feedback:
+                k1 = levels_below(z1, lev)
+                k0 = int(S[i, KL])
+                if k1 != k0:
+                    cross_levels(flux, k0, k1, particle_mass_kernel(d, rho_s) * 0.5 * (vx + vx1))
             S[j, X] = x1 % lx
             S[j, Y] = y1 % ly
             S[j, Z] = z1
@@ -104,24 +159,28 @@ def advance(S, n, dt, t0, ustar, z0, wind, nu, kappa, g, lx, ly, lz, imp):
             S[j, FRAC] = 1.0
             S[j, EID] = S[i, EID]
             S[j, TEJ] = S[i, TEJ]
+            S[j, KL] = k1
             j += 1
     return j, nimp, ntop
 
 
 @jit
 def totals(S, n, rho_s, g, z_ground):
-    """Kinetic and potential energy [J] of rows 0..n-1 and grain volume below z_ground [m3]."""
+    """Kinetic and potential energy [J] of rows 0..n-1, grain volume below z_ground [m3] and the
+    horizontal drag on all of them, sum of m ax [N] (ax is the drag alone: gravity is vertical)."""
     ke = 0.0
     pe = 0.0
     vol = 0.0
+    fx = 0.0
     for i in range(n):
         d = S[i, D]
         m = particle_mass_kernel(d, rho_s)
         ke += 0.5 * m * (S[i, VX] ** 2 + S[i, VY] ** 2 + S[i, VZ] ** 2)
         pe += m * g * S[i, Z]
+        fx += m * S[i, AX]
         if S[i, Z] < z_ground:
             vol += grain_volume_kernel(d)
-    return ke, pe, vol
+    return ke, pe, vol, fx
 
 
 @jit

@@ -12,11 +12,12 @@ import numpy as np
 import xarray as xr
 
 from trajdb.physics import wind_speed
+from trajdb.wind import profile_from_stress, surface_ustar
 from trajdb.simulate.saltation.kernels import (A_D, A_D2, A_N, A_SP, A_SP2, A_VOL, A_VX, A_VX2, A_VY, A_VY2,
                                                A_VZ, A_VZ2)
-from trajdb.simulate.saltation.simulation import FLIGHT_FIELDS, RECORDS
+from trajdb.simulate.saltation.simulation import FLIGHT_FIELDS
 
-__all__ = ["saltation_dataset", "saltation_height"]
+__all__ = ["saltation_dataset", "saltation_height", "efolding_height"]
 
 
 def saltation_dataset(sim) -> xr.Dataset:
@@ -26,7 +27,7 @@ def saltation_dataset(sim) -> xr.Dataset:
     nt = sim.step_index + 1
     time = np.arange(nt) * sim.dt
     data = {}
-    for k, (u, ln, _) in RECORDS.items():
+    for k, (u, ln, _) in sim.record_meta.items():
         data[k] = ("time", sim.records[k][:nt], {"units": u, "long_name": ln})
     dz = s.z_max / s.n_slices
     z = (np.arange(s.n_slices) + 0.5) * dz
@@ -59,8 +60,14 @@ def saltation_dataset(sim) -> xr.Dataset:
         data[k] = ("z", v, {"units": u, "long_name": ln})
     data["n_grains_sampled"] = ("z", cnt.astype(np.int64), {"units": "1",
                                                             "long_name": "grains counted over all samples"})
-    data["wind_speed"] = ("z", wind_speed(z, cfg.flow.ustar, cfg.flow.z0, cfg.physics),
-                          {"units": "m s-1", "long_name": "log-law wind speed U(z), Eq. (1.13)"})
+    if sim.feedback is None:
+        data["wind_speed"] = ("z", wind_speed(z, cfg.flow.ustar, cfg.flow.z0, cfg.physics),
+                              {"units": "m s-1", "long_name": "log-law wind speed U(z), Eq. (1.13)"})
+    else:
+        steady = profile_from_stress(np.nan_to_num(sim.feedback.window_mean()), cfg.flow.ustar, cfg.flow.z0,
+                                     sim.feedback.dl, cfg.physics)
+        data["wind_speed"] = ("z", steady.speed(z), {"units": "m s-1", "long_name": "mean wind speed u(z) over the "
+                                                     "sampling window, with the grains' feedback"})
     db_edges = np.linspace(sim.d_lo, sim.d_hi, sim.n_dbins + 1)
     conc_d = sim.accd / (ns * cfg.box.lx * cfg.box.ly * dz)
     data["concentration_by_d"] = (("z", "d_bin"), conc_d,
@@ -84,12 +91,20 @@ def saltation_dataset(sim) -> xr.Dataset:
         for k in FLIGHT_FIELDS:
             v = fl[k].astype(np.int8) if k == "kind" else fl[k]
             data[f"flight_{k}"] = ("flight", v, {"units": fmeta[k][0], "long_name": fmeta[k][1]})
+    if sim.feedback is not None:
+        _feedback_variables(sim, data, coords)
     ds = xr.Dataset(data, coords=coords)
     Q = float(np.nansum(q) * dz) if sim.n_sampled else float("nan")
     h = saltation_height(q, dz) if sim.n_sampled else float("nan")
+    zq, zq_fit = efolding_height(z, q)
+    near = cnt > 0
+    vx_bed = float(prof["vx_mean"][0][np.argmax(near)]) if near.any() else float("nan")
     ds.attrs.update({
         "Q": Q, "Q_units": "kg m-1 s-1",
         "saltation_height": h, "saltation_height_units": "m",
+        "zq": zq, "zq_units": "m", "zq_fit": zq_fit,
+        "grain_speed_near_bed": vx_bed, "grain_speed_near_bed_units": "m s-1",
+        "grain_speed_near_bed_layer": f"the lowest sampled slice with grains, of width {dz:g} m",
         "steady_state": int(sim.is_steady()),
         "stop_reason": sim.stop_reason,
         "n_samples_taken": sim.n_sampled,
@@ -100,7 +115,60 @@ def saltation_dataset(sim) -> xr.Dataset:
         "setup_name": cfg.name, "setup_toml": cfg.toml,
     })
     ds.attrs.update(cfg.physics.to_attrs())
+    if sim.feedback is not None:
+        fb = sim.feedback
+        tau0 = float(fb.window_mean()[0])
+        ds.attrs.update({"wind_feedback": "Kok & Renno 2009: tau_a(z) = rho u*^2 - tau_p(z), mixing length "
+                                          "kappa (z + z0)",
+                         "ustar_surface": surface_ustar(tau0, cfg.flow.ustar, cfg.physics) if np.isfinite(tau0)
+                         else float("nan"), "ustar_surface_units": "m s-1",
+                         "tau_p_surface": tau0, "tau_p_surface_units": "Pa",
+                         "feedback_relax_time_s": fb.relax_time})
+    else:
+        ds.attrs["wind_feedback"] = "none (log law, Eq. 1.13)"
     return ds
+
+
+def _feedback_variables(sim, data, coords) -> None:
+    """tau_p, tau_a and u at the stress levels: over the sampling window and over time."""
+    fb = sim.feedback
+    cfg = sim.cfg
+    tau = cfg.physics.rho_air * cfg.flow.ustar ** 2
+    mean = fb.window_mean()
+    u_mean = profile_from_stress(np.nan_to_num(mean), cfg.flow.ustar, cfg.flow.z0, fb.dl, cfg.physics).u
+    coords["level"] = ("level", fb.z, {"units": "m", "long_name": "height of the stress level above the bed",
+                                       "positive": "up", "comment": "z_k = z0 (exp(k dl) - 1)"})
+    coords["profile_time"] = ("profile_time", np.asarray(fb.rec_t, float),
+                              {"units": "s", "long_name": "time of the recorded profiles"})
+    data["tau_p"] = ("level", mean, {"units": "Pa", "long_name": "grain-borne shear stress over the sampling "
+                                     "window (net downward flux of horizontal grain momentum)"})
+    data["tau_a"] = ("level", tau - mean, {"units": "Pa", "long_name": "air shear stress rho u*^2 - tau_p"})
+    data["wind_level"] = ("level", u_mean, {"units": "m s-1", "long_name": "mean wind speed at the stress levels "
+                                            "over the sampling window"})
+    shape = (len(fb.rec_t), fb.z.size)
+    data["tau_p_history"] = (("profile_time", "level"), np.asarray(fb.rec_tau).reshape(shape),
+                             {"units": "Pa", "long_name": "running average of tau_p (relaxation time "
+                              f"{fb.relax_time:g} s)"})
+    data["wind_history"] = (("profile_time", "level"), np.asarray(fb.rec_u).reshape(shape),
+                            {"units": "m s-1", "long_name": "wind speed the grains fly in"})
+
+
+def efolding_height(z, q) -> tuple[float, str]:
+    """The e-folding height zq of q(z) = q0 exp(-z / zq) [m] from a fit, and how it was fitted.
+
+    Weighted least squares of ln q on z over the slices with q > 0, weights
+    q (which approximates a least-squares fit of q itself and keeps the few
+    grains of the upper slices from steering it).  NaN with fewer than three
+    slices.
+    """
+    z = np.asarray(z, float)
+    q = np.nan_to_num(np.asarray(q, float))
+    ok = q > 0
+    how = "weighted (by q) least squares of ln q(z) on z over the slices with q > 0"
+    if ok.sum() < 3:
+        return float("nan"), how
+    slope = np.polyfit(z[ok], np.log(q[ok]), 1, w=np.sqrt(q[ok]))[0]
+    return (float(-1.0 / slope) if slope < 0 else float("nan")), how
 
 def saltation_height(q, dz: float) -> float:
     """Height below which half of the flux flows [m], q piecewise constant over slices of width dz.

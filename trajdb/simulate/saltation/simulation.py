@@ -20,11 +20,14 @@ from trajdb.kinematics import ejection_velocity, impact_state
 from trajdb.physics import drag_prefactor, particle_mass
 from trajdb.setup import SaltationConfig
 from trajdb.wind import LOG_LAW
+from trajdb.simulate.saltation.feedback import NO_LEVELS, WindFeedback
 from trajdb.simulate.saltation.kernels import (D, EID, FRAC, I_D, I_EID, I_FRAC, I_T, I_TEJ, I_VX, I_VY, I_VZ, I_X0,
                                                I_XI, I_Y0, I_YI, I_Z0, KD, NACC, NCOL, NIMP, TEJ, VX, VY, VZ, X, Y,
-                                               Z, advance, ground_volume, init_acceleration, sample_slices, totals)
+                                               Z, advance, ground_volume, init_acceleration, launch, sample_slices,
+                                               totals)
 
-__all__ = ["SaltationSimulation", "ParticleCapExceeded", "RECORDS", "FLIGHT_FIELDS", "KINDS", "CHECKPOINT_VERSION"]
+__all__ = ["SaltationSimulation", "ParticleCapExceeded", "RECORDS", "FEEDBACK_RECORDS", "FLIGHT_FIELDS", "KINDS",
+           "CHECKPOINT_VERSION"]
 
 logger = logging.getLogger(__name__)
 
@@ -43,6 +46,12 @@ RECORDS = {
     "n_in": ("1", "grains entering the flow in the step (wind + ejecta)", np.int64),
     "n_out": ("1", "grains leaving the flow in the step (stopped on the bed + escaped)", np.int64),
     "phi_ground": ("1", "volume concentration within z_ground of the bed", np.float64),
+    "drag_stress": ("Pa", "horizontal drag on the airborne grains per bed area, sum of m ax / (Lx Ly)", np.float64),
+}
+#: Records of a run with wind feedback.
+FEEDBACK_RECORDS = {
+    "ustar_surface": ("m s-1", "surface friction velocity u*_s = sqrt(tau_a(0) / rho_a) of the running average",
+                      np.float64),
 }
 
 FLIGHT_FIELDS = ("e1", "theta1", "phi1", "d", "z1", "t1", "kind", "e0", "theta0", "phi0", "t_flight")
@@ -69,9 +78,11 @@ class SaltationSimulation:
         self.cfg = cfg
         self.rng = check_rng(rng)
         self.max_particles = int(max_particles if max_particles is not None else cfg.run.max_particles)
-        ph = cfg.physics
-        self.wind = LOG_LAW  # the kernel array of the mean wind (trajdb.wind); updated by the feedback
-        self._p = (float(cfg.flow.ustar), float(cfg.flow.z0), self.wind, ph.nu_air, ph.kappa, ph.g)
+        self.feedback = WindFeedback(cfg) if cfg.flow.feedback == "kok2009" else None
+        fb = self.feedback
+        self.lev = fb.lev if fb else NO_LEVELS  # the stress levels the kernels count crossings of
+        self.flux = fb.flux if fb else np.zeros(1)
+        self._set_wind(fb.kernel_array() if fb else LOG_LAW)
         self.entrainment = cfg.flux_entrainment()
         self.n_steps = cfg.time.n_steps
         self.dt = cfg.time.dt
@@ -84,7 +95,8 @@ class SaltationSimulation:
         self.k_input = 0
         self.n = 0
         self.S = np.zeros((1024, NCOL))
-        self.records = {k: np.zeros(self.n_steps + 1, dtype=v[2]) for k, v in RECORDS.items()}
+        self.record_meta = {**RECORDS, **(FEEDBACK_RECORDS if fb else {})}
+        self.records = {k: np.zeros(self.n_steps + 1, dtype=v[2]) for k, v in self.record_meta.items()}
         self.acc = np.zeros((s.n_slices, NACC))
         self.accd = np.zeros((s.n_slices, self.n_dbins))
         self.n_sampled = 0
@@ -99,6 +111,12 @@ class SaltationSimulation:
         self._record(0, {})
 
     # -- state ---------------------------------------------------------------
+    def _set_wind(self, wind: np.ndarray) -> None:
+        """The mean wind's kernel array (:mod:`trajdb.wind`; empty: the log law)."""
+        ph = self.cfg.physics
+        self.wind = wind
+        self._p = (float(self.cfg.flow.ustar), float(self.cfg.flow.z0), wind, ph.nu_air, ph.kappa, ph.g)
+
     def _grow(self, need):
         if need > self.S.shape[0]:
             new = np.zeros((max(need, 2 * self.S.shape[0]), NCOL))
@@ -116,6 +134,7 @@ class SaltationSimulation:
         R[:, EID] = eid
         R[:, TEJ] = tej
         init_acceleration(R, 0, k, *self._p)
+        launch(R, 0, k, self.lev, self.flux, self.cfg.physics.rho_sand)
         return R
 
     def _append(self, R):
@@ -161,7 +180,9 @@ class SaltationSimulation:
         phi_ground = ground_volume(self.S, self.n, zg) / (lx * ly * zg)
         while self.k_input * cfg.time.dt_input < t0 + dt * (1.0 - 1e-9):
             self.k_input += 1
-            ej = self.entrainment.entrain(phi_ground, lx, ly, self.rng, ustar=cfg.flow.ustar)
+            # with feedback the wind lifts grains only while the surface stress is above the fluid threshold
+            us = self.feedback.ustar_surface if self.feedback else cfg.flow.ustar
+            ej = self.entrainment.entrain(phi_ground, lx, ly, self.rng, ustar=us)
             m = len(ej)
             if m:
                 vx, vy, vz = ejection_velocity(ej.e1, ej.theta1, ej.phi1, particle_mass(ej.d, cfg.physics))
@@ -170,7 +191,8 @@ class SaltationSimulation:
                 rec["n_wind"] += m
         # predictor + impact detection (lines 16-26)
         imp = np.empty((self.n, NIMP))
-        self.n, nimp, ntop = advance(self.S, self.n, dt, t0, *self._p, lx, ly, lz, imp)
+        rho_s = cfg.physics.rho_sand
+        self.n, nimp, ntop = advance(self.S, self.n, dt, t0, *self._p, lx, ly, lz, imp, self.lev, self.flux, rho_s)
         rec["n_escaped_top"] += ntop
         imp = imp[:nimp]
         # impact + corrector (lines 18-29), repeated for grains that land again within the step
@@ -187,11 +209,14 @@ class SaltationSimulation:
                 rec["n_escaped_top"] += new.shape[0]
                 break
             buf = np.empty((new.shape[0], NIMP))
-            nalive, nimp, ntop = advance(new, new.shape[0], dt, t0, *self._p, lx, ly, lz, buf)
+            nalive, nimp, ntop = advance(new, new.shape[0], dt, t0, *self._p, lx, ly, lz, buf, self.lev, self.flux,
+                                         rho_s)
             rec["n_escaped_top"] += ntop
             self._append(new[:nalive])
             imp = buf[:nimp]
         self.step_index = k + 1
+        if self.feedback:
+            self._set_wind(self.feedback.end_step(dt, t0 + dt, self.step_index))
         rec["phi_ground"] = np.nan
         self._record(k + 1, rec)
         if self.step_index in self._sample_set:
@@ -250,8 +275,11 @@ class SaltationSimulation:
     def _record(self, k, rec):
         cfg = self.cfg
         zg = cfg.entrainment.z_ground
-        ke, pe, vol = totals(self.S, self.n, cfg.physics.rho_sand, cfg.physics.g, zg)
+        ke, pe, vol, fx = totals(self.S, self.n, cfg.physics.rho_sand, cfg.physics.g, zg)
         r = self.records
+        r["drag_stress"][k] = fx / (cfg.box.lx * cfg.box.ly)
+        if self.feedback:
+            r["ustar_surface"][k] = self.feedback.ustar_surface
         r["n_airborne"][k] = self.n
         r["kinetic_energy"][k] = ke
         r["potential_energy"][k] = pe
@@ -278,6 +306,7 @@ class SaltationSimulation:
             "n_ejections": self.n_ejections, "rng_state": self.rng.bit_generator.state,
             "dropped": self.dropped, "max_particles": self.max_particles,
             "particle_steps": self.particle_steps, "wall_time_s": self.wall_time_s,
+            "feedback": self.feedback.state() if self.feedback else {},
         }
 
     def load_state(self, st: dict) -> None:
@@ -301,6 +330,9 @@ class SaltationSimulation:
         self.rng.bit_generator.state = st["rng_state"]
         self.dropped = int(st["dropped"])
         self.particle_steps = int(st.get("particle_steps", 0))
+        if self.feedback:
+            self.feedback.load(st["feedback"])
+            self._set_wind(self.feedback.kernel_array())
         self.wall_time_s = float(st.get("wall_time_s", 0.0))
 
     def save_checkpoint(self, path, seed) -> Path:

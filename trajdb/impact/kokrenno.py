@@ -1,0 +1,202 @@
+"""The splash function of Kok & Renno (2009), as the COMSALT model codes it, behind the impact-model face.
+
+Kok, J. F. and Renno, N. O. (2009), A comprehensive numerical model of steady
+state saltation (COMSALT), J. Geophys. Res. 114, D17204; the parameters as
+in COMSALT's ``load_parameters.m`` (``../shared/reference/experiments.json``,
+``supplementary.splash_COMSALT``).  For an impact at speed v_I [m s-1] of a
+grain of diameter d on a bed of typical (mean) diameter D:
+
+* the impactor rebounds with probability P = B (1 - exp(-gamma v_I)),
+  B = 0.96, gamma = 1 s m-1;
+* its restitution alpha_R (rebound speed / v_I) has alpha_R^2 ~ N(0.45, 0.22),
+  clipped to [0.01, 0.999] as COMSALT does;
+* its angle from the horizontal is exponential with mean 40 degree, clipped
+  to [1, 179] (beyond 90: backward);
+* the mean number of ejecta is N = (a / sqrt(g D)) (d / D) v_I, a = 0.020;
+  the number drawn is Poisson with that mean (ejections as independent
+  events);
+* each ejected grain (diameter from the bed) leaves with a speed exponential
+  with mean (alpha_ej / a) sqrt(g D), alpha_ej = (1 - alpha_R) / 2.5, and an
+  angle from the horizontal exponential with mean 50 degree, clipped to
+  [1, 179], in a vertical plane at phi0 + U(phi_spread) (COMSALT is
+  two-dimensional);
+* conservation: if the rebound and the ejecta together carry more kinetic
+  energy, or more momentum (sum of m |v|), than the impactor brought, the
+  ejecta's speeds are scaled down by the one factor that makes both hold
+  (COMSALT shrinks them until they do); the rebound alone never exceeds the
+  impactor (alpha_R < 1).
+
+Angles at the face are the thesis's: theta from the vertical, phi from the
+wind direction, degrees; energies in J.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from trajdb.beds import DiracDiameter
+from trajdb.checks import check_interval, check_rng, check_scalar
+from trajdb.impact.model import ImpactResult, check_impacts, empty_result
+from trajdb.physics import DEFAULT_PHYSICS, Physics, particle_mass
+
+__all__ = ["SplashKokRenno2009", "to_thesis_angles", "KOK_RENNO_2009"]
+
+#: The published parameters (Kok & Renno 2009; COMSALT load_parameters.m).
+KOK_RENNO_2009 = {"B": 0.96, "gamma": 1.0, "alpha_r2_mean": 0.45, "alpha_r2_std": 0.22, "rebound_angle": 40.0,
+                  "a": 0.020, "alpha_ej_divisor": 2.5, "ejecta_angle": 50.0}
+
+
+def to_thesis_angles(angle_h, plane):
+    """(theta1 from the vertical, phi1) [degree] of a direction at ``angle_h`` from the horizontal
+    (0..180, beyond 90 backward) in the vertical plane at azimuth ``plane``."""
+    angle_h = np.asarray(angle_h, float)
+    back = angle_h > 90.0
+    theta = np.where(back, angle_h - 90.0, 90.0 - angle_h)
+    phi = np.where(back, np.asarray(plane) + 180.0, plane)
+    phi = (phi + 180.0) % 360.0 - 180.0
+    return theta, np.where(phi == -180.0, 180.0, phi)
+
+
+def _clipped_exponential(mean, lo, hi, n, rng):
+    return np.clip(rng.exponential(mean, n), lo, hi)
+
+
+@dataclass(frozen=True)
+class SplashKokRenno2009:
+    """The Kok & Renno (2009) splash function (see the module docstring); parameters default to theirs.
+
+    Attributes
+    ----------
+    B, gamma : float [1], [s m-1]
+        Rebound probability B (1 - exp(-gamma v_I)).
+    alpha_r2_mean, alpha_r2_std : float [1]
+        alpha_R^2 ~ N(mean, std), clipped to [0.01, 0.999].
+    rebound_angle : float [degree]
+        Mean of the exponential rebound angle from the horizontal.
+    a : float [1]
+        Ejecta per impact: N = (a / sqrt(g D)) (d / D) v_I.
+    alpha_ej_divisor : float [1]
+        alpha_ej = (1 - alpha_R) / alpha_ej_divisor; mean ejecta speed (alpha_ej / a) sqrt(g D).
+    ejecta_angle : float [degree]
+        Mean of the exponential ejecta angle from the horizontal.
+    phi_spread : (float, float) [degree]
+        Azimuth of the ejecta's planes around the impact's, within [-90, 90].
+    diameters : DiameterDistribution
+        The bed; its mean is D.
+    physics : Physics
+        Grain density (mass, Eq. 2.2) and g.
+    e_min : float [J]
+        Grains with less energy are dropped (0: keep all).
+    """
+
+    B: float = KOK_RENNO_2009["B"]
+    gamma: float = KOK_RENNO_2009["gamma"]
+    alpha_r2_mean: float = KOK_RENNO_2009["alpha_r2_mean"]
+    alpha_r2_std: float = KOK_RENNO_2009["alpha_r2_std"]
+    rebound_angle: float = KOK_RENNO_2009["rebound_angle"]
+    a: float = KOK_RENNO_2009["a"]
+    alpha_ej_divisor: float = KOK_RENNO_2009["alpha_ej_divisor"]
+    ejecta_angle: float = KOK_RENNO_2009["ejecta_angle"]
+    phi_spread: tuple[float, float] = (-30.0, 30.0)
+    diameters: object = field(default_factory=DiracDiameter)
+    physics: Physics = DEFAULT_PHYSICS
+    e_min: float = 0.0
+
+    def __post_init__(self) -> None:
+        c = "SplashKokRenno2009"
+        for name, lo, hi, units, lo_open in (("B", 0.0, 1.0, "1", False), ("gamma", 0.0, math.inf, "s m-1", True),
+                                             ("alpha_r2_mean", 0.0, 1.0, "1", False),
+                                             ("alpha_r2_std", 0.0, math.inf, "1", False),
+                                             ("rebound_angle", 0.0, 180.0, "degree", True),
+                                             ("a", 0.0, math.inf, "1", False),
+                                             ("alpha_ej_divisor", 0.0, math.inf, "1", True),
+                                             ("ejecta_angle", 0.0, 180.0, "degree", True),
+                                             ("e_min", 0.0, math.inf, "J", False)):
+            object.__setattr__(self, name, check_scalar(f"{c}.{name}", getattr(self, name), lo, hi,
+                                                        lo_open=lo_open, units=units))
+        object.__setattr__(self, "phi_spread", check_interval(f"{c}.phi_spread", self.phi_spread, -90.0, 90.0,
+                                                              units="degree"))
+        if not callable(getattr(self.diameters, "sample", None)):
+            raise TypeError(f"{c}.diameters must have a sample(n, rng) method, got {type(self.diameters).__name__}")
+        if not isinstance(self.physics, Physics):
+            raise TypeError(f"{c}.physics must be a trajdb.physics.Physics, got {type(self.physics).__name__}")
+
+    @property
+    def bed_diameter(self) -> float:
+        """D, the bed's mean diameter [m]."""
+        for name in ("truncated_mean", "mean"):
+            v = getattr(self.diameters, name, None)
+            if v is not None and not callable(v):
+                return float(v)
+        lo, hi = self.diameters.bounds()
+        return 0.5 * (lo + hi)
+
+    def rebound_probability(self, v_i):
+        """P = B (1 - exp(-gamma v_I)) [1]."""
+        return self.B * -np.expm1(-self.gamma * np.asarray(v_i, float))
+
+    def mean_ejecta(self, v_i, d=None):
+        """N = (a / sqrt(g D)) (d / D) v_I [1] (d = D by default)."""
+        D = self.bed_diameter
+        ratio = 1.0 if d is None else np.asarray(d, float) / D
+        return self.a / math.sqrt(self.physics.g * D) * ratio * np.asarray(v_i, float)
+
+    def impact(self, e0, theta0, phi0, rng: np.random.Generator, d0=None) -> ImpactResult:
+        """Rebound and ejecta of many impacts (e0 [J], theta0 from the vertical, phi0 [degree]).
+
+        Random draws, in this order: rebound (uniform), alpha_R^2 (normal),
+        rebound angle (exponential), number of ejecta (Poisson), then per
+        ejected grain: diameter, speed, angle (exponentials), plane (uniform).
+        ``e_post`` is NaN (no dissipation stage).
+        """
+        check_rng(rng)
+        e0, theta0, phi0, d0 = check_impacts(e0, theta0, phi0, d0)
+        n = e0.size
+        if d0 is None:
+            d0 = np.asarray(self.diameters.sample(n, rng), float)
+        m0 = particle_mass(d0, self.physics)
+        v_i = np.sqrt(2.0 * e0 / m0)
+        D = self.bed_diameter
+        # rebound
+        rebounds = rng.random(n) < self.rebound_probability(v_i)
+        alpha_r = np.sqrt(np.clip(self.alpha_r2_mean + self.alpha_r2_std * rng.standard_normal(n), 0.01, 0.999))
+        ang_r = _clipped_exponential(self.rebound_angle, 1.0, 179.0, n, rng)
+        v_r = alpha_r * v_i
+        e_r = np.where(rebounds, 0.5 * m0 * v_r * v_r, 0.0)
+        p_r = np.where(rebounds, m0 * v_r, 0.0)
+        # ejecta
+        n_ej = rng.poisson(self.mean_ejecta(v_i, d0))
+        par = np.repeat(np.arange(n, dtype=np.int64), n_ej)
+        k = par.size
+        d_ej = np.asarray(self.diameters.sample(k, rng), float)
+        mean_v = (1.0 - alpha_r[par]) / self.alpha_ej_divisor / self.a * math.sqrt(self.physics.g * D)
+        v_ej = rng.exponential(1.0, k) * mean_v
+        ang_e = _clipped_exponential(self.ejecta_angle, 1.0, 179.0, k, rng)
+        plane = phi0[par] + rng.uniform(self.phi_spread[0], self.phi_spread[1], k)
+        m_ej = particle_mass(d_ej, self.physics)
+        # conservation: one factor per impact on the ejecta's speeds
+        e_sum = np.bincount(par, weights=0.5 * m_ej * v_ej * v_ej, minlength=n)
+        p_sum = np.bincount(par, weights=m_ej * v_ej, minlength=n)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            f_e = np.sqrt(np.maximum(e0 - e_r, 0.0) / e_sum)
+            f_p = np.maximum(m0 * v_i - p_r, 0.0) / p_sum
+        f = np.where(e_sum > 0, np.minimum(1.0, np.minimum(f_e, f_p)), 1.0)
+        v_ej = v_ej * f[par]
+        e_ej = 0.5 * m_ej * v_ej * v_ej
+        # assemble: per impact, the rebound (if any) first
+        reb = np.flatnonzero(rebounds & (e_r >= self.e_min) & (e_r > 0))
+        keep = (e_ej >= self.e_min) & (e_ej > 0)
+        parent = np.concatenate([reb, par[keep]])
+        if parent.size == 0:
+            return empty_result(n, np.full(n, np.nan))
+        flag = np.concatenate([np.ones(reb.size, bool), np.zeros(int(keep.sum()), bool)])
+        th_r, ph_r = to_thesis_angles(ang_r[reb], phi0[reb])
+        th_e, ph_e = to_thesis_angles(ang_e[keep], plane[keep])
+        order = np.lexsort((~flag, parent))
+        cat = np.concatenate
+        return ImpactResult(cat([e_r[reb], e_ej[keep]])[order], cat([th_r, th_e])[order], cat([ph_r, ph_e])[order],
+                            cat([d0[reb], d_ej[keep]])[order], parent[order].astype(np.int64), flag[order], n,
+                            np.full(n, np.nan))

@@ -1,0 +1,120 @@
+"""Two-way coupling of Algorithm 1: the grains take momentum from the wind (Kok & Renno 2009).
+
+The grain-borne shear stress tau_p(z) is the net downward flux of horizontal
+grain momentum through the height z: every grain that crosses z downward
+adds m vx, every grain that crosses it upward subtracts m vx, per unit bed
+area and time.  The box kernels count the crossings of the levels
+z_k = z0 (exp(k dl) - 1) (:func:`~trajdb.simulate.saltation.kernels.advance`,
+:func:`~trajdb.simulate.saltation.kernels.launch`; a grain leaving the bed
+crosses every level up to its start height, an impact every level down to
+the bed).  The air carries the rest, tau_a(z) = rho u*^2 - tau_p(z), and the
+wind follows from the mixing-length closure (:func:`trajdb.wind.profile_from_stress`).
+
+Averaging.  One step of a 5 cm box holds a few hundred crossings, so the
+per-step count is noisy.  :class:`WindFeedback` keeps an exponential moving
+average of tau_p with time constant ``feedback.relax_time`` (default 0.1 s,
+about 5-20 hops of a saltating grain, much shorter than the 1-3 s a run
+takes to settle), and recomputes the wind from it after every step.  The
+choice was tested by running the same setup with 0.03, 0.1 and 0.3 s: the
+steady-state Q and u*_s agree within their run-to-run scatter, while without
+averaging the profile near the bed flickers with the count of single hops
+(see the closing note of issue 12 for the numbers).  Outputs report both the
+average over the sampling window (unbiased: sums of all crossings) and the
+relaxed profile over time.
+
+The surface friction velocity u*_s = sqrt(max(tau_a(0), 0) / rho) drives the
+fluid entrainment: no grain is lifted by the wind while u*_s is below the
+fluid threshold of the setup's ``entrainment.onset`` (Eq. 1.2 or 1.3).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from trajdb.simulate.saltation.kernels import LEV_N
+from trajdb.wind import log_levels, profile_from_stress, surface_ustar
+
+__all__ = ["WindFeedback", "NO_LEVELS"]
+
+#: The level array of a run without feedback (the kernels count nothing).
+NO_LEVELS = np.zeros(4)
+
+
+class WindFeedback:
+    """The grain-borne stress, its running average and the wind it leaves (one Algorithm 1 run).
+
+    Parameters
+    ----------
+    cfg : SaltationConfig
+        ``flow.feedback = "kok2009"``; ``[feedback]`` sets the grid and the averaging.
+    """
+
+    def __init__(self, cfg):
+        fb = cfg.feedback
+        self.physics = cfg.physics
+        self.ustar = float(cfg.flow.ustar)
+        self.z0 = float(cfg.flow.z0)
+        self.area = cfg.box.lx * cfg.box.ly
+        self.z, self.dl = log_levels(self.z0, fb.z_top, fb.n_levels)
+        self.lev = np.array([self.z0, math.log(self.z0), self.dl, float(fb.n_levels)])
+        assert int(self.lev[LEV_N]) == self.z.size
+        self.relax_time = fb.relax_time
+        self.t_start = cfg.sampling.t_start
+        n = self.z.size
+        self.flux = np.zeros(n)  # m vx summed over the crossings of the current step [kg m s-1]
+        self.tau_p = np.zeros(n)  # running average [Pa]
+        self.window_sum = np.zeros(n)  # crossings summed over the sampling window [kg m s-1]
+        self.window_time = 0.0
+        self.record_every = max(1, int(round(fb.record_dt / cfg.time.dt)))
+        self.rec_t: list[float] = []
+        self.rec_tau: list[np.ndarray] = []
+        self.rec_u: list[np.ndarray] = []
+        self.profile = profile_from_stress(self.tau_p, self.ustar, self.z0, self.dl, self.physics)
+
+    @property
+    def ustar_surface(self) -> float:
+        """u*_s of the running average [m s-1]."""
+        return surface_ustar(float(self.tau_p[0]), self.ustar, self.physics)
+
+    def kernel_array(self) -> np.ndarray:
+        return self.profile.kernel_array()
+
+    def end_step(self, dt: float, t: float, step_index: int) -> np.ndarray:
+        """Fold this step's crossings into the averages; returns the new wind kernel array."""
+        inst = self.flux / (self.area * dt)
+        if t > self.t_start - 1e-12:
+            self.window_sum += self.flux
+            self.window_time += dt
+        w = 1.0 if self.relax_time == 0.0 else -math.expm1(-dt / self.relax_time)
+        self.tau_p += w * (inst - self.tau_p)
+        self.flux[:] = 0.0
+        self.profile = profile_from_stress(self.tau_p, self.ustar, self.z0, self.dl, self.physics)
+        if step_index % self.record_every == 0:
+            self.rec_t.append(t)
+            self.rec_tau.append(self.tau_p.copy())
+            self.rec_u.append(self.profile.u.copy())
+        return self.profile.kernel_array()
+
+    def window_mean(self) -> np.ndarray:
+        """tau_p(z_k) averaged over the sampling window [Pa] (NaN before it starts)."""
+        if self.window_time <= 0:
+            return np.full(self.z.size, np.nan)
+        return self.window_sum / (self.area * self.window_time)
+
+    # -- checkpoints ---------------------------------------------------------
+    def state(self) -> dict[str, np.ndarray]:
+        return {"tau_p": self.tau_p.copy(), "window_sum": self.window_sum.copy(),
+                "window_time": np.array(self.window_time), "rec_t": np.array(self.rec_t),
+                "rec_tau": np.array(self.rec_tau).reshape(-1, self.z.size),
+                "rec_u": np.array(self.rec_u).reshape(-1, self.z.size)}
+
+    def load(self, st: dict) -> None:
+        self.tau_p = np.array(st["tau_p"], float)
+        self.window_sum = np.array(st["window_sum"], float)
+        self.window_time = float(np.asarray(st["window_time"]))
+        self.rec_t = [float(v) for v in np.atleast_1d(st["rec_t"])]
+        self.rec_tau = [np.array(r) for r in np.atleast_2d(st["rec_tau"])] if len(self.rec_t) else []
+        self.rec_u = [np.array(r) for r in np.atleast_2d(st["rec_u"])] if len(self.rec_t) else []
+        self.profile = profile_from_stress(self.tau_p, self.ustar, self.z0, self.dl, self.physics)

@@ -1,0 +1,1 @@
+"""Studies built on the simulators: Q(u*) sweeps, thresholds, comparisons with measurements."""
