@@ -32,12 +32,14 @@ RUN_REPEATS = 3
 SEED = 7
 
 
-def _kernel_rate() -> tuple[float, float]:
+def _kernel_rate(feedback: bool = False) -> tuple[float, float]:
     from trajdb.setup import load_saltation_config
     from trajdb.simulate.saltation import kernels as s
     from trajdb.simulate.saltation import SaltationSimulation
 
-    cfg = load_saltation_config(ROOT / "pipelines" / "table51.toml", {"initial.n0": 0, "entrainment.P": 0.0})
+    cfg = load_saltation_config(ROOT / "pipelines" / "table51.toml",
+                                {"initial.n0": 0, "entrainment.P": 0.0,
+                                 "flow.feedback": "kok2009" if feedback else "none"})
     sim = SaltationSimulation(cfg, np.random.default_rng(SEED))
     rng = np.random.default_rng(SEED)
     n = N_KERNEL
@@ -47,7 +49,7 @@ def _kernel_rate() -> tuple[float, float]:
                   np.full(n, 5e-4), 1.0, -1.0, 0.0)
     imp = np.empty((n, s.NIMP))
     p = sim._p
-    args = (cfg.time.dt, 0.0, *p, cfg.box.lx, cfg.box.ly, cfg.box.lz, imp)
+    args = (cfg.time.dt, 0.0, *p, cfg.box.lx, cfg.box.ly, cfg.box.lz, imp, sim.lev, sim.flux, cfg.physics.rho_sand)
     s.advance(R.copy(), n, *args)  # compile / load from cache
     times, landed = [], 0
     for _ in range(REPEATS):
@@ -78,6 +80,30 @@ _CHILD = textwrap.dedent("""
 """)
 
 
+_FEEDBACK_CHILD = textwrap.dedent("""
+    import json, time, statistics
+    from trajdb.simulate.saltation import run_saltation
+    cfg = "pipelines/feedback/quartz242.toml"
+    run_saltation(cfg, seed=0, progress=False, overrides={"time.t_final": 0.05, "sampling.t_start": 0.0})
+    walls, rates, info = [], [], {}
+    for seed in range(REPEATS):
+        t = time.perf_counter()
+        ds = run_saltation(cfg, seed=seed, progress=False, overrides={"flow.ustar": 0.7})
+        walls.append(time.perf_counter() - t)
+        rates.append(ds.attrs["particle_steps"] / ds.attrs["wall_time_s"])
+        n = ds.n_airborne.values
+        info = {"Q": ds.attrs["Q"], "steady": ds.attrs["steady_state"], "n": float(n[len(n) // 2:].mean()),
+                "ustar_s": ds.attrs["ustar_surface"]}
+    print(json.dumps({"wall": statistics.median(walls), "rate": statistics.median(rates), **info}))
+""")
+
+
+def _child(code: str) -> dict:
+    out = subprocess.run([sys.executable, "-c", code.replace("REPEATS", str(RUN_REPEATS))], cwd=ROOT,
+                         capture_output=True, text=True, check=True, timeout=1200)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
 def _table51_run() -> dict:
     code = _CHILD.replace("REPEATS", str(RUN_REPEATS))
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True,
@@ -100,6 +126,22 @@ def run() -> list[dict]:
                           f"saltation height = {r['h'] * 100:.3g} cm, steady = {r['steady']}"})
     rows.append({"benchmark": "Table 5.1 run peak memory", "value": r["maxrss_kib"] / 1024.0, "unit": "MiB",
                  "target": "", "notes": "VmHWM of the subprocess (whole Python process, flights recorded)"})
+    rate_fb, _ = _kernel_rate(feedback=True)
+    rows.append({"benchmark": "saltation kernel with wind feedback (stress levels counted, tabulated wind), 1 core",
+                 "value": rate_fb, "unit": "particle-steps/s", "target": "",
+                 "notes": f"the same {N_KERNEL} grains and step as the row above without feedback"})
+    rows.append({"benchmark": "feedback kernel rate / no-feedback kernel rate (same run)", "value": rate_fb / rate,
+                 "unit": "1", "target": ">= 0.77 (feedback costs <= 30%)",
+                 "notes": "the extra work: one log per grain-step for its level, the crossings, the tabulated wind"})
+    f = _child(_FEEDBACK_CHILD)
+    rows.append({"benchmark": "Algorithm 1 with feedback, quartz 242 um, u* = 0.7 m/s, wall time", "value": f["wall"],
+                 "unit": "s", "target": "seconds",
+                 "notes": f"pipelines/feedback/quartz242.toml, T_final = 6 s (steady after ~1 s), median of "
+                          f"{RUN_REPEATS} seeds, one core; Q = {f['Q']:.3g} kg/m/s, {f['n']:.0f} grains airborne, "
+                          f"u*_s = {f['ustar_s']:.3f} m/s, steady = {f['steady']}"})
+    rows.append({"benchmark": "Algorithm 1 with feedback, effective rate (whole step)", "value": f["rate"],
+                 "unit": "particle-steps/s", "target": "",
+                 "notes": f"compare: {r['rate']:.3g} for the Table 5.1 run without feedback above"})
     return rows
 
 

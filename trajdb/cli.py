@@ -182,16 +182,21 @@ def _cmd_figures(args):
         from trajdb.plots.chapter4 import make_chapter4
 
         files = make_chapter4(out, rng=None if args.seed is None else np.random.default_rng(args.seed))
-    else:  # Algorithm 1 (Figs. 5.1-5.17), then Algorithms 2-3 (Figs. 5.18-5.22, Table 5.4)
+    elif args.chapter == "chapter5":  # Algorithm 1 (Figs. 5.1-5.17), then Algorithms 2-3 (Figs. 5.18-5.22)
         from trajdb.plots.chapter5_salt import make_chapter5_salt
+        from trajdb.plots.chapter5_sim import make_chapter5_sim
 
         files = make_chapter5_salt(out, quick=args.quick, progress=not args.quiet)
-        try:
-            from trajdb.plots.chapter5_sim import make_chapter5_sim
-        except ImportError:  # pragma: no cover - Algorithms 2-3 not installed
-            make_chapter5_sim = None
-        if make_chapter5_sim is not None:
-            files += make_chapter5_sim(out, database=args.database or DEFAULT_DATABASE, quick=args.quick)
+        files += make_chapter5_sim(out, database=args.database or DEFAULT_DATABASE, quick=args.quick)
+    elif args.chapter == "feedback":  # wind feedback: steady states over u*
+        from trajdb.plots.fluxes import make_feedback
+
+        files = make_feedback(out, workers=args.workers, quick=args.quick, progress=not args.quiet)
+    else:  # validation: Q(u*) and zq against measurements
+        from trajdb.plots.fluxes import make_validation
+
+        files = make_validation(out, args.measurements, args.config, workers=args.workers, quick=args.quick,
+                                progress=not args.quiet)
     for f in files:
         print(f)
 
@@ -385,8 +390,9 @@ def build_parser() -> argparse.ArgumentParser:
     pvs.add_argument("--quiet", action="store_true")
     pvs.set_defaults(func=_cmd_validate_sim)
 
-    pf = sub.add_parser("figures", help="regenerate the figures of a thesis chapter")
-    pf.add_argument("chapter", choices=["chapter2", "chapter4", "chapter5"])
+    pf = sub.add_parser("figures", help="regenerate the figures of a thesis chapter, or of the wind-feedback "
+                                        "studies (feedback: steady states over u*; validation: against measurements)")
+    pf.add_argument("chapter", choices=["chapter2", "chapter4", "chapter5", "feedback", "validation"])
     pf.add_argument("--database", default=None,
                     help="trajectory database (chapter2: the Table 2.1 database of `make database`; chapter5: "
                          "the surrogate database of `make surrogate`)")
@@ -394,7 +400,14 @@ def build_parser() -> argparse.ArgumentParser:
     pf.add_argument("--format", action="append", choices=["png", "pdf"], default=None,
                     help="chapter2: image format(s), png by default")
     pf.add_argument("--seed", type=int, default=None, help="chapter4: seed of the Monte Carlo runs")
-    pf.add_argument("--quick", action="store_true", help="chapter5: fewer seeds and shorter runs (a quick look)")
+    pf.add_argument("--quick", action="store_true",
+                    help="chapter5, feedback, validation: fewer seeds, points and shorter runs (a quick look)")
+    pf.add_argument("--measurements", default=None,
+                    help="validation: experiments.json (default ../shared/reference/experiments.json beside the "
+                         "checkout)")
+    pf.add_argument("--config", default=None,
+                    help="validation: the Algorithm 1 preset (default pipelines/feedback/quartz242.toml)")
+    pf.add_argument("--workers", type=int, default=1, help="feedback, validation: processes over runs")
     pf.add_argument("--quiet", action="store_true", help="no progress bars")
     pf.set_defaults(func=_cmd_figures)
     return p

@@ -95,7 +95,7 @@ def _zq_table(doc) -> dict[str, float]:
         if "value_m" in row:
             for site, text in row["value_m"].items():
                 out[site] = float(str(text).split("+/-")[0])
-        elif row.get("name", "").startswith(("Creyssels2009", "Ho2011")):
+        elif "zq/d50" in row.get("name", ""):
             ratio = float(re.match(r"\s*([\d.]+)", str(row["value"])).group(1))
             out[row["name"].split()[0] + "/d"] = ratio
     return out

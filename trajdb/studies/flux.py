@@ -26,7 +26,7 @@ import xarray as xr
 
 from trajdb.setup import load_saltation_config
 
-__all__ = ["ustar_sweep", "impact_threshold", "preset_for_diameter", "run_summary", "SUMMARY_VARIABLES"]
+__all__ = ["ustar_sweep", "impact_threshold", "preset_for_diameter", "run_summary", "run_cases", "SUMMARY_VARIABLES"]
 
 logger = logging.getLogger(__name__)
 
@@ -91,7 +91,8 @@ def _one_run(config, overrides, seed):
     return run_summary(ds)
 
 
-def _run_cases(config, cases: Sequence[Mapping[str, Any]], seed: int, workers: int, progress: bool) -> list:
+def run_cases(config, cases: Sequence[Mapping[str, Any]], seed: int, workers: int, progress: bool) -> list:
+    """One Algorithm 1 run per overrides mapping of ``cases`` (worker processes if ``workers > 1``); summaries in order."""
     from tqdm.auto import tqdm
 
     bar = tqdm(total=len(cases), unit="run", desc="Algorithm 1 runs", disable=not progress)
@@ -124,7 +125,7 @@ def ustar_sweep(config, ustars, *, seed: int = 0, workers: int = 1, overrides: M
     ustars = np.asarray(ustars, float)
     t = time.perf_counter()
     cases = [{**dict(overrides or {}), "flow.ustar": float(u)} for u in ustars]
-    runs = _run_cases(config, cases, seed, workers, progress)
+    runs = run_cases(config, cases, seed, workers, progress)
     data = {k: ("ustar", np.array([r[k] for r in runs], float), {"units": u, "long_name": ln})
             for k, (u, ln) in SUMMARY_VARIABLES.items()}
     data["stop_reason"] = ("ustar", np.array([r["stop_reason"] for r in runs]), {"long_name": "why the run stopped"})
@@ -162,11 +163,11 @@ def impact_threshold(config, lo: float, hi: float, *, tol: float = 0.01, seed: i
     runs: list[tuple[float, dict]] = []
 
     def test(u):
-        s = _run_cases(config, [{**over, "flow.ustar": float(u)}], seed, 1, False)[0]
+        s = run_cases(config, [{**over, "flow.ustar": float(u)}], seed, 1, False)[0]
         runs.append((float(u), s))
         return _sustains(s, n_min)
 
-    a, b = _run_cases(config, [{**over, "flow.ustar": float(lo)}, {**over, "flow.ustar": float(hi)}], seed,
+    a, b = run_cases(config, [{**over, "flow.ustar": float(lo)}, {**over, "flow.ustar": float(hi)}], seed,
                       workers, progress)
     runs += [(float(lo), a), (float(hi), b)]
     if _sustains(a, n_min) or not _sustains(b, n_min):

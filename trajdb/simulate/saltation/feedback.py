@@ -15,10 +15,21 @@ per-step count is noisy.  :class:`WindFeedback` keeps an exponential moving
 average of tau_p with time constant ``feedback.relax_time`` (default 0.1 s,
 about 5-20 hops of a saltating grain, much shorter than the 1-3 s a run
 takes to settle), and recomputes the wind from it after every step.  The
-choice was tested by running the same setup with 0.03, 0.1 and 0.3 s: the
-steady-state Q and u*_s agree within their run-to-run scatter, while without
-averaging the profile near the bed flickers with the count of single hops
-(see the closing note of issue 12 for the numbers).  Outputs report both the
+choice was tested on ``pipelines/feedback/quartz242.toml`` at u* = 0.5 m/s,
+three seeds each (mean +- standard error):
+
+============  ===================  ===================  ==============================
+relax_time    Q [kg m-1 s-1]       u*_s [m s-1]         std of u*_s(t) in the window
+============  ===================  ===================  ==============================
+0 (none)      0.0417 +- 0.0001     0.2214 +- 0.0005     0.114 m s-1 (it flickers)
+0.03 s        0.0455 +- 0.0000     0.1797 +- 0.0007     0.020 m s-1
+0.1 s         0.0455 +- 0.0002     0.1795 +- 0.0006     0.009 m s-1
+0.3 s         0.0455 +- 0.0001     0.1778 +- 0.0002     0.005 m s-1
+============  ===================  ===================  ==============================
+
+Without averaging the wind follows the count of single hops and the run is
+biased (Q 8 % low, u*_s 23 % high: sqrt(max(tau_a, 0)) of a noisy tau_a);
+from 0.03 s to 0.3 s the steady state does not depend on the choice.  Outputs report both the
 average over the sampling window (unbiased: sums of all crossings) and the
 relaxed profile over time.
 
