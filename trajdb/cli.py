@@ -191,7 +191,8 @@ def _cmd_figures(args):
     elif args.chapter == "feedback":  # wind feedback: steady states over u*
         from trajdb.plots.fluxes import make_feedback
 
-        files = make_feedback(out, workers=args.workers, quick=args.quick, progress=not args.quiet)
+        files = make_feedback(out, workers=args.workers, quick=args.quick, progress=not args.quiet,
+                              family_root=args.families)
     else:  # validation: Q(u*) and zq against measurements
         from trajdb.plots.fluxes import make_validation
 
@@ -408,6 +409,8 @@ def build_parser() -> argparse.ArgumentParser:
     pf.add_argument("--config", default=None,
                     help="validation: the Algorithm 1 preset (default pipelines/feedback/quartz242.toml)")
     pf.add_argument("--workers", type=int, default=1, help="feedback, validation: processes over runs")
+    pf.add_argument("--families", default=None,
+                    help="feedback: folder of the wind families of the DES path (kept and reused; default OUT/families)")
     pf.add_argument("--quiet", action="store_true", help="no progress bars")
     pf.set_defaults(func=_cmd_figures)
     return p

@@ -325,9 +325,11 @@ class TrajectoryLookup:
     def impact_arrays(self, e1, theta1, phi1, d, ustar, z0) -> dict[str, np.ndarray]:
         """Like :meth:`impact` for 1-D arrays, returning a dict of arrays (no xarray, no checks
         beyond the grid ranges): the fast path for samplers."""
-        cols = [np.ascontiguousarray(np.broadcast_to(np.asarray(a, float), np.shape(e1))).ravel()
+        n = np.shape(e1)
+        cols = [a if (isinstance(a, np.ndarray) and a.dtype == np.float64 and a.shape == n and a.flags.c_contiguous)
+                else np.ascontiguousarray(np.broadcast_to(np.asarray(a, float), n))
                 for a in (e1, theta1, phi1, d, ustar, z0)]
-        return self._query(cols)
+        return self._query([c.ravel() for c in cols])
 
     def _query(self, cols):
         cols = [np.ascontiguousarray(c, dtype=float) for c in cols]
@@ -341,9 +343,9 @@ class TrajectoryLookup:
             if self.outside == "raise":
                 self._raise_outside(cols, outside)
             elif self.outside == "integrate":
-                sub = self._direct_model().impact(*(c[outside] for c in cols))
+                sub = self._direct_model().impact_arrays(*(c[outside] for c in cols))
                 for k in OUTPUT_VARIABLES:
-                    res[k][outside] = sub[k].values
+                    res[k][outside] = sub[k]
         return res
 
     def _raise_outside(self, cols, outside):

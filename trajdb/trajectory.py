@@ -262,18 +262,28 @@ def integrate(e1, theta1, phi1, d, ustar, z0, *, method: str | Integrator = "new
     """
     physics = physics or DEFAULT_PHYSICS
     integrator = _make_integrator(method, method_params)
+    out, m, arrays, wind = _integrate(e1, theta1, phi1, d, ustar, z0, integrator, physics, parallel, wind)
+    return _to_dataset(out, m, arrays[0].shape, arrays, integrator, physics, wind)
+
+
+def _integrate(e1, theta1, phi1, d, ustar, z0, integrator, physics, parallel, wind):
     check_inputs(e1=e1, theta1=theta1, phi1=phi1, d=d, ustar=ustar, z0=z0)
-    arrays = [np.array(a) for a in np.broadcast_arrays(*(np.asarray(v, dtype=float) for v in (e1, theta1, phi1, d, ustar, z0)))]
-    shape = arrays[0].shape
+    arrays = [np.array(a) for a in np.broadcast_arrays(*(np.asarray(v, dtype=float)
+                                                         for v in (e1, theta1, phi1, d, ustar, z0)))]
     e1f, th1f, ph1f, df, uf, z0f = (a.ravel() for a in arrays)
     wind = check_wind(wind, z0f)
-    n = e1f.size
     m = particle_mass(df, physics)
-    state = np.zeros((n, 6))
+    state = np.zeros((e1f.size, 6))
     state[:, 3], state[:, 4], state[:, 5] = ejection_velocity(e1f, th1f, ph1f, m)
     out = integrate_state(state, df, uf, z0f, integrator=integrator, physics=physics, e1=e1f,
                           parallel=parallel, wind=wind)
-    return _to_dataset(out, m, shape, arrays, integrator, physics, wind)
+    return out, m, arrays, wind
+
+
+def _output_arrays(out, m) -> dict[str, np.ndarray]:
+    e0, theta0, phi0 = impact_state(out[:, 3], out[:, 4], out[:, 5], m)
+    return {"e0": e0, "theta0": theta0, "phi0": phi0, "t_impact": out[:, 0], "x_impact": out[:, 1],
+            "y_impact": out[:, 2], "z_max": out[:, 6], "status": out[:, 7].astype(np.int8)}
 
 
 def check_wind(wind, z0):
@@ -297,12 +307,7 @@ def wind_attrs(wind) -> dict[str, Any]:
 
 
 def _to_dataset(out, m, shape, inputs, integrator, physics, wind=None):
-    e0, theta0, phi0 = impact_state(out[:, 3], out[:, 4], out[:, 5], m)
-    data = {
-        "e0": e0, "theta0": theta0, "phi0": phi0,
-        "t_impact": out[:, 0], "x_impact": out[:, 1], "y_impact": out[:, 2],
-        "z_max": out[:, 6], "status": out[:, 7].astype(np.int8),
-    }
+    data = _output_arrays(out, m)
     dims = result_dims(shape)
     ds = xr.Dataset(
         {k: (dims, v.reshape(shape), VARIABLE_ATTRS[k]) for k, v in data.items()},
@@ -421,9 +426,13 @@ class DirectTrajectories:
         return ds
 
     def impact_arrays(self, e1, theta1, phi1, d, ustar, z0) -> dict[str, np.ndarray]:
-        """Like :meth:`impact`, as a dict of 1-D arrays."""
-        ds = self.impact(e1, theta1, phi1, d, ustar, z0)
-        return {k: ds[k].values.ravel() for k in OUTPUT_VARIABLES}
+        """Like :meth:`impact`, as a dict of 1-D arrays (no Dataset is built: the samplers' fast path)."""
+        out, m, _, _ = _integrate(e1, theta1, phi1, d, ustar, z0, self.integrator, self.physics, self.parallel,
+                                  self.wind)
+        n_bad = int((out[:, 7] != 0).sum())
+        if n_bad:
+            log.warning("%d of %d grains did not land (status != 0)", n_bad, out.shape[0])
+        return _output_arrays(out, m)
 
     def ranges(self) -> dict[str, tuple[float, float]]:
         """Direct integration answers every valid ejection: no limits (``{}``)."""

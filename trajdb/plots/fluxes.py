@@ -23,8 +23,8 @@ from matplotlib.figure import Figure
 from trajdb.fluxlaws import IMPACT_FLUID_RATIO, flux_law_table
 from trajdb.physics import threshold_bagnold
 
-__all__ = ["fig_q_measured", "fig_zq_measured", "fig_sweep", "fig_profiles", "make_validation", "make_feedback",
-           "sweep_markdown"]
+__all__ = ["fig_q_measured", "fig_zq_measured", "fig_sweep", "fig_profiles", "fig_des_vs_saltation",
+           "make_validation", "make_feedback", "sweep_markdown", "des_markdown"]
 
 logger = logging.getLogger(__name__)
 _LAW_STYLES = {"Bagnold 1941": ":", "Kawamura 1951": "--", "Lettau & Lettau 1978": "-.", "White 1979": (0, (5, 1)),
@@ -158,6 +158,46 @@ def fig_profiles(ds: xr.Dataset, label: str, every: int = 3) -> Figure:
     return fig
 
 
+def fig_des_vs_saltation(comps: Mapping[str, xr.Dataset]) -> Figure:
+    """DES with feedback on a wind family over Algorithm 1: ratios of Q, mean N and u*_s, and the speed-up."""
+    fig = Figure(figsize=(10, 4), layout="constrained")
+    a, b = fig.subplots(1, 2)
+    for k, (label, c) in enumerate(comps.items()):
+        u = c.ustar.values
+        a.plot(u, c.Q_ratio, "o-", color=f"C{k}", label=f"{label}: Q")
+        a.plot(u, c.N_ratio, "s--", color=f"C{k}", label=f"{label}: mean N", mfc="none")
+        a.plot(u, c.ustar_surface_ratio, "^:", color=f"C{k}", label=f"{label}: u*_s")
+        b.plot(u, c.speedup, "o-", color=f"C{k}", label=label)
+    for y, ls in ((1.0, "-"), (1.1, ":"), (0.9, ":")):
+        a.axhline(y, color="k", lw=0.6, ls=ls)
+    a.set_ylabel("DES / Algorithm 1 [1]")
+    a.set_title("DES + wind-family lookup against Algorithm 1 (dotted: +-10 %)", fontsize=8)
+    b.axhline(20.0, color="k", lw=0.6, ls=":")
+    b.set_ylabel("wall time Algorithm 1 / DES [1]")
+    b.set_title("speed-up for the same simulated time (dotted: 20x)", fontsize=8)
+    for ax in (a, b):
+        ax.set_xlabel("u* [m s-1]")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=6)
+    return fig
+
+
+def des_markdown(comps: Mapping[str, xr.Dataset]) -> str:
+    """Per u*: Q, mean N, u*_s of both paths, their ratios, wall times and speed-up."""
+    L = ["| sand | u* | Q Alg. 1 | Q DES | ratio | N Alg. 1 | N DES | ratio | u*_s Alg. 1 | u*_s DES | ratio | "
+         "wall Alg. 1 [s] | wall DES [s] | speed-up |", "|---|" * 14]
+    for label, c in comps.items():
+        for i in range(c.sizes["ustar"]):
+            r = c.isel(ustar=i)
+            L.append(f"| {label} | {float(r.ustar):.2f} | {float(r.Q_alg1):.4g} | {float(r.Q_des):.4g} | "
+                     f"{float(r.Q_ratio):.3f} | {float(r.N_alg1):.0f} | {float(r.N_des):.0f} | {float(r.N_ratio):.3f} | "
+                     f"{float(r.ustar_surface_alg1):.3f} | {float(r.ustar_surface_des):.3f} | "
+                     f"{float(r.ustar_surface_ratio):.3f} | {float(r.wall_alg1):.2f} | {float(r.wall_des):.2f} | "
+                     f"{float(r.speedup):.1f} |")
+    L[1] = "|" + "---|" * 14
+    return "\n".join(L) + "\n"
+
+
 def sweep_markdown(sweeps: Mapping[str, xr.Dataset], ustar_it: Mapping[str, float],
                    ustar_ft: Mapping[str, float]) -> str:
     """Per run: Q, zq, u*_s / u*_it, near-bed grain speed, steady state, wall time."""
@@ -219,8 +259,9 @@ def make_validation(outdir, measurements=None, config=None, *, workers: int = 1,
 
 
 def make_feedback(outdir, *, workers: int = 1, quick: bool = False, progress: bool = True,
-                  presets: Mapping[str, str] | None = None) -> list[Path]:
-    """The u* sweeps of item 3 (quartz 242 and 500 um, threshold to 0.8 m/s in steps of 0.05) and their figures."""
+                  presets: Mapping[str, str] | None = None, des: bool = True, family_root=None) -> list[Path]:
+    """The u* sweeps (quartz 242 and 500 um, from the model's threshold to 0.8 m/s in steps of 0.05), their
+    figures and tables, and (``des``) the discrete-event simulation with feedback on wind families against them."""
     from trajdb.io import provenance_attrs, write_netcdf, write_table
     from trajdb.paths import preset_path
     from trajdb.physics import threshold_shao_lu
@@ -257,4 +298,15 @@ def make_feedback(outdir, *, workers: int = 1, quick: bool = False, progress: bo
     rows = [{"sand": label, **r} for label, ds in sweeps.items() for r in _rows(ds, "ustar")]
     written += write_table(outdir, "feedback_sweep", "\n".join(header) + "\n\n" + sweep_markdown(sweeps, u_it, u_ft),
                            rows, prov)
+    if des:  # the lookup path with feedback against Algorithm 1 (the validation path of item 4)
+        from trajdb.studies.lookup_feedback import compare_des_with_saltation
+
+        families = Path(family_root) if family_root is not None else outdir / "families"
+        comps = {label: compare_des_with_saltation(presets[label], ds, families, progress=progress, workers=workers)
+                 for label, ds in sweeps.items()}
+        written.append(save_figure(fig_des_vs_saltation(comps), outdir / "fig_des_vs_saltation.png",
+                                   title="DES with feedback against Algorithm 1", provenance=prov))
+        drows = [{"sand": label, **r} for label, c in comps.items() for r in _rows(c, "ustar")]
+        written += write_table(outdir, "des_vs_saltation", "\n".join(header) + "\n\n" + des_markdown(comps), drows,
+                               prov)
     return written

@@ -33,8 +33,8 @@ __all__ = [
 
 #: Wind-feedback models of ``flow.feedback``.
 FEEDBACK_MODELS = ("none", "kok2009")
-#: Names of the trajectory models a setup may ask for.
-TRAJECTORY_MODELS = ("lookup", "direct")
+#: Names of the trajectory models a setup may ask for ("family": a wind family of trajdb.family).
+TRAJECTORY_MODELS = ("lookup", "direct", "family")
 _METHODS = ("adaptive", "newmark")
 _OUTSIDE = ("raise", "nan", "integrate")
 
@@ -90,7 +90,8 @@ class TrajectoryConfig(Section):
 
     SECTION = "trajectory"
     model: str = choice("lookup", TRAJECTORY_MODELS,
-                        doc="'lookup': interpolation in `database`; 'direct': integration of Eq. (2.1)")
+                        doc="'lookup': interpolation in `database`; 'direct': integration of Eq. (2.1); "
+                            "'family': a wind family folder (trajdb.family) in `database`, for wind feedback")
     database: str = text(DEFAULT_DATABASE, doc="database of the lookup (relative: working directory or checkout)")
     outside: str = choice("integrate", _OUTSIDE,
                           doc="lookup beyond the grid: 'integrate' the rare grains that leave it, 'nan' or 'raise'")
@@ -103,7 +104,7 @@ class ValidationConfig(TrajectoryConfig):
     """The trajectory model Algorithm 1's validation path compares with (``[validation]``)."""
 
     SECTION = "validation"
-    model: str = choice("none", ("none", *TRAJECTORY_MODELS),
+    model: str = choice("none", ("none", "lookup", "direct"),
                         doc="'lookup', 'direct', or 'none' (no comparison model)")
     outside: str = choice("raise", _OUTSIDE, doc="lookup beyond the grid")
     method: str = choice("adaptive", _METHODS,
@@ -140,6 +141,10 @@ def trajectory_model(cfg: TrajectoryConfig, *, database=None, physics=None, mode
     direct = DirectTrajectories(method=cfg.method, parallel=cfg.parallel, **kw)
     if kind == "direct":
         return direct
+    if kind == "family":
+        from trajdb.family import FamilyLookup
+
+        return FamilyLookup(database if database is not None else cfg.database, outside=cfg.outside)
     path = resolve_database(database if database is not None else cfg.database, f"{cfg.SECTION}.database")
     return TrajectoryLookup(path, outside=cfg.outside, direct=direct if cfg.outside == "integrate" else None)
 

@@ -27,7 +27,8 @@ from trajdb.impact.registry import impact_model_from_mapping
 from trajdb.setup.common import FlowConfig, LiftedGrains, TrajectoryConfig, bed_items, flow_items
 from trajdb.setup.schema import Section, Setup, built, integer, number, section
 
-__all__ = ["AncestorConfig", "GenealogyParams", "EntrainmentConfig", "DESParams", "GenealogyConfig", "DESConfig"]
+__all__ = ["AncestorConfig", "GenealogyParams", "EntrainmentConfig", "DESParams", "DESFeedbackConfig", "GenealogyConfig",
+           "DESConfig"]
 
 _IMPACT_DOC = "dissipation and ejection models"
 
@@ -105,26 +106,43 @@ class DESParams(Section):
             raise ValueError(f"des.n0 = {self.n0} must be below des.max_particles = {self.max_particles}")
 
 
+@dataclass(frozen=True)
+class DESFeedbackConfig(Section):
+    """Wind feedback of Algorithm 3 (``flow.feedback = "kok2009"``): the batched event loop of
+    :mod:`trajdb.simulate.des_feedback` on a trajectory model with wind states (a wind family)."""
+
+    SECTION = "feedback"
+    lx: float = number(0.05, units="m", lo=0.0, lo_open=True,
+                       doc="bed length the stress and the flux are counted over (Algorithm 1's box)")
+    ly: float = number(0.05, units="m", lo=0.0, lo_open=True, doc="bed width")
+    relax_time: float = number(0.1, units="s", lo=0.0, doc="exponential average of the grain-borne stress")
+    slab_dt: float = number(0.005, units="s", lo=0.0, lo_open=True,
+                            doc="events are handled in slabs of this length; the wind state moves between slabs")
+    steady_tolerance: float = number(0.15, units="1", lo=0.0, lo_open=True,
+                                     doc="steady if the mean N of the window's halves differs by at most this")
+
+
 class _SamplerSetup:
     """What both sampler setups share: coverage items of the flow, the bed and the impact model."""
 
     MODEL_SECTION = "trajectory"
 
     def check(self) -> None:
-        if self.flow.feedback != "none":
-            raise ValueError(f"flow.feedback = {self.flow.feedback!r}: wind feedback is available in Algorithm 1 "
-                             f"(trajdb saltation) only, not yet in the {self.ALGORITHM} sampler; allowed here: 'none'")
+        if self.flow.feedback != "none" and self.ALGORITHM != "des":
+            raise ValueError(f"flow.feedback = {self.flow.feedback!r}: wind feedback is available in Algorithms 1 "
+                             f"and 3, not in the {self.ALGORITHM} sampler; allowed here: 'none'")
 
     def _common_items(self):
         yield from flow_items(self.flow)
         yield from bed_items(self.impact.diameters)
-        ej = self.impact.ejection
-        if hasattr(ej, "e_min"):
+        ej = getattr(self.impact, "ejection", None)
+        if ej is not None and hasattr(ej, "e_min"):
             yield "impact.ejection.e_min", ej.e_min, "J", "e1", True
-        ang = self.impact.angles
-        for i, side in enumerate(("low", "high")):
-            yield f"impact.angles.theta ({side})", ang.theta[i], "degree", "theta1", False
-            yield f"impact.angles.phi ({side})", ang.phi[i], "degree", "phi1", False
+        ang = getattr(self.impact, "angles", None)  # the thesis's model; splash functions draw their own
+        if ang is not None:
+            for i, side in enumerate(("low", "high")):
+                yield f"impact.angles.theta ({side})", ang.theta[i], "degree", "theta1", False
+                yield f"impact.angles.phi ({side})", ang.phi[i], "degree", "phi1", False
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -158,6 +176,7 @@ class DESConfig(_SamplerSetup, Setup):
     entrainment: EntrainmentConfig = section(EntrainmentConfig)
     des: DESParams = section(DESParams)
     trajectory: TrajectoryConfig = section(TrajectoryConfig)
+    feedback: DESFeedbackConfig = section(DESFeedbackConfig)
 
     def entrainment_model(self):
         """The fluid-entrainment model on the impact model's bed."""

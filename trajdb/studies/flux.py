@@ -32,7 +32,8 @@ logger = logging.getLogger(__name__)
 
 #: Summary of one run: name -> (units, long name)
 SUMMARY_VARIABLES = {
-    "Q": ("kg m-1 s-1", "total horizontal mass flux"),
+    "Q": ("kg m-1 s-1", "total horizontal mass flux of all airborne grains (Q_total of the run)"),
+    "Q_profile": ("kg m-1 s-1", "integral of the sampled q(z) up to sampling.z_max"),
     "zq": ("m", "e-folding height of q(z) (weighted fit)"),
     "ustar_surface": ("m s-1", "surface friction velocity u*_s over the sampling window"),
     "grain_speed_near_bed": ("m s-1", "mean horizontal grain speed in the lowest sampled slice"),
@@ -67,8 +68,10 @@ def run_summary(ds: xr.Dataset) -> dict[str, Any]:
     """The numbers of :data:`SUMMARY_VARIABLES` and the profiles of one Algorithm 1 Dataset."""
     t0 = float(ds.attrs.get("sampling_t_start", np.nan))
     win = ds.time.values >= (t0 if np.isfinite(t0) else ds.time.values[-1] / 2)
-    out = {k: float(ds.attrs.get(k, np.nan)) for k in ("Q", "zq", "ustar_surface", "grain_speed_near_bed",
+    out = {k: float(ds.attrs.get(k, np.nan)) for k in ("zq", "ustar_surface", "grain_speed_near_bed",
                                                        "saltation_height")}
+    out["Q"] = float(ds.attrs["Q_total"])
+    out["Q_profile"] = float(ds.attrs["Q"])
     out["steady_state"] = int(ds.attrs["steady_state"])
     out["stop_reason"] = str(ds.attrs["stop_reason"])
     out["n_airborne"] = float(ds.n_airborne.values[win].mean())

@@ -3,8 +3,10 @@
 For every data set of the measurements file with a known grain size
 (:func:`trajdb.measurements.load_flux_datasets`), the preset is moved to that
 grain size (:func:`~trajdb.studies.flux.preset_for_diameter`: nothing
-refitted) and run at each measured u*.  The table has, per point, the
-measured and modelled Q and their ratio, the model's zq beside the measured
+refitted) and run at each measured u*.  The model's Q is its total flux,
+sum of m vx over every airborne grain per bed area (``Q_total`` of a run:
+all heights, as a trap profile integrated to the top measures it).  The
+table has, per point, the measured and modelled Q and their ratio, the model's zq beside the measured
 one, and the set's role: wind-tunnel sets are the calibration data, field
 sets are validation only (reported, never fitted to).
 """

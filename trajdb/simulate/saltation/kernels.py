@@ -166,21 +166,24 @@ def advance(S, n, dt, t0, ustar, z0, wind, nu, kappa, g, lx, ly, lz, imp, lev, f
 
 @jit
 def totals(S, n, rho_s, g, z_ground):
-    """Kinetic and potential energy [J] of rows 0..n-1, grain volume below z_ground [m3] and the
-    horizontal drag on all of them, sum of m ax [N] (ax is the drag alone: gravity is vertical)."""
+    """Kinetic and potential energy [J] of rows 0..n-1, grain volume below z_ground [m3], the
+    horizontal drag on all of them, sum of m ax [N] (ax is the drag alone: gravity is vertical), and
+    their horizontal momentum, sum of m vx [kg m s-1]."""
     ke = 0.0
     pe = 0.0
     vol = 0.0
     fx = 0.0
+    px = 0.0
     for i in range(n):
         d = S[i, D]
         m = particle_mass_kernel(d, rho_s)
         ke += 0.5 * m * (S[i, VX] ** 2 + S[i, VY] ** 2 + S[i, VZ] ** 2)
         pe += m * g * S[i, Z]
         fx += m * S[i, AX]
+        px += m * S[i, VX]
         if S[i, Z] < z_ground:
             vol += grain_volume_kernel(d)
-    return ke, pe, vol, fx
+    return ke, pe, vol, fx, px
 
 
 @jit

@@ -99,8 +99,13 @@ def saltation_dataset(sim) -> xr.Dataset:
     zq, zq_fit = efolding_height(z, q)
     near = cnt > 0
     vx_bed = float(prof["vx_mean"][0][np.argmax(near)]) if near.any() else float("nan")
+    k0 = int(round(s.t_start / sim.dt))
+    fl_tot = sim.records["flux_total"][k0: sim.step_index + 1]
     ds.attrs.update({
         "Q": Q, "Q_units": "kg m-1 s-1",
+        "Q_total": float(fl_tot.mean()) if fl_tot.size else float("nan"), "Q_total_units": "kg m-1 s-1",
+        "Q_total_definition": "time mean over the sampling window of sum(m vx) / (Lx Ly) over every airborne grain "
+                              "(all heights; Q integrates the sampled q(z) up to sampling.z_max only)",
         "saltation_height": h, "saltation_height_units": "m",
         "zq": zq, "zq_units": "m", "zq_fit": zq_fit,
         "grain_speed_near_bed": vx_bed, "grain_speed_near_bed_units": "m s-1",
@@ -153,18 +158,23 @@ def _feedback_variables(sim, data, coords) -> None:
                             {"units": "m s-1", "long_name": "wind speed the grains fly in"})
 
 
-def efolding_height(z, q) -> tuple[float, str]:
+#: Top of the heights the e-folding height of q(z) is fitted over [m] (wind-tunnel profiles and the
+#: lower field traps; above it q(z) of a run is no longer one exponential).
+ZQ_FIT_TOP = 0.1
+
+
+def efolding_height(z, q, z_top: float = ZQ_FIT_TOP) -> tuple[float, str]:
     """The e-folding height zq of q(z) = q0 exp(-z / zq) [m] from a fit, and how it was fitted.
 
-    Weighted least squares of ln q on z over the slices with q > 0, weights
-    q (which approximates a least-squares fit of q itself and keeps the few
-    grains of the upper slices from steering it).  NaN with fewer than three
-    slices.
+    Weighted least squares of ln q on z over the slices below ``z_top`` with
+    q > 0, weights q (which approximates a least-squares fit of q itself and
+    keeps the few grains of the upper slices from steering it).  NaN with
+    fewer than three slices.
     """
     z = np.asarray(z, float)
     q = np.nan_to_num(np.asarray(q, float))
-    ok = q > 0
-    how = "weighted (by q) least squares of ln q(z) on z over the slices with q > 0"
+    ok = (q > 0) & (z <= z_top)
+    how = f"weighted (by q) least squares of ln q(z) on z over the slices below {z_top:g} m with q > 0"
     if ok.sum() < 3:
         return float("nan"), how
     slope = np.polyfit(z[ok], np.log(q[ok]), 1, w=np.sqrt(q[ok]))[0]

@@ -47,6 +47,8 @@ RECORDS = {
     "n_out": ("1", "grains leaving the flow in the step (stopped on the bed + escaped)", np.int64),
     "phi_ground": ("1", "volume concentration within z_ground of the bed", np.float64),
     "drag_stress": ("Pa", "horizontal drag on the airborne grains per bed area, sum of m ax / (Lx Ly)", np.float64),
+    "flux_total": ("kg m-1 s-1", "horizontal mass flux of all airborne grains at all heights, sum of m vx / (Lx Ly)",
+                   np.float64),
 }
 #: Records of a run with wind feedback.
 FEEDBACK_RECORDS = {
@@ -275,9 +277,10 @@ class SaltationSimulation:
     def _record(self, k, rec):
         cfg = self.cfg
         zg = cfg.entrainment.z_ground
-        ke, pe, vol, fx = totals(self.S, self.n, cfg.physics.rho_sand, cfg.physics.g, zg)
+        ke, pe, vol, fx, px = totals(self.S, self.n, cfg.physics.rho_sand, cfg.physics.g, zg)
         r = self.records
         r["drag_stress"][k] = fx / (cfg.box.lx * cfg.box.ly)
+        r["flux_total"][k] = px / (cfg.box.lx * cfg.box.ly)
         if self.feedback:
             r["ustar_surface"][k] = self.feedback.ustar_surface
         r["n_airborne"][k] = self.n

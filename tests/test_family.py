@@ -1,0 +1,109 @@
+"""Wind families (trajdb.family) and the discrete-event simulation with wind feedback on them."""
+
+import numpy as np
+import pytest
+
+import trajdb
+from trajdb.family import FamilyLookup, WindFamily, build_family
+from trajdb.physics import Physics
+from trajdb.wind import log_levels
+
+D, USTAR, Z0 = 2.42e-4, 0.4, 8.07e-6
+PHYS = Physics(rho_sand=2650.0)
+AXES = {"e1": tuple(np.geomspace(1e-13, 1e-6, 8)), "theta1": (0.25, 20.0, 45.0, 70.0, 89.0),
+        "phi1": (0.0, 90.0, 180.0)}
+
+
+@pytest.fixture(scope="module")
+def family_folder(tmp_path_factory):
+    z, dl = log_levels(Z0, 0.5, 64)
+    shape = np.exp(-z / 0.02)  # grains carry the stress in the lowest few centimetres
+    fam = WindFamily(d=D, ustar=USTAR, z0=Z0, dl=dl, shape=shape, states=[0.1, 0.25, USTAR], physics=PHYS,
+                     source="test")
+    return build_family(fam, tmp_path_factory.mktemp("family"), **AXES)
+
+
+def test_family_profiles():
+    z, dl = log_levels(Z0, 0.5, 64)
+    fam = WindFamily(d=D, ustar=USTAR, z0=Z0, dl=dl, shape=np.exp(-z / 0.02), states=[0.0, USTAR], physics=PHYS)
+    log_law = fam.profile(USTAR)  # no grain stress at u*_s = u*
+    np.testing.assert_allclose(log_law.u, USTAR / 0.4 * np.log((z + Z0) / Z0), rtol=1e-12, atol=1e-14)
+    slow = fam.profile(0.2)
+    assert (slow.u[1:20] < log_law.u[1:20]).all()  # the grains slow the wind near the bed
+    with pytest.raises(ValueError, match="strictly increasing"):
+        WindFamily(d=D, ustar=USTAR, z0=Z0, dl=dl, shape=np.ones(64), states=[0.3, 0.2])
+
+
+def test_lookup_at_a_state_node_is_that_states_flight(family_folder):
+    lk = FamilyLookup(family_folder)
+    fam = lk.family
+    e1, th, ph = np.array([1e-9, 1e-8, 1e-7]), np.array([20.0, 45.0, 70.0]), np.array([0.0, 0.0, 90.0])
+    n = e1.size
+    for us in fam.states:
+        lk.set_wind_state(us)
+        got = lk.impact_arrays(e1, th, ph, np.full(n, D), np.full(n, USTAR), np.full(n, Z0))
+        ref = trajdb.integrate(e1, th, ph, D, USTAR, Z0, method="adaptive", physics=PHYS, wind=fam.profile(us))
+        np.testing.assert_allclose(got["e0"], ref.e0.values, rtol=1e-9)  # grid nodes: exact
+        np.testing.assert_allclose(got["t_impact"], ref.t_impact.values, rtol=1e-9)
+    # between states: linear in u*_s
+    lk.set_wind_state(0.1)
+    a = lk.impact_arrays(e1, th, ph, np.full(n, D), np.full(n, USTAR), np.full(n, Z0))
+    lk.set_wind_state(0.25)
+    b = lk.impact_arrays(e1, th, ph, np.full(n, D), np.full(n, USTAR), np.full(n, Z0))
+    lk.set_wind_state(0.175)
+    m = lk.impact_arrays(e1, th, ph, np.full(n, D), np.full(n, USTAR), np.full(n, Z0))
+    # the lookup interpolates in vacuum-scaled variables: t_impact is linear in the state at fixed (e1, theta1)
+    np.testing.assert_allclose(m["t_impact"], 0.5 * (a["t_impact"] + b["t_impact"]), rtol=1e-12)
+    assert lk.ranges()["ustar"] == (USTAR, USTAR) and lk.describe()["trajectory_model"] == "FamilyLookup"
+    with pytest.raises(ValueError, match="not the wind family's u"):
+        lk.impact_arrays(e1, th, ph, np.full(n, D), np.full(n, 0.5), np.full(n, Z0))
+    lk.set_wind_state(5.0)
+    assert lk.ustar_surface == USTAR  # clamped to the family
+
+
+def _des_setup(folder, **over):
+    from trajdb.setup import load_setup
+
+    doc = {"setup": {"name": "des_fb", "algorithm": "des"},
+           "flow": {"ustar": USTAR, "z0": Z0, "feedback": "kok2009"},
+           "impact": {"model": "kok_renno_2009", "diameters": {"model": "dirac", "d": D}},
+           "entrainment": {"f0": 2500.0, "n_inf": 3000.0, "e1": [1e-9, 1e-8], "onset": "shao_lu"},
+           "des": {"n0": 50, "t_final": 1.5, "t_transient": 0.75, "max_particles": 100000},
+           "trajectory": {"model": "family", "database": str(folder)},
+           "feedback": {"lx": 0.05, "ly": 0.05, "relax_time": 0.1, "slab_dt": 0.02}}
+    return load_setup(doc, over or None)
+
+
+def test_des_with_feedback_regulates_itself(family_folder):
+    from trajdb.setup import trajectory_model
+    from trajdb.simulate.des_feedback import simulate_des_feedback
+
+    setup = _des_setup(family_folder)
+    model = trajectory_model(setup.trajectory)
+    assert isinstance(model, FamilyLookup)
+    ds = simulate_des_feedback(setup, model, np.random.default_rng(1))
+    a = ds.attrs
+    assert a["stop_reason"] == "t_final" and a["mean_N"] > 50
+    assert 0.1 <= a["ustar_surface"] < USTAR and 0 < a["tau_p_surface"] < PHYS.rho_air * USTAR ** 2
+    assert a["Q"] > 0 and ds.N.attrs["units"] == "1" and ds.ustar_surface.attrs["units"] == "m s-1"
+    # the state the wind is in follows the stress: u*_s = sqrt((rho u*^2 - tau_p) / rho) at every slab
+    np.testing.assert_allclose(ds.ustar_surface.values,
+                               np.sqrt(np.maximum(PHYS.rho_air * USTAR ** 2 - ds.tau_p_surface.values, 0)
+                                       / PHYS.rho_air), rtol=1e-12)
+    again = simulate_des_feedback(setup, model, np.random.default_rng(1))
+    np.testing.assert_array_equal(again.N.values, ds.N.values)  # same seed, same run
+
+
+def test_des_with_feedback_refuses_what_it_cannot_do(family_folder):
+    from trajdb.setup import load_setup
+    from trajdb.simulate.des_feedback import simulate_des_feedback
+    from trajdb.trajectory import DirectTrajectories
+
+    setup = _des_setup(family_folder)
+    with pytest.raises(TypeError, match="set_wind_state"):
+        simulate_des_feedback(setup, DirectTrajectories(), np.random.default_rng(0))
+    with pytest.raises(ValueError, match="kok2009"):
+        simulate_des_feedback(setup.replace({"flow.feedback": "none"}), FamilyLookup(family_folder),
+                              np.random.default_rng(0))
+    with pytest.raises(ValueError, match="Algorithms 1 and 3"):
+        load_setup("pipelines/table52.toml", {"flow.feedback": "kok2009"})
