@@ -51,7 +51,7 @@ def test_table53_is_the_thesis_setup(table53):
 
 def _replay(times0, tau, t_final, f0, n_inf, n0):
     """The event sequence of the deterministic case, by an independent little simulation."""
-    fluid, impacts = [], [tau] * n0
+    impacts = [tau] * n0
     N, t = n0, 1.0 / (f0 * math.exp(-n0 / n_inf))
     events = []
     while True:

@@ -193,6 +193,10 @@ def _cmd_figures(args):
 
         files = make_feedback(out, workers=args.workers, quick=args.quick, progress=not args.quiet,
                               family_root=args.families)
+    elif args.chapter == "impact":  # impact models against measured impacts (the calibration)
+        from trajdb.plots.impacts import make_impact
+
+        files = make_impact(out, args.measurements)
     else:  # validation: Q(u*) and zq against measurements
         from trajdb.plots.fluxes import make_validation
 
@@ -200,6 +204,40 @@ def _cmd_figures(args):
                                 progress=not args.quiet)
     for f in files:
         print(f)
+
+
+def _cmd_calibrate_impact(args):
+    from pathlib import Path
+
+    from trajdb.calibration import (DEFAULT_FREE, DEFAULT_START, calibrate, load_impact_observations,
+                                    select_observations, write_preset)
+    from trajdb.io import read_toml, write_text
+
+    def names(text):
+        return None if text is None else [t.strip() for t in text.split(",") if t.strip()]
+
+    start = DEFAULT_START.get(args.model, {})
+    if args.start is not None:
+        doc = read_toml(args.start)
+        start = dict(doc.get("impact", doc))
+        kind = start.pop("model", "thesis")
+        if kind != args.model:
+            raise UsageError(f"--start {args.start}: its [impact] model = {kind!r} is not --model {args.model!r}")
+    obs = select_observations(load_impact_observations(args.measurements), sources=names(args.sources),
+                              quantities=names(args.quantities), max_angle=args.max_angle)
+    if not obs:
+        raise UsageError("no impact observations left after --sources/--quantities/--max-angle")
+    free = names(args.free) or list(DEFAULT_FREE[args.model])
+    result = calibrate(args.model, obs, free, fixed=start, n_monte_carlo=args.n)
+    out = Path(args.out)
+    note = "trajdb calibrate-impact " + " ".join(f"--{k.replace('_', '-')} {v}" for k, v in (
+        ("model", args.model), ("free", ",".join(free)), ("sources", args.sources), ("quantities", args.quantities),
+        ("max_angle", args.max_angle)) if v is not None)
+    write_preset(result, out, note=note)
+    report = Path(args.report) if args.report else out.with_suffix(".md")
+    write_text(report, f"<!-- {note} -->\n" + result.markdown())
+    print(result.markdown().split("\n\n| source")[0])
+    print(f"wrote {out}, {report}")
 
 
 def _check_runs(args):
@@ -391,12 +429,34 @@ def build_parser() -> argparse.ArgumentParser:
     pvs.add_argument("--quiet", action="store_true")
     pvs.set_defaults(func=_cmd_validate_sim)
 
+    pc = sub.add_parser("calibrate-impact", help="fit an impact model's free parameters to measured impacts "
+                                                 "and write it as an [impact] preset")
+    pc.add_argument("--model", choices=["kok_renno_2009", "thesis"], default="kok_renno_2009")
+    pc.add_argument("--free", default=None,
+                    help="comma-separated parameters to fit (default: kok_renno_2009 alpha_r2_mean,rebound_angle; "
+                         "thesis dissipation.alpha0_inf,dissipation.alpha0_sup,dissipation.v_sup,ejection.e_min)")
+    pc.add_argument("--start", default=None,
+                    help="TOML with the [impact] table to start from (its other values stay fixed); default: the "
+                         "model's defaults on a 242 um bed")
+    pc.add_argument("--sources", default=None, help="comma-separated experiments to use (default: all)")
+    pc.add_argument("--quantities", default=None,
+                    help="comma-separated: restitution, restitution_std, rebound_angle, n_ejecta, ejecta_speed")
+    pc.add_argument("--max-angle", type=float, default=None,
+                    help="use impacts at most this steep [degree from the horizontal]; saltation hits at 10-15")
+    pc.add_argument("--measurements", default=None,
+                    help="experiments.json (default ../shared/reference/experiments.json beside the checkout)")
+    pc.add_argument("--n", type=int, default=4000, help="Monte Carlo impacts per observation (thesis model)")
+    pc.add_argument("--out", required=True, help="preset TOML to write")
+    pc.add_argument("--report", default=None, help="Markdown report (default: beside --out, .md)")
+    pc.set_defaults(func=_cmd_calibrate_impact)
+
     pf = sub.add_parser("figures", help="regenerate the figures of a thesis chapter, or of the wind-feedback "
-                                        "studies (feedback: steady states over u*; validation: against measurements)")
-    pf.add_argument("chapter", choices=["chapter2", "chapter4", "chapter5", "feedback", "validation"])
+                                        "studies (feedback: steady states over u*; validation: against measurements; "
+                                        "impact: impact models against measured impacts)")
+    pf.add_argument("chapter", choices=["chapter2", "chapter4", "chapter5", "feedback", "validation", "impact"])
     pf.add_argument("--database", default=None,
                     help="trajectory database (chapter2: the Table 2.1 database of `make database`; chapter5: "
-                         "the surrogate database of `make surrogate`)")
+                         "the surrogate database of `make database`)")
     pf.add_argument("--out", default=None, help="output folder (default figures/<chapter>)")
     pf.add_argument("--format", action="append", choices=["png", "pdf"], default=None,
                     help="chapter2: image format(s), png by default")
@@ -404,7 +464,7 @@ def build_parser() -> argparse.ArgumentParser:
     pf.add_argument("--quick", action="store_true",
                     help="chapter5, feedback, validation: fewer seeds, points and shorter runs (a quick look)")
     pf.add_argument("--measurements", default=None,
-                    help="validation: experiments.json (default ../shared/reference/experiments.json beside the "
+                    help="validation, impact: experiments.json (default ../shared/reference/experiments.json beside the "
                          "checkout)")
     pf.add_argument("--config", default=None,
                     help="validation: the Algorithm 1 preset (default pipelines/feedback/quartz242.toml)")

@@ -24,7 +24,8 @@ import xarray as xr
 
 from trajdb._version import __version__
 
-__all__ = ["provenance_attrs", "write_netcdf", "write_table", "git_commit", "atomic_path", "read_toml", "to_toml"]
+__all__ = ["provenance_attrs", "write_netcdf", "write_table", "write_text", "git_commit", "atomic_path", "read_toml", "to_toml",
+           "to_toml_line"]
 
 
 @functools.lru_cache(maxsize=1)
@@ -76,6 +77,16 @@ def atomic_path(path: Path) -> Path:
     return path.with_name(f".{path.name}.tmp-{os.getpid()}")
 
 
+def write_text(path, text: str) -> Path:
+    """Write ``text`` to ``path`` atomically (a temporary sibling, then a rename): never a half-written file."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = atomic_path(path)
+    tmp.write_text(text)
+    os.replace(tmp, path)
+    return path
+
+
 def write_netcdf(ds: xr.Dataset, path, *, title: str, extra_attrs: Mapping[str, Any] | None = None,
                  encoding: Mapping[str, Any] | None = None, compute: bool = True) -> Path:
     """Write ``ds`` with provenance to ``path`` atomically (NetCDF4, netCDF4 engine)."""
@@ -100,10 +111,7 @@ def write_table(outdir, stem: str, markdown: str, rows: list[dict], provenance: 
 
     outdir = Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)
-    md = outdir / f"{stem}.md"
-    tmp = atomic_path(md)
-    tmp.write_text(markdown)
-    os.replace(tmp, md)
+    md = write_text(outdir / f"{stem}.md", markdown)
     csv_path = outdir / f"{stem}.csv"
     tmp = atomic_path(csv_path)
     with open(tmp, "w", newline="") as f:
@@ -157,3 +165,14 @@ def to_toml(doc: Mapping[str, Any]) -> str:
     converted first.
     """
     return tomli_w.dumps(_plain(doc))
+
+
+def to_toml_line(key: str, value, comment: str | None = None) -> str:
+    """``key = value`` as one TOML line (values written by tomli-w), with a trailing ``# comment``."""
+    def text(v):
+        if isinstance(v, (list, tuple)):
+            return "[" + ", ".join(text(x) for x in v) + "]"
+        return tomli_w.dumps({"v": _plain(v)}).strip()[len("v = "):]
+
+    line = f"{tomli_w.dumps({key: 0}).split(' = ')[0]} = {text(value)}"
+    return f"{line}  # {comment}" if comment else line

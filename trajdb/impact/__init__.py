@@ -8,7 +8,12 @@ and the bed's diameter distribution; :class:`SplashYouXing2019` is the
 experimental splash function of Eqs. (1.8)-(1.12) behind the same face.
 """
 
-from trajdb.impact.dissipation import DissipationEnergyAngle, DissipationUniform, alpha_bound_energy_angle
+from trajdb.impact.dissipation import (
+    DissipationEnergyAngle,
+    DissipationSpeedAngle,
+    DissipationUniform,
+    alpha_bound_energy_angle,
+)
 from trajdb.impact.ejection import (
     EjectionEquipartition,
     EjectionSequential,
@@ -30,6 +35,7 @@ from trajdb.impact.splash import SplashYouXing2019
 __all__ = [
     "DissipationUniform",
     "DissipationEnergyAngle",
+    "DissipationSpeedAngle",
     "alpha_bound_energy_angle",
     "EjectionEquipartition",
     "EjectionSequential",

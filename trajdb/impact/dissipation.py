@@ -9,6 +9,13 @@ shared among the grains that leave the bed.  Two models:
 * :class:`DissipationEnergyAngle` (Dissipation Model 2, Eqs. 4.3-4.4): the
   bounds grow with the impact energy and with the impact angle from the
   vertical, alpha_k = alpha0_k (1 - exp(-e0 / e_k)) sin(theta0).
+* :class:`DissipationSpeedAngle`: Model 2 with the impact measured in grain
+  units instead of joules, alpha_k = alpha0_k (1 - exp(-V / V_k)) sin(theta0),
+  V = v_I / sqrt(g d) -- the "dependence of the dissipation model on the
+  particle diameter" the thesis asks for (§5.2 and §5.3, last paragraphs): the
+  same V means the same dissipation for every grain size, where Model 2's
+  fixed e_k in joules makes a 0.2 mm grain (8 times lighter than a 0.4 mm one)
+  dissipate like a slow one.  The impact model supplies V.
 """
 
 from __future__ import annotations
@@ -23,6 +30,7 @@ from trajdb.checks import check_array, check_rng, check_scalar
 __all__ = [
     "DissipationUniform",
     "DissipationEnergyAngle",
+    "DissipationSpeedAngle",
     "alpha_bound_energy_angle",
 ]
 
@@ -68,7 +76,7 @@ class _UniformAlpha:
         lo, hi = self.bounds(e0, theta0)
         return _alpha(lo, hi, rng)
 
-    def dissipate(self, e0, theta0, rng: np.random.Generator) -> np.ndarray:
+    def dissipate(self, e0, theta0, rng: np.random.Generator, v_star=None) -> np.ndarray:
         """Energy left after dissipation, e0_post = alpha e0 [J], Eq. (4.1).
 
         Parameters
@@ -77,6 +85,9 @@ class _UniformAlpha:
         theta0 : float or array [degree]
             Impact angle from the vertical, in [0, 90] (unused by Model 1).
         rng : numpy.random.Generator
+        v_star : float or array [1], optional
+            Impact speed in grain units, v_I / sqrt(g d); unused here (see
+            :class:`DissipationSpeedAngle`).
         """
         e0 = check_array("e0", e0, 0.0, math.inf, units="J")
         if self._uses_theta:
@@ -194,3 +205,80 @@ class DissipationEnergyAngle(_UniformAlpha):
         """
         lo, hi = self.bounds(e0, theta0)
         return 0.5 * (lo + hi)
+
+
+@dataclass(frozen=True)
+class DissipationSpeedAngle(_UniformAlpha):
+    """Dissipation Model 2 in grain units: alpha ~ U(alpha_inf, alpha_sup) with
+    alpha_k = alpha0_k (1 - exp(-V / V_k)) sin(theta0), V = v_I / sqrt(g d), k in {inf, sup}.
+
+    The thesis's Model 2 (:class:`DissipationEnergyAngle`) with the impact
+    energy in joules replaced by the impact speed in units of sqrt(g d), d the
+    impactor's diameter, so that the model is the same for every grain size
+    (module docstring).  ``ImpactModel`` computes V from the impact energy and
+    diameter and passes it as ``v_star``.
+
+    Attributes
+    ----------
+    alpha0_inf : float [1]
+        Asymptote of the lower bound, 0 < alpha0_inf < alpha0_sup.
+    alpha0_sup : float [1]
+        Asymptote of the upper bound, alpha0_inf < alpha0_sup <= 1.
+    v_inf : float [1]
+        Speed scale of the lower bound (in units of sqrt(g d)), v_inf >= v_sup > 0.
+    v_sup : float [1]
+        Speed scale of the upper bound, 0 < v_sup <= v_inf.
+
+    Notes
+    -----
+    The ordering conditions are those of Eq. (4.4) with e_k -> V_k; they make
+    alpha_inf < alpha_sup for every V > 0 and theta0 > 0.  A 242 um grain
+    hitting at 3 m/s has V = 62.
+    """
+
+    alpha0_inf: float
+    alpha0_sup: float
+    v_inf: float
+    v_sup: float
+
+    needs_speed = True
+
+    def __post_init__(self) -> None:
+        c = "DissipationSpeedAngle"
+        a_inf = check_scalar(f"{c}.alpha0_inf", self.alpha0_inf, 0.0, 1.0, lo_open=True, units="1")
+        a_sup = check_scalar(f"{c}.alpha0_sup", self.alpha0_sup, 0.0, 1.0, lo_open=True, units="1")
+        v_inf = check_scalar(f"{c}.v_inf", self.v_inf, 0.0, math.inf, lo_open=True, units="1")
+        v_sup = check_scalar(f"{c}.v_sup", self.v_sup, 0.0, math.inf, lo_open=True, units="1")
+        if not a_inf < a_sup:
+            raise ValueError(f"{c}: needs alpha0_inf < alpha0_sup, got alpha0_inf = {a_inf!r} >= "
+                             f"alpha0_sup = {a_sup!r}")
+        if not v_inf >= v_sup:
+            raise ValueError(f"{c}: needs v_inf >= v_sup, got v_inf = {v_inf!r} < v_sup = {v_sup!r}")
+        for name, v in (("alpha0_inf", a_inf), ("alpha0_sup", a_sup), ("v_inf", v_inf), ("v_sup", v_sup)):
+            object.__setattr__(self, name, v)
+
+    def bounds(self, v_star, theta0):
+        """(alpha_inf, alpha_sup) for each impact [1].
+
+        Parameters
+        ----------
+        v_star : float or array [1]
+            Impact speed in grain units, v_I / sqrt(g d).
+        theta0 : float or array [degree]
+            Impact angle from the vertical.
+        """
+        lo = alpha_bound_energy_angle(v_star, theta0, self.alpha0_inf, self.v_inf)
+        hi = alpha_bound_energy_angle(v_star, theta0, self.alpha0_sup, self.v_sup)
+        return np.broadcast_arrays(lo, hi)
+
+    def dissipate(self, e0, theta0, rng: np.random.Generator, v_star=None) -> np.ndarray:
+        """e0_post = alpha e0 [J] with the bounds at the impact speed ``v_star`` = v_I / sqrt(g d) [1]."""
+        if v_star is None:
+            raise ValueError("DissipationSpeedAngle.dissipate needs v_star = v_I / sqrt(g d) of every impact "
+                             "(ImpactModel supplies it)")
+        e0 = check_array("e0", e0, 0.0, math.inf, units="J")
+        theta0 = check_array("theta0", theta0, 0.0, 90.0, units="degree")
+        v_star = check_array("v_star", v_star, 0.0, math.inf, units="1")
+        check_rng(rng)
+        lo, hi = self.bounds(v_star, theta0)
+        return _alpha(lo, hi, rng) * e0

@@ -44,6 +44,7 @@ __all__ = [
     "mean_n_ejected",
     "mean_n_ejected_equipartition",
     "max_n_ejected",
+    "E_MIN_UNITS",
 ]
 
 logger = logging.getLogger(__name__)
@@ -245,6 +246,24 @@ def _sequences_kernel(e_post, e_min, rng):
 # Models
 # --------------------------------------------------------------------------
 
+#: Units an ejection model's e_min may be given in
+E_MIN_UNITS = ("J", "mgd")
+
+
+def _check_e_min(model, name: str) -> None:
+    if model.e_min_units not in E_MIN_UNITS:
+        raise ValueError(f"{name}.e_min_units = {model.e_min_units!r} is not known; allowed: {list(E_MIN_UNITS)}")
+    units = "J" if model.e_min_units == "J" else "m g d"
+    object.__setattr__(model, "e_min", check_scalar(f"{name}.e_min", model.e_min, 0.0, math.inf, lo_open=True,
+                                                    units=units))
+
+
+def _check_joules(model) -> None:
+    if model.e_min_units != "J":
+        raise ValueError(f"{type(model).__name__}: e_min = {model.e_min!r} is in units of m g d of the bed's grain; "
+                         f"eject through an ImpactModel (which knows the bed) or give e_min in J")
+
+
 def _check_e_post(e_post):
     return np.ascontiguousarray(check_array("e_post", e_post, 0.0, math.inf, units="J"), dtype=float).ravel()
 
@@ -317,16 +336,21 @@ class EjectionSequential:
 
     Attributes
     ----------
-    e_min : float [J]
+    e_min : float [J, or m g d]
         Minimum energy of a leaving grain, > 0.  Tables 5.2-5.3 use 5e-9 J,
         Table 5.1 5e-8 J.
+    e_min_units : {"J", "mgd"}
+        "J" (default, the thesis): e_min in joules.  "mgd": in units of
+        m g d of the bed's mean grain (the energy that lifts it one diameter),
+        the size-aware e_min of §5.2's last paragraph; an :class:`ImpactModel`
+        turns it into joules for its bed.
     """
 
     e_min: float
+    e_min_units: str = "J"
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "e_min", check_scalar("EjectionSequential.e_min", self.e_min, 0.0, math.inf,
-                                                       lo_open=True, units="J"))
+        _check_e_min(self, "EjectionSequential")
 
     def eject(self, e_post: float, rng: np.random.Generator) -> np.ndarray:
         """Ejected energies of one impact [J], rebound first (pure-Python reference).
@@ -335,6 +359,7 @@ class EjectionSequential:
         kernel of :meth:`eject_many` does.
         """
         check_rng(rng)
+        _check_joules(self)
         r = float(check_scalar("e_post", e_post, 0.0, math.inf, units="J"))
         out: list[float] = []
         while r >= self.e_min:
@@ -365,11 +390,13 @@ class EjectionSequential:
             Impact index of each energy (non-decreasing).
         """
         check_rng(rng)
+        _check_joules(self)
         return _sequential_kernel(_check_e_post(e_post), self.e_min, rng)
 
     def extraction_sequence(self, e_post: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
         """Residuals and extractions of one impact [J] (Fig. 4.5): (e_k^res, e_k^ex), k = 1..N."""
         check_rng(rng)
+        _check_joules(self)
         r = float(check_scalar("e_post", e_post, 0.0, math.inf, units="J"))
         res, ext = [], []
         while r >= self.e_min:
@@ -382,6 +409,7 @@ class EjectionSequential:
     def extraction_sequences(self, e_post, rng: np.random.Generator) -> ExtractionSequences:
         """Every residual and extraction of many impacts (numba kernel), see :class:`ExtractionSequences`."""
         check_rng(rng)
+        _check_joules(self)
         e_post = _check_e_post(e_post)
         res, ext, counts = _sequences_kernel(e_post, self.e_min, rng)
         return ExtractionSequences(res, ext, counts, e_post, self.e_min)
@@ -397,8 +425,10 @@ class EjectionEquipartition:
 
     Attributes
     ----------
-    e_min : float [J]
+    e_min : float [J, or m g d]
         Minimum energy of a leaving grain, > 0.
+    e_min_units : {"J", "mgd"}
+        As in :class:`EjectionSequential`.
 
     Notes
     -----
@@ -408,10 +438,10 @@ class EjectionEquipartition:
     """
 
     e_min: float
+    e_min_units: str = "J"
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "e_min", check_scalar("EjectionEquipartition.e_min", self.e_min, 0.0,
-                                                       math.inf, lo_open=True, units="J"))
+        _check_e_min(self, "EjectionEquipartition")
 
     def n_max(self, e_post) -> np.ndarray:
         """N_ej^max = floor(e0_post / e_min), Eq. (4.8), made safe against rounding so that
@@ -425,6 +455,7 @@ class EjectionEquipartition:
     def eject(self, e_post: float, rng: np.random.Generator) -> np.ndarray:
         """Ejected energies of one impact [J], all equal (Eq. 4.10); rebound first."""
         check_rng(rng)
+        _check_joules(self)
         e = float(check_scalar("e_post", e_post, 0.0, math.inf, units="J"))
         n = int(rng.integers(0, int(self.n_max(e)) + 1))
         return np.full(n, e / n) if n else np.empty(0)
@@ -432,6 +463,7 @@ class EjectionEquipartition:
     def eject_many(self, e_post, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
         """Ejected energies of many impacts (vectorised numpy); see :meth:`EjectionSequential.eject_many`."""
         check_rng(rng)
+        _check_joules(self)
         e_post = _check_e_post(e_post)
         n = rng.integers(0, self.n_max(e_post) + 1)
         total = int(n.sum())

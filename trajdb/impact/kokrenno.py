@@ -39,29 +39,25 @@ import numpy as np
 
 from trajdb.beds import DiracDiameter
 from trajdb.checks import check_interval, check_rng, check_scalar
-from trajdb.impact.model import ImpactResult, check_impacts, empty_result
+from trajdb.impact.model import ImpactResult, check_impacts, empty_result, to_thesis_angles
 from trajdb.physics import DEFAULT_PHYSICS, Physics, particle_mass
 
-__all__ = ["SplashKokRenno2009", "to_thesis_angles", "KOK_RENNO_2009"]
+__all__ = ["SplashKokRenno2009", "KOK_RENNO_2009"]
 
 #: The published parameters (Kok & Renno 2009; COMSALT load_parameters.m).
 KOK_RENNO_2009 = {"B": 0.96, "gamma": 1.0, "alpha_r2_mean": 0.45, "alpha_r2_std": 0.22, "rebound_angle": 40.0,
                   "a": 0.020, "alpha_ej_divisor": 2.5, "ejecta_angle": 50.0}
 
 
-def to_thesis_angles(angle_h, plane):
-    """(theta1 from the vertical, phi1) [degree] of a direction at ``angle_h`` from the horizontal
-    (0..180, beyond 90 backward) in the vertical plane at azimuth ``plane``."""
-    angle_h = np.asarray(angle_h, float)
-    back = angle_h > 90.0
-    theta = np.where(back, angle_h - 90.0, 90.0 - angle_h)
-    phi = np.where(back, np.asarray(plane) + 180.0, plane)
-    phi = (phi + 180.0) % 360.0 - 180.0
-    return theta, np.where(phi == -180.0, 180.0, phi)
-
-
 def _clipped_exponential(mean, lo, hi, n, rng):
     return np.clip(rng.exponential(mean, n), lo, hi)
+
+
+def _clipped_exponential_mean(mean, lo, hi) -> float:
+    """E[clip(X, lo, hi)] of an exponential X with this mean."""
+    F = lambda x: -math.expm1(-x / mean)  # noqa: E731 - the CDF
+    part = (lo + mean) * math.exp(-lo / mean) - (hi + mean) * math.exp(-hi / mean)  # integral of x f(x) on [lo, hi]
+    return lo * F(lo) + part + hi * (1.0 - F(hi))
 
 
 @dataclass(frozen=True)
@@ -134,6 +130,12 @@ class SplashKokRenno2009:
         lo, hi = self.diameters.bounds()
         return 0.5 * (lo + hi)
 
+    def with_bed(self, d: float) -> "SplashKokRenno2009":
+        """The same splash on a monodisperse bed of diameter d [m] (experiments on a bed of the impactor's grains)."""
+        import dataclasses
+
+        return dataclasses.replace(self, diameters=DiracDiameter(float(d)))
+
     def rebound_probability(self, v_i):
         """P = B (1 - exp(-gamma v_I)) [1]."""
         return self.B * -np.expm1(-self.gamma * np.asarray(v_i, float))
@@ -143,6 +145,39 @@ class SplashKokRenno2009:
         D = self.bed_diameter
         ratio = 1.0 if d is None else np.asarray(d, float) / D
         return self.a / math.sqrt(self.physics.g * D) * ratio * np.asarray(v_i, float)
+
+    def expected(self, v_i, d=None) -> dict[str, np.ndarray]:
+        """Means of what an impact at speed ``v_i`` [m s-1] gives (grain d [m], default D), in closed form.
+
+        ``rebound_probability`` [1]; ``restitution`` E[alpha_R] of a rebound and
+        ``restitution_std`` its standard deviation [1]; ``rebound_angle`` and
+        ``ejecta_angle`` [degree from the horizontal, 0-180]; ``n_ejecta``
+        (rebound excluded) [1]; ``ejecta_speed`` [m s-1] (before the
+        conservation shrink, which only binds for slow impacts).
+        """
+        from scipy import integrate, stats
+
+        v_i = np.asarray(v_i, float)
+        m, s = self.alpha_r2_mean, self.alpha_r2_std
+        dist = stats.norm(m, s) if s > 0 else None
+        lo, hi = 0.01, 0.999
+
+        def moment(k):  # E[clip(X)^(k/2)]
+            if dist is None:
+                return float(np.clip(m, lo, hi) ** (k / 2))
+            inner = integrate.quad(lambda x: x ** (k / 2) * dist.pdf(x), lo, hi)[0]
+            return dist.cdf(lo) * lo ** (k / 2) + dist.sf(hi) * hi ** (k / 2) + inner
+
+        e1, e2 = moment(1), moment(2)
+        sgd = math.sqrt(self.physics.g * self.bed_diameter)
+        shape = np.shape(v_i)
+        return {"rebound_probability": self.rebound_probability(v_i),
+                "restitution": np.full(shape, e1), "restitution_std": np.full(shape, math.sqrt(max(e2 - e1 * e1, 0))),
+                "rebound_angle": np.full(shape, _clipped_exponential_mean(self.rebound_angle, 1.0, 179.0)),
+                "ejecta_angle": np.full(shape, _clipped_exponential_mean(self.ejecta_angle, 1.0, 179.0)),
+                "n_ejecta": self.mean_ejecta(v_i, d),
+                "ejecta_speed": np.full(shape, (1.0 - e1) / self.alpha_ej_divisor / self.a * sgd
+                                        if self.a > 0 else math.nan)}
 
     def impact(self, e0, theta0, phi0, rng: np.random.Generator, d0=None) -> ImpactResult:
         """Rebound and ejecta of many impacts (e0 [J], theta0 from the vertical, phi0 [degree]).

@@ -19,6 +19,7 @@ phi from the wind direction, as in :mod:`trajdb.kinematics`.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 from dataclasses import dataclass, field
@@ -28,6 +29,7 @@ import numpy as np
 
 from trajdb.beds import DiameterDistribution, DiracDiameter
 from trajdb.checks import check_array, check_interval, check_rng, check_size
+from trajdb.physics import DEFAULT_PHYSICS, Physics, particle_mass
 
 __all__ = [
     "ImpactModel",
@@ -35,6 +37,7 @@ __all__ = [
     "EjectionAngles",
     "empty_result",
     "check_impacts",
+    "to_thesis_angles",
 ]
 
 logger = logging.getLogger(__name__)
@@ -165,6 +168,21 @@ def empty_result(n_impacts: int, e_post: np.ndarray) -> ImpactResult:
                         n_impacts, e_post)
 
 
+def to_thesis_angles(angle_h, phi_plane):
+    """(theta from the vertical, phi) [degree] of a direction at ``angle_h`` from the horizontal
+    (0..180; beyond 90 the grain moves backwards) in the vertical plane of azimuth ``phi_plane``.
+
+    The empirical splash functions draw their angles from the horizontal, as
+    the experiments measure them; the face of every impact model is the thesis's.
+    """
+    angle_h = np.asarray(angle_h, float)
+    back = angle_h > 90.0
+    theta = np.abs(90.0 - angle_h)
+    phi = np.where(back, np.asarray(phi_plane) + 180.0, phi_plane)
+    phi = (phi + 180.0) % 360.0 - 180.0
+    return theta, np.where(phi == -180.0, 180.0, phi)
+
+
 def check_impacts(e0, theta0, phi0, d0=None):
     """Validate and broadcast impact inputs to flat arrays (e0 [J], theta0, phi0 [degree], d0 [m])."""
     e0 = check_array("e0", e0, 0.0, math.inf, units="J")
@@ -205,12 +223,21 @@ class ImpactModel:
         Angles of the rebound and of the ejecta, Eq. (4.7).
     diameters : DiracDiameter, TruncatedNormalDiameter or HistogramDiameter
         The bed's diameter distribution, from which ejected grains are drawn.
+    physics : Physics
+        Grain density and g, for the size-aware options: an ejection model
+        with ``e_min_units = "mgd"`` (e_min in units of m g d of the bed's
+        mean grain, turned into joules here, :attr:`ejection_joules`) and a
+        dissipation model that reads the impact speed in grain units
+        (``needs_speed``, e.g. :class:`~trajdb.impact.DissipationSpeedAngle`,
+        given V = v_I / sqrt(g d) of each impactor).  The thesis's models
+        (the defaults) use neither.
     """
 
     dissipation: Any
     ejection: Any
     angles: EjectionAngles = field(default_factory=EjectionAngles)
     diameters: Any = field(default_factory=DiracDiameter)
+    physics: Physics = DEFAULT_PHYSICS
 
     def __post_init__(self) -> None:
         if not callable(getattr(self.dissipation, "dissipate", None)):
@@ -224,6 +251,25 @@ class ImpactModel:
         if not isinstance(self.diameters, DiameterDistribution):
             raise TypeError(f"ImpactModel.diameters must have a sample(n, rng) method, "
                             f"got {type(self.diameters).__name__}")
+        if not isinstance(self.physics, Physics):
+            raise TypeError(f"ImpactModel.physics must be a trajdb.physics.Physics, got {type(self.physics).__name__}")
+        ej = self.ejection
+        if getattr(ej, "e_min_units", "J") == "mgd":
+            d = self.bed_diameter
+            ej = dataclasses.replace(ej, e_min=ej.e_min * float(particle_mass(d, self.physics)) * self.physics.g * d,
+                                     e_min_units="J")
+        object.__setattr__(self, "_ejection_joules", ej)
+
+    @property
+    def bed_diameter(self) -> float:
+        """Mean diameter of the bed's distribution [m]."""
+        bed = self.diameters
+        return float(getattr(bed, "truncated_mean", None) or bed.mean)
+
+    @property
+    def ejection_joules(self):
+        """The ejection model with e_min in joules (itself unless ``e_min_units = "mgd"``)."""
+        return self._ejection_joules
 
     def impact(self, e0, theta0, phi0, rng: np.random.Generator, d0=None) -> ImpactResult:
         """Rebound and ejecta of many impacts at once.
@@ -258,8 +304,14 @@ class ImpactModel:
         check_rng(rng)
         e0, theta0, phi0, d0 = check_impacts(e0, theta0, phi0, d0)
         n = e0.size
-        e_post = np.asarray(self.dissipation.dissipate(e0, theta0, rng), dtype=float)
-        energies, parent = self.ejection.eject_many(e_post, rng)
+        if getattr(self.dissipation, "needs_speed", False):
+            d_imp = d0 if d0 is not None else np.full(n, self.bed_diameter)
+            v_star = np.sqrt(2.0 * e0 / particle_mass(d_imp, self.physics) / (self.physics.g * d_imp))
+            e_post = self.dissipation.dissipate(e0, theta0, rng, v_star=v_star)
+        else:
+            e_post = self.dissipation.dissipate(e0, theta0, rng)
+        e_post = np.asarray(e_post, dtype=float)
+        energies, parent = self._ejection_joules.eject_many(e_post, rng)
         m = energies.size
         if m == 0:
             return empty_result(n, e_post)

@@ -11,7 +11,7 @@ from typing import Any, Mapping
 
 from trajdb.beds import bed_from_mapping
 from trajdb.checks import build_named
-from trajdb.impact.dissipation import DissipationEnergyAngle, DissipationUniform
+from trajdb.impact.dissipation import DissipationEnergyAngle, DissipationSpeedAngle, DissipationUniform
 from trajdb.impact.ejection import EjectionEquipartition, EjectionSequential
 from trajdb.impact.kokrenno import SplashKokRenno2009
 from trajdb.impact.model import EjectionAngles, ImpactModel
@@ -20,7 +20,8 @@ from trajdb.impact.splash import SplashYouXing2019
 __all__ = ["IMPACT_MODELS", "DISSIPATION_MODELS", "EJECTION_MODELS", "impact_model_from_mapping"]
 
 #: ``[impact.dissipation] model = ...``
-DISSIPATION_MODELS = {"uniform": DissipationUniform, "energy_angle": DissipationEnergyAngle}
+DISSIPATION_MODELS = {"uniform": DissipationUniform, "energy_angle": DissipationEnergyAngle,
+                      "speed_angle": DissipationSpeedAngle}
 #: ``[impact.ejection] model = ...``
 EJECTION_MODELS = {"equipartition": EjectionEquipartition, "sequential": EjectionSequential}
 _SECTIONS = ("dissipation", "ejection", "angles", "diameters")

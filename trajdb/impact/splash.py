@@ -27,7 +27,7 @@ import numpy as np
 
 from trajdb.beds import DiracDiameter
 from trajdb.checks import check_interval, check_rng, check_scalar
-from trajdb.impact.model import ImpactResult, check_impacts, empty_result
+from trajdb.impact.model import ImpactResult, check_impacts, empty_result, to_thesis_angles
 from trajdb.physics import DEFAULT_PHYSICS, Physics, particle_mass
 
 __all__ = [
@@ -113,17 +113,6 @@ def _lognormal_angle(mu, sigma, rng):
         a[idx] = np.exp(mu[idx] + sigma[idx] * rng.standard_normal(idx.size))
         bad[idx] = a[idx] >= 180.0
     return a
-
-
-def _to_thesis_angles(angle_h, phi_plane):
-    """An angle from the horizontal in (0, 180) degree, in the plane of direction phi_plane,
-    to (theta from the vertical, phi): beyond 90 degree the grain moves backwards."""
-    back = angle_h > 90.0
-    theta = np.abs(90.0 - angle_h)
-    phi = np.where(back, phi_plane + 180.0, phi_plane)
-    phi = (phi + 180.0) % 360.0 - 180.0
-    phi = np.where(phi == -180.0, 180.0, phi)
-    return theta, phi
 
 
 @dataclass(frozen=True)
@@ -263,8 +252,8 @@ class SplashYouXing2019:
         flag = np.concatenate([np.ones(reb_idx.size, bool), np.zeros(int(keep.sum()), bool)])
         if parent.size == 0:
             return empty_result(n, np.full(n, np.nan))
-        th_r, ph_r = _to_thesis_angles(ang_r[reb_idx], phi0[reb_idx])
-        th_e, ph_e = _to_thesis_angles(ang_ej[keep], plane[keep])
+        th_r, ph_r = to_thesis_angles(ang_r[reb_idx], phi0[reb_idx])
+        th_e, ph_e = to_thesis_angles(ang_ej[keep], plane[keep])
         e1 = np.concatenate([e_reb[reb_idx], e_ej[keep]])
         theta1 = np.concatenate([th_r, th_e])
         phi1 = np.concatenate([ph_r, ph_e])

@@ -135,7 +135,7 @@ class _SamplerSetup:
     def _common_items(self):
         yield from flow_items(self.flow)
         yield from bed_items(self.impact.diameters)
-        ej = getattr(self.impact, "ejection", None)
+        ej = getattr(self.impact, "ejection_joules", None)
         if ej is not None and hasattr(ej, "e_min"):
             yield "impact.ejection.e_min", ej.e_min, "J", "e1", True
         ang = getattr(self.impact, "angles", None)  # the thesis's model; splash functions draw their own
