@@ -25,14 +25,16 @@ test-all: $(STAMP)
 bench: $(STAMP)
 	$(PY) benchmarks/run.py
 
-# The main job: the Table 2.1 database with the thesis's method (newmark, bilinear rule).
-# Rebuilt when the grid changes; an interrupted build resumes from data/table21.nc.parts/.
-database: data/table21.nc
+# The main job: the Table 2.1 database with the thesis's method (newmark, bilinear rule), and the
+# dense surrogate database the samplers (trajdb des, trajdb genealogy) query by default.
+# Rebuilt when a grid changes; an interrupted build resumes from data/<name>.nc.parts/.
+database: data/table21.nc data/surrogate.nc
 
 data/table21.nc: pipelines/table21.toml | $(STAMP)
 	$(VENV)/bin/trajdb build --grid pipelines/table21.toml --out data/table21.nc --overwrite
 
-# The dense surrogate database for the lookup (issue 4): adaptive build, ~2 min on 2 cores.
+# The dense surrogate database for the lookup (issue 4): adaptive build, ~2 min on 2 cores
+# (part of `make database`).
 surrogate: data/surrogate.nc
 
 data/surrogate.nc: pipelines/surrogate.toml | $(STAMP)

@@ -159,3 +159,12 @@ def test_validate_reports(lookup, tmp_path):
     files = write_report(ds, tmp_path)
     assert all(f.exists() and f.stat().st_size > 0 for f in files)
     assert "| all | 200 |" in files[0].read_text()
+
+
+def test_describe_states_the_lookup_accuracy(lookup, tmp_path):
+    from trajdb.surrogate import MEASURED_ACCURACY
+
+    acc = lookup.describe()["lookup_accuracy"]
+    assert acc.startswith("not measured for this grid: run `trajdb validate --database ")
+    assert set(MEASURED_ACCURACY) == {"surrogate", "table21"}
+    assert "p99 0.93 %" in MEASURED_ACCURACY["surrogate"]

@@ -37,7 +37,7 @@ def resolve_database(path, field: str = "trajectory.database") -> str:
     p = resolve_path(path)
     if p is None:
         raise FileNotFoundError(f"{field} = {str(path)!r}: the trajectory database does not exist "
-                                f"(build it with `make surrogate`, or set the trajectory model to 'direct')")
+                                f"(build it with `make database` or `make surrogate`, or set the trajectory model to 'direct')")
     if p.is_dir():
         raise FileNotFoundError(f"{field} = {str(path)!r} is a directory, not a trajectory database (NetCDF file)")
     return str(p)

@@ -194,6 +194,17 @@ _lookup_parallel = jit_parallel(_lookup_batch)
 # The lookup
 # --------------------------------------------------------------------------
 
+#: Interpolation accuracy of the grids shipped in pipelines/, measured with ``trajdb validate`` (5,000 random
+#: off-grid ejections of the simulators' domain against direct integration; README, "The trajectory lookup")
+MEASURED_ACCURACY = {
+    "surrogate": "e0 error median 0.13 %, p99 0.93 %, max 1.25 %; theta0 max 0.23 degree; t_impact p99 0.15 % "
+                 "(trajdb validate, 5000 random ejections against direct integration)",
+    "table21": "e0 error median 0.72 %, p99 11.5 %, max 15.1 %; theta0 max 3.3 degree; t_impact p99 2.2 % "
+               "(trajdb validate, 5000 random ejections against direct integration): the thesis's grid is too "
+               "coarse for the lookup, use data/surrogate.nc",
+}
+
+
 class TrajectoryLookup:
     """The trajectory function of a database, by multilinear interpolation.
 
@@ -368,10 +379,26 @@ class TrajectoryLookup:
             self._direct = DirectTrajectories(method="adaptive", physics=self.physics)
         return self._direct
 
+    def lookup_accuracy(self) -> str:
+        """The measured interpolation accuracy of this database, where its grid is one of the shipped grids
+        (:data:`MEASURED_ACCURACY`, measured by ``trajdb validate``); otherwise how to measure it."""
+        from trajdb.grid import GridSpec, load_grid
+        from trajdb.paths import preset_path
+
+        try:
+            spec = GridSpec.from_toml(self.attrs["grid_spec_toml"])
+            shipped = preset_path(f"{spec.name}.toml")
+            known = spec.name in MEASURED_ACCURACY and shipped.is_file() and load_grid(shipped) == spec
+        except (KeyError, ValueError, OSError):
+            known = False
+        if known:
+            return MEASURED_ACCURACY[spec.name]
+        return f"not measured for this grid: run `trajdb validate --database {self.path}`"
+
     def describe(self) -> dict[str, str]:
-        """Kind, repr, the database path and how the database was made (``database_*``)."""
+        """Kind, repr, the database path, how the database was made (``database_*``) and its accuracy."""
         desc = {"trajectory_model": type(self).__name__, "trajectory_model_repr": repr(self),
-                "database": str(self.path)}
+                "database": str(self.path), "lookup_accuracy": self.lookup_accuracy()}
         for k in ("title", "date_created", "trajdb_git_commit", "method"):
             if k in self.attrs:
                 desc[f"database_{k}"] = str(self.attrs[k])

@@ -74,6 +74,29 @@ def des_summary(times, kind, n_in, n_out, N_after, n0: int, t_transient: float, 
     dict
         mean_N, N_in, f_in [Hz], f_out [Hz], balance = N_in f_in [Hz],
         imbalance = (N_in f_in - f_out) / f_out, steady_state (1 or 0).
+
+    Notes
+    -----
+    The reading of §5.4: an *input event* is an event that brings "at least a
+    new particle" into the system -- a fluid entrainment (one grain, "fixed to
+    one") or an impact whose ejecta (the rebound not counted: it was already
+    in the system) are at least one; N_in is the mean number of grains such an
+    event brings.  Issue 16 measured the alternatives for the standard row of
+    Table 5.4 (60 seeds, lookup): trajdb 1.783 +- 0.004 against the thesis's
+    single run 1.838.  The thesis's own integrator (Newmark, dt = 5e-4 s,
+    stop at the first z <= 0) moves N_in by +0.007 at most; counting
+    rebounds, or every impact, or dropping fluid grains breaks the balance of
+    Eq. (5.1) by 10-90 %; the Ejection Model 2 variants the text allows leave
+    N_in unchanged or lower it; the statistics window and N0 change it by
+    <= 0.003.  N_in is a property of one fluid grain's family tree (it does
+    not depend on f0, N_inf or the flight times): the seven thesis rows that
+    share the standard tree give 1.792-1.861, 1.819 +- 0.007 weighted, so the
+    offset is about +0.035 (2 %), and two of those rows agree with trajdb to
+    0.3 %.  Only readings outside the text (nu_air = 3e-5, kappa = 0.38,
+    fluid angles from the horizontal) reach the thesis's N_in, and they move
+    f_in and f_out by 7-20 %.  trajdb keeps the text's reading; the tests pin
+    it (``tests/test_des.py``: fluid events bring one grain, impacts their
+    ejecta without the rebound).
     """
     width = t_end - t_transient
     nan = float("nan")
