@@ -98,6 +98,57 @@ _FEEDBACK_CHILD = textwrap.dedent("""
 """)
 
 
+_DES_FEEDBACK_CHILD = textwrap.dedent("""
+    import json, statistics, tempfile, time
+    import numpy as np
+    from trajdb.family import FamilyLookup
+    from trajdb.simulate.des_feedback import simulate_des_feedback
+    from trajdb.simulate.saltation import run_saltation
+    from trajdb.studies.flux import ustar_sweep
+    from trajdb.studies.lookup_feedback import _ensure_family, des_setup_from_saltation
+    from trajdb.setup import load_saltation_config
+    cfg = "pipelines/feedback/quartz242.toml"
+    run_saltation(cfg, seed=0, progress=False, overrides={"time.t_final": 0.05, "sampling.t_start": 0.0})
+    alg1 = []
+    for seed in range(REPEATS):
+        t = time.perf_counter()
+        ds = run_saltation(cfg, seed=seed, progress=False, overrides={"flow.ustar": 0.5})
+        alg1.append(time.perf_counter() - t)
+    sweep = ustar_sweep(cfg, [0.5], progress=False)
+    with tempfile.TemporaryDirectory() as tmp:
+        t = time.perf_counter()
+        folder = _ensure_family(sweep, 0, load_saltation_config(cfg), __import__("pathlib").Path(tmp) / "f", True)
+        t_family = time.perf_counter() - t
+        model = FamilyLookup(folder)
+        setup = des_setup_from_saltation(cfg, ustar=0.5, family_folder=folder)
+        simulate_des_feedback(setup.replace({"des.t_final": 0.1, "des.t_transient": 0.05}), model,
+                              np.random.default_rng(0))
+        des, out = [], None
+        for seed in range(REPEATS):
+            t = time.perf_counter()
+            out = simulate_des_feedback(setup, model, np.random.default_rng(seed))
+            des.append(time.perf_counter() - t)
+    a, b = statistics.median(alg1), statistics.median(des)
+    print(json.dumps({"alg1": a, "des": b, "speedup": a / b, "impacts": out.attrs["n_impacts"],
+                      "Q_alg1": float(sweep.Q[0]), "Q_des": out.attrs["Q"], "family": t_family}))
+""")
+
+
+_CALIBRATED_CHILD = textwrap.dedent("""
+    import json, statistics, time
+    from trajdb.simulate.saltation import run_saltation
+    cfg = "pipelines/calibrated/creyssels242.toml"
+    run_saltation(cfg, seed=0, progress=False, overrides={"time.t_final": 0.05, "sampling.t_start": 0.0})
+    walls, Q = [], []
+    for seed in range(REPEATS):
+        t = time.perf_counter()
+        ds = run_saltation(cfg, seed=seed, progress=False, overrides={"flow.ustar": 0.49282})
+        walls.append(time.perf_counter() - t)
+        Q.append(ds.attrs["Q_total"])
+    print(json.dumps({"wall": statistics.median(walls), "Q": statistics.median(Q)}))
+""")
+
+
 def _child(code: str) -> dict:
     out = subprocess.run([sys.executable, "-c", code.replace("REPEATS", str(RUN_REPEATS))], cwd=ROOT,
                          capture_output=True, text=True, check=True, timeout=1200)
@@ -142,6 +193,17 @@ def run() -> list[dict]:
     rows.append({"benchmark": "Algorithm 1 with feedback, effective rate (whole step)", "value": f["rate"],
                  "unit": "particle-steps/s", "target": "",
                  "notes": f"compare: {r['rate']:.3g} for the Table 5.1 run without feedback above"})
+    d = _child(_DES_FEEDBACK_CHILD)
+    rows.append({"benchmark": "DES with feedback on a wind family vs Algorithm 1 with feedback (same 6 s)",
+                 "value": d["speedup"], "unit": "x", "target": ">= 20",
+                 "notes": f"quartz 242 um, u* = 0.5 m/s, one core, median of {RUN_REPEATS}: Algorithm 1 "
+                          f"{d['alg1']:.2f} s, DES {d['des']:.2f} s ({d['impacts'] / d['des']:.3g} impacts/s); "
+                          f"Q {d['Q_alg1']:.4g} vs {d['Q_des']:.4g} kg/m/s; building the family (once) {d['family']:.1f} s"})
+    c = _child(_CALIBRATED_CHILD)
+    rows.append({"benchmark": "calibrated preset, one Creyssels case (u* = 0.49 m/s, 6 s simulated)", "value": c["wall"],
+                 "unit": "s", "target": "seconds (COMSALT: ~8 min a case, published)",
+                 "notes": f"pipelines/calibrated/creyssels242.toml, one core, median of {RUN_REPEATS} seeds; "
+                          f"Q_total {c['Q']:.4g} kg/m/s against 0.0316 measured"})
     return rows
 
 
