@@ -66,6 +66,7 @@ def test_one_grain_by_hand():
     from trajdb.kinematics import ejection_velocity
     from trajdb.physics import drag_prefactor
     from trajdb.simulate.saltation import kernels as k
+    from trajdb.simulate.saltation.feedback import level_array
     from trajdb.wind import LOG_LAW, log_levels
 
     d, ustar, z0, dt = 3e-4, 0.4, 1e-4, 1e-3
@@ -73,7 +74,7 @@ def test_one_grain_by_hand():
     m = float(particle_mass(d))
     vx, vy, vz = (float(v) for v in ejection_velocity(e1, th1, 0.0, m))
     levels, dl = log_levels(z0, 0.2, 40)
-    lev = np.array([z0, np.log(z0), dl, 40.0])
+    lev = level_array(z0, levels, dl)
     flux = np.zeros(40)
     S = np.zeros((1, k.NCOL))
     S[0, [k.X, k.Y, k.Z, k.VX, k.VY, k.VZ, k.D, k.FRAC, k.EID]] = [0.01, 0.01, 0.0, vx, vy, vz, d, 1.0, -1.0]
@@ -135,3 +136,20 @@ def test_restart_with_feedback_ends_like_an_unbroken_run(tmp_path):
     for v in ("n_airborne", "ustar_surface", "tau_p", "tau_p_history", "mass_flux"):
         np.testing.assert_array_equal(resumed[v].values, unbroken[v].values, err_msg=v)
     assert resumed.attrs["particle_steps"] == unbroken.attrs["particle_steps"]
+
+
+def test_levels_below_counts_the_table_and_the_fast_path_agrees():
+    from trajdb.setup import load_saltation_config
+    from trajdb.simulate.saltation.feedback import WindFeedback
+    from trajdb.simulate.saltation.kernels import levels_below, levels_below_near
+
+    fb = WindFeedback(load_saltation_config("pipelines/feedback/quartz242.toml"))
+    rng = np.random.default_rng(5)
+    z_old = np.concatenate([rng.uniform(0, 0.6, 3000), fb.z, np.nextafter(fb.z, -1.0), np.nextafter(fb.z, 2.0)])
+    z_new = np.maximum(z_old + rng.normal(0, 2e-3, z_old.size), -1e-3)
+    truth_old = np.searchsorted(fb.z, z_old, side="right")  # levels at or below z
+    truth_new = np.where(z_new < 0, 0, np.searchsorted(fb.z, z_new, side="right"))
+    got_old = np.array([levels_below(z, fb.lev) for z in z_old])
+    np.testing.assert_array_equal(got_old, np.where(z_old < 0, 0, truth_old))
+    got_new = np.array([levels_below_near(z, int(k), fb.lev) for z, k in zip(z_new, got_old)])
+    np.testing.assert_array_equal(got_new, truth_new)

@@ -44,13 +44,21 @@ import math
 
 import numpy as np
 
-from trajdb.simulate.saltation.kernels import LEV_N
+from trajdb.simulate.saltation.kernels import LEV_HEADER, LEV_N
 from trajdb.wind import log_levels, profile_from_stress, surface_ustar
 
-__all__ = ["WindFeedback", "NO_LEVELS"]
+__all__ = ["WindFeedback", "NO_LEVELS", "level_array"]
 
 #: The level array of a run without feedback (the kernels count nothing).
 NO_LEVELS = np.zeros(4)
+
+
+def level_array(z0: float, z: np.ndarray, dl: float) -> np.ndarray:
+    """The kernels' description of the stress levels z_k = z0 (exp(k dl) - 1) (:func:`trajdb.wind.log_levels`):
+    [z0, ln z0, dl, n_levels, z_0, ..., z_{n-1}]."""
+    lev = np.concatenate([[z0, math.log(z0), dl, float(len(z))], np.asarray(z, float)])
+    assert int(lev[LEV_N]) == len(z) and lev.size == LEV_HEADER + len(z)
+    return lev
 
 
 class WindFeedback:
@@ -69,8 +77,7 @@ class WindFeedback:
         self.z0 = float(cfg.flow.z0)
         self.area = cfg.box.lx * cfg.box.ly
         self.z, self.dl = log_levels(self.z0, fb.z_top, fb.n_levels)
-        self.lev = np.array([self.z0, math.log(self.z0), self.dl, float(fb.n_levels)])
-        assert int(self.lev[LEV_N]) == self.z.size
+        self.lev = level_array(self.z0, self.z, self.dl)
         self.relax_time = fb.relax_time
         self.t_start = cfg.sampling.t_start
         n = self.z.size

@@ -19,7 +19,8 @@ from trajdb.physics import acceleration_kernel, grain_volume_kernel, particle_ma
 
 __all__ = ["X", "Y", "Z", "VX", "VY", "VZ", "AX", "AY", "AZ", "D", "KD", "FRAC", "EID", "TEJ", "NCOL",
            "I_X0", "I_Y0", "I_Z0", "I_XI", "I_YI", "I_VX", "I_VY", "I_VZ", "I_T", "I_D", "I_EID", "I_TEJ",
-           "I_FRAC", "NIMP", "NACC", "KL", "LEV_Z0", "LEV_LNZ0", "LEV_DL", "LEV_N", "levels_below", "cross_levels",
+           "I_FRAC", "NIMP", "NACC", "KL", "LEV_Z0", "LEV_LNZ0", "LEV_DL", "LEV_N", "LEV_HEADER", "levels_below",
+           "levels_below_near", "cross_levels",
            "launch", "A_N", "A_VOL", "A_VX", "A_VX2", "A_VY", "A_VY2", "A_VZ", "A_VZ2", "A_SP",
            "A_SP2", "A_D", "A_D2", "init_acceleration", "advance", "totals", "ground_volume", "sample_slices"]
 
@@ -27,8 +28,10 @@ __all__ = ["X", "Y", "Z", "VX", "VY", "VZ", "AX", "AY", "AZ", "D", "KD", "FRAC",
 X, Y, Z, VX, VY, VZ, AX, AY, AZ, D, KD, FRAC, EID, TEJ, KL = range(15)
 NCOL = 15
 # The stress levels of the wind feedback: lev = [z0, ln z0, dl, n_levels] (n_levels = 0: no feedback);
-# level k is at z_k = z0 (exp(k dl) - 1), k = 0 .. n_levels - 1 (level 0 is the bed).
+# level k is at z_k = z0 (exp(k dl) - 1), k = 0 .. n_levels - 1 (level 0 is the bed); the heights
+# z_k follow the header, at lev[LEV_HEADER + k].
 LEV_Z0, LEV_LNZ0, LEV_DL, LEV_N = range(4)
+LEV_HEADER = 4
 # Columns of the impact buffer.
 (I_X0, I_Y0, I_Z0, I_XI, I_YI, I_VX, I_VY, I_VZ, I_T, I_D, I_EID, I_TEJ, I_FRAC) = range(13)
 NIMP = 13
@@ -47,13 +50,33 @@ def init_acceleration(S, start, stop, ustar, z0, wind, nu, kappa, g):
 
 @jit
 def levels_below(z, lev):
-    """Number of stress levels at or below the height z (0 below the bed; at most n_levels)."""
+    """Number of stress levels at or below the height z (0 below the bed; at most n_levels).
+
+    The log of the level spacing gives the count; the table of level heights
+    (``lev[LEV_HEADER:]``) settles it where rounding could put z on either side of a level.
+    """
     if z < 0.0:
         return 0
+    nl = int(lev[LEV_N])
     s = (math.log(z + lev[LEV_Z0]) - lev[LEV_LNZ0]) / lev[LEV_DL]
     k = int(s) + 1
+    if k > nl:
+        k = nl
+    while k < nl and lev[LEV_HEADER + k] <= z:
+        k += 1
+    while k > 0 and lev[LEV_HEADER + k - 1] > z:
+        k -= 1
+    return k
+
+
+@jit
+def levels_below_near(z, k0, lev):
+    """:func:`levels_below` of z for a grain that had k0 levels below it: two comparisons, and the
+    log only when it has crossed a level."""
     nl = int(lev[LEV_N])
-    return k if k < nl else nl
+    if (k0 == 0 or lev[LEV_HEADER + k0 - 1] <= z) and (k0 >= nl or z < lev[LEV_HEADER + k0]):
+        return k0
+    return levels_below(z, lev)
 
 
 @jit
@@ -141,8 +164,8 @@ def advance(S, n, dt, t0, ustar, z0, wind, nu, kappa, g, lx, ly, lz, imp, lev, f
             ntop += 1
         else:
             if feedback:
-                k1 = levels_below(z1, lev)
                 k0 = int(S[i, KL])
+                k1 = levels_below_near(z1, k0, lev)
                 if k1 != k0:
                     cross_levels(flux, k0, k1, particle_mass_kernel(d, rho_s) * 0.5 * (vx + vx1))
             S[j, X] = x1 % lx
