@@ -183,7 +183,7 @@ def run() -> list[dict]:
                  "notes": f"the same {N_KERNEL} grains and step as the row above without feedback"})
     rows.append({"benchmark": "feedback kernel rate / no-feedback kernel rate (same run)", "value": rate_fb / rate,
                  "unit": "1", "target": ">= 0.77 (feedback costs <= 30%)",
-                 "notes": "the extra work: one log per grain-step for its level, the crossings, the tabulated wind"})
+                 "notes": "the extra work: each grain-step checks its stress level against the level table (a log only when it crossed one), the crossings, the tabulated wind"})
     f = _child(_FEEDBACK_CHILD)
     rows.append({"benchmark": "Algorithm 1 with feedback, quartz 242 um, u* = 0.7 m/s, wall time", "value": f["wall"],
                  "unit": "s", "target": "seconds",
