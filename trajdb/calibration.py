@@ -200,23 +200,23 @@ def predict(model, observations: Sequence[ImpactObservation], *, d_default: floa
     """
     out = np.empty(len(observations))
     physics = getattr(model, "physics", DEFAULT_PHYSICS)
-    beds = {}
+    by_bed: dict = {}
     for i, o in enumerate(observations):
-        d = o.d if o.d is not None else d_default
-        if d not in beds:  # an experiment's grains are its bed's too (the ejecta of a 6 mm bead bed are 6 mm)
-            beds[d] = model if d is None else _with_bed(model, d)
-        m = beds[d]
-        if hasattr(m, "expected"):
-            out[i] = float(np.asarray(m.expected(o.v_i, d)[o.quantity]))
+        by_bed.setdefault(o.d if o.d is not None else d_default, []).append(i)
+    for d, idx in by_bed.items():
+        # an experiment's grains are its bed's too (the ejecta of a 6 mm bead bed are 6 mm)
+        m = model if d is None else _with_bed(model, d)
+        if hasattr(m, "expected"):  # closed form: one call for every observation on this bed
+            means = m.expected(np.array([observations[i].v_i for i in idx]), d)
+            out[idx] = [float(means[observations[i].quantity][j]) for j, i in enumerate(idx)]
         else:
-            out[i] = _monte_carlo(m, o, d if d is not None else _bed_mean(m), physics, n, seed)
+            for i in idx:
+                out[i] = _monte_carlo(m, observations[i], d if d is not None else _bed_mean(m), physics, n, seed)
     return out
 
 
 def _with_bed(model, d: float):
-    """``model`` on a bed of grains of diameter ``d`` [m]."""
-    if hasattr(model, "with_bed"):
-        return model.with_bed(d)
+    """``model`` on a monodisperse bed of grains of diameter ``d`` [m]."""
     from trajdb.beds import DiracDiameter
 
     return dataclasses.replace(model, diameters=DiracDiameter(float(d)))

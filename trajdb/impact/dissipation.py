@@ -55,6 +55,26 @@ def alpha_bound_energy_angle(e0, theta0, alpha0, e_k):
     return alpha0 * (-np.expm1(-e0 / e_k)) * np.sin(np.deg2rad(theta0))
 
 
+def _check_model2_bounds(model, scale: str, units: str) -> None:
+    """Eq. (4.4) for a Model-2-like dissipation: 0 < alpha0_inf < alpha0_sup <= 1 and
+    <scale>_inf >= <scale>_sup > 0 (the energy scales e_k [J] or the speed scales v_k [1])."""
+    c = type(model).__name__
+    a_inf = check_scalar(f"{c}.alpha0_inf", model.alpha0_inf, 0.0, 1.0, lo_open=True, units="1")
+    a_sup = check_scalar(f"{c}.alpha0_sup", model.alpha0_sup, 0.0, 1.0, lo_open=True, units="1")
+    k_inf, k_sup = f"{scale}_inf", f"{scale}_sup"
+    s_inf = check_scalar(f"{c}.{k_inf}", getattr(model, k_inf), 0.0, math.inf, lo_open=True, units=units)
+    s_sup = check_scalar(f"{c}.{k_sup}", getattr(model, k_sup), 0.0, math.inf, lo_open=True, units=units)
+    u = "" if units == "1" else f" {units}"
+    if not a_inf < a_sup:
+        raise ValueError(f"{c}: Eq. (4.4) needs alpha0_inf < alpha0_sup, got alpha0_inf = {a_inf!r} >= "
+                         f"alpha0_sup = {a_sup!r}")
+    if not s_inf >= s_sup:
+        raise ValueError(f"{c}: Eq. (4.4) needs {k_inf} >= {k_sup}, got {k_inf} = {s_inf!r}{u} < "
+                         f"{k_sup} = {s_sup!r}{u}")
+    for name, v in (("alpha0_inf", a_inf), ("alpha0_sup", a_sup), (k_inf, s_inf), (k_sup, s_sup)):
+        object.__setattr__(model, name, v)
+
+
 def _alpha(lo, hi, rng):
     # U(lo, hi) as lo + (hi - lo) u, u in [0, 1): alpha < hi < 1 always.
     return lo + (hi - lo) * rng.random(np.shape(lo))
@@ -168,19 +188,7 @@ class DissipationEnergyAngle(_UniformAlpha):
     e_sup: float
 
     def __post_init__(self) -> None:
-        c = "DissipationEnergyAngle"
-        a_inf = check_scalar(f"{c}.alpha0_inf", self.alpha0_inf, 0.0, 1.0, lo_open=True, units="1")
-        a_sup = check_scalar(f"{c}.alpha0_sup", self.alpha0_sup, 0.0, 1.0, lo_open=True, units="1")
-        e_inf = check_scalar(f"{c}.e_inf", self.e_inf, 0.0, math.inf, lo_open=True, units="J")
-        e_sup = check_scalar(f"{c}.e_sup", self.e_sup, 0.0, math.inf, lo_open=True, units="J")
-        if not a_inf < a_sup:
-            raise ValueError(f"{c}: Eq. (4.4) needs alpha0_inf < alpha0_sup, got alpha0_inf = {a_inf!r} >= "
-                             f"alpha0_sup = {a_sup!r}")
-        if not e_inf >= e_sup:
-            raise ValueError(f"{c}: Eq. (4.4) needs e_inf >= e_sup, got e_inf = {e_inf!r} J < "
-                             f"e_sup = {e_sup!r} J")
-        for name, v in (("alpha0_inf", a_inf), ("alpha0_sup", a_sup), ("e_inf", e_inf), ("e_sup", e_sup)):
-            object.__setattr__(self, name, v)
+        _check_model2_bounds(self, "e", "J")
 
     def bounds(self, e0, theta0):
         """(alpha_inf, alpha_sup) of Eq. (4.3) for each impact [1].
@@ -244,18 +252,7 @@ class DissipationSpeedAngle(_UniformAlpha):
     needs_speed = True
 
     def __post_init__(self) -> None:
-        c = "DissipationSpeedAngle"
-        a_inf = check_scalar(f"{c}.alpha0_inf", self.alpha0_inf, 0.0, 1.0, lo_open=True, units="1")
-        a_sup = check_scalar(f"{c}.alpha0_sup", self.alpha0_sup, 0.0, 1.0, lo_open=True, units="1")
-        v_inf = check_scalar(f"{c}.v_inf", self.v_inf, 0.0, math.inf, lo_open=True, units="1")
-        v_sup = check_scalar(f"{c}.v_sup", self.v_sup, 0.0, math.inf, lo_open=True, units="1")
-        if not a_inf < a_sup:
-            raise ValueError(f"{c}: needs alpha0_inf < alpha0_sup, got alpha0_inf = {a_inf!r} >= "
-                             f"alpha0_sup = {a_sup!r}")
-        if not v_inf >= v_sup:
-            raise ValueError(f"{c}: needs v_inf >= v_sup, got v_inf = {v_inf!r} < v_sup = {v_sup!r}")
-        for name, v in (("alpha0_inf", a_inf), ("alpha0_sup", a_sup), ("v_inf", v_inf), ("v_sup", v_sup)):
-            object.__setattr__(self, name, v)
+        _check_model2_bounds(self, "v", "1")
 
     def bounds(self, v_star, theta0):
         """(alpha_inf, alpha_sup) for each impact [1].

@@ -38,8 +38,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from trajdb.beds import DiracDiameter
-from trajdb.checks import check_interval, check_rng, check_scalar
-from trajdb.impact.model import ImpactResult, check_impacts, empty_result, to_thesis_angles
+from trajdb.checks import check_interval, check_scalar
+from trajdb.impact.model import ImpactResult, empty_result, splash_inputs, to_thesis_angles
 from trajdb.physics import DEFAULT_PHYSICS, Physics, particle_mass
 
 __all__ = ["SplashKokRenno2009", "KOK_RENNO_2009"]
@@ -130,12 +130,6 @@ class SplashKokRenno2009:
         lo, hi = self.diameters.bounds()
         return 0.5 * (lo + hi)
 
-    def with_bed(self, d: float) -> "SplashKokRenno2009":
-        """The same splash on a monodisperse bed of diameter d [m] (experiments on a bed of the impactor's grains)."""
-        import dataclasses
-
-        return dataclasses.replace(self, diameters=DiracDiameter(float(d)))
-
     def rebound_probability(self, v_i):
         """P = B (1 - exp(-gamma v_I)) [1]."""
         return self.B * -np.expm1(-self.gamma * np.asarray(v_i, float))
@@ -187,13 +181,8 @@ class SplashKokRenno2009:
         ejected grain: diameter, speed, angle (exponentials), plane (uniform).
         ``e_post`` is NaN (no dissipation stage).
         """
-        check_rng(rng)
-        e0, theta0, phi0, d0 = check_impacts(e0, theta0, phi0, d0)
+        e0, theta0, phi0, d0, m0, v_i = splash_inputs(self, e0, theta0, phi0, rng, d0)
         n = e0.size
-        if d0 is None:
-            d0 = np.asarray(self.diameters.sample(n, rng), float)
-        m0 = particle_mass(d0, self.physics)
-        v_i = np.sqrt(2.0 * e0 / m0)
         D = self.bed_diameter
         # rebound
         rebounds = rng.random(n) < self.rebound_probability(v_i)

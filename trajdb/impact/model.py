@@ -38,6 +38,7 @@ __all__ = [
     "empty_result",
     "check_impacts",
     "to_thesis_angles",
+    "splash_inputs",
 ]
 
 logger = logging.getLogger(__name__)
@@ -200,6 +201,18 @@ def check_impacts(e0, theta0, phi0, d0=None):
     if d0 is None:
         flat.append(None)
     return tuple(flat)
+
+
+def splash_inputs(model, e0, theta0, phi0, rng, d0=None):
+    """What an empirical splash function starts from: the checked, flattened impacts (:func:`check_impacts`),
+    the impactors' diameters (drawn from ``model.diameters`` when not given), masses [kg] and impact speeds
+    [m s-1]: (e0, theta0, phi0, d0, m0, v_i)."""
+    check_rng(rng)
+    e0, theta0, phi0, d0 = check_impacts(e0, theta0, phi0, d0)
+    if d0 is None:
+        d0 = np.asarray(model.diameters.sample(e0.size, rng), float)
+    m0 = particle_mass(d0, model.physics)
+    return e0, theta0, phi0, d0, m0, np.sqrt(2.0 * e0 / m0)
 
 
 # --------------------------------------------------------------------------

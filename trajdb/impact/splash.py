@@ -26,8 +26,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from trajdb.beds import DiracDiameter
-from trajdb.checks import check_interval, check_rng, check_scalar
-from trajdb.impact.model import ImpactResult, check_impacts, empty_result, to_thesis_angles
+from trajdb.checks import check_interval, check_scalar
+from trajdb.impact.model import ImpactResult, empty_result, splash_inputs, to_thesis_angles
 from trajdb.physics import DEFAULT_PHYSICS, Physics, particle_mass
 
 __all__ = [
@@ -207,13 +207,8 @@ class SplashYouXing2019:
         ImpactResult
             ``e_post`` is NaN (there is no dissipation stage).
         """
-        check_rng(rng)
-        e0, theta0, phi0, d0 = check_impacts(e0, theta0, phi0, d0)
+        e0, theta0, phi0, d0, m0, v_i = splash_inputs(self, e0, theta0, phi0, rng, d0)
         n = e0.size
-        if d0 is None:
-            d0 = np.asarray(self.diameters.sample(n, rng), float)
-        m0 = particle_mass(d0, self.physics)
-        v_i = np.sqrt(2.0 * e0 / m0)
         theta_i = 90.0 - theta0
         outside = ((v_i < EXPERIMENT_SPEED_RANGE[0]) | (v_i > EXPERIMENT_SPEED_RANGE[1])
                    | (theta_i < EXPERIMENT_ANGLE_RANGE[0]) | (theta_i > EXPERIMENT_ANGLE_RANGE[1]))
