@@ -23,12 +23,12 @@ from __future__ import annotations
 import math
 import tomllib
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
 
 from trajdb.io import to_toml
+from trajdb.paths import resolve_preset
 from trajdb.trajectory import INPUT_RANGES, check_inputs
 
 __all__ = ["AXES", "GridSpec", "load_grid"]
@@ -171,11 +171,8 @@ class GridSpec:
 
 
 def load_grid(path) -> GridSpec:
-    """Read a :class:`GridSpec` from a TOML file."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"grid file {str(path)!r} does not exist")
-    return GridSpec.from_toml(path.read_text())
+    """Read a :class:`GridSpec` from a TOML file: a path or a preset's name (``table21``, ``surrogate``)."""
+    return GridSpec.from_toml(resolve_preset(path, "grid file").read_text())
 
 
 # ranges of the axes, for messages elsewhere

@@ -3,7 +3,7 @@
 ``[setup] algorithm`` picks the setup class (:data:`SETUPS`); the loader
 checks everything before anything runs and raises ``ValueError`` naming the
 field, the value and the allowed range (``FileNotFoundError`` for a missing
-file).
+file).  A file is a path or a preset's name (``table53``).
 """
 
 from __future__ import annotations
@@ -15,6 +15,7 @@ from trajdb.setup.samplers import DESConfig, GenealogyConfig
 from trajdb.setup.saltation import SaltationConfig
 from trajdb.setup.schema import Setup, build_setup
 from trajdb.io import read_toml
+from trajdb.paths import resolve_preset
 from trajdb.setup.overrides import apply_overrides
 
 __all__ = ["SETUPS", "load_setup", "load_genealogy_config", "load_des_config", "load_saltation_config"]
@@ -29,8 +30,9 @@ def load_setup(config, overrides: Mapping[str, Any] | None = None, *, algorithm:
     Parameters
     ----------
     config : str, Path, Mapping or Setup
-        A TOML file (``pipelines/table53.toml``), a TOML-like mapping, or an
-        already loaded setup.
+        A TOML file (``pipelines/table53.toml``), a preset by name (``table53``,
+        ``feedback/quartz242``; see :func:`trajdb.paths.resolve_preset`), a
+        TOML-like mapping, or an already loaded setup.
     overrides : mapping, optional
         Dotted keys to set before validation, e.g. ``{"flow.ustar": 0.6}``.
     algorithm : {"genealogy", "des", "saltation"}, optional
@@ -45,7 +47,8 @@ def load_setup(config, overrides: Mapping[str, Any] | None = None, *, algorithm:
             raise ValueError(f"a {algorithm!r} setup is needed, got a {config.ALGORITHM!r} setup ({config.name})")
         return config.replace(overrides)
     if isinstance(config, (str, Path)):
-        doc, source = read_toml(config), str(config)
+        path = resolve_preset(config)
+        doc, source = read_toml(path), str(path)
     elif isinstance(config, Mapping):
         doc, source = dict(config), "<mapping>"
     else:

@@ -24,11 +24,11 @@ or, for a single panel, the cases at the top level (``[[case]]`` with
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any, Mapping
 
 from trajdb.setup.schema import Setup, check_keys
 from trajdb.io import read_toml
+from trajdb.paths import resolve_preset
 
 __all__ = ["SweepCase", "SweepPanel", "Sweep", "load_sweep"]
 
@@ -89,10 +89,11 @@ def _case(c: Mapping[str, Any], where: str) -> SweepCase:
 
 
 def load_sweep(path, overrides: Mapping[str, Any] | None = None) -> Sweep:
-    """Read a sweep TOML file and validate every case's setup (see the module docstring)."""
+    """Read a sweep TOML file (a path or a preset's name, ``sweeps/fig5_22``) and validate every case's setup
+    (see the module docstring)."""
     from trajdb.setup.load import load_setup
 
-    path = Path(path)
+    path = resolve_preset(path, "sweep file")
     doc = read_toml(path, "sweep file")
     check_keys("sweep file", doc, {"sweep", "panel", "case"}, required=("sweep",))
     if ("panel" in doc) == ("case" in doc):
