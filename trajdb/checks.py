@@ -24,6 +24,8 @@ __all__ = [
     "check_rng",
     "check_size",
     "build_named",
+    "available_memory",
+    "check_memory",
 ]
 
 
@@ -154,3 +156,36 @@ def build_named(kind: str, table: Mapping[str, Any], registry: Mapping[str, type
     if missing:
         raise ValueError(f"{kind}: model {model!r} needs parameter(s) {missing}")
     return cls(**table)
+
+
+def available_memory() -> int:
+    """Bytes of memory available to a new allocation now (``MemAvailable`` of /proc/meminfo; else physical memory)."""
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    try:
+        import os
+
+        return int(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+    except (ValueError, OSError, AttributeError):
+        return 1 << 62
+
+
+def _gib(n: float) -> str:
+    return f"{n / 2**30:.3g} GiB"
+
+
+def check_memory(nbytes: float, what: str, hint: str = "") -> None:
+    """``MemoryError`` in one line if ``nbytes`` (an estimate) exceeds the memory available now.
+
+    ``what`` says what needs it (``"grid: one block of 1e9 trajectories"``);
+    ``hint`` how to make it smaller.
+    """
+    avail = available_memory()
+    if nbytes > avail:
+        raise MemoryError(f"{what} needs about {_gib(nbytes)} of memory; {_gib(avail)} is available"
+                          + (f"; {hint}" if hint else ""))

@@ -30,6 +30,38 @@ class _Parser(argparse.ArgumentParser):
         raise UsageError(message)
 
 
+def _int_at_least(lo: int):
+    """An argparse type: an integer >= lo (argparse names the option in its message)."""
+    def parse(text):
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be an integer >= {lo}, got {text!r}") from None
+        if v < lo:
+            raise argparse.ArgumentTypeError(f"must be an integer >= {lo}, got {v}")
+        return v
+    parse.__name__ = f"integer >= {lo}"
+    return parse
+
+
+SEED = _int_at_least(0)
+COUNT = _int_at_least(1)
+
+
+def _check_out(args, attr: str = "out", option: str = "--out", suffixes=(".nc",)):
+    """The one output policy: a file with the right suffix, refused if it exists unless --overwrite."""
+    from trajdb.io import check_output_path
+
+    path = getattr(args, attr)
+    if path is not None:
+        check_output_path(path, option, suffixes, overwrite=getattr(args, "overwrite", False))
+    return path
+
+
+def _add_overwrite(p):
+    p.add_argument("--overwrite", action="store_true", help="replace an existing output file")
+
+
 def _add_ejection_args(p):
     p.add_argument("--e1", type=float, required=True, help="ejection energy [J]")
     p.add_argument("--theta1", type=float, required=True, help="ejection angle from the vertical [degree]")
@@ -51,20 +83,33 @@ def _print_result(ds, as_json):
         print(json.dumps(values))
     else:
         for k in names:
-            units = "" if k == "status" else ds[k].attrs.get("units", "")
+            units = ds[k].attrs.get("units", "")
+            if k == "status":  # say what it means
+                a = ds[k].attrs
+                meanings = dict(zip((int(v) for v in a.get("flag_values", [])), a.get("flag_meanings", "").split()))
+                units = meanings.get(values[k], "")
             print(f"{k:9s} {values[k]!s:>24s} {units}")
 
 
 def _cmd_integrate(args):
     from trajdb.trajectory import integrate, trajectory_path
 
+    _check_out(args, "path_out", "--path-out")
     kw = {"method": args.method, "t_max": args.t_max}
     if args.method == "newmark":
+        if args.rtol is not None:
+            raise UsageError("--rtol is for --method adaptive; newmark takes --dt or --rule")
         if args.dt is not None:
+            if args.rule is not None:
+                raise UsageError("give --dt (a fixed time step) or --rule (the Table 2.2 rule), not both")
             kw["dt"] = args.dt
-        kw["rule"] = args.rule
-    elif args.rtol is not None:
-        kw["rtol"] = args.rtol
+        kw["rule"] = args.rule or "linear"
+    else:
+        if args.dt is not None or args.rule is not None:
+            raise UsageError(f"--{'dt' if args.dt is not None else 'rule'} is for --method newmark; "
+                             "adaptive takes --rtol")
+        if args.rtol is not None:
+            kw["rtol"] = args.rtol
     ej = dict(e1=args.e1, theta1=args.theta1, phi1=args.phi1, d=args.d, ustar=args.ustar, z0=args.z0)
     ds = integrate(**ej, **kw)
     _print_result(ds, args.json)
@@ -80,44 +125,80 @@ def _cmd_build(args):
     from trajdb.database import build_database
     from trajdb.grid import load_grid
 
+    _check_out(args)
     spec = load_grid(args.grid)
     kw = {"method": args.method}
     if args.method == "newmark":
         kw["rule"] = args.rule
     if args.t_max is not None:
         kw["t_max"] = args.t_max
-    if args.workers is not None and args.workers < 1:
-        raise UsageError(f"--workers = {args.workers} must be >= 1")
+    if args.worker_timeout is not None and not args.worker_timeout > 0:
+        raise UsageError(f"--worker-timeout = {args.worker_timeout} must be > 0 seconds")
     out = build_database(spec, args.out, scheduler=args.scheduler, workers=args.workers,
-                         progress=not args.quiet, overwrite=args.overwrite, **kw)
+                         progress=not args.quiet, overwrite=args.overwrite, worker_timeout=args.worker_timeout,
+                         dashboard=args.dashboard, **kw)
     if not args.quiet:
         print(f"wrote {out} ({spec.describe()})")
 
 
 def _read_points_csv(path):
+    """The columns e1..z0 of a CSV file, or a one-line error naming the file, the row and the column."""
+    import csv
+
     import numpy as np
 
     names = ("e1", "theta1", "phi1", "d", "ustar", "z0")
     try:
-        data = np.genfromtxt(path, delimiter=",", names=True, dtype=float, encoding="utf-8")
-    except OSError:
+        with open(path, newline="", encoding="utf-8") as fh:
+            rows = [r for r in csv.reader(fh) if r and not r[0].lstrip().startswith("#")]
+    except IsADirectoryError:
+        raise UsageError(f"--in {path!r} is a directory, not a CSV file") from None
+    except FileNotFoundError:
         raise FileNotFoundError(f"--in {path!r} does not exist") from None
-    missing = [n for n in names if n not in (data.dtype.names or ())]
+    except UnicodeDecodeError:
+        raise UsageError(f"--in {path!r} is not a text (CSV) file") from None
+    if not rows:
+        raise UsageError(f"--in {path}: the file is empty; it needs a header {','.join(names)} and one row per point")
+    header = [h.strip() for h in rows[0]]
+    missing = [n for n in names if n not in header]
     if missing:
         raise UsageError(f"--in {path}: missing column(s) {missing}; the header needs {', '.join(names)}")
-    return {n: np.atleast_1d(data[n]) for n in names}
+    if len(rows) == 1:
+        raise UsageError(f"--in {path}: a header but no rows of points")
+    cols = {n: header.index(n) for n in names}
+    out = {n: np.empty(len(rows) - 1) for n in names}
+    for i, row in enumerate(rows[1:]):
+        line = i + 2  # 1-based, the header is line 1
+        if len(row) != len(header):
+            raise UsageError(f"--in {path}, line {line}: {len(row)} cells, the header has {len(header)}")
+        for n, j in cols.items():
+            try:
+                out[n][i] = float(row[j])
+            except ValueError:
+                raise UsageError(f"--in {path}, line {line}, column {n}: {row[j].strip()!r} is not a number") from None
+            if not np.isfinite(out[n][i]):
+                raise UsageError(f"--in {path}, line {line}, column {n}: {row[j].strip()!r} is not a finite number")
+    return out
 
 
 def _cmd_query(args):
     from trajdb.surrogate import TrajectoryLookup
 
-    lookup = TrajectoryLookup(args.database, outside=args.outside)
+    from pathlib import Path
+
+    if Path(args.database).is_dir():
+        raise UsageError(f"--database {args.database!r} is a directory; give the trajectory database file (.nc)")
     if args.infile:
         if any(getattr(args, k) is not None for k in ("e1", "theta1", "phi1", "d", "ustar", "z0")):
             raise UsageError("give either --in FILE or the single-point options, not both")
         if not args.out:
             raise UsageError("--in needs --out (a .csv or .nc file)")
+        _check_out(args, suffixes=(".csv", ".nc"))
         pts = _read_points_csv(args.infile)
+    elif args.out:
+        raise UsageError("--out is for --in FILE (many points); a single point prints its result")
+    lookup = TrajectoryLookup(args.database, outside=args.outside)
+    if args.infile:
         ds = lookup.impact(**pts)
         if args.out.endswith(".nc"):
             from trajdb.io import write_netcdf
@@ -131,20 +212,30 @@ def _cmd_query(args):
 
             cols = ["e1", "theta1", "phi1", "d", "ustar", "z0", "e0", "theta0", "phi0", "t_impact",
                     "x_impact", "y_impact", "z_max", "status"]
+            from trajdb.io import output_error
+
             table = np.column_stack([ds[c].values.ravel() for c in cols])
             tmp = atomic_path(args.out)
-            np.savetxt(tmp, table, delimiter=",", header=",".join(cols), comments="", fmt="%.17g")
-            import os
+            try:
+                np.savetxt(tmp, table, delimiter=",", header=",".join(cols), comments="", fmt="%.17g")
+                import os
 
-            os.replace(tmp, args.out)
-        else:
-            raise UsageError(f"--out {args.out!r}: use a .csv or .nc file")
+                os.replace(tmp, args.out)
+            except OSError as exc:
+                raise output_error(args.out, exc) from None
+            finally:
+                if tmp.exists():
+                    tmp.unlink()
         return
     missing = [k for k in ("e1", "theta1", "phi1", "d", "ustar", "z0") if getattr(args, k) is None]
     if missing:
         raise UsageError(f"missing --{', --'.join(missing)} (or use --in FILE)")
     ds = lookup.impact(args.e1, args.theta1, args.phi1, args.d, args.ustar, args.z0)
     _print_result(ds, args.json)
+
+
+#: Memory of one point of `trajdb validate` (inputs, lookup and integration results, error table), an estimate.
+_VALIDATE_BYTES_PER_POINT = 8 * 120
 
 
 def _cmd_validate(args):
@@ -154,8 +245,10 @@ def _cmd_validate(args):
     from trajdb.plots.validation import write_report
     from trajdb.validation import errors_markdown, summarize_errors, validate_lookup
 
-    if args.n < 1:
-        raise UsageError(f"--n = {args.n} must be >= 1")
+    from trajdb.checks import check_memory
+
+    check_memory(args.n * _VALIDATE_BYTES_PER_POINT, f"--n {args.n}: {args.n:,} random ejections",
+                 "use a smaller --n")
     lookup = TrajectoryLookup(args.database)
     ds = validate_lookup(lookup, args.n, np.random.default_rng(args.seed))
     print(errors_markdown(summarize_errors(ds)), end="")
@@ -216,6 +309,10 @@ def _cmd_calibrate_impact(args):
     def names(text):
         return None if text is None else [t.strip() for t in text.split(",") if t.strip()]
 
+    _check_out(args, suffixes=(".toml",))
+    if args.report is None:
+        args.report = str(Path(args.out).with_suffix(".md"))
+    _check_out(args, "report", "--report", suffixes=(".md",))
     start = DEFAULT_START.get(args.model, {})
     if args.start is not None:
         doc = read_toml(args.start)
@@ -234,19 +331,37 @@ def _cmd_calibrate_impact(args):
         ("model", args.model), ("free", ",".join(free)), ("sources", args.sources), ("quantities", args.quantities),
         ("max_angle", args.max_angle)) if v is not None)
     write_preset(result, out, note=note)
-    report = Path(args.report) if args.report else out.with_suffix(".md")
+    report = Path(args.report)
     write_text(report, f"<!-- {note} -->\n" + result.markdown())
     print(result.markdown().split("\n\n| source")[0])
     print(f"wrote {out}, {report}")
 
 
+def _cmd_presets(args):
+    from trajdb.paths import presets_text
+
+    print(presets_text())
+
+
 def _check_runs(args):
-    if args.seeds < 1:
-        raise UsageError(f"--seeds = {args.seeds} must be >= 1")
-    if args.workers < 1:
-        raise UsageError(f"--workers = {args.workers} must be >= 1")
-    if args.seed is not None and args.seed < 0:
-        raise UsageError(f"--seed = {args.seed} must be a non-negative integer")
+    _check_out(args)
+
+
+def _steady_text(ds) -> str:
+    """"yes (t_final)" for one run; "2 of 3 seeds (stop: t_final x2, particle_cap x1)" for several."""
+    a = ds.attrs
+    n = int(a.get("n_seeds", 1))
+    if n > 1:
+        k = int(a.get("n_steady", n * int(a["steady_state"])))
+        reasons = ""
+        if "stop_reason" in ds:
+            import collections
+
+            counts = collections.Counter(str(r) for r in ds["stop_reason"].values.ravel())
+            reasons = " (stop: " + ", ".join(f"{r} x{c}" for r, c in counts.items()) + ")"
+        return f"{k} of {n} seeds{reasons}"
+    reason = a.get("stop_reason", "")
+    return ("yes" if int(a["steady_state"]) else "no") + (f" ({reason})" if reason else "")
 
 
 def _cmd_saltation(args):
@@ -269,12 +384,13 @@ def _cmd_saltation(args):
     a = ds.attrs
     what = f"mean over {a['n_seeds']} seeds: " if a.get("n_seeds", 1) > 1 else ""
     print(f"{what}Q = {a['Q']:.4g} kg m-1 s-1, saltation height = {a['saltation_height']:.4g} m, "
-          f"steady state: {'yes' if int(a['steady_state']) else 'no'} ({a.get('stop_reason', '')})")
+          f"steady state: {_steady_text(ds)}")
     if args.out:
         print(f"wrote {args.out}")
 
 
 def _cmd_validate_sim(args):
+    _check_out(args)
     if args.algorithm == "saltation":
         from trajdb.simulate.saltation.validation import run_validate_sim
 
@@ -330,7 +446,7 @@ def _cmd_sampler(args):
         a = ds.attrs
         print(f"mean N = {a['mean_N']:.4g}, N_in = {a['N_in']:.4g}, f_in = {a['f_in']:.4g} Hz, "
               f"f_out = {a['f_out']:.4g} Hz, N_in*f_in = {a['N_in'] * a['f_in']:.4g} Hz, steady state: "
-              f"{'yes' if int(a['steady_state']) else 'no'} ({a.get('stop_reason', '')})")
+              f"{_steady_text(ds)}")
     if args.out:
         print(f"wrote {args.out}")
 
@@ -340,13 +456,15 @@ def _add_run_args(p, preset: str, seed_help: str):
     from trajdb.paths import PIPELINES, preset_path
 
     p.add_argument("--config", default=str(preset_path(preset)),
-                   help=f"setup TOML (default {PIPELINES}/{preset})")
+                   help=f"setup TOML or preset name (default {preset.removesuffix('.toml')}; "
+                        "`trajdb presets` lists them)")
     p.add_argument("--set", action="append", metavar="KEY=VALUE",
                    help="override a setup value, e.g. --set flow.ustar=0.6 (repeatable)")
-    p.add_argument("--seeds", type=int, default=1, help="independent runs (default 1)")
-    p.add_argument("--seed", type=int, default=None, help=seed_help)
-    p.add_argument("--workers", type=int, default=1, help="processes for several seeds (results do not change)")
+    p.add_argument("--seeds", type=COUNT, default=1, help="independent runs (default 1)")
+    p.add_argument("--seed", type=SEED, default=None, help=seed_help)
+    p.add_argument("--workers", type=COUNT, default=1, help="processes for several seeds (results do not change)")
     p.add_argument("--out", default=None, help="output NetCDF file")
+    _add_overwrite(p)
     p.add_argument("--quiet", action="store_true", help="no progress output")
 
 
@@ -358,16 +476,17 @@ def build_parser() -> argparse.ArgumentParser:
     pi = sub.add_parser("integrate", help="integrate one grain from ejection to impact")
     _add_ejection_args(pi)
     pi.add_argument("--method", choices=["newmark", "adaptive"], default="newmark")
-    pi.add_argument("--rule", choices=["linear", "log10"], default="linear",
-                    help="e-axis of the Table 2.2 time-step rule (newmark)")
+    pi.add_argument("--rule", choices=["linear", "log10"], default=None,
+                    help="e-axis of the Table 2.2 time-step rule (newmark; default linear)")
     pi.add_argument("--dt", type=float, default=None, help="fixed time step [s] instead of the rule (newmark)")
     pi.add_argument("--rtol", type=float, default=None, help="relative tolerance (adaptive)")
     pi.add_argument("--t-max", type=float, default=20.0, help="give up after this flight time [s]")
     pi.add_argument("--path-out", metavar="FILE.nc", help="write the full path to this NetCDF file")
+    _add_overwrite(pi)
     pi.set_defaults(func=_cmd_integrate)
 
     pb = sub.add_parser("build", help="build a trajectory database over a grid (NetCDF)")
-    pb.add_argument("--grid", required=True, help="grid TOML, e.g. pipelines/table21.toml")
+    pb.add_argument("--grid", required=True, help="grid TOML or preset name, e.g. table21")
     pb.add_argument("--out", required=True, help="output NetCDF file, e.g. data/table21.nc")
     pb.add_argument("--method", choices=["newmark", "adaptive"], default="newmark")
     pb.add_argument("--rule", choices=["linear", "log10"], default="linear",
@@ -376,9 +495,14 @@ def build_parser() -> argparse.ArgumentParser:
     pb.add_argument("--scheduler", default=None,
                     help="threads (default), processes, synchronous, or a dask.distributed "
                          "address such as tcp://host:8786")
-    pb.add_argument("--workers", type=int, default=None, help="local threads/processes (default: all cores)")
+    pb.add_argument("--workers", type=COUNT, default=None, help="local threads/processes (default: all cores)")
+    pb.add_argument("--worker-timeout", type=float, default=None, metavar="SECONDS",
+                    help="tcp:// cluster: stop (finished parts kept) after this long without a worker "
+                         "(default: wait, saying so)")
+    pb.add_argument("--dashboard", action="store_true",
+                    help="start dask's dashboard on 127.0.0.1:8787 (local clusters; off by default)")
     pb.add_argument("--overwrite", action="store_true", help="replace an existing output file")
-    pb.add_argument("--quiet", action="store_true", help="no progress bar")
+    pb.add_argument("--quiet", action="store_true", help="no progress bar (and no dask log lines)")
     pb.set_defaults(func=_cmd_build)
 
     pq = sub.add_parser("query", help="impact states from a database by interpolation (the lookup)")
@@ -392,12 +516,13 @@ def build_parser() -> argparse.ArgumentParser:
     pq.add_argument("--outside", choices=["raise", "nan", "integrate"], default="raise",
                     help="what to do outside the database grid")
     pq.add_argument("--json", action="store_true", help="print JSON (single point)")
+    _add_overwrite(pq)
     pq.set_defaults(func=_cmd_query)
 
     pv = sub.add_parser("validate", help="measure the lookup's accuracy against direct integration")
     pv.add_argument("--database", required=True, help="trajectory database (NetCDF)")
-    pv.add_argument("--n", type=int, default=5000, help="random ejections (default 5000)")
-    pv.add_argument("--seed", type=int, default=0, help="seed of the random ejections")
+    pv.add_argument("--n", type=COUNT, default=5000, help="random ejections (default 5000)")
+    pv.add_argument("--seed", type=SEED, default=0, help="seed of the random ejections")
     pv.add_argument("--out-dir", default="figures/validation", help="where the table and figure go")
     pv.set_defaults(func=_cmd_validate)
 
@@ -405,7 +530,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_run_args(ps, "table51.toml", seed_help="seed of the run (several: seed, seed+1, ...)")
     ps.add_argument("--checkpoint", help="checkpoint file (restarts from it when it exists)")
     ps.add_argument("--checkpoint-every", type=float, default=None, help="wall-clock seconds between checkpoints")
-    ps.add_argument("--max-particles", type=int, default=None, help="stop a runaway growth at this many grains")
+    ps.add_argument("--max-particles", type=COUNT, default=None, help="stop a runaway growth at this many grains")
     ps.set_defaults(func=_cmd_saltation)
 
     for name, helptext, default in (
@@ -421,11 +546,12 @@ def build_parser() -> argparse.ArgumentParser:
     pvs.add_argument("algorithm", choices=["saltation", "genealogy", "des"])
     pvs.add_argument("--config", default=None, help="setup TOML (default: the standard setup)")
     pvs.add_argument("--database", default=None, help="trajectory database of the lookup")
-    pvs.add_argument("--seed", type=int, default=None, help="seed (saltation) or root seed (genealogy/des)")
-    pvs.add_argument("--seeds", type=int, default=None, help="genealogy/des: runs per trajectory model (200)")
-    pvs.add_argument("--workers", type=int, default=1, help="genealogy/des: processes")
-    pvs.add_argument("--max-pairs", type=int, default=5000, help="saltation: flights compared")
+    pvs.add_argument("--seed", type=SEED, default=None, help="seed (saltation) or root seed (genealogy/des)")
+    pvs.add_argument("--seeds", type=COUNT, default=None, help="genealogy/des: runs per trajectory model (200)")
+    pvs.add_argument("--workers", type=COUNT, default=1, help="genealogy/des: processes")
+    pvs.add_argument("--max-pairs", type=COUNT, default=5000, help="saltation: flights compared")
     pvs.add_argument("--out", default=None, help="output NetCDF file")
+    _add_overwrite(pvs)
     pvs.add_argument("--quiet", action="store_true")
     pvs.set_defaults(func=_cmd_validate_sim)
 
@@ -445,9 +571,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="use impacts at most this steep [degree from the horizontal]; saltation hits at 10-15")
     pc.add_argument("--measurements", default=None,
                     help="experiments.json (default ../shared/reference/experiments.json beside the checkout)")
-    pc.add_argument("--n", type=int, default=4000, help="Monte Carlo impacts per observation (thesis model)")
+    pc.add_argument("--n", type=COUNT, default=4000, help="Monte Carlo impacts per observation (thesis model)")
     pc.add_argument("--out", required=True, help="preset TOML to write")
     pc.add_argument("--report", default=None, help="Markdown report (default: beside --out, .md)")
+    _add_overwrite(pc)
     pc.set_defaults(func=_cmd_calibrate_impact)
 
     pf = sub.add_parser("figures", help="regenerate the figures of a thesis chapter, or of the wind-feedback "
@@ -460,7 +587,7 @@ def build_parser() -> argparse.ArgumentParser:
     pf.add_argument("--out", default=None, help="output folder (default figures/<chapter>)")
     pf.add_argument("--format", action="append", choices=["png", "pdf"], default=None,
                     help="chapter2: image format(s), png by default")
-    pf.add_argument("--seed", type=int, default=None, help="chapter4: seed of the Monte Carlo runs")
+    pf.add_argument("--seed", type=SEED, default=None, help="chapter4: seed of the Monte Carlo runs")
     pf.add_argument("--quick", action="store_true",
                     help="chapter5, feedback, validation: fewer seeds, points and shorter runs (a quick look)")
     pf.add_argument("--measurements", default=None,
@@ -468,15 +595,20 @@ def build_parser() -> argparse.ArgumentParser:
                          "checkout)")
     pf.add_argument("--config", default=None,
                     help="validation: the Algorithm 1 preset (default pipelines/feedback/quartz242.toml)")
-    pf.add_argument("--workers", type=int, default=1, help="feedback, validation: processes over runs")
+    pf.add_argument("--workers", type=COUNT, default=1, help="feedback, validation: processes over runs")
     pf.add_argument("--families", default=None,
                     help="feedback: folder of the wind families of the DES path (kept and reused; default OUT/families)")
     pf.add_argument("--quiet", action="store_true", help="no progress bars")
     pf.set_defaults(func=_cmd_figures)
+
+    pp = sub.add_parser("presets", help="list the shipped setups, grids and sweeps: names for --config and --grid")
+    pp.set_defaults(func=_cmd_presets)
     return p
 
 
 def main(argv=None) -> int:
+    from trajdb.cluster import ClusterError
+
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
@@ -487,14 +619,20 @@ def main(argv=None) -> int:
                          "distributed.http.proxy", "distributed.nanny"):
                 logging.getLogger(name).setLevel(logging.WARNING)
         args.func(args)
-    except (UsageError, ValueError, FileNotFoundError, FileExistsError) as exc:
-        msg = " ".join(str(exc).split())
-        print(f"trajdb: error: {msg}", file=sys.stderr)
+    except (UsageError, ValueError, OSError, MemoryError) as exc:  # bad input, and OS errors on the paths given
+        print(f"trajdb: error: {_one_line(exc)}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("trajdb: interrupted", file=sys.stderr)
+    except ClusterError as exc:  # the cluster went away: not bad input, but no traceback either
+        print(f"trajdb: error: {_one_line(exc)}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt as exc:
+        print("trajdb: interrupted" + (f" ({_one_line(exc)})" if str(exc) else ""), file=sys.stderr)
         return 130
     return 0
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split()) or type(exc).__name__
 
 
 if __name__ == "__main__":  # pragma: no cover

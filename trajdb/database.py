@@ -18,10 +18,12 @@ back, so a cluster of several machines needs no shared file system.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import os
 import shutil
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -30,7 +32,9 @@ import numpy as np
 import xarray as xr
 
 from trajdb.grid import AXES, GridSpec
-from trajdb.io import atomic_path, write_netcdf
+from trajdb.checks import check_memory
+from trajdb.cluster import check_scheduler, interrupt_flag, make_runner
+from trajdb.io import atomic_path, check_output_path, clean_stale_temps, output_error, write_netcdf, write_text
 from trajdb.physics import DEFAULT_PHYSICS, Physics
 from trajdb.trajectory import OUTPUT_VARIABLES, VARIABLE_ATTRS, Integrator, check_wind, integrate, wind_attrs
 
@@ -49,6 +53,8 @@ DERIVED_ATTRS = {
 DATABASE_VARIABLES = tuple(OUTPUT_VARIABLES) + ("energy_gain", "hop_length")
 
 _MANIFEST = "manifest.json"
+#: Wall time of each session of a (resumed) build, in the parts folder.
+_SESSIONS = "sessions.json"
 
 
 # --------------------------------------------------------------------------
@@ -63,6 +69,7 @@ def compute_block(spec: GridSpec, i_d: int, i_u: int, i_z: int, integrator: Inte
     variable.  Runs on a dask worker: the serial kernel, since dask already
     spreads the blocks over the cores.
     """
+    t0 = time.perf_counter()
     e1, th, ph = np.meshgrid(spec.axis("e1"), spec.axis("theta1"), spec.axis("phi1"), indexing="ij")
     ds = integrate(e1, th, ph, spec.d[i_d], spec.ustar[i_u], spec.z0[i_z], method=integrator,
                    physics=physics, parallel=parallel, wind=wind)
@@ -70,6 +77,7 @@ def compute_block(spec: GridSpec, i_d: int, i_u: int, i_z: int, integrator: Inte
     out["energy_gain"] = out["e0"] / e1
     out["hop_length"] = np.hypot(out["x_impact"], out["y_impact"])
     out["_total_steps"] = np.int64(ds.attrs["total_steps"])
+    out["_seconds"] = time.perf_counter() - t0
     return out
 
 
@@ -83,6 +91,7 @@ def _block_dataset(spec: GridSpec, idx, arrays) -> xr.Dataset:
     data = {k: (AXES, arrays[k][..., None, None, None], attrs[k]) for k in DATABASE_VARIABLES}
     ds = xr.Dataset(data, coords=coords)
     ds.attrs["total_steps"] = int(arrays["_total_steps"])
+    ds.attrs["compute_seconds"] = float(arrays.get("_seconds", 0.0))
     return ds
 
 
@@ -136,86 +145,74 @@ def _write_part(path: Path, ds: xr.Dataset) -> None:
 
 
 # --------------------------------------------------------------------------
-# Schedulers
-# --------------------------------------------------------------------------
-
-class _Serial:
-    """Runs tasks one after another in this process (``scheduler="synchronous"``)."""
-
-    def run(self, tasks, on_result):
-        for key, fn, args in tasks:
-            on_result(key, fn(*args))
-
-    def close(self):
-        pass
-
-
-class _Distributed:
-    """dask.distributed: an in-process or local cluster, or a ``tcp://`` address."""
-
-    def __init__(self, scheduler, workers):
-        from distributed import Client, LocalCluster
-
-        self._own = []
-        if scheduler is None or scheduler == "threads":
-            cluster = LocalCluster(n_workers=1, threads_per_worker=workers, processes=False,
-                                   dashboard_address=None, silence_logs=logging.ERROR)
-            self._own.append(cluster)
-            self.client = Client(cluster)
-        elif scheduler == "processes":
-            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                   dashboard_address=None, silence_logs=logging.ERROR)
-            self._own.append(cluster)
-            self.client = Client(cluster)
-        elif isinstance(scheduler, str):
-            try:
-                self.client = Client(scheduler, timeout="15s")
-            except (OSError, TimeoutError) as exc:
-                raise ValueError(f"scheduler = {scheduler!r}: cannot reach a dask.distributed scheduler "
-                                 f"there ({type(exc).__name__}: {' '.join(str(exc).split())[:200]})") from None
-        else:  # a distributed.Client
-            self.client = scheduler
-            return
-        self._own.insert(0, self.client)
-
-    def run(self, tasks, on_result):
-        from distributed import as_completed
-
-        futures = {}
-        for key, fn, args in tasks:
-            fut = self.client.submit(fn, *args, key=f"trajdb-block-{key[0]}-{key[1]}-{key[2]}",
-                                     pure=False)
-            futures[fut] = key
-        for fut in as_completed(list(futures)):
-            on_result(futures.pop(fut), fut.result())
-            fut.release()
-
-    def close(self):
-        for obj in self._own:
-            obj.close()
-
-
-def _check_scheduler(scheduler):
-    if isinstance(scheduler, str) and scheduler not in ("threads", "processes", "synchronous") \
-            and "://" not in scheduler:
-        raise ValueError(f"scheduler = {scheduler!r}; allowed: 'threads', 'processes', 'synchronous', "
-                         "a dask.distributed address such as 'tcp://host:8786', or a Client")
-
-
-def _make_runner(scheduler, workers):
-    _check_scheduler(scheduler)
-    if scheduler == "synchronous":
-        return _Serial()
-    return _Distributed(scheduler, workers)
-
-
-# --------------------------------------------------------------------------
 # Build
 # --------------------------------------------------------------------------
 
+#: Bytes of working memory per trajectory of a block while it is integrated (inputs, states, kernel table,
+#: outputs and the part's Dataset, with copies): an estimate for the refusal before work starts.
+BLOCK_BYTES_PER_TRAJECTORY = 8 * 64
+
+
+def _part_ok(path: Path) -> str | None:
+    """None if the part file is whole, else why not (truncated, unreadable, missing variables)."""
+    try:
+        with xr.open_dataset(path, engine="netcdf4") as p:
+            missing = [v for v in DATABASE_VARIABLES if v not in p.data_vars]
+            if missing:
+                return f"missing variable(s) {missing}"
+            if "total_steps" not in p.attrs:
+                return "no total_steps attribute"
+            p["status"].values  # noqa: B018 - reads data: fails on a truncated file
+    except Exception as exc:  # noqa: BLE001 - netCDF4/HDF5 raise OSError, RuntimeError, ValueError, ...
+        return " ".join(str(exc).split())[:160] or type(exc).__name__
+    return None
+
+
+@contextlib.contextmanager
+def _build_lock(path: Path):
+    """An exclusive lock on ``path``'s build (``.<name>.lock`` beside it), or a one-line ``FileExistsError``."""
+    import fcntl
+
+    lock = path.with_name(f".{path.name}.lock")
+    try:
+        fh = open(lock, "a+")
+    except OSError as exc:
+        raise output_error(path, exc) from None
+    try:
+        try:
+            fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise FileExistsError(f"another trajdb build is writing {path} now (lock {lock}); wait for it "
+                                  "to finish, or choose another output path") from None
+        try:
+            yield
+        finally:
+            with contextlib.suppress(OSError):
+                lock.unlink()
+    finally:
+        fh.close()
+
+
+def _read_sessions(parts: Path) -> list[dict]:
+    try:
+        return json.loads((parts / _SESSIONS).read_text())
+    except (OSError, ValueError):
+        return []
+
+
+def _add_session(parts: Path, wall_s: float, blocks_done: int) -> None:
+    """Record one build session's wall time in the parts folder (summed into the provenance at assembly)."""
+    if not parts.is_dir():
+        return
+    sessions = _read_sessions(parts) + [{"wall_s": round(wall_s, 3), "blocks": blocks_done}]
+    with contextlib.suppress(OSError):
+        write_text(parts / _SESSIONS, json.dumps(sessions, indent=1))
+
+
 def build_database(spec: GridSpec, path, *, method: str | Integrator = "newmark", scheduler=None,
                    workers: int | None = None, physics: Physics | None = None, progress: bool = True,
-                   overwrite: bool = False, keep_parts: bool = False, wind=None, **method_params) -> Path:
+                   overwrite: bool = False, keep_parts: bool = False, wind=None, worker_timeout: float | None = None,
+                   dashboard: bool = False, notify=None, **method_params) -> Path:
     """Build the trajectory database of ``spec`` into the NetCDF file ``path``.
 
     Parameters
@@ -231,6 +228,7 @@ def build_database(spec: GridSpec, path, *, method: str | Integrator = "newmark"
         ``workers`` threads; "processes": a local cluster of ``workers``
         processes; "synchronous": no dask, one block after another;
         ``"tcp://host:port"``: an existing dask.distributed scheduler.
+        Local clusters listen on 127.0.0.1 only (see :mod:`trajdb.cluster`).
     workers : int, optional
         Local threads or processes (default: all cores).
     physics : Physics, optional
@@ -244,13 +242,31 @@ def build_database(spec: GridSpec, path, *, method: str | Integrator = "newmark"
         A tabulated mean wind (:mod:`trajdb.wind`) instead of the log law of
         each (u*, z0) node; the grid must then hold one u* (the label of the
         run) and one z0, the profile's.  Recorded in the file's attributes.
+    worker_timeout : float, optional [s]
+        Stop with :class:`trajdb.cluster.ClusterError` (finished parts kept)
+        after this long without a worker (a ``tcp://`` cluster); default:
+        wait, saying so.
+    dashboard : bool
+        Start dask's dashboard (127.0.0.1:8787) for a local cluster.
+    notify : callable, optional
+        Receives one-line notices (recomputed parts, no workers); default:
+        print them to stderr.
     **method_params
         Parameters of :class:`~trajdb.trajectory.Integrator` (``t_max``,
-        ``rule``, ``dt``, ``rtol``, ``atol``).
+        ``rule``, ``dt``, ``rtol``, ``atol``, ``max_steps``).
 
     Returns
     -------
     Path of the finished database.
+
+    Notes
+    -----
+    Ctrl-C stops the build within about a second (finished parts kept,
+    ``KeyboardInterrupt`` raised); a second build to the same path while one
+    runs is refused (``FileExistsError``); a part file found corrupt when a
+    build resumes is recomputed.  Provenance (``build_compute_seconds``,
+    ``build_task_seconds``, ``build_sessions``, ``total_steps``) counts every
+    session of a resumed build.
     """
     from tqdm.auto import tqdm
 
@@ -264,71 +280,116 @@ def build_database(spec: GridSpec, path, *, method: str | Integrator = "newmark"
     if workers is not None and not (int(workers) == workers and workers >= 1):
         raise ValueError(f"workers = {workers!r} must be an integer >= 1")
     workers = int(workers or os.cpu_count() or 1)
-    if path.exists() and not overwrite:
-        raise FileExistsError(f"{path} already exists; pass overwrite=True (CLI: --overwrite) to rebuild it")
-    if path.suffix != ".nc":
-        raise ValueError(f"out = {str(path)!r}: the database is a NetCDF file and needs the suffix .nc")
-
+    check_output_path(path, "out", (".nc",), overwrite=overwrite)
+    notify = notify or (lambda msg: print(f"trajdb: {msg}", file=sys.stderr, flush=True))
     if wind is not None:
         if len(spec.z0) != 1 or len(spec.ustar) != 1:
             raise ValueError(f"a tabulated wind profile sets the wind of every trajectory: the grid must hold one "
                              f"ustar and one z0 (it holds {len(spec.ustar)} and {len(spec.z0)})")
         check_wind(wind, np.asarray(spec.z0))
-    parts = path.with_name(path.name + ".parts")
-    manifest = _manifest(spec, integrator, physics, wind)
-    runner = _make_runner(scheduler, workers)  # fails before anything is written
+    per_block = len(spec.e1) * len(spec.theta1) * len(spec.phi1)
+    concurrent = 1 if scheduler == "synchronous" else (workers if scheduler in (None, "threads", "processes") else 1)
+    check_memory(per_block * BLOCK_BYTES_PER_TRAJECTORY * concurrent,
+                 f"grid {spec.name!r}: {concurrent} block(s) of {per_block:,} trajectories (e1 x theta1 x phi1) at once",
+                 "use fewer e1/theta1/phi1 nodes per grid (split it) or fewer --workers")
+    check_scheduler(scheduler)
     try:
-        _prepare_parts(parts, manifest)
-    except Exception:
-        runner.close()
-        raise
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise output_error(path, exc) from None
+    with _build_lock(path):
+        return _build_locked(spec, path, integrator, physics, scheduler, workers, progress, keep_parts, wind,
+                             worker_timeout, dashboard, notify, per_block, tqdm)
+
+
+def _build_locked(spec, path, integrator, physics, scheduler, workers, progress, keep_parts, wind,
+                  worker_timeout, dashboard, notify, per_block, tqdm):
+    parts = path.with_name(path.name + ".parts")
+    clean_stale_temps(path)  # an assembly killed before its rename
+    manifest = _manifest(spec, integrator, physics, wind)
+    created = not parts.exists()
     blocks = [(i, j, k) for i in range(len(spec.d)) for j in range(len(spec.ustar))
               for k in range(len(spec.z0))]
-    done = {b for b in blocks if (parts / _part_name(b)).exists()}
-    todo = [b for b in blocks if b not in done]
-    per_block = len(spec.e1) * len(spec.theta1) * len(spec.phi1)
-    log.info("%s; %d of %d blocks already done", spec.describe(), len(done), len(blocks))
-
     t0 = time.perf_counter()
-    bar = tqdm(total=spec.size, initial=len(done) * per_block, unit="traj", unit_scale=True,
-               desc=f"trajdb build {path.name}", disable=not progress, dynamic_ncols=True)
-
-    def on_result(idx, arrays):
-        _write_part(parts / _part_name(idx), _block_dataset(spec, idx, arrays))
-        bar.update(per_block)
-
-    if todo:
+    n_new = 0
+    with interrupt_flag() as stop:
+        runner = make_runner(scheduler, workers, worker_timeout=worker_timeout, dashboard=dashboard, notify=notify,
+                             verbose=log.isEnabledFor(logging.INFO))
         try:
-            # the costliest blocks (small, slow-settling grains in strong wind) first
-            todo.sort(key=lambda b: (spec.d[b[0]], -spec.ustar[b[1]]))
-            tasks = [(b, compute_block, (spec, *b, integrator, physics, False, wind)) for b in todo]
-            runner.run(tasks, on_result)
-        finally:
+            if stop.is_set():
+                raise KeyboardInterrupt
+            try:
+                _prepare_parts(parts, manifest)
+            except OSError as exc:
+                raise output_error(parts, exc) from None
+            done = set()
+            for b in blocks:
+                f = parts / _part_name(b)
+                if f.exists():
+                    why = _part_ok(f)
+                    if why is None:
+                        done.add(b)
+                    else:
+                        notify(f"part {f.name} of {parts} is corrupt ({why}): recomputing it")
+                        f.unlink()
+            todo = [b for b in blocks if b not in done]
+            log.info("%s; %d of %d blocks already done", spec.describe(), len(done), len(blocks))
+            bar = tqdm(total=spec.size, initial=len(done) * per_block, unit="traj", unit_scale=True,
+                       desc=f"trajdb build {path.name}", disable=not progress, dynamic_ncols=True)
+
+            def on_result(idx, arrays):
+                nonlocal n_new
+                try:
+                    _write_part(parts / _part_name(idx), _block_dataset(spec, idx, arrays))
+                except (OSError, RuntimeError) as exc:
+                    raise output_error(parts / _part_name(idx), exc) from None
+                n_new += 1
+                bar.update(per_block)
+
+            try:
+                # the costliest blocks (small, slow-settling grains in strong wind) first
+                todo.sort(key=lambda b: (spec.d[b[0]], -spec.ustar[b[1]]))
+                tasks = [(("block", *b), compute_block, (spec, *b, integrator, physics, False, wind)) for b in todo]
+                runner.run(tasks, lambda key, arrays: on_result(key[1:], arrays), stop)
+            finally:
+                bar.close()
+        except BaseException as exc:
             runner.close()
-            bar.close()
-    else:
+            _add_session(parts, time.perf_counter() - t0, n_new)
+            if created and parts.is_dir() and not any(parts.glob("part_*.nc")):
+                shutil.rmtree(parts, ignore_errors=True)  # nothing finished: leave nothing behind
+            if isinstance(exc, KeyboardInterrupt):
+                n = len(list(parts.glob("part_*.nc"))) if parts.is_dir() else 0
+                raise KeyboardInterrupt(f"{n} of {len(blocks)} parts finished and kept in {parts}; run the same "
+                                        "command again to resume" if n else "no part had finished") from None
+            raise
         runner.close()
-        bar.close()
-    compute_s = time.perf_counter() - t0
-    _assemble(spec, parts, blocks, path, integrator, physics, compute_s, workers, scheduler, wind)
+    _add_session(parts, time.perf_counter() - t0, n_new)
+    try:
+        _assemble(spec, parts, blocks, path, integrator, physics, workers, getattr(runner, "label", scheduler), wind)
+    except (OSError, RuntimeError) as exc:
+        raise output_error(path, exc) from None
     if not keep_parts:
         shutil.rmtree(parts)
     return path
 
 
-def _assemble(spec, parts, blocks, path, integrator, physics, compute_s, workers, scheduler, wind=None):
+def _assemble(spec, parts, blocks, path, integrator, physics, workers, scheduler_label, wind=None):
     import dask
 
     files = [parts / _part_name(b) for b in blocks]
+    sessions = _read_sessions(parts)
     with dask.config.set(scheduler="synchronous"):
         ds = xr.open_mfdataset(files, combine="by_coords", engine="netcdf4", parallel=False,
                                data_vars="all", coords="minimal", compat="override", join="exact",
                                combine_attrs="drop")
         try:
             total_steps = 0
+            task_s = 0.0
             for f in files:
                 with xr.open_dataset(f, engine="netcdf4") as p:
                     total_steps += int(p.attrs["total_steps"])
+                    task_s += float(p.attrs.get("compute_seconds", 0.0))
             ds = ds[list(DATABASE_VARIABLES)].transpose(*AXES)
             var_attrs = {**VARIABLE_ATTRS, **DERIVED_ATTRS}
             for k in list(DATABASE_VARIABLES) + list(AXES):
@@ -340,10 +401,14 @@ def _assemble(spec, parts, blocks, path, integrator, physics, compute_s, workers
                 "n_trajectories": spec.size,
                 "n_not_landed": n_bad,
                 "total_steps": total_steps,
-                "build_compute_seconds": round(compute_s, 3),
+                "build_compute_seconds": round(sum(x.get("wall_s", 0.0) for x in sessions), 3),
+                "build_task_seconds": round(task_s, 3),
+                "build_sessions": len(sessions),
+                "build_seconds_comment": "build_compute_seconds: wall-clock time of every session of the build "
+                                         "(a resumed build counts each; a session killed by SIGKILL is not recorded); "
+                                         "build_task_seconds: integration time of every block, summed over workers",
                 "build_workers": workers,
-                "build_scheduler": "distributed cluster" if not isinstance(scheduler, (str, type(None)))
-                else str(scheduler or "threads"),
+                "build_scheduler": str(scheduler_label),
                 **integrator.attrs(),
                 **physics.to_attrs(),
                 **wind_attrs(wind),

@@ -25,7 +25,7 @@ import xarray as xr
 from trajdb._version import __version__
 
 __all__ = ["provenance_attrs", "write_netcdf", "write_table", "write_text", "git_commit", "atomic_path", "read_toml", "to_toml",
-           "to_toml_line"]
+           "to_toml_line", "check_output_path", "clean_stale_temps", "output_error"]
 
 
 @functools.lru_cache(maxsize=1)
@@ -46,7 +46,7 @@ def provenance_attrs(title: str, extra: Mapping[str, Any] | None = None) -> dict
     """Global attributes common to every trajdb output file."""
     now = _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).isoformat()
     attrs: dict[str, Any] = {
-        "Conventions": "CF-1.8",
+        "Conventions": "CF-1.11",
         "title": title,
         "institution": "trajdb",
         "source": f"trajdb {__version__}",
@@ -72,18 +72,84 @@ def _attr_value(v):
 
 
 def atomic_path(path: Path) -> Path:
-    """A temporary sibling of ``path`` (same directory, so rename is atomic)."""
+    """A temporary sibling of ``path`` (same directory, so rename is atomic).
+
+    Temporary siblings left by a process that no longer runs (killed while
+    writing) are removed first (:func:`clean_stale_temps`).
+    """
     path = Path(path)
+    clean_stale_temps(path)
     return path.with_name(f".{path.name}.tmp-{os.getpid()}")
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OverflowError, ValueError):
+        return True
+    return True
+
+
+def clean_stale_temps(path) -> list[Path]:
+    """Remove ``.<name>.tmp-<pid>`` siblings of ``path`` whose process is gone; returns what was removed."""
+    path = Path(path)
+    removed = []
+    try:
+        candidates = list(path.parent.glob(f".{path.name}.tmp-*"))
+    except OSError:
+        return removed
+    for f in candidates:
+        pid = f.name.rsplit("-", 1)[-1]
+        if pid.isdigit() and int(pid) != os.getpid() and not _pid_alive(int(pid)):
+            try:
+                f.unlink()
+                removed.append(f)
+            except OSError:
+                pass
+    return removed
+
+
+def output_error(path, exc: BaseException) -> OSError:
+    """An ``OSError`` whose one-line message names ``path`` and the cause (for a failed write)."""
+    cause = getattr(exc, "strerror", None) or " ".join(str(exc).split()) or type(exc).__name__
+    if isinstance(exc, RuntimeError) and "HDF" in str(exc):
+        cause += " (disk full, or the folder not writable?)"
+    return OSError(f"cannot write {path}: {cause}")
+
+
+def check_output_path(path, option: str = "--out", suffixes: tuple[str, ...] = (".nc",),
+                      overwrite: bool = False) -> Path:
+    """The one output-file policy of every command: a file (not a folder) with one of ``suffixes``,
+    refused if it exists unless ``overwrite``.  ``ValueError``/``FileExistsError`` naming ``option``."""
+    path = Path(path)
+    if path.is_dir():
+        raise ValueError(f"{option} {str(path)!r} is a directory; give a file name ending in {' or '.join(suffixes)}")
+    if suffixes and path.suffix not in suffixes:
+        raise ValueError(f"{option} {str(path)!r}: use a file name ending in {' or '.join(suffixes)}")
+    parent = path.parent
+    if parent.exists() and not parent.is_dir():
+        raise ValueError(f"{option} {str(path)!r}: {str(parent)!r} is a file, not a folder")
+    if path.exists() and not overwrite:
+        raise FileExistsError(f"{option} {str(path)!r} already exists; pass --overwrite to replace it")
+    return path
 
 
 def write_text(path, text: str) -> Path:
     """Write ``text`` to ``path`` atomically (a temporary sibling, then a rename): never a half-written file."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = atomic_path(path)
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    tmp = None
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = atomic_path(path)
+        tmp.write_text(text)
+        os.replace(tmp, path)
+    except OSError as exc:
+        raise output_error(path, exc) from None
+    finally:
+        if tmp is not None and tmp.exists():
+            tmp.unlink()
     return path
 
 
@@ -91,17 +157,34 @@ def write_netcdf(ds: xr.Dataset, path, *, title: str, extra_attrs: Mapping[str, 
                  encoding: Mapping[str, Any] | None = None, compute: bool = True) -> Path:
     """Write ``ds`` with provenance to ``path`` atomically (NetCDF4, netCDF4 engine)."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise output_error(path, exc) from None
     ds = ds.copy()
     ds.attrs = {**{k: _attr_value(v) for k, v in ds.attrs.items()}, **provenance_attrs(title, extra_attrs)}
+    _no_fill_on_coordinates(ds)
     tmp = atomic_path(path)
     try:
         ds.to_netcdf(tmp, engine="netcdf4", format="NETCDF4", encoding=dict(encoding or {}))
         os.replace(tmp, path)
+    except (OSError, RuntimeError) as exc:  # netCDF4 reports a full disk as RuntimeError "NetCDF: HDF error"
+        raise output_error(path, exc) from None
     finally:
         if tmp.exists():
             tmp.unlink()
     return path
+
+
+def _no_fill_on_coordinates(ds: xr.Dataset) -> None:
+    """No ``_FillValue`` on the coordinate variables of ``ds`` (a copy) and on their bounds: CF §2.5.1 and
+    §7.1 allow no missing values there, and xarray gives every float variable a NaN ``_FillValue``."""
+    coords = [k for k in ds.dims if k in ds.variables]
+    for k in list(coords):
+        v = ds.variables[k]
+        coords += [b for b in (v.encoding.get("bounds"), v.attrs.get("bounds")) if b in ds.variables]
+    for k in coords:
+        ds.variables[k].encoding["_FillValue"] = None
 
 
 def write_table(outdir, stem: str, markdown: str, rows: list[dict], provenance: Mapping[str, Any]) -> list[Path]:
@@ -110,17 +193,26 @@ def write_table(outdir, stem: str, markdown: str, rows: list[dict], provenance: 
     import csv
 
     outdir = Path(outdir)
-    outdir.mkdir(parents=True, exist_ok=True)
+    try:
+        outdir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise output_error(outdir, exc) from None
     md = write_text(outdir / f"{stem}.md", markdown)
     csv_path = outdir / f"{stem}.csv"
     tmp = atomic_path(csv_path)
-    with open(tmp, "w", newline="") as f:
-        for k, v in provenance.items():
-            f.write(f"# {k}: {v}\n")
-        w = csv.DictWriter(f, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
-    os.replace(tmp, csv_path)
+    try:
+        with open(tmp, "w", newline="") as f:
+            for k, v in provenance.items():
+                f.write(f"# {k}: {v}\n")
+            w = csv.DictWriter(f, fieldnames=list(rows[0]))
+            w.writeheader()
+            w.writerows(rows)
+        os.replace(tmp, csv_path)
+    except OSError as exc:
+        raise output_error(csv_path, exc) from None
+    finally:
+        if tmp.exists():
+            tmp.unlink()
     return [md, csv_path]
 
 

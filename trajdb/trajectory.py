@@ -48,13 +48,23 @@ METHODS = ("newmark", "adaptive")
 STATUS_LANDED = 0
 STATUS_NOT_LANDED = 1
 STATUS_STEP_FAILURE = 2
+#: A flight that ended but is not physically one: a non-finite result, or (Newmark) fewer than
+#: :data:`MIN_STEPS_PER_FLIGHT` steps from ejection to impact.  (3 is the lookup's "outside the grid".)
+STATUS_INVALID = 4
 STATUS_ATTRS = {
     "long_name": "integration status",
     "units": "1",
-    "flag_values": np.array([0, 1, 2], dtype=np.int8),
-    "flag_meanings": "landed not_landed_within_t_max step_size_failure",
-    "comment": "impact variables are NaN where status != 0",
+    "flag_values": np.array([0, 1, 2, 4], dtype=np.int8),
+    "flag_meanings": "landed not_landed_within_t_max step_size_failure_or_step_cap invalid_result",
+    "comment": "impact variables are NaN where status != 0; invalid_result: a non-finite result, or a Newmark "
+               "flight of fewer than 10 steps (time step too coarse for the flight)",
 }
+#: Fastest ejection allowed [m s-1]: the drag law of Eq. (2.1) is for incompressible flow (Mach < ~0.9);
+#: saltating and ejected grains leave the bed at a few m/s.
+MAX_EJECTION_SPEED = 300.0
+#: Fewest Newmark steps a landed flight may take; a fixed dt coarser than a tenth of the drag-free flight
+#: time is refused before integrating.
+MIN_STEPS_PER_FLIGHT = 10
 
 #: CF attributes of every output variable (shared with the database and the lookup).
 VARIABLE_ATTRS: dict[str, dict[str, Any]] = {
@@ -112,7 +122,8 @@ class Integrator:
     rtol, atol : float
         Adaptive only: relative and absolute (m, m/s) error tolerance per step.
     max_steps : int
-        Adaptive only: accepted steps allowed per trajectory (status 2 beyond).
+        Steps allowed per trajectory (accepted steps for adaptive); a grain
+        still airborne after them gets status 2.
     """
 
     method: str = "newmark"
@@ -144,6 +155,7 @@ class Integrator:
         a: dict[str, Any] = {"method": self.method, "t_max_s": self.t_max}
         if self.method == "newmark":
             a["newmark_scheme"] = "explicit Newmark beta=0 gamma=1/2, predictor v*=v+dt*a"
+            a["newmark_max_steps"] = int(self.max_steps)
             if self.dt is not None:
                 a["newmark_dt_s"] = self.dt
             else:
@@ -181,7 +193,45 @@ def integrate_state(state, d, ustar, z0, *, integrator: Integrator, physics: Phy
     p = (physics.nu_air, physics.kappa, physics.g, float(integrator.t_max))
     w = LOG_LAW if wind is None else wind.kernel_array()
     with numba.parallel_chunksize(PARALLEL_CHUNK):
-        return _run_kernel(state, d, ustar, z0, w, kdrag, p, integrator, physics, e1, parallel)
+        out = _run_kernel(state, d, ustar, z0, w, kdrag, p, integrator, physics, e1, parallel)
+    return flag_invalid(out, integrator)
+
+
+def flag_invalid(out: np.ndarray, integrator: Integrator) -> np.ndarray:
+    """Mark rows of a kernel table (n, 9) that say "landed" but are not a flight with :data:`STATUS_INVALID`.
+
+    Non-finite impact values, a flight time <= 0, or (Newmark) fewer than
+    :data:`MIN_STEPS_PER_FLIGHT` steps.  Their impact values become NaN.
+    """
+    landed = out[:, 7] == STATUS_LANDED
+    bad = landed & ~(np.all(np.isfinite(out[:, :7]), axis=1) & (out[:, 0] > 0))
+    if integrator.method == "newmark":
+        bad |= landed & (out[:, 8] < MIN_STEPS_PER_FLIGHT)
+    if bad.any():
+        out[bad, :6] = np.nan
+        out[bad, 7] = STATUS_INVALID
+    return out
+
+
+def check_physical(e1, theta1, d, m, integrator: Integrator, g: float) -> None:
+    """``ValueError`` for an ejection outside the physical range of Eq. (2.1), or a fixed Newmark ``dt`` that
+    cannot resolve the flight (see :data:`MAX_EJECTION_SPEED`, :data:`MIN_STEPS_PER_FLIGHT`)."""
+    e1, theta1, d, m = (np.asarray(v, dtype=float) for v in np.broadcast_arrays(e1, theta1, d, m))
+    v1 = np.sqrt(2.0 * e1 / m)
+    fast = v1 > MAX_EJECTION_SPEED
+    if np.any(fast):
+        i = np.flatnonzero(fast.ravel())[0]
+        raise ValueError(f"e1 = {e1.flat[i]:g} J is an ejection speed of {v1.flat[i]:.3g} m s-1 for d = "
+                         f"{d.flat[i]:g} m; allowed: speeds up to {MAX_EJECTION_SPEED:g} m s-1 (the drag law of "
+                         f"Eq. 2.1 is for incompressible flow), i.e. e1 <= {0.5 * m.flat[i] * MAX_EJECTION_SPEED**2:.3g} J")
+    if integrator.method == "newmark" and integrator.dt is not None and e1.size:
+        t_vac = 2.0 * v1 * np.cos(np.radians(theta1)) / g  # drag-free flight time
+        i = int(np.argmin(t_vac))
+        if integrator.dt > t_vac.flat[i] / MIN_STEPS_PER_FLIGHT:
+            raise ValueError(f"dt = {integrator.dt:g} s cannot resolve the flight: without drag it lasts "
+                             f"{t_vac.flat[i]:.3g} s (2 v1 cos(theta1) / g); use dt <= "
+                             f"{t_vac.flat[i] / MIN_STEPS_PER_FLIGHT:.2g} s (>= {MIN_STEPS_PER_FLIGHT} steps), "
+                             "or the Table 2.2 rule (no dt)")
 
 
 #: Trajectories per work item handed to a core: costs differ by orders of
@@ -195,7 +245,7 @@ def _run_kernel(state, d, ustar, z0, wind, kdrag, p, integrator, physics, e1, pa
             e1 = 0.5 * particle_mass(d, physics) * np.sum(state[:, 3:] ** 2, axis=1)
         dt = np.ascontiguousarray(integrator.time_steps(d, e1), dtype=float)
         kern = _nm.newmark_batch if parallel else _nm.newmark_batch_serial
-        return kern(state, d, ustar, z0, wind, dt, kdrag, *p)
+        return kern(state, d, ustar, z0, wind, dt, kdrag, *p, int(integrator.max_steps))
     kern = _ad.adaptive_batch if parallel else _ad.adaptive_batch_serial
     return kern(state, d, ustar, z0, wind, kdrag, *p, float(integrator.rtol), float(integrator.atol),
                 int(integrator.max_steps))
@@ -273,6 +323,7 @@ def _integrate(e1, theta1, phi1, d, ustar, z0, integrator, physics, parallel, wi
     e1f, th1f, ph1f, df, uf, z0f = (a.ravel() for a in arrays)
     wind = check_wind(wind, z0f)
     m = particle_mass(df, physics)
+    check_physical(e1f, th1f, df, m, integrator, physics.g)
     state = np.zeros((e1f.size, 6))
     state[:, 3], state[:, 4], state[:, 5] = ejection_velocity(e1f, th1f, ph1f, m)
     out = integrate_state(state, df, uf, z0f, integrator=integrator, physics=physics, e1=e1f,
@@ -344,6 +395,7 @@ def trajectory_path(e1, theta1, phi1, d, ustar, z0, *, method: str | Integrator 
             raise ValueError(f"{name}: trajectory_path takes scalars (one grain), got shape {np.shape(v)}")
     wind = check_wind(wind, z0)
     m = float(particle_mass(d, physics))
+    check_physical(e1, theta1, d, m, integrator, physics.g)
     vx, vy, vz = (float(v) for v in ejection_velocity(e1, theta1, phi1, m))
     kdrag = float(drag_prefactor(d, physics))
     common = (float(d), float(ustar), float(z0), LOG_LAW if wind is None else wind.kernel_array())

@@ -38,9 +38,10 @@ from trajdb.physics import acceleration_kernel
 
 __all__ = ["TimeStepRule", "THESIS_RULE", "newmark_batch", "newmark_batch_serial", "newmark_path"]
 
-# Status codes shared by every integrator (see trajdb.trajectory.STATUS_MEANINGS).
+# Status codes shared by every integrator (meanings: trajdb.trajectory.STATUS_ATTRS).
 LANDED = 0
 NOT_LANDED = 1  # still airborne at t_max
+STEP_FAILURE = 2  # still airborne after max_steps steps (before t_max)
 
 
 # --------------------------------------------------------------------------
@@ -119,15 +120,18 @@ THESIS_RULE = TimeStepRule()
 # --------------------------------------------------------------------------
 
 @jit
-def newmark_one(x, y, z, vx, vy, vz, d, ustar, z0, wind, dt, kdrag, nu, kappa, g, t_max, out):
+def newmark_one(x, y, z, vx, vy, vz, d, ustar, z0, wind, dt, kdrag, nu, kappa, g, t_max, max_steps, out):
     """Integrate one grain from (x, y, z, v) until it reaches z <= 0.
 
     Writes into ``out`` (length 9): t_impact, x, y, vx, vy, vz at impact,
-    z_max, status, number of steps.
+    z_max, status, number of steps.  At most ``max_steps`` steps: a grain
+    still airborne then gets status 2 (step cap) if t_max was not reached,
+    status 1 (not landed within t_max) if it was.
     """
     ax, ay, az = acceleration_kernel(z, vx, vy, vz, ustar, z0, wind, kdrag, d, nu, kappa, g)
     z_max = z
-    n_max = int(math.ceil(t_max / dt))
+    n_time = math.ceil(t_max / dt)
+    n_max = int(min(n_time, max_steps))
     for n in range(n_max):
         x1, y1, z1, vx1, vy1, vz1, ax1, ay1, az1 = newmark_step(
             x, y, z, vx, vy, vz, ax, ay, az, dt, d, ustar, z0, wind, kdrag, nu, kappa, g)
@@ -148,16 +152,16 @@ def newmark_one(x, y, z, vx, vy, vz, d, ustar, z0, wind, dt, kdrag, nu, kappa, g
     for k in range(7):
         out[k] = np.nan
     out[6] = z_max
-    out[7] = NOT_LANDED
+    out[7] = NOT_LANDED if n_time <= max_steps else STEP_FAILURE
     out[8] = n_max
 
 
-def _batch(state, d, ustar, z0, wind, dt, kdrag, nu, kappa, g, t_max):
+def _batch(state, d, ustar, z0, wind, dt, kdrag, nu, kappa, g, t_max, max_steps):
     n = state.shape[0]
     out = np.empty((n, 9))
     for i in prange(n):
         newmark_one(state[i, 0], state[i, 1], state[i, 2], state[i, 3], state[i, 4], state[i, 5],
-                    d[i], ustar[i], z0[i], wind, dt[i], kdrag[i], nu, kappa, g, t_max, out[i])
+                    d[i], ustar[i], z0[i], wind, dt[i], kdrag[i], nu, kappa, g, t_max, max_steps, out[i])
     return out
 
 

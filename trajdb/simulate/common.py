@@ -18,12 +18,11 @@ with the ``TrajectoryModel`` face, or build one with
 
 from __future__ import annotations
 
-import concurrent.futures as cf
-import multiprocessing
 from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
+from trajdb.cluster import map_processes
 from trajdb.setup import check_coverage, load_setup, trajectory_model
 
 __all__ = [
@@ -150,11 +149,8 @@ def run_seeds(fn: Callable, setup, model, seeds: Sequence, *, workers: int = 1, 
             model = trajectory_model(model_spec[0], database=model_spec[1], physics=model_spec[2])
         return [fn(setup, model, np.random.default_rng(s), **kwargs) for s in seeds]
     init = ("__config__", *model_spec) if model_spec is not None else model
-    ctx = multiprocessing.get_context("spawn")
-    with cf.ProcessPoolExecutor(max_workers=min(workers, len(seeds)), mp_context=ctx,
-                                initializer=_worker_init, initargs=(init,)) as ex:
-        futures = [ex.submit(_worker_task, fn, setup, s, kwargs) for s in seeds]
-        return [f.result() for f in futures]
+    return map_processes(_worker_task, [(fn, setup, s, kwargs) for s in seeds], min(workers, len(seeds)),
+                         initializer=_worker_init, initargs=(init,))
 
 
 def prepare_run(config, overrides, trajectory, database, algorithm: str, section: str = "trajectory"):

@@ -14,16 +14,15 @@
 
 from __future__ import annotations
 
-import concurrent.futures as cf
 import logging
 import math
-import multiprocessing
 import time
 from typing import Any, Mapping, Sequence
 
 import numpy as np
 import xarray as xr
 
+from trajdb.cluster import map_processes
 from trajdb.setup import load_saltation_config
 
 __all__ = ["ustar_sweep", "impact_threshold", "preset_for_diameter", "run_summary", "run_cases", "SUMMARY_VARIABLES"]
@@ -106,12 +105,8 @@ def run_cases(config, cases: Sequence[Mapping[str, Any]], seed: int, workers: in
                 out.append(_one_run(config, dict(c), seed))
                 bar.update(1)
             return out
-        ctx = multiprocessing.get_context("spawn")
-        with cf.ProcessPoolExecutor(max_workers=min(workers, len(cases)), mp_context=ctx) as ex:
-            futures = [ex.submit(_one_run, config, dict(c), seed) for c in cases]
-            for f in cf.as_completed(futures):
-                bar.update(1)
-            return [f.result() for f in futures]
+        return map_processes(_one_run, [(config, dict(c), seed) for c in cases], min(workers, len(cases)),
+                             on_done=lambda: bar.update(1))
     finally:
         bar.close()
 

@@ -20,6 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
+from trajdb.io import atomic_path, output_error
+
 __all__ = ["FORMAT", "FORMAT_VERSION", "save_checkpoint", "load_checkpoint"]
 
 FORMAT = "trajdb-saltation-checkpoint"
@@ -50,14 +52,16 @@ def save_checkpoint(path, state: dict, seed: int) -> Path:
     path = Path(path)
     if path.is_dir():
         raise IsADirectoryError(f"checkpoint {str(path)!r} is a directory")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    tmp = atomic_path(path)
     try:
+        path.parent.mkdir(parents=True, exist_ok=True)
         with open(tmp, "wb") as fh:
             np.savez(fh, **_pack(state, seed))
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)
+    except OSError as exc:
+        raise output_error(path, exc) from None
     finally:
         if tmp.exists():
             tmp.unlink()

@@ -1,0 +1,289 @@
+"""Running many tasks: serially, on a dask cluster in this process, or on a ``tcp://`` cluster.
+
+One place for what every batch job (``trajdb build``, sweeps) needs from a
+scheduler and must get right:
+
+- **Interrupts.**  While tasks run, Ctrl-C (SIGINT) only sets a flag
+  (:func:`interrupt_flag`); the wait loop sees it within a fraction of a
+  second, cancels the outstanding tasks, closes the cluster and raises
+  ``KeyboardInterrupt`` from one known place.  (A ``KeyboardInterrupt``
+  raised inside dask's own event-loop code can hang the process or be
+  swallowed; here it never is.)  A second Ctrl-C interrupts at once.
+- **Lost workers and schedulers.**  A ``tcp://`` cluster without workers is
+  reported after a short wait ("0 workers at tcp://...: waiting") and, after
+  ``worker_timeout`` seconds, the run stops with :class:`ClusterError`; a
+  lost scheduler is a :class:`ClusterError` too, in one line.  Finished
+  results have been handed to the caller's ``on_result`` already.
+- **A quiet, private local cluster.**  The in-process cluster listens on the
+  loopback interface only and starts no dashboard unless asked; dask's
+  INFO/WARNING lines are silenced unless the caller wants them.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import signal
+import sys
+import threading
+import time
+from typing import Callable, Iterable
+
+__all__ = ["ClusterError", "interrupt_flag", "make_runner", "check_scheduler", "SCHEDULERS", "quiet_dask_logs"]
+
+log = logging.getLogger(__name__)
+
+#: Scheduler names besides a ``tcp://`` address or a ``distributed.Client``.
+SCHEDULERS = ("threads", "processes", "synchronous")
+
+#: Seconds between looks at the flag, the workers and the scheduler while waiting for tasks.
+POLL_S = 0.25
+#: Seconds without a worker before saying so.
+NO_WORKER_NOTICE_S = 5.0
+
+
+class ClusterError(RuntimeError):
+    """The cluster went away (no workers for too long, or the scheduler lost): reported in one line."""
+
+
+@contextlib.contextmanager
+def interrupt_flag():
+    """While inside, SIGINT sets the yielded :class:`threading.Event` instead of raising.
+
+    A second SIGINT raises ``KeyboardInterrupt`` at once.  Outside the main
+    thread, or where SIGINT is ignored, nothing is installed (the event is
+    never set).
+    """
+    flag = threading.Event()
+    if threading.current_thread() is not threading.main_thread():
+        yield flag
+        return
+    old = signal.getsignal(signal.SIGINT)
+    if old is signal.SIG_IGN:
+        yield flag
+        return
+
+    def handler(signum, frame):
+        if flag.is_set():
+            raise KeyboardInterrupt
+        flag.set()
+
+    signal.signal(signal.SIGINT, handler)
+    try:
+        yield flag
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
+def quiet_dask_logs(level: int = logging.ERROR) -> None:
+    """Set every ``distributed`` (and ``tornado``) logger to ``level``: no cluster start-up or shutdown chatter."""
+    for name in ["distributed", "tornado", *logging.root.manager.loggerDict]:
+        if name == "distributed" or name.startswith(("distributed.", "tornado")):
+            logging.getLogger(name).setLevel(level)
+
+
+def check_scheduler(scheduler, field: str = "scheduler") -> None:
+    """``ValueError`` unless ``scheduler`` is None, a name of :data:`SCHEDULERS`, an address or a Client."""
+    if isinstance(scheduler, str) and scheduler not in SCHEDULERS and "://" not in scheduler:
+        raise ValueError(f"{field} = {scheduler!r}; allowed: 'threads', 'processes', 'synchronous', "
+                         "a dask.distributed address such as 'tcp://host:8786', or a Client")
+
+
+class _Serial:
+    """Tasks one after another in this process (``scheduler="synchronous"``)."""
+
+    label = "synchronous"
+
+    def run(self, tasks, on_result, stop: threading.Event | None = None):
+        for key, fn, args in tasks:
+            if stop is not None and stop.is_set():
+                raise KeyboardInterrupt
+            on_result(key, fn(*args))
+
+    def close(self):
+        pass
+
+
+class _Distributed:
+    """dask.distributed: an in-process or local cluster, or an existing scheduler by address."""
+
+    def __init__(self, scheduler, workers: int, *, worker_timeout: float | None = None, dashboard: bool = False,
+                 notify: Callable[[str], None] | None = None, verbose: bool = False):
+        from distributed import Client, LocalCluster
+
+        if not verbose:
+            quiet_dask_logs()
+        self.worker_timeout = worker_timeout
+        self.notify = notify or (lambda msg: print(f"trajdb: {msg}", file=sys.stderr, flush=True))
+        self._own = []
+        local = dict(dashboard_address="127.0.0.1:8787" if dashboard else None,
+                     silence_logs=logging.ERROR if not verbose else logging.INFO,
+                     # loopback only; no dashboard (the HTTP server of /health etc. on a free loopback port)
+                     scheduler_kwargs={} if dashboard else {"dashboard": False, "dashboard_address": "127.0.0.1:0"})
+        if scheduler is None or scheduler == "threads":
+            cluster = LocalCluster(n_workers=1, threads_per_worker=workers, processes=False, **local)
+            self.label = "threads"
+        elif scheduler == "processes":
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                   **local)
+            self.label = "processes"
+        elif isinstance(scheduler, str):
+            try:
+                self.client = Client(scheduler, timeout="15s")
+            except (OSError, TimeoutError) as exc:
+                raise ValueError(f"scheduler = {scheduler!r}: cannot reach a dask.distributed scheduler "
+                                 f"there ({type(exc).__name__}: {' '.join(str(exc).split())[:200]})") from None
+            self._own.append(self.client)
+            self.label = scheduler
+            self.remote = True
+            return
+        else:  # a distributed.Client of the caller's
+            self.client = scheduler
+            self.label = "distributed cluster"
+            self.remote = True
+            return
+        self.remote = False
+        self._own.append(cluster)
+        self.client = Client(cluster)
+        self._own.insert(0, self.client)
+
+    def _n_workers(self) -> int:
+        try:
+            return len(self.client.scheduler_info().get("workers", {}))
+        except Exception:  # noqa: BLE001 - a client that lost its scheduler
+            return 0
+
+    def run(self, tasks, on_result, stop: threading.Event | None = None):
+        from concurrent.futures import CancelledError
+
+        from distributed import wait
+
+        futures = {}
+        for key, fn, args in tasks:
+            name = "-".join(str(k) for k in (key if isinstance(key, tuple) else (key,)))
+            futures[self.client.submit(fn, *args, key=f"trajdb-{name}", pure=False)] = key
+        pending = set(futures)
+        no_workers_since = None
+        noticed = False
+        try:
+            while pending:
+                if stop is not None and stop.is_set():
+                    raise KeyboardInterrupt
+                if self.client.status in ("closing", "closed", "failed"):
+                    raise ClusterError(f"lost the dask scheduler at {self.label} ({len(pending)} tasks "
+                                       f"unfinished; finished results kept)")
+                try:
+                    done, pending = wait(pending, timeout=POLL_S, return_when="FIRST_COMPLETED")
+                except TimeoutError:
+                    done = set()
+                except CancelledError:  # FuturesCancelledError: "scheduler-connection-lost"
+                    raise ClusterError(f"lost the dask scheduler at {self.label} ({len(pending)} tasks "
+                                       f"unfinished; finished results kept)") from None
+                for fut in done:
+                    try:  # a result held by a worker that has gone since is computed again: wait for it later
+                        result = fut.result(timeout=POLL_S)
+                    except TimeoutError:
+                        pending.add(fut)
+                        continue
+                    except CancelledError:
+                        raise ClusterError(f"lost the dask scheduler at {self.label}: tasks were cancelled "
+                                           f"({len(pending) + 1} unfinished; finished results kept)") from None
+                    on_result(futures.pop(fut), result)
+                    fut.release()
+                if done or not pending or not self.remote:
+                    no_workers_since, noticed = None, False
+                    continue
+                if self._n_workers() > 0:
+                    no_workers_since, noticed = None, False
+                    continue
+                now = time.monotonic()
+                no_workers_since = no_workers_since or now
+                if not noticed and now - no_workers_since >= NO_WORKER_NOTICE_S:
+                    wait_s = ("" if self.worker_timeout is None
+                              else f"; giving up after {self.worker_timeout:g} s (--worker-timeout)")
+                    self.notify(f"0 workers at {self.label}: waiting for one to join{wait_s}")
+                    noticed = True
+                if self.worker_timeout is not None and now - no_workers_since >= self.worker_timeout:
+                    raise ClusterError(f"no workers at {self.label} for {self.worker_timeout:g} s "
+                                       f"(--worker-timeout); {len(pending)} tasks unfinished, finished results kept")
+        finally:
+            if pending:
+                with contextlib.suppress(Exception):
+                    self.client.cancel(list(pending))
+
+    def close(self):
+        for obj in self._own:  # the client, then the cluster it was connected to
+            with contextlib.suppress(Exception):
+                obj.close(timeout=10)
+
+
+def make_runner(scheduler, workers: int | None = None, *, worker_timeout: float | None = None,
+                dashboard: bool = False, notify=None, verbose: bool = False):
+    """A task runner: ``run(tasks, on_result, stop)`` with ``tasks`` (key, fn, args) triples, and ``close()``.
+
+    ``scheduler``: None or "threads" (an in-process cluster of ``workers``
+    threads), "processes" (a local cluster of ``workers`` processes),
+    "synchronous" (no dask), a ``tcp://`` address or a ``distributed.Client``.
+    """
+    check_scheduler(scheduler)
+    if worker_timeout is not None and not worker_timeout > 0:
+        raise ValueError(f"worker_timeout = {worker_timeout!r} s must be > 0")
+    if scheduler == "synchronous":
+        return _Serial()
+    return _Distributed(scheduler, int(workers or os.cpu_count() or 1), worker_timeout=worker_timeout,
+                        dashboard=dashboard, notify=notify, verbose=verbose)
+
+
+# --------------------------------------------------------------------------
+# Spawned process pools (runs over seeds and cases)
+# --------------------------------------------------------------------------
+
+def _pool_init(initializer, initargs):
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole process group: the parent handles it
+    if initializer is not None:
+        initializer(*initargs)
+
+
+def map_processes(fn, arg_tuples, workers: int, *, initializer=None, initargs=(), on_done=None) -> list:
+    """``[fn(*a) for a in arg_tuples]`` on ``workers`` spawned processes, in order.
+
+    Ctrl-C: the workers ignore SIGINT, the parent stops waiting within
+    :data:`POLL_S`, terminates the workers and raises ``KeyboardInterrupt``;
+    no worker tracebacks.  ``on_done()`` is called once per finished task
+    (progress bars).  Spawned, so numba's threads are never forked; a script
+    that uses it must guard its entry point with ``if __name__ == "__main__":``.
+    """
+    import concurrent.futures as cf
+    import multiprocessing
+
+    ctx = multiprocessing.get_context("spawn")
+    ex = cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_pool_init,
+                                initargs=(initializer, initargs))
+    clean = False
+    try:
+        with interrupt_flag() as stop:
+            futures = [ex.submit(fn, *a) for a in arg_tuples]
+            pending = set(futures)
+            while pending:
+                if stop.is_set():
+                    raise KeyboardInterrupt
+                done, pending = cf.wait(pending, timeout=POLL_S, return_when=cf.FIRST_COMPLETED)
+                for f in done:
+                    f.result()  # a worker's exception, at once
+                    if on_done is not None:
+                        on_done()
+            clean = True
+            return [f.result() for f in futures]
+    finally:
+        if clean:
+            ex.shutdown(wait=True)
+        else:
+            procs = list(getattr(ex, "_processes", {}).values())
+            ex.shutdown(wait=False, cancel_futures=True)
+            for p in procs:
+                with contextlib.suppress(Exception):
+                    p.terminate()
+            for p in procs:
+                with contextlib.suppress(Exception):
+                    p.join(timeout=5)
