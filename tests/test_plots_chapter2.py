@@ -218,3 +218,158 @@ def test_nearest_value_and_levels(tiny, caplog):
                                [0.1, 0.125, 0.16, 0.2, 0.25, 0.32, 0.4, 0.5, 0.63, 0.8, 1.0, 1.25, 1.6, 2.0])
     with pytest.raises(c2.InsufficientData):
         auto_levels([np.nan, 0.0])
+
+
+# --------------------------------------------------------------------------
+# Issue 14, item 7: ticks, labels and layout checked with the renderer; no empty folder on bad input
+# --------------------------------------------------------------------------
+
+def drawn(fig: Figure):
+    """``fig`` drawn on an Agg canvas; returns its renderer."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    FigureCanvasAgg(fig).draw()
+    return fig.canvas.get_renderer()
+
+
+def tick_labels(axis):
+    """The major tick labels an axis shows: within its view and not empty."""
+    lo, hi = sorted(axis.get_view_interval())
+    span = hi - lo
+    return [t.label1 for t in axis.get_major_ticks()
+            if lo - 1e-9 * span <= t.get_loc() <= hi + 1e-9 * span and t.label1.get_visible() and t.label1.get_text()]
+
+
+def overlapping(texts, renderer):
+    ext = [(t.get_text(), t.get_window_extent(renderer)) for t in texts]
+    return [(a, b) for i, (a, ea) in enumerate(ext) for b, eb in ext[i + 1:] if ea.overlaps(eb)]
+
+
+def test_symlog_axes_label_every_decade():
+    """Fig. 2.6: 0 and every decade from 10 linthresh up, on both signs, labelled, no two labels touching
+    (0.1 was missing: every other decade was labelled)."""
+    linthresh = 1e-3
+    fig = c2.fig_trajectories(5e-4, (0.3,), e1=(1e-9, 5e-7), theta1=(10.0, 80.0), phi1=(0.0, 175.0),
+                              method="adaptive", linthresh=linthresh)
+    renderer = drawn(fig)
+    ax_xy = data_axes(fig)[1]  # the lower panel carries the x labels
+    for axis, smallest in ((ax_xy.xaxis, 10 * linthresh), (ax_xy.yaxis, linthresh)):
+        lo, hi = sorted(axis.get_view_interval())
+        shown = {float(t.get_text().replace("\N{MINUS SIGN}", "-")) for t in tick_labels(axis)}
+        want = {0.0} | {s * 10.0 ** k for k in range(-3, 3) for s in (1, -1)
+                        if 10.0 ** k >= smallest * (1 - 1e-9) and lo <= s * 10.0 ** k <= hi}
+        assert want <= shown, (axis.axis_name, sorted(want - shown))
+        assert overlapping(tick_labels(axis), renderer) == []
+    assert {0.1, -0.1, 1.0} <= {float(t.get_text().replace("\N{MINUS SIGN}", "-")) for t in tick_labels(ax_xy.xaxis)}
+
+
+def test_symlog_decades_locator():
+    from trajdb.plots.trajectories import SymlogDecades
+
+    np.testing.assert_array_equal(SymlogDecades(0.01).tick_values(-0.3, 1.5), [-0.1, -0.01, 0.0, 0.01, 0.1, 1.0])
+    np.testing.assert_array_equal(SymlogDecades(1e-3).tick_values(0.0, 0.2), [0.0, 0.001, 0.01, 0.1])
+
+
+def test_timestep_rule_contour_labels_inside_the_axes():
+    """Fig. 2.4: every contour level labelled once, each label wholly inside the map (they were cut by the
+    frame)."""
+    fig = c2.fig_timestep_rule()
+    renderer = drawn(fig)
+    ax_map = data_axes(fig)[0]
+    box = ax_map.get_window_extent(renderer)
+    (cs,) = [c for c in ax_map.collections if hasattr(c, "levels")]
+    texts = [t for t in ax_map.texts if t.get_text()]
+    for t in texts:
+        e = t.get_window_extent(renderer)
+        assert box.x0 <= e.x0 and e.x1 <= box.x1 and box.y0 <= e.y0 and e.y1 <= box.y1, t.get_text()
+    assert sorted(float(t.get_text()) for t in texts) == pytest.approx(list(cs.levels)) and len(texts) >= 3
+
+
+def _projected_box(ax):
+    """Display-coordinate bounding box of the 3-D axes' data cube as drawn."""
+    import itertools
+
+    from matplotlib.transforms import Bbox
+    from mpl_toolkits.mplot3d import proj3d
+
+    corners = np.array(list(itertools.product(ax.get_xlim3d(), ax.get_ylim3d(), ax.get_zlim3d())))
+    x, y, _ = proj3d.proj_transform(*corners.T, ax.M)
+    d = ax.transData.transform(np.column_stack([x, y]))
+    return Bbox.from_extents(d[:, 0].min(), d[:, 1].min(), d[:, 0].max(), d[:, 1].max())
+
+
+def _nine_diameters(ds):
+    """``ds`` with its d axis stretched to nine values (copies of its panels): the layout of Fig. 2.19."""
+    import xarray as xr
+
+    d = np.linspace(2e-4, 1e-3, 9)
+    return xr.concat([ds.isel(d=[k % ds.sizes["d"]]).assign_coords(d=[v]) for k, v in enumerate(d)], dim="d")
+
+
+@pytest.mark.parametrize("nine", [False, True])
+def test_outputs_3d_panels_big_and_uncluttered(tiny, nine):
+    """Fig. 2.19: no two tick labels of an axis overlap, no panel's labels run into another panel or off the
+    page, and the drawn boxes fill a good part of the figure (they were small)."""
+    ds = _nine_diameters(tiny) if nine else tiny
+    fig = c2.fig_outputs(ds, ustar=0.6)
+    renderer = drawn(fig)
+    axes = [ax for ax in fig.axes if ax.name == "3d"]
+    assert len(axes) == (9 if nine else 2)
+    texts = []
+    for ax in axes:
+        own = [ax.title]
+        for axis in (ax.xaxis, ax.yaxis, ax.zaxis):
+            labels = tick_labels(axis)
+            assert 2 <= len(labels) <= 4, (axis.axis_name, [t.get_text() for t in labels])
+            assert overlapping(labels, renderer) == [], axis.axis_name
+            own += [*labels, axis.label]
+        texts.append([t.get_window_extent(renderer) for t in own if t.get_text()])
+    page = fig.bbox
+    for i, own in enumerate(texts):
+        for e in own:
+            assert page.x0 <= e.x0 and e.x1 <= page.x1 and page.y0 <= e.y0 and e.y1 <= page.y1
+            for j, ax in enumerate(axes):
+                if j != i:
+                    assert not e.overlaps(_projected_box(ax)), (i, j)
+                    assert not any(e.overlaps(o) for o in texts[j]), (i, j)
+    filled = sum(b.width * b.height for b in map(_projected_box, axes)) / (page.width * page.height)
+    assert filled >= (0.4 if nine else 0.3), filled
+
+
+def test_bad_database_leaves_no_output_folder(tmp_path):
+    """`trajdb figures chapter2` with a missing or broken database: one line, exit 2, no folder made."""
+    from trajdb.cli import main
+
+    junk = tmp_path / "junk.nc"
+    junk.write_text("not a NetCDF file")
+    for bad in (tmp_path / "missing.nc", junk):
+        out = tmp_path / f"out_{bad.stem}"
+        assert main(["figures", "chapter2", "--database", str(bad), "--out", str(out)]) == 2
+        assert not out.exists()
+
+
+@pytest.mark.parametrize("case", ["chapter5_sim missing", "chapter5_sim junk", "validation measurements missing",
+                                  "validation measurements junk", "validation config missing",
+                                  "impact measurements missing", "impact measurements junk", "feedback preset missing"])
+def test_other_figure_makers_check_their_inputs_before_making_the_folder(tmp_path, case):
+    from trajdb.plots.chapter5_sim import make_chapter5_sim
+    from trajdb.plots.fluxes import make_feedback, make_validation
+    from trajdb.plots.impacts import make_impact
+
+    (tmp_path / "junk.nc").write_text("not a NetCDF file")
+    (tmp_path / "junk.json").write_text("{not json")
+    missing = tmp_path / "missing"
+    make = {
+        "chapter5_sim missing": lambda o: make_chapter5_sim(o, database=missing.with_suffix(".nc")),
+        "chapter5_sim junk": lambda o: make_chapter5_sim(o, database=tmp_path / "junk.nc"),
+        "validation measurements missing": lambda o: make_validation(o, measurements=missing.with_suffix(".json")),
+        "validation measurements junk": lambda o: make_validation(o, measurements=tmp_path / "junk.json"),
+        "validation config missing": lambda o: make_validation(o, config=missing.with_suffix(".toml")),
+        "impact measurements missing": lambda o: make_impact(o, measurements=missing.with_suffix(".json")),
+        "impact measurements junk": lambda o: make_impact(o, measurements=tmp_path / "junk.json"),
+        "feedback preset missing": lambda o: make_feedback(o, presets={"x": str(missing.with_suffix(".toml"))}),
+    }[case]
+    out = tmp_path / "out"
+    with pytest.raises((FileNotFoundError, ValueError)):
+        make(out)
+    assert not out.exists()

@@ -186,7 +186,7 @@ def test_mono_poly_profiles(runs):
     n_bins = poly.sizes["d_bin"]
     assert len(c_poly.lines) == n_bins + 1  # one per diameter interval, and the total
     for b, line in enumerate(c_poly.lines[:n_bins]):
-        np.testing.assert_array_equal(xy(line)[0], poly.concentration_by_d.values[:, b])
+        np.testing.assert_array_equal(xy(line)[0], poly.concentration_by_d.isel(d_bin=b).values)
         assert line.get_label() == f"{poly.d_bin.values[b] * 1e3:.2f} mm"
     assert_profile(c_poly.lines[-1], poly, "concentration")
     assert {ax.get_xlabel() for ax in (c_mono, c_poly)} == {"concentration [1]"}

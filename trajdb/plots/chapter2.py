@@ -189,11 +189,11 @@ def make_chapter2(database_path, outdir, formats: Sequence[str] = ("png",), *, d
     bad = [f for f in formats if f not in FORMATS]
     if bad or not formats:
         raise ValueError(f"formats {list(formats)!r}: allowed {list(FORMATS)}")
+    database_path = Path(database_path)
+    with open_database(database_path) as ds_file:  # before any folder is made: a bad path leaves nothing
+        ds = ds_file.load()
     outdir = Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)
-    database_path = Path(database_path)
-    with open_database(database_path) as ds_file:
-        ds = ds_file.load()
     attrs = dict(ds.attrs)
     physics = _physics_from_attrs(attrs)
     integrator = _integrator_from_attrs(attrs)

@@ -193,7 +193,7 @@ def fig_mono_poly_profiles(mono: xr.Dataset, poly: xr.Dataset) -> Figure:
     _profile(axes[1, 0], mono, "mass_flux", color="C3")
     z = poly.z.values * 100
     for b in range(poly.sizes["d_bin"]):
-        axes[0, 1].plot(poly.concentration_by_d[:, b], z, lw=0.8,
+        axes[0, 1].plot(poly.concentration_by_d.isel(d_bin=b).values, z, lw=0.8,
                         label=f"{poly.d_bin.values[b] * 1e3:.2f} mm")
     _profile(axes[0, 1], poly, "concentration", "total", color="k")
     _profile(axes[1, 1], poly, "mass_flux", color="C3")

@@ -387,12 +387,13 @@ def make_chapter5_sim(outdir, database=DEFAULT_DATABASE, seeds: int | None = Non
     from trajdb.setup import TrajectoryConfig, trajectory_model as build_model
     from trajdb.simulate.common import DEFAULT_ROOT_SEED
 
-    outdir = Path(outdir)
-    outdir.mkdir(parents=True, exist_ok=True)
     des_seeds = int(seeds) if seeds is not None else (1 if quick else 5)
     gen_seeds = int(genealogy_seeds) if genealogy_seeds is not None else (20 if quick else 200)
     root_seed = DEFAULT_ROOT_SEED if root_seed is None else root_seed
+    # the lookup (its database opened and checked) before any folder is made: a bad path leaves nothing
     model = trajectory_model if trajectory_model is not None else build_model(TrajectoryConfig(database=str(database)))
+    outdir = Path(outdir)
+    outdir.mkdir(parents=True, exist_ok=True)
     data = compute_chapter5_sim(model, genealogy_seeds=gen_seeds, des_seeds=des_seeds, root_seed=root_seed,
                                 workers=workers, des_overrides={"des.max_particles": 20_000} if quick else None)
     prov = provenance_attrs("Chapter 5 of the reference thesis: Algorithms 2 and 3",

@@ -231,16 +231,19 @@ def make_validation(outdir, measurements=None, config=None, *, workers: int = 1,
     from trajdb.measurements import load_flux_datasets, measurements_path
     from trajdb.paths import preset_path
     from trajdb.plots.writer import save_figure
+    from trajdb.setup import load_saltation_config
     from trajdb.studies.measured import comparison_markdown, compare_with_measurements, ratio_summary
 
+    config = config or preset_path("feedback/quartz242.toml")
+    # the inputs read before any folder is made: a bad path or file leaves nothing behind
+    mpath = measurements_path(measurements)
+    sets = load_flux_datasets(mpath)
+    load_saltation_config(config)
     outdir = Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)
-    config = config or preset_path("feedback/quartz242.toml")
-    mpath = measurements_path(measurements)
     over = {"time.t_final": 3.0, "sampling.t_start": 1.5, "sampling.n_samples": 40} if quick else None
     comp = compare_with_measurements(config, mpath, workers=workers, overrides=over,
                                      max_points=2 if quick else None, progress=progress)
-    sets = load_flux_datasets(mpath)
     prov = provenance_attrs("Algorithm 1 with wind feedback against measured Q(u*) and zq",
                             {"preset": str(config), "measurements": str(mpath), "quick": int(quick),
                              "rule": "wind-tunnel sets: calibration data; field sets: validation only, never fitted"})
@@ -269,14 +272,16 @@ def make_feedback(outdir, *, workers: int = 1, quick: bool = False, progress: bo
     from trajdb.setup import load_saltation_config
     from trajdb.studies.flux import impact_threshold, ustar_sweep
 
-    outdir = Path(outdir)
-    outdir.mkdir(parents=True, exist_ok=True)
     presets = presets or {"quartz 242 um": str(preset_path("feedback/quartz242.toml")),
                           "quartz 500 um": str(preset_path("feedback/quartz500.toml"))}
     over = {"time.t_final": 3.0, "sampling.t_start": 1.5, "sampling.n_samples": 40} if quick else {}
+    # every preset loaded before any folder is made: a bad path leaves nothing behind
+    configs = {label: load_saltation_config(cfg_path, over or None) for label, cfg_path in presets.items()}
+    outdir = Path(outdir)
+    outdir.mkdir(parents=True, exist_ok=True)
     sweeps, u_it, u_ft, written = {}, {}, {}, []
     for label, cfg_path in presets.items():
-        cfg = load_saltation_config(cfg_path, over or None)
+        cfg = configs[label]
         u_ft[label] = float(threshold_shao_lu(cfg.bed.bounds()[0], physics=cfg.physics))
         u_it[label], _ = impact_threshold(cfg_path, 0.08, 0.45, tol=0.04 if quick else 0.01, overrides=over,
                                           workers=workers)

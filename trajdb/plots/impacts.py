@@ -102,10 +102,10 @@ def make_impact(outdir, measurements=None, *, max_angle: float = 20.0, n_monte_c
     from trajdb.measurements import measurements_path
     from trajdb.plots.writer import save_figure
 
-    mpath = measurements_path(measurements)  # before any folder is made: a bad path leaves nothing behind
+    mpath = measurements_path(measurements)  # read before any folder is made: a bad file leaves nothing behind
+    obs = load_impact_observations(mpath)
     outdir = Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)
-    obs = load_impact_observations(mpath)
     sand = select_observations(obs, sources=[s for s in NATURAL_SAND_SOURCES if any(o.source == s for o in obs)],
                                max_angle=max_angle)
     beads = select_observations(obs, sources=["Beladjine2007"])

@@ -17,17 +17,19 @@ import numpy as np
 import xarray as xr
 from matplotlib import colors as mcolors
 from matplotlib.figure import Figure
-from matplotlib.ticker import FuncFormatter, LogLocator, MultipleLocator
+from matplotlib.ticker import FuncFormatter, LogLocator, MaxNLocator, MultipleLocator
 
 from trajdb.plots.style import (
     CMAP,
     COLUMN_WIDTH,
     FONT,
     LABELS,
+    PAGE_WIDTH,
     RED,
     SMALL,
     THESIS_Z0,
     InsufficientData,
+    _grid_shape,
     default_levels,
     fixed_selection,
     format_coord,
@@ -238,18 +240,42 @@ def _scatter3d(ax, e, theta, phi, color_e1, norm, names=("e1", "theta1", "phi1")
         elim = (mid - 0.5, mid + 0.5)
     ax.set_xlim(*elim)
     log10_ticks(ax.xaxis)
-    ax.xaxis.set_major_locator(MultipleLocator(1.0 if elim[1] - elim[0] <= 4.5 else 2.0))
-    ax.set_xlabel(LABELS[names[0]], fontsize=SMALL, labelpad=-4)
-    ax.set_ylabel(LABELS[names[1]], fontsize=SMALL, labelpad=-4)
-    ax.set_zlabel(LABELS[names[2]], fontsize=SMALL, labelpad=-4)
+    # few ticks on the short axes of a small 3-D box, so that no two labels of an axis touch
+    ax.xaxis.set_major_locator(MaxNLocator(nbins=3, integer=True))
+    ax.set_xlabel(LABELS[names[0]], fontsize=SMALL, labelpad=-2)
+    ax.set_ylabel(LABELS[names[1]], fontsize=SMALL, labelpad=-2)
+    ax.set_zlabel(LABELS[names[2]], fontsize=SMALL, labelpad=-3)
     ax.set_ylim(0, 90)
     ax.set_zlim(0, 180)
-    ax.yaxis.set_major_locator(MultipleLocator(30))
-    ax.zaxis.set_major_locator(MultipleLocator(60))
-    ax.tick_params(labelsize=6, pad=-2)
+    ax.yaxis.set_major_locator(MultipleLocator(45))
+    ax.zaxis.set_major_locator(MultipleLocator(90))
+    ax.tick_params(labelsize=6, pad=-1)
     ax.view_init(elev=22, azim=-58)
-    ax.set_box_aspect(None, zoom=0.85)  # room for the z label inside the panel
+    ax.set_box_aspect((4, 4, 3.4), zoom=0.9)
+    ax.set_facecolor("none")  # a neighbour's labels are not hidden behind this panel's background
     return sc
+
+
+#: Width of a column and height of a row of 3-D scatters [inch] (three to the page width), and the margins
+#: of the figure above (suptitle) and below (colour bar) [inch].
+_SCATTER_COLUMN, _SCATTER_ROW, _SCATTER_TOP, _SCATTER_BOTTOM = 2.4, 2.45, 0.3, 0.75
+
+
+def _scatter3d_grid(n: int):
+    """A Figure of ``n`` 3-D panels on a fixed grid, and a colour bar axes below them.
+
+    Laid out by hand: constrained layout does not see the labels of 3-D axes (they stick out of
+    the panels' boxes), so it lets them run into the neighbours and off the page.
+    """
+    nrows, ncols = _grid_shape(n)
+    width = min(PAGE_WIDTH, max(COLUMN_WIDTH, _SCATTER_COLUMN * ncols))
+    height = _SCATTER_ROW * nrows + _SCATTER_TOP + _SCATTER_BOTTOM
+    fig = Figure(figsize=(width, height))
+    gs = fig.add_gridspec(nrows, ncols, left=0.0, right=1.0 - 0.35 / width, top=1.0 - _SCATTER_TOP / height,
+                          bottom=_SCATTER_BOTTOM / height, wspace=0.0, hspace=0.0)
+    axes = [fig.add_subplot(gs[k // ncols, k % ncols], projection="3d") for k in range(n)]
+    cax = fig.add_axes((0.25, 0.42 / height, 0.5, 0.1 / height), label="<colorbar>")
+    return fig, axes, cax
 
 
 def _input_grid(ds: xr.Dataset):
@@ -312,9 +338,7 @@ def fig_outputs(ds: xr.Dataset, *, ustar: float | None = 0.5, d: Sequence[float]
     e1_grid = _input_grid(ds)[0]
     norm = mcolors.LogNorm(vmin=float(e1_grid.min()),
                            vmax=float(e1_grid.max()) * (1.0001 if e1_grid.min() == e1_grid.max() else 1))
-    fig, axes, nrows, ncols = panel_grid(len(panels), 2.2, sharex=False, sharey=False,
-                                          subplot_kw={"projection": "3d"})
-    fig.get_layout_engine().set(wspace=0.12, hspace=0.02)
+    fig, axes, cax = _scatter3d_grid(len(panels))
     sub = ds.sel(sel)
     le0 = np.log10(landed(sub.sel(d=[v for v, _ in panels]), "e0").values)
     le0 = le0[np.isfinite(le0)]
@@ -326,8 +350,9 @@ def fig_outputs(ds: xr.Dataset, *, ustar: float | None = 0.5, d: Sequence[float]
                 for v in ("e0", "theta0", "phi0")]
         sc = _scatter3d(ax, *vals, e1_grid.ravel(), norm, names=("e0", "theta0", "phi0"), elim=elim)
         ax.set_title(with_note(format_coord("d", dv), note), fontsize=FONT, pad=0)
-    cb = fig.colorbar(sc, ax=axes, shrink=0.5, aspect=30)
+    cb = fig.colorbar(sc, cax=cax, orientation="horizontal")
     cb.set_label(r"ejection energy " + LABELS["e1"], fontsize=FONT)
     cb.ax.tick_params(labelsize=SMALL)
-    fig.suptitle("Impact conditions: " + ", ".join(fixed_texts), fontsize=FONT)
+    fig.suptitle("Impact conditions: " + ", ".join(fixed_texts), fontsize=FONT, y=1.0 - 0.06 / fig.get_figheight(),
+                 va="top")
     return fig

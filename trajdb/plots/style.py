@@ -49,6 +49,7 @@ __all__ = [
     "default_levels",
     "style_axes",
     "log10_ticks",
+    "label_contours_inside",
     "panel_grid",
     "require_axes",
     "fixed_selection",
@@ -248,6 +249,32 @@ def log10_ticks(axis) -> None:
     """Label a log10-valued axis as powers of ten (a log axis drawn in log10 coordinates)."""
     axis.set_major_locator(MultipleLocator(1.0))
     axis.set_major_formatter(FuncFormatter(lambda v, _: rf"$10^{{{v:.0f}}}$" if abs(v - round(v)) < 1e-9 else ""))
+
+
+def label_contours_inside(ax, cs, fmt, fontsize: float) -> list:
+    """Label every level of the contour set ``cs`` once, inline, where its line runs deepest inside ``ax``.
+
+    Matplotlib's automatic placement can put a label where a line leaves the
+    axes, so that the frame cuts it (Fig. 2.4); here each label sits at the
+    point of its level's lines farthest from the nearest edge of the axes
+    (measured in axes fractions, so a log axis counts as drawn).  Levels with
+    no line inside the axes get no label.  Returns the label texts.
+    """
+    ax.get_xlim(), ax.get_ylim()  # settle autoscaled limits before measuring in axes fractions
+    to_axes = ax.transData + ax.transAxes.inverted()
+    positions = []
+    for path in cs.get_paths():
+        xy = path.vertices
+        if len(xy) == 0:
+            continue
+        f = to_axes.transform(xy)
+        depth = np.min(np.column_stack([f, 1.0 - f]), axis=1)
+        i = int(np.argmax(depth))
+        if depth[i] > 0:
+            positions.append((float(xy[i, 0]), float(xy[i, 1])))
+    if not positions:
+        return []
+    return ax.clabel(cs, manual=positions, inline=True, fmt=fmt, fontsize=fontsize)
 
 
 def _grid_shape(n: int) -> tuple[int, int]:

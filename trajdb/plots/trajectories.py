@@ -16,7 +16,7 @@ from matplotlib import colormaps
 from matplotlib import colors as mcolors
 from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
-from matplotlib.ticker import FuncFormatter
+from matplotlib.ticker import FuncFormatter, Locator, NullFormatter
 
 from trajdb.integrators.newmark import THESIS_RULE, TimeStepRule
 from trajdb.physics import Physics
@@ -29,6 +29,7 @@ from trajdb.plots.style import (
     THESIS_Z0,
     InsufficientData,
     format_coord,
+    label_contours_inside,
     log_levels,
     style_axes,
 )
@@ -79,13 +80,13 @@ def fig_timestep_rule(rule: TimeStepRule = THESIS_RULE, *, d: Sequence[float] | 
     fig = Figure(figsize=(PAGE_WIDTH, 2.9), layout="constrained")
     ax_map, ax_lines = fig.subplots(1, 2)
     norm = mcolors.LogNorm(vmin=float(dt.min()), vmax=float(dt.max()))
+    ax_map.set_xscale("log")  # before the contour labels are placed in axes fractions
     mesh = ax_map.pcolormesh(E, D * 1e3, dt, cmap=CMAP, norm=norm, shading="auto", rasterized=True)
     levels = log_levels(float(dt.min()), float(dt.max()))
     levels = levels[(levels > dt.min()) & (levels < dt.max())]
     if levels.size:
         cs = ax_map.contour(E, D * 1e3, dt, levels=levels, colors="white", linewidths=0.6)
-        ax_map.clabel(cs, fmt=lambda v: f"{v:.0e}", fontsize=6)
-    ax_map.set_xscale("log")
+        label_contours_inside(ax_map, cs, fmt=lambda v: f"{v:.0e}", fontsize=6)
     ax_map.set_xlabel(LABELS["e1"], fontsize=FONT)
     ax_map.set_ylabel(r"$d$ [mm]", fontsize=FONT)
     ax_map.set_title("(a) time step over the rule's rectangle", fontsize=FONT)
@@ -118,16 +119,37 @@ def _colors(n: int):
 # Figs. 2.5-2.7: trajectories in the x-z plane and impact points in the x-y plane
 # --------------------------------------------------------------------------
 
-def _symlog_label(every: int):
-    """Tick labels of a symlog axis as plain numbers; only every ``every``-th decade labelled."""
-    def label(v, _pos):
-        if v == 0:
-            return "0"
-        k = math.log10(abs(v))
-        if abs(k - round(k)) > 1e-9 or round(k) % every:
-            return ""
-        return f"{v:g}"
-    return label
+class SymlogDecades(Locator):
+    """Ticks of a symlog axis: 0 and +-10^k for every decade k from ``smallest`` up, within the view.
+
+    Every decade of both signs gets its tick (matplotlib's symlog locator
+    thins them out when they are many); the plain-number labels of
+    :func:`symlog_ticks` go with it.
+    """
+
+    def __init__(self, smallest: float):
+        self.smallest = float(smallest)
+
+    def __call__(self):
+        return self.tick_values(*self.axis.get_view_interval())
+
+    def tick_values(self, vmin, vmax):
+        lo, hi = sorted((float(vmin), float(vmax)))
+        top = max(abs(lo), abs(hi))
+        ticks = [0.0] if lo <= 0.0 <= hi else []
+        if top >= self.smallest:
+            for k in range(round(math.log10(self.smallest)), math.floor(math.log10(top) + 1e-9) + 1):
+                ticks += [v for v in (10.0 ** k, -(10.0 ** k)) if lo <= v <= hi]
+        return np.array(sorted(ticks))
+
+
+def symlog_ticks(axis, linthresh: float, label_from: float) -> None:
+    """Label 0 and every decade from ``label_from`` up (both signs); unlabelled ticks at the decades
+    from ``linthresh`` to ``label_from`` (there, next to 0, labels would run into each other)."""
+    axis.set_major_locator(SymlogDecades(label_from))
+    axis.set_minor_locator(SymlogDecades(linthresh))
+    axis.set_major_formatter(FuncFormatter(lambda v, _pos: "0" if v == 0 else f"{v:g}".replace("-", "\u2212")))
+    axis.set_minor_formatter(NullFormatter())
 
 
 def _decimate(n: int, max_points: int) -> np.ndarray:
@@ -200,7 +222,7 @@ def fig_trajectories(d: float, ustars: Sequence[float] = (0.3, 0.5, 0.7), *,
     cmap = colormaps[CMAP]
 
     ncols = len(ustars)
-    fig = Figure(figsize=(min(PAGE_WIDTH, 2.4 * ncols + 1.0), 4.6), layout="constrained")
+    fig = Figure(figsize=(min(PAGE_WIDTH, 2.4 * ncols + 0.4), 5.0), layout="constrained")
     axes = fig.subplots(2, ncols, squeeze=False, sharex="col", gridspec_kw={"height_ratios": (1, 1.25)})
     for j, u in enumerate(ustars):
         ax_xz, ax_xy = axes[0, j], axes[1, j]
@@ -235,11 +257,15 @@ def fig_trajectories(d: float, ustars: Sequence[float] = (0.3, 0.5, 0.7), *,
             if scale == "symlog":
                 ax.set_xscale("symlog", linthresh=linthresh, linscale=0.5)
                 ax.set_yscale("symlog", linthresh=linthresh, linscale=0.5)
-                ax.xaxis.set_major_formatter(FuncFormatter(_symlog_label(every=2)))
-                ax.yaxis.set_major_formatter(FuncFormatter(_symlog_label(every=1)))
+                # every decade labelled; on the narrow x axes not the +-linthresh pair flanking 0
+                symlog_ticks(ax.xaxis, linthresh, label_from=10 * linthresh)
+                symlog_ticks(ax.yaxis, linthresh, label_from=linthresh)
             ax.grid(True, lw=0.3, alpha=0.5)
             style_axes(ax)
-    cb = fig.colorbar(sc, ax=list(axes.ravel()), aspect=30)
+            if scale == "symlog":
+                ax.tick_params(axis="x", labelsize=SMALL - 1)  # six decades on a 2-inch axis
+    # below the panels, leaving their symlog x axes the page width for a label at every decade
+    cb = fig.colorbar(sc, ax=list(axes.ravel()), location="bottom", aspect=50, shrink=0.6)
     cb.set_label(LABELS["e1"], fontsize=FONT)
     cb.ax.tick_params(labelsize=SMALL)
     name = method.method if isinstance(method, Integrator) else method

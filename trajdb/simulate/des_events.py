@@ -148,6 +148,10 @@ def des_dataset(setup, times, codes, stop_reason, t_end, flights, record_events)
                             {"units": "1", "long_name": "grains leaving the system at the event"}),
             "event_N": ("event", N_after.astype(np.int64), {"units": "1", "long_name": "N just after the event"}),
         })
+    for k in _SUMMARY_KEYS:  # the summary as 0-d variables with units (CF), and as global attributes
+        u, ln = _SUMMARY_ATTRS[k]
+        data[k] = ((), np.int32(summ[k]) if k == "steady_state" else np.float64(summ[k]),
+                   {"units": u, "long_name": ln})
     ds = xr.Dataset(data, coords={"time": ("time", tgrid, {"units": "s", "long_name": "time"})})
     ds.attrs.update({"algorithm": "discrete-event simulation (Algorithm 3 of the reference thesis)",
                      **summ, "stop_reason": stop_reason, "t_end": float(t_end), "t_transient": p.t_transient,

@@ -224,20 +224,29 @@ def simulate_des_feedback(setup: DESConfig, trajectory_model, rng: np.random.Gen
         ref = max(0.5 * (a.mean() + b.mean()), 1.0)
         steady = int(abs(a.mean() - b.mean()) / ref <= fb.steady_tolerance and b.mean() > 0)
     tau_win = win_flux / (area * win_t) if win_t > 0 else float("nan")
+    summary = {  # attribute name -> (value, 0-d variable name, units, long_name)
+        "Q": (win_q / (area * win_t) if win_t > 0 else float("nan"), "Q", "kg m-1 s-1",
+              "total horizontal mass flux Q over the sampling window"),
+        "mean_N": (float(Nw.mean()) if Nw.size else float("nan"), "mean_N", "1",
+                   "time-averaged number of airborne grains after the transient"),
+        "tau_p_surface": (tau_win, "tau_p_surface_mean", "Pa", "grain-borne shear stress at the bed over the "
+                          "sampling window"),
+        "ustar_surface": (math.sqrt(max(tau - tau_win, 0.0) / rho) if np.isfinite(tau_win) else float("nan"),
+                          "ustar_surface_mean", "m s-1", "surface friction velocity u*_s over the sampling window"),
+    }
     ds = xr.Dataset(
         {"N": ("time", rec_N, {"units": "1", "long_name": "airborne grains at the slab end"}),
          "ustar_surface": ("time", rec_us, {"units": "m s-1", "long_name": "surface friction velocity u*_s "
                                             "(running average)"}),
          "tau_p_surface": ("time", rec_tau, {"units": "Pa", "long_name": "grain-borne stress at the bed "
-                                             "(running average)"})},
+                                             "(running average)"}),
+         # the summary as 0-d variables with units (CF); the same numbers are global attributes below
+         **{name: ((), np.float64(v), {"units": u, "long_name": ln}) for v, name, u, ln in summary.values()}},
         coords={"time": ("time", times, {"units": "s", "long_name": "time of the slab end"})})
     ds.attrs.update({
         "algorithm": "discrete-event simulation with wind feedback (Algorithm 3 + Kok & Renno 2009)",
-        "Q": win_q / (area * win_t) if win_t > 0 else float("nan"), "Q_units": "kg m-1 s-1",
-        "mean_N": float(Nw.mean()) if Nw.size else float("nan"),
-        "tau_p_surface": tau_win, "tau_p_surface_units": "Pa",
-        "ustar_surface": math.sqrt(max(tau - tau_win, 0.0) / rho) if np.isfinite(tau_win) else float("nan"),
-        "ustar_surface_units": "m s-1", "steady_state": steady, "stop_reason": stop_reason, "t_end": t_end,
+        **{k: v[0] for k, v in summary.items()},
+        "steady_state": steady, "stop_reason": stop_reason, "t_end": t_end,
         "t_transient": p.t_transient, "n_impacts": int(n_impacts), "n_fluid": int(n_fluid),
         "n_settled_below_energy_range": int(state["settled"]),
         "bed_area_m2": area, "slab_dt_s": dt, "relax_time_s": fb.relax_time,

@@ -15,9 +15,9 @@ from trajdb.physics import wind_speed
 from trajdb.wind import profile_from_stress, surface_ustar
 from trajdb.simulate.saltation.kernels import (A_D, A_D2, A_N, A_SP, A_SP2, A_VOL, A_VX, A_VX2, A_VY, A_VY2,
                                                A_VZ, A_VZ2)
-from trajdb.simulate.saltation.simulation import FLIGHT_FIELDS
+from trajdb.simulate.saltation.simulation import FLIGHT_FIELDS, KINDS
 
-__all__ = ["saltation_dataset", "saltation_height", "efolding_height"]
+__all__ = ["saltation_dataset", "saltation_height", "efolding_height", "SCALAR_RESULTS"]
 
 
 def saltation_dataset(sim) -> xr.Dataset:
@@ -70,13 +70,17 @@ def saltation_dataset(sim) -> xr.Dataset:
                                                      "sampling window, with the grains' feedback"})
     db_edges = np.linspace(sim.d_lo, sim.d_hi, sim.n_dbins + 1)
     conc_d = sim.accd / (ns * cfg.box.lx * cfg.box.ly * dz)
-    data["concentration_by_d"] = (("z", "d_bin"), conc_d,
+    # (d_bin, z): CF §2.4 puts dimensions other than T, Z, Y, X to their left
+    data["concentration_by_d"] = (("d_bin", "z"), conc_d.T,
                                   {"units": "1", "long_name": "volume concentration per diameter interval"})
     coords = {
         "time": ("time", time, {"units": "s", "long_name": "simulated time"}),
-        "z": ("z", z, {"units": "m", "long_name": "height of the slice centre above the bed",
-                       "positive": "up"}),
-        "z_bounds": (("z", "nv"), np.stack([z - dz / 2, z + dz / 2], axis=1), {"units": "m"}),
+        "z": ("z", z, {"units": "m", "long_name": "height above the bed", "positive": "up",
+                       "comment": "centres of the sampling slices; z_bounds holds their bottom and top"}),
+        # CF §7.1: a boundary variable shares the units and long_name of its coordinate (xarray writes
+        # neither to the file: they are inherited)
+        "z_bounds": (("z", "nv"), np.stack([z - dz / 2, z + dz / 2], axis=1),
+                     {"units": "m", "long_name": "height above the bed"}),
         "d_bin": ("d_bin", 0.5 * (db_edges[1:] + db_edges[:-1]), {"units": "m",
                                                                   "long_name": "diameter interval centre"}),
     }
@@ -85,15 +89,24 @@ def saltation_dataset(sim) -> xr.Dataset:
         fmeta = {"e1": ("J", "ejection energy"), "theta1": ("degree", "ejection angle from the vertical"),
                  "phi1": ("degree", "ejection angle from the wind"), "d": ("m", "grain diameter"),
                  "z1": ("m", "ejection height"), "t1": ("s", "ejection time"),
-                 "kind": ("1", "0 wind-entrained, 1 rebound, 2 ejected by an impact"),
+                 "kind": (None, "how the grain left the bed"),
                  "e0": ("J", "impact energy, Eq. (2.4)"), "theta0": ("degree", "impact angle from the vertical"),
                  "phi0": ("degree", "impact angle from the wind"), "t_flight": ("s", "flight time")}
         for k in FLIGHT_FIELDS:
-            v = fl[k].astype(np.int8) if k == "kind" else fl[k]
-            data[f"flight_{k}"] = ("flight", v, {"units": fmeta[k][0], "long_name": fmeta[k][1]})
+            u, ln = fmeta[k]
+            if k == "kind":  # a CF flag variable (§3.5): the codes of KINDS, named
+                codes = sorted(KINDS.items(), key=lambda kv: kv[1])
+                data["flight_kind"] = ("flight", fl[k].astype(np.int8), {
+                    "long_name": ln, "flag_values": np.array([c for _, c in codes], np.int8),
+                    "flag_meanings": " ".join(_KIND_MEANINGS[n] for n, _ in codes)})
+            else:
+                data[f"flight_{k}"] = ("flight", fl[k], {"units": u, "long_name": ln})
     if sim.feedback is not None:
         _feedback_variables(sim, data, coords)
     ds = xr.Dataset(data, coords=coords)
+    # CF §7.1: the cell bounds of z.  xarray keeps "bounds" in the encoding (as it does reading a file with
+    # decode_coords="all"), which also keeps z_bounds out of a global "coordinates" attribute.
+    ds["z"].encoding["bounds"] = "z_bounds"
     Q = float(np.nansum(q) * dz) if sim.n_sampled else float("nan")
     h = saltation_height(q, dz) if sim.n_sampled else float("nan")
     zq, zq_fit = efolding_height(z, q)
@@ -101,15 +114,17 @@ def saltation_dataset(sim) -> xr.Dataset:
     vx_bed = float(prof["vx_mean"][0][np.argmax(near)]) if near.any() else float("nan")
     k0 = int(round(s.t_start / sim.dt))
     fl_tot = sim.records["flux_total"][k0: sim.step_index + 1]
+    scalars = {
+        "Q": (Q, {}),
+        "Q_total": (float(fl_tot.mean()) if fl_tot.size else float("nan"),
+                    {"comment": "time mean over the sampling window of sum(m vx) / (Lx Ly) over every airborne "
+                                "grain (all heights; Q integrates the sampled q(z) up to sampling.z_max only)"}),
+        "saltation_height": (h, {}),
+        "zq": (zq, {"comment": zq_fit}),
+        "grain_speed_near_bed": (vx_bed, {"comment": f"mean vx in the lowest sampled slice with grains, of width "
+                                                     f"{dz:g} m"}),
+    }
     ds.attrs.update({
-        "Q": Q, "Q_units": "kg m-1 s-1",
-        "Q_total": float(fl_tot.mean()) if fl_tot.size else float("nan"), "Q_total_units": "kg m-1 s-1",
-        "Q_total_definition": "time mean over the sampling window of sum(m vx) / (Lx Ly) over every airborne grain "
-                              "(all heights; Q integrates the sampled q(z) up to sampling.z_max only)",
-        "saltation_height": h, "saltation_height_units": "m",
-        "zq": zq, "zq_units": "m", "zq_fit": zq_fit,
-        "grain_speed_near_bed": vx_bed, "grain_speed_near_bed_units": "m s-1",
-        "grain_speed_near_bed_layer": f"the lowest sampled slice with grains, of width {dz:g} m",
         "steady_state": int(sim.is_steady()),
         "stop_reason": sim.stop_reason,
         "n_samples_taken": sim.n_sampled,
@@ -125,13 +140,40 @@ def saltation_dataset(sim) -> xr.Dataset:
         tau0 = float(fb.window_mean()[0])
         ds.attrs.update({"wind_feedback": "Kok & Renno 2009: tau_a(z) = rho u*^2 - tau_p(z), mixing length "
                                           "kappa (z + z0)",
-                         "ustar_surface": surface_ustar(tau0, cfg.flow.ustar, cfg.physics) if np.isfinite(tau0)
-                         else float("nan"), "ustar_surface_units": "m s-1",
-                         "tau_p_surface": tau0, "tau_p_surface_units": "Pa",
                          "feedback_relax_time_s": fb.relax_time})
+        scalars["ustar_surface"] = (surface_ustar(tau0, cfg.flow.ustar, cfg.physics) if np.isfinite(tau0)
+                                    else float("nan"), {})
+        scalars["tau_p_surface"] = (tau0, {})
     else:
         ds.attrs["wind_feedback"] = "none (log law, Eq. 1.13)"
+    _add_scalar_results(ds, scalars)
     return ds
+
+
+#: The summary numbers of a run: attribute name -> (variable name, units, long_name).  Each is a 0-d
+#: variable with units (CF) and also a global attribute (what the CLI and the studies read); the variable
+#: is renamed where a record of the same name exists (``ustar_surface`` over time).
+SCALAR_RESULTS = {
+    "Q": ("Q", "kg m-1 s-1", "total horizontal mass flux Q = integral of q(z) dz up to sampling.z_max"),
+    "Q_total": ("Q_total", "kg m-1 s-1", "total horizontal mass flux of every airborne grain"),
+    "saltation_height": ("saltation_height", "m", "height below which half of Q flows"),
+    "zq": ("zq", "m", "e-folding height of q(z)"),
+    "grain_speed_near_bed": ("grain_speed_near_bed", "m s-1", "mean horizontal grain velocity near the bed"),
+    "ustar_surface": ("ustar_surface_mean", "m s-1", "surface friction velocity u*_s from the grain-borne "
+                      "stress at the bed over the sampling window"),
+    "tau_p_surface": ("tau_p_surface_mean", "Pa", "grain-borne shear stress at the bed over the sampling window"),
+}
+
+_KIND_MEANINGS = {"wind": "wind_entrained", "rebound": "rebound", "ejecta": "ejected_by_an_impact"}
+
+
+def _add_scalar_results(ds: xr.Dataset, values) -> None:
+    """The summary numbers as 0-d variables with units and long_name (:data:`SCALAR_RESULTS`), and as global
+    attributes of the same names; ``values`` maps a name to ``(value, extra variable attributes)``."""
+    for k, (v, extra) in values.items():
+        name, units, ln = SCALAR_RESULTS[k]
+        ds[name] = ((), np.float64(v), {"units": units, "long_name": ln, **extra})
+        ds.attrs[k] = float(v)
 
 
 def _feedback_variables(sim, data, coords) -> None:
