@@ -293,3 +293,12 @@ def test_every_command_interrupted_exits_130_without_traceback(argv, delay, tmp_
     assert proc.returncode == 130, err
     assert "Traceback" not in err and err.strip().splitlines()[-1].startswith("trajdb: interrupted"), err
     assert time.monotonic() - t0 < 10
+
+
+def test_figures_chapter5_checks_the_database_before_the_runs(tmp_path, capsys):
+    bad = tmp_path / "bad.nc"
+    bad.write_bytes(b"not netcdf")
+    t0 = time.perf_counter()
+    rc = main(["figures", "chapter5", "--database", str(bad), "--out", str(tmp_path / "f"), "--quick", "--quiet"])
+    _one_line_error(capsys, rc, "not a readable NetCDF file")
+    assert time.perf_counter() - t0 < 10 and not (tmp_path / "f").exists()

@@ -279,8 +279,13 @@ def _cmd_figures(args):
         from trajdb.plots.chapter5_salt import make_chapter5_salt
         from trajdb.plots.chapter5_sim import make_chapter5_sim
 
+        from trajdb.database import open_database
+        from trajdb.paths import resolve_database
+
+        database = resolve_database(args.database or DEFAULT_DATABASE, "--database")
+        open_database(database).close()  # a bad database is reported before the Algorithm 1 runs, not after
         files = make_chapter5_salt(out, quick=args.quick, progress=not args.quiet)
-        files += make_chapter5_sim(out, database=args.database or DEFAULT_DATABASE, quick=args.quick)
+        files += make_chapter5_sim(out, database=database, quick=args.quick)
     elif args.chapter == "feedback":  # wind feedback: steady states over u*
         from trajdb.plots.fluxes import make_feedback
 
