@@ -50,7 +50,7 @@ def _writers(tmp_path, db):
         "query": (["query", "--database", str(db), "--in", pts, "--out", "OUT"], ".csv"),
         "saltation": (["saltation", *QUICK_SALTATION, "--quiet", "--out", "OUT"], ".nc"),
         "des": (["des", "--database", str(db), *QUICK_DES, "--quiet", "--out", "OUT"], ".nc"),
-        "genealogy": (["genealogy", "--database", str(db), "--set", "genealogy.generations=2", "--quiet", "--out",
+        "genealogy": (["genealogy", "--database", str(db), "--set", "genealogy.g_max=3", "--quiet", "--out",
                        "OUT"], ".nc"),
         "validate-sim": (["validate-sim", "des", "--seeds", "2", "--quiet", "--out", "OUT"], ".nc"),
         "build": (["build", "--grid", "table21", "--out", "OUT", "--quiet"], ".nc"),

@@ -342,6 +342,39 @@ def _cmd_calibrate_impact(args):
     print(f"wrote {out}, {report}")
 
 
+def _cmd_sweep(args):
+    from pathlib import Path
+
+    from trajdb.setup import load_sweep, parse_assignments
+    from trajdb.studies.sweep import run_sweep
+
+    if args.worker_timeout is not None and not args.worker_timeout > 0:
+        raise UsageError(f"--worker-timeout = {args.worker_timeout} must be > 0 seconds")
+    sw = load_sweep(args.config, parse_assignments(args.set) or None)
+    out = None
+    if args.out is not None:
+        out = Path(args.out) / f"{sw.name}.nc"
+        from trajdb.io import check_output_path
+
+        check_output_path(out, "--out", (".nc",), overwrite=args.overwrite)
+    res = run_sweep(sw, seeds=args.seeds, root_seed=args.seed, out=out, per_run=args.per_run,
+                    scheduler=args.scheduler, workers=args.workers, database=args.database, progress=not args.quiet,
+                    overwrite=args.overwrite, worker_timeout=args.worker_timeout)
+    ds = res.dataset
+    print(f"sweep {sw.name}: {ds.sizes['case']} cases x {args.seeds} seed(s), {res.n_tasks_run} runs computed in "
+          f"{res.wall_s:.1f} s ({res.n_tasks_run / max(res.wall_s, 1e-9):.3g} runs/s)")
+    keys = [k for k in ("mean_N_mean", "N_in_mean", "f_in_mean", "f_out_mean", "Q_mean", "saltation_height_mean",
+                        "steady_state_mean") if k in ds]
+    if keys:
+        print("| case | label | " + " | ".join(k.removesuffix("_mean") for k in keys) + " |")
+        print("|---|---|" + "---|" * len(keys))
+        for i in range(ds.sizes["case"]):
+            print(f"| {i} | {ds['case_label'].values[i]} | " + " | ".join(f"{float(ds[k][i]):.4g}" for k in keys)
+                  + " |")
+    if out is not None:
+        print(f"wrote {out}")
+
+
 def _cmd_presets(args):
     from trajdb.paths import presets_text
 
@@ -605,6 +638,27 @@ def build_parser() -> argparse.ArgumentParser:
                     help="feedback: folder of the wind families of the DES path (kept and reused; default OUT/families)")
     pf.add_argument("--quiet", action="store_true", help="no progress bars")
     pf.set_defaults(func=_cmd_figures)
+
+    pw = sub.add_parser("sweep", help="run every case of a sweep file (genealogy, des or saltation) as tasks on a "
+                                      "dask scheduler, gathered into one NetCDF file with a case dimension")
+    pw.add_argument("--config", required=True, help="sweep TOML or preset name, e.g. sweeps/fig5_22")
+    pw.add_argument("--set", action="append", metavar="KEY=VALUE", help="override every case, e.g. des.t_final=1")
+    pw.add_argument("--seeds", type=COUNT, default=1, help="runs per case (default 1)")
+    pw.add_argument("--seed", type=SEED, default=None,
+                    help="root seed (genealogy/des: SeedSequence(seed).spawn(seeds); saltation: seed, seed+1, ...)")
+    pw.add_argument("--scheduler", default="synchronous",
+                    help="synchronous (default: here), threads, processes, or a dask.distributed address such as "
+                         "tcp://host:8786")
+    pw.add_argument("--workers", type=COUNT, default=None, help="local threads/processes (default: all cores)")
+    pw.add_argument("--worker-timeout", type=float, default=None, metavar="SECONDS",
+                    help="tcp:// cluster: stop (finished runs kept) after this long without a worker")
+    pw.add_argument("--database", default=None, help="trajectory database of the lookup (genealogy, des)")
+    pw.add_argument("--out", default=None, metavar="DIR",
+                    help="folder of the gathered file DIR/<sweep name>.nc (finished runs kept for a rerun)")
+    pw.add_argument("--per-run", action="store_true", help="also write each case's runs to DIR/<name>_case<i>.nc")
+    _add_overwrite(pw)
+    pw.add_argument("--quiet", action="store_true", help="no progress bar")
+    pw.set_defaults(func=_cmd_sweep)
 
     pp = sub.add_parser("presets", help="list the shipped setups, grids and sweeps: names for --config and --grid")
     pp.set_defaults(func=_cmd_presets)
