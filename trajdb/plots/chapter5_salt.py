@@ -237,7 +237,8 @@ def make_chapter5_salt(outdir="figures/chapter5", quick: bool = False, seed: int
     from trajdb.plots.writer import save_figure
     from trajdb.setup import load_sweep
     from trajdb.paths import preset_path
-    from trajdb.simulate.saltation import run_saltation, run_saltation_sweep
+    from trajdb.simulate.saltation import run_saltation
+    from trajdb.studies.sweep import run_sweep
 
     outdir = Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)
@@ -261,7 +262,7 @@ def make_chapter5_salt(outdir="figures/chapter5", quick: bool = False, seed: int
 
     def sweep(name):
         sw = load_sweep(sweeps / f"{name}.toml", over or None)
-        return sw, run_saltation_sweep(sw, seed=seed, progress=progress)
+        return sw, run_sweep(sw, seeds=1, root_seed=seed, progress=progress).cases  # `trajdb sweep`'s engine
 
     def sweep_source(sw, runs) -> dict:
         return {"sweep": sw.name, "sweep_file": _rel(sw.source),

@@ -284,19 +284,6 @@ def table_5_4_markdown(rows: Sequence[Mapping], header_lines: Sequence[str] = ()
 # Running the sweeps
 # --------------------------------------------------------------------------
 
-def _genealogy_case(setup, model, n, root_seed, n_grains, workers):
-    from trajdb.simulate.common import run_seeds
-    from trajdb.simulate.genealogy import combine_genealogies, simulate_genealogy
-
-    seqs = np.random.SeedSequence(root_seed).spawn(n)
-    k = min(n_grains, n)
-    runs = run_seeds(simulate_genealogy, setup, model, seqs[:k], workers=workers, kwargs={"record_grains": True})
-    if n > k:
-        runs += run_seeds(simulate_genealogy, setup, model, seqs[k:], workers=workers,
-                          kwargs={"record_grains": False})
-    return combine_genealogies(runs)
-
-
 def compute_chapter5_sim(model, *, genealogy_seeds: int = 200, des_seeds: int = 5, root_seed=None,
                          workers: int = 1, sweeps_dir=None, des_overrides: Mapping | None = None,
                          n_grain_trees: int = 20) -> dict:
@@ -328,27 +315,27 @@ def compute_chapter5_sim(model, *, genealogy_seeds: int = 200, des_seeds: int = 
     """
     from trajdb.setup import load_sweep
     from trajdb.simulate.common import DEFAULT_ROOT_SEED
-    from trajdb.simulate.des import run_des
+    from trajdb.studies.sweep import run_sweep
 
     root_seed = DEFAULT_ROOT_SEED if root_seed is None else root_seed
     sweeps_dir = Path(sweeps_dir) if sweeps_dir is not None else _SWEEPS_DIR
-    sweeps = {name: load_sweep(sweeps_dir / f"{name}.toml") for name in (*_GENEALOGY_FIGS, "fig5_22")}
+    sweeps = {name: load_sweep(sweeps_dir / f"{name}.toml") for name in _GENEALOGY_FIGS}
+    sweeps["fig5_22"] = load_sweep(sweeps_dir / "fig5_22.toml", des_overrides or None)
+    # every sweep through `trajdb sweep`'s engine: one task per (case, seed), here or on local processes
+    run = dict(root_seed=root_seed, trajectory_model=model, progress=False,
+               scheduler="synchronous" if workers <= 1 else "processes", workers=workers)
     out = {"genealogy": {}, "des": {}, "sweeps": sweeps}
     for name in _GENEALOGY_FIGS:
-        runs = []
-        for _, case, setup in sweeps[name].setups():
-            logger.info("%s %s: %d trees", name, case.label, genealogy_seeds)
-            runs.append((case.label, _genealogy_case(setup, model, genealogy_seeds, root_seed, n_grain_trees,
-                                                     workers)))
-        out["genealogy"][name] = runs
+        logger.info("%s: %d cases x %d trees", name, len(sweeps[name].cases), genealogy_seeds)
+        res = run_sweep(sweeps[name], seeds=genealogy_seeds, keep_first=n_grain_trees, **run)
+        out["genealogy"][name] = res.cases
+    logger.info("fig5_22: %d cases x %d runs", len(sweeps["fig5_22"].cases), des_seeds)
+    res = iter(run_sweep(sweeps["fig5_22"], seeds=des_seeds, **run).cases)
     for panel in sweeps["fig5_22"].panels:
         cases = []
         for case in panel.cases:
-            setup = sweeps["fig5_22"].base.replace({**case.overrides, **dict(des_overrides or {})})
-            logger.info("fig5_22 (%s) %s: %d runs", panel.id, case.label, des_seeds)
-            ds = run_des(setup, seeds=des_seeds, trajectory_model=model, root_seed=root_seed, workers=workers,
-                         record_events=False)
-            cases.append((case.label, ds, case.thesis))
+            label, ds = next(res)
+            cases.append((label, ds, case.thesis))
         out["des"][panel.id] = (panel.title, cases, panel.table)
     return out
 
