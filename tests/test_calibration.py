@@ -193,6 +193,27 @@ def test_cli_calibrate_impact(tmp_path, capsys):
         assert not bad.exists()
 
 
+def test_a_broken_measurements_file_is_named_with_the_position(tmp_path, capsys):
+    """A measurements file that is not JSON: one line naming the file, the line and the column (issue 14)."""
+    bad = tmp_path / "broken.json"
+    bad.write_text('{"supplementary": {"impact_experiments":\n  {"Rice1995": [1, 2,, 3]}}}\n')
+    with pytest.raises(ValueError, match=r"broken\.json: not valid JSON \(line 2, column 22\): Expecting value"):
+        load_impact_observations(bad)
+    rc = main(["calibrate-impact", "--measurements", str(bad), "--out", str(tmp_path / "x.toml")])
+    err = capsys.readouterr().err
+    assert rc == 2 and err.count("\n") == 1 and "Traceback" not in err
+    assert err == f"trajdb: error: {bad}: not valid JSON (line 2, column 22): Expecting value\n"
+    assert not (tmp_path / "x.toml").exists()
+    from trajdb.measurements import load_flux_datasets, load_impact_experiments
+
+    for reader in (load_flux_datasets, load_impact_experiments):  # every reader of the file says the same
+        with pytest.raises(ValueError, match=r"broken\.json: not valid JSON \(line 2, column 22\)"):
+            reader(bad)
+    (tmp_path / "list.json").write_text("[1, 2]")
+    with pytest.raises(ValueError, match=r"list\.json: not a measurements file"):
+        load_impact_observations(tmp_path / "list.json")
+
+
 # ---- the speed- and size-aware options of the thesis's model (issue 13, item 3)
 
 def test_speed_angle_dissipation_is_the_same_at_the_same_grain_speed():

@@ -43,15 +43,6 @@ QUICK_DES = {"des.t_final": 0.3, "des.t_transient": 0.15}
 
 KINDS = ["database", "path", "query", "saltation", "saltation_seeds", "saltation_feedback", "des", "des_seeds",
          "genealogy", "validate_sim_des", "validate_sim_saltation"]
-_NOT_YET = {  # outputs whose metadata is still to be mended (issue 14, item 4)
-    "validate_sim_des": "trajdb/simulate/validation.py: lookup_mean, direct_mean, ... mix quantities of different "
-                        "units in one variable and have no units; the string coordinate 'quantity' also trips the "
-                        "checker's monotonicity check",
-    "validate_sim_saltation": "trajdb/simulate/saltation/validation.py: the per-pair variables have no long_name "
-                              "and most no units",
-}
-CHECKED = [pytest.param(k, marks=pytest.mark.xfail(reason=_NOT_YET[k], strict=True)) if k in _NOT_YET else k
-           for k in KINDS]
 
 
 def _sets(overrides):
@@ -167,7 +158,7 @@ def cf_problems(path) -> list[str]:
     return bad
 
 
-@pytest.mark.parametrize("kind", CHECKED)
+@pytest.mark.parametrize("kind", KINDS)
 def test_output_follows_cf_rules(outputs, kind):
     assert cf_problems(outputs[kind]) == []
 
@@ -194,7 +185,7 @@ def cf_suite():
     return suite
 
 
-@pytest.mark.parametrize("kind", CHECKED)
+@pytest.mark.parametrize("kind", KINDS)
 def test_output_passes_the_compliance_checker(cf_suite, outputs, kind):
     from compliance_checker.base import BaseCheck
 
@@ -237,3 +228,57 @@ def test_algorithm1_summary_numbers_are_variables_with_units(outputs):
         for k in ("f_in", "f_out"):
             assert ds[k].dims == () and ds[k].attrs["units"] == "Hz" and ds[k].attrs["long_name"]
             np.testing.assert_equal(float(ds[k]), ds.attrs[k])
+
+
+def test_multi_seed_summary_numbers_are_one_variable_each(outputs):
+    """Several seeds: each summary number is one variable over seed, named as in a single run (Q(seed), not
+    also Q_per_seed); the attributes hold the means the CLI prints."""
+    import xarray as xr
+
+    with xr.open_dataset(outputs["saltation_seeds"]) as ds:
+        for k, u in (("Q", "kg m-1 s-1"), ("Q_total", "kg m-1 s-1"), ("saltation_height", "m"), ("zq", "m")):
+            assert ds[k].dims == ("seed",) and ds[k].attrs["units"] == u, k
+            assert f"{k}_per_seed" not in ds, k
+        for k in ("Q", "saltation_height"):
+            np.testing.assert_allclose(ds.attrs[k], float(ds[k].mean()), rtol=1e-12)
+            np.testing.assert_allclose(ds.attrs[f"{k}_se"], float(ds[k].std(ddof=1)) / np.sqrt(2), rtol=1e-12)
+        for k, u in (("steady_state", "1"), ("wall_time_s", "s"), ("particle_steps", "1")):  # attributes of one run
+            assert ds[f"{k}_per_seed"].dims == ("seed",) and ds[f"{k}_per_seed"].attrs["units"] == u, k
+        assert ds.attrs["n_seeds"] == 2 and ds.attrs["particle_steps"] == int(ds.particle_steps_per_seed.sum())
+
+
+def test_validation_outputs_have_one_variable_per_quantity_and_units(outputs):
+    """validate-sim des|genealogy: a variable per compared quantity and statistic, in the quantity's units, the
+    agreement a flag; the table reads back from the file.  validate-sim saltation: every per-pair variable
+    named and in units, the grain's kind a flag as in Algorithm 1's output."""
+    import xarray as xr
+
+    from trajdb.simulate.validation import comparison_rows, validation_markdown
+
+    with xr.open_dataset(outputs["validate_sim_des"]) as ds:
+        assert "quantity" not in ds.dims
+        for q, u in (("mean_N", "1"), ("f_out", "Hz")):
+            for stat in ("lookup_mean", "lookup_se", "direct_mean", "direct_se", "diff", "combined_se"):
+                v = ds[f"des_{q}_{stat}"]
+                assert v.dims == () and v.attrs["units"] == u and v.attrs["long_name"], (q, stat)
+            for stat in ("rel_diff", "z"):
+                assert ds[f"des_{q}_{stat}"].attrs["units"] == "1"
+            w = ds[f"des_{q}_within"]
+            assert list(w.attrs["flag_values"]) == [0, 1] and "units" not in w.attrs
+            assert w.attrs["flag_meanings"] == "outside_two_standard_errors within_two_standard_errors"
+        rows = comparison_rows(ds)
+        assert [(r["quantity"], r["setup"], r["units"]) for r in rows] == [("des mean_N", "table53", "1"),
+                                                                           ("des f_out", "table53", "Hz")]
+        assert rows[1]["lookup_mean"] == float(ds.des_f_out_lookup_mean)
+        md = validation_markdown(ds)
+        assert "| des f_out | table53 |" in md and f"of {ds.attrs['n_quantities']} quantities" in md
+    with xr.open_dataset(outputs["validate_sim_saltation"]) as ds:
+        assert ds.sizes["pair"] > 0
+        units = {"e1": "J", "theta1": "degree", "d": "m", "z1": "m", "sim_e0": "J", "model_theta0": "degree",
+                 "ref_t_flight": "s", "err_sim_model_e0_rel": "1", "err_model_ref_theta0_abs": "degree"}
+        for k, u in units.items():
+            assert ds[k].attrs["units"] == u and ds[k].attrs["long_name"], k
+        assert ds.kind.attrs["flag_meanings"].split() == ["wind_entrained", "rebound", "ejected_by_an_impact"]
+        assert list(ds.kind.attrs["flag_values"]) == [0, 1, 2] and ds.kind.dtype == np.int8
+        for c in ("sim_model", "sim_ref", "model_ref"):  # the summaries the CLI prints stay attributes
+            assert np.isfinite(ds.attrs[f"{c}_e0_rel_median_abs"]) and f"{c}_theta0_abs_p95" in ds.attrs

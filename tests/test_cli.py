@@ -76,7 +76,7 @@ def test_saltation_takes_the_options_of_every_simulator(tmp_path):
     assert r.returncode == 0, r.stderr
     assert "mean over 2 seeds" in r.stdout
     with xr.open_dataset(out) as ds:
-        assert list(ds.seed.values) == [3, 4] and ds.Q_per_seed.attrs["units"] == "kg m-1 s-1"
+        assert list(ds.seed.values) == [3, 4] and ds.Q.attrs["units"] == "kg m-1 s-1"
         assert "ustar = 0.6" in ds.attrs["setup_toml"]
         two = ds.load()
     from trajdb.simulate.saltation import run_saltation
@@ -84,7 +84,7 @@ def test_saltation_takes_the_options_of_every_simulator(tmp_path):
     over = {"flow.ustar": 0.6, "time.t_final": 0.2, "sampling.t_start": 0.1, "sampling.n_samples": 5,
             "initial.n0": 10, "initial.z_max": 0.05}
     single = run_saltation("pipelines/table51.toml", seed=4, progress=False, overrides=over)
-    assert float(two.Q_per_seed.sel(seed=4)) == single.attrs["Q"]  # run i of N is the single run with seed S+i
+    assert float(two.Q.sel(seed=4)) == single.attrs["Q"]  # run i of N is the single run with seed S+i
     assert (two.n_airborne.sel(seed=4).values == single.n_airborne.values).all()
 
 

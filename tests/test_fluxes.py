@@ -54,7 +54,7 @@ def test_measurements_reader_roles_and_filters(tmp_path):
     with pytest.raises(FileNotFoundError, match="--measurements"):
         measurements_path(tmp_path / "missing.json")
     (tmp_path / "bad.json").write_text("{not json")
-    with pytest.raises(ValueError, match="not a JSON"):
+    with pytest.raises(ValueError, match="not valid JSON"):
         load_flux_datasets(tmp_path / "bad.json")
 
 

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from trajdb import setup as C
-from trajdb.simulate.validation import compare_means, validate_sim, validation_markdown, write_sim_validation
+from trajdb.simulate.validation import (compare_means, comparison_rows, validate_sim, validation_markdown,
+                                        write_sim_validation)
 
 ROOT = Path(__file__).resolve().parents[1]
 from .conftest import StandInModel
@@ -49,12 +50,14 @@ def test_compare_means():
 def test_lookup_and_direct_integration_are_indistinguishable(lookup, tmp_path):
     ds = validate_sim(seeds_genealogy=200, seeds_des=24, lookup=lookup, genealogy_overrides=SMALL_GENEALOGY,
                       des_overrides=SMALL_DES, root_seed=2026)
-    names = list(ds.quantity.values)
-    assert names == [f"genealogy N(g={g})" for g in range(5)] + ["des mean_N", "des f_out"]
+    rows = comparison_rows(ds)
+    assert [r["quantity"] for r in rows] == [f"genealogy N(g={g})" for g in range(5)] + ["des mean_N", "des f_out"]
+    assert [r["units"] for r in rows] == ["1"] * 6 + ["Hz"] and ds.attrs["n_quantities"] == 7
     assert ds.attrs["genealogy_seeds"] == 200 and ds.attrs["lookup_trajectory_model"] == "TrajectoryLookup"
     assert ds.attrs["direct_trajectory_model"] == "DirectTrajectories"
     assert ds.attrs["all_within"] == 1, validation_markdown(ds)
-    assert (ds.lookup_se.values[1:] > 0).all() and (ds.direct_se.values[1:] > 0).all()
+    assert all(r["lookup_se"] > 0 and r["direct_se"] > 0 for r in rows[1:])  # N(g=0) = n0 in every run
+    assert ds.genealogy_N_z.dims == ("generation",) and list(ds.generation.values) == list(range(5))
     files = write_sim_validation(ds, tmp_path)
     assert [f.name for f in files] == ["sim_validation.nc", "sim_validation.md", "sim_validation.csv"]
     assert "des f_out" in files[1].read_text()
@@ -65,7 +68,7 @@ def test_the_comparison_detects_a_biased_model(lookup):
     ds = validate_sim(seeds_genealogy=200, seeds_des=8, lookup=lookup, direct=BiasedModel(lookup),
                       genealogy_overrides=SMALL_GENEALOGY, des_overrides=SMALL_DES, root_seed=2026)
     assert ds.attrs["all_within"] == 0
-    assert ds.z.sel(quantity="des f_out") < -2 and ds.z.sel(quantity="genealogy N(g=2)") < -2
+    assert ds.des_f_out_z < -2 and ds.genealogy_N_z.sel(generation=2) < -2
 
 
 def test_validate_sim_checks_before_running(lookup):
@@ -82,8 +85,12 @@ def test_run_validate_sim_writes_the_comparison(tmp_path, sim_database):
     cfg = tmp_path / "small.toml"
     cfg.write_text(setup.toml)
     ds = run_validate_sim("genealogy", config=cfg, out=tmp_path / "v.nc", seeds=30, database=sim_database)
-    assert list(ds.quantity.values) == [f"genealogy N(g={g})" for g in range(4)]
+    assert [r["quantity"] for r in comparison_rows(ds)] == [f"genealogy N(g={g})" for g in range(4)]
     for suffix in (".nc", ".md", ".csv"):
         assert (tmp_path / f"v{suffix}").stat().st_size > 0
+    import xarray as xr
+
+    with xr.open_dataset(tmp_path / "v.nc") as back:  # the file holds the whole comparison
+        assert validation_markdown(back) == validation_markdown(ds) == (tmp_path / "v.md").read_text()
     with pytest.raises(ValueError, match="algorithm"):
         run_validate_sim("saltation")

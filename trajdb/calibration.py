@@ -35,7 +35,6 @@ fixed seed (common random numbers) otherwise.
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -44,7 +43,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from trajdb.io import to_toml_line
-from trajdb.measurements import measurements_path
+from trajdb.measurements import read_measurements
 from trajdb.physics import DEFAULT_PHYSICS, Physics, particle_mass
 
 __all__ = ["ImpactObservation", "load_impact_observations", "select_observations", "predict", "build_model",
@@ -109,7 +108,7 @@ def _obs(source, material, quantity, v, th, d, value, sigma=None):
 
 def load_impact_observations(path=None, *, sources: Sequence[str] | None = None) -> list[ImpactObservation]:
     """The observations of the module docstring (``sources`` picks by name; default: all)."""
-    doc = json.loads(measurements_path(path).read_text())
+    doc = read_measurements(path)
     ie = doc.get("supplementary", {}).get("impact_experiments", {})
     out: list[ImpactObservation] = []
     rice = ie.get("Rice1995", {})

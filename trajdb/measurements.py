@@ -29,7 +29,8 @@ import numpy as np
 
 from trajdb.paths import REPO_ROOT
 
-__all__ = ["DEFAULT_MEASUREMENTS", "FluxDataset", "load_flux_datasets", "measurements_path", "load_impact_experiments"]
+__all__ = ["DEFAULT_MEASUREMENTS", "FluxDataset", "load_flux_datasets", "measurements_path", "read_measurements",
+           "load_impact_experiments"]
 
 #: Where the measurements lie beside a checkout.
 DEFAULT_MEASUREMENTS = REPO_ROOT.parent / "shared" / "reference" / "experiments.json"
@@ -88,6 +89,21 @@ def measurements_path(path=None) -> Path:
     return p
 
 
+def read_measurements(path=None) -> dict:
+    """The measurements file as a dict; a file that is not JSON gives one ``ValueError`` line naming it and the
+    position: ``FILE: not valid JSON (line L, column C): msg``."""
+    p = measurements_path(path)
+    try:
+        doc = json.loads(p.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{p}: not valid JSON (line {exc.lineno}, column {exc.colno}): {exc.msg}") from None
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"{p}: not valid JSON (byte {exc.start}): not UTF-8 text") from None
+    if not isinstance(doc, dict):
+        raise ValueError(f"{p}: not a measurements file (its JSON is a {type(doc).__name__}, not an object)")
+    return doc
+
+
 def _zq_table(doc) -> dict[str, float]:
     """e-folding heights [m] the file gives per set: Creyssels/Ho as multiples of d50, field sites in m."""
     out = {}
@@ -103,11 +119,7 @@ def _zq_table(doc) -> dict[str, float]:
 
 def load_flux_datasets(path=None, *, primary_only: bool = True) -> list[FluxDataset]:
     """The Q(u*) data sets of the measurements file (see the module docstring)."""
-    p = measurements_path(path)
-    try:
-        doc = json.loads(p.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise ValueError(f"{p}: not a JSON measurements file ({exc})") from None
+    doc = read_measurements(path)
     zq = _zq_table(doc)
     sets = []
     for ds in doc.get("datasets", []):
@@ -138,5 +150,5 @@ def load_flux_datasets(path=None, *, primary_only: bool = True) -> list[FluxData
 
 def load_impact_experiments(path=None) -> dict:
     """The grain-bed impact experiments of the file (``supplementary.impact_experiments``), as given."""
-    doc = json.loads(measurements_path(path).read_text())
+    doc = read_measurements(path)
     return doc.get("supplementary", {}).get("impact_experiments", {})

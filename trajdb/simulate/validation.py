@@ -40,7 +40,8 @@ from trajdb.simulate.des import simulate_des
 from trajdb.simulate.des_events import combine_des
 from trajdb.simulate.genealogy import combine_genealogies, simulate_genealogy
 
-__all__ = ["compare_means", "validate_sim", "run_validate_sim", "validation_markdown", "write_sim_validation"]
+__all__ = ["compare_means", "comparison_rows", "validate_sim", "run_validate_sim", "validation_markdown",
+           "write_sim_validation"]
 
 logger = logging.getLogger(__name__)
 
@@ -94,6 +95,64 @@ def _standard(kind: str) -> str:
     return str(preset_path(_STANDARD[kind]))
 
 
+#: the quantities compared, in table order: (algorithm, quantity, label of one table row)
+_QUANTITIES = (("genealogy", "N", "genealogy N(g={g})"), ("des", "mean_N", "des mean_N"),
+               ("des", "f_out", "des f_out"))
+#: the statistics of each quantity: name -> (key of compare_means, long_name, units; None: those of the quantity)
+_STATS = {"lookup_mean": ("mean_a", "mean over seeds with the lookup", None),
+          "lookup_se": ("se_a", "standard error of the mean with the lookup", None),
+          "direct_mean": ("mean_b", "mean over seeds with direct integration", None),
+          "direct_se": ("se_b", "standard error of the mean with direct integration", None),
+          "diff": ("diff", "lookup_mean - direct_mean", None),
+          "combined_se": ("combined_se", "combined standard error sqrt(lookup_se^2 + direct_se^2)", None),
+          "rel_diff": (None, "relative difference (lookup_mean - direct_mean) / direct_mean", "1"),
+          "z": ("z", "z-score diff / combined_se", "1")}
+_WITHIN = {"long_name": "lookup and direct integration agree: |z| <= 2", "flag_values": np.array([0, 1], np.int8),
+           "flag_meanings": "outside_two_standard_errors within_two_standard_errors"}
+
+
+def _comparison_variables(kind: str, q: str, stats: list[dict], attrs: Mapping, dims: tuple) -> dict:
+    """The variables ``<kind>_<q>_<statistic>`` of the :func:`compare_means` results ``stats`` of the quantity
+    ``q`` (attributes ``attrs``: its units and long_name), one per point of ``dims`` (none: 0-d)."""
+    what, units = attrs.get("long_name", q), attrs["units"]
+
+    def values(v, dtype):
+        v = np.asarray(v, dtype)
+        return v if dims else v[0]
+
+    out = {}
+    for name, (key, long_name, u) in _STATS.items():
+        if key is None:  # rel_diff
+            v = [c["diff"] / c["mean_b"] if c["mean_b"] else float("nan") for c in stats]
+        else:
+            v = [c[key] for c in stats]
+        out[f"{kind}_{q}_{name}"] = (dims, values(v, float), {"long_name": f"{what}: {long_name}", "units": u or units})
+    out[f"{kind}_{q}_within"] = (dims, values([c["within"] for c in stats], np.int8),
+                                 {**_WITHIN, "long_name": f"{what}: {_WITHIN['long_name']}"})
+    return out
+
+
+def comparison_rows(ds: xr.Dataset) -> list[dict[str, Any]]:
+    """The comparison of :func:`validate_sim` as table rows, in table order: ``quantity`` (its label,
+    ``"genealogy N(g=0)"``, ..., ``"des mean_N"``, ``"des f_out"``), ``setup``, ``units`` and the
+    statistics (``lookup_mean``, ..., ``z`` as floats, ``within`` as int)."""
+    rows = []
+    for kind, q, label in _QUANTITIES:
+        prefix = f"{kind}_{q}_"
+        if f"{prefix}z" not in ds:
+            continue
+        z = ds[f"{prefix}z"]
+        points = [{}] if z.ndim == 0 else [{z.dims[0]: int(v)} for v in ds[z.dims[0]].values]
+        for sel in points:
+            row = {"quantity": label.format(g=sel.get("generation")), "setup": ds.attrs[f"{kind}_setup"],
+                   "units": ds[f"{prefix}lookup_mean"].attrs["units"]}
+            for name in _STATS:
+                row[name] = float(ds[prefix + name].sel(sel))
+            row["within"] = int(ds[f"{prefix}within"].sel(sel))
+            rows.append(row)
+    return rows
+
+
 def validate_sim(genealogy_config="standard", des_config="standard", *,
                  seeds_genealogy: int = 200, seeds_des: int = 200, database=None, lookup=None, direct=None,
                  workers: int = 1, root_seed=DEFAULT_ROOT_SEED,
@@ -124,18 +183,22 @@ def validate_sim(genealogy_config="standard", des_config="standard", *,
     Returns
     -------
     xarray.Dataset
-        Over ``quantity`` (``"genealogy N(g=3)"``, ``"des mean_N"``,
-        ``"des f_out"``, ...): ``lookup_mean``, ``lookup_se``, ``direct_mean``,
-        ``direct_se``, ``diff``, ``rel_diff``, ``combined_se``, ``z`` and ``within`` (1 if
-        |z| <= 2).  Attributes: ``all_within``, ``max_abs_z``, the seeds,
-        both models and the wall times of both paths.
+        One group of variables per compared quantity, ``<algorithm>_<quantity>_<statistic>``, in the units
+        of the quantity: ``genealogy_N_*`` over ``generation`` (N(g), [1]), 0-d ``des_mean_N_*`` [1] and
+        ``des_f_out_*`` [Hz].  The statistics: ``lookup_mean``, ``lookup_se``, ``direct_mean``,
+        ``direct_se``, ``diff``, ``combined_se`` (units of the quantity), ``rel_diff``, ``z`` [1] and
+        the flag ``within`` (1 if |z| <= 2).  :func:`comparison_rows` gives them as table rows
+        (``"genealogy N(g=3)"``, ``"des mean_N"``, ``"des f_out"``, ...).  Attributes: ``all_within``,
+        ``n_within``, ``n_quantities``, ``max_abs_z``, the seeds, both models and the wall times of both
+        paths.
     """
     root = root_seed if isinstance(root_seed, np.random.SeedSequence) else np.random.SeedSequence(root_seed)
     seq_lookup, seq_direct = root.spawn(2)
     # genealogy and DES get their own subtree of each path's sequence
     streams = {"lookup": dict(zip(("genealogy", "des"), seq_lookup.spawn(2))),
                "direct": dict(zip(("genealogy", "des"), seq_direct.spawn(2)))}
-    rows: list[tuple[str, str, dict]] = []
+    data: dict[str, Any] = {}
+    coords: dict[str, Any] = {}
     attrs: dict[str, Any] = {"root_seed": root_entropy(root_seed),
                              "seed_streams": "path p (0 lookup, 1 direct), algorithm a (0 genealogy, 1 des), seed i: "
                                              "SeedSequence(root_seed).spawn(2)[p].spawn(2)[a].spawn(n)[i]",
@@ -175,35 +238,22 @@ def validate_sim(genealogy_config="standard", des_config="standard", *,
                       f"{kind}_lookup_wall_s": ta, f"{kind}_direct_wall_s": tb})
         if kind == "genealogy":
             Na, Nb = a.N.values, b.N.values
-            for g in range(Na.shape[1]):
-                rows.append((f"genealogy N(g={g})", setup.name, compare_means(Na[:, g], Nb[:, g])))
+            stats = [compare_means(Na[:, g], Nb[:, g]) for g in range(Na.shape[1])]
+            coords["generation"] = a.generation
+            data.update(_comparison_variables("genealogy", "N", stats, a.N.attrs, dims=("generation",)))
         else:
             for q in ("mean_N", "f_out"):
-                rows.append((f"des {q}", setup.name, compare_means(a[q].values, b[q].values)))
+                stats = compare_means(a[q].values, b[q].values)
+                data.update(_comparison_variables("des", q, [stats], a[q].attrs, dims=()))
             attrs["des_lookup_steady_runs"] = int(a.attrs["n_steady"])
             attrs["des_direct_steady_runs"] = int(b.attrs["n_steady"])
-    names = [r[0] for r in rows]
-    data = {
-        "setup": ("quantity", np.array([r[1] for r in rows]), {"long_name": "setup name"}),
-        "lookup_mean": ("quantity", [r[2]["mean_a"] for r in rows], {"long_name": "mean over seeds, lookup"}),
-        "lookup_se": ("quantity", [r[2]["se_a"] for r in rows], {"long_name": "standard error, lookup"}),
-        "direct_mean": ("quantity", [r[2]["mean_b"] for r in rows],
-                        {"long_name": "mean over seeds, direct integration"}),
-        "direct_se": ("quantity", [r[2]["se_b"] for r in rows], {"long_name": "standard error, direct"}),
-        "diff": ("quantity", [r[2]["diff"] for r in rows], {"long_name": "lookup_mean - direct_mean"}),
-        "rel_diff": ("quantity", [r[2]["diff"] / r[2]["mean_b"] if r[2]["mean_b"] else float("nan") for r in rows],
-                     {"units": "1", "long_name": "(lookup_mean - direct_mean) / direct_mean"}),
-        "combined_se": ("quantity", [r[2]["combined_se"] for r in rows],
-                        {"long_name": "sqrt(lookup_se^2 + direct_se^2)"}),
-        "z": ("quantity", [r[2]["z"] for r in rows], {"units": "1", "long_name": "diff / combined_se"}),
-        "within": ("quantity", np.array([r[2]["within"] for r in rows], np.int8),
-                   {"units": "1", "long_name": "1 if |z| <= 2"}),
-    }
-    ds = xr.Dataset(data, coords={"quantity": ("quantity", np.array(names))})
-    z = np.abs(ds.z.values)
+    ds = xr.Dataset(data, coords=coords)
     ds.attrs.update(attrs)
-    ds.attrs.update({"all_within": int(bool(ds.within.values.all())), "n_within": int(ds.within.values.sum()),
-                     "n_quantities": len(rows), "max_abs_z": float(np.nanmax(z)) if z.size else float("nan")})
+    rows = comparison_rows(ds)
+    z = np.abs([r["z"] for r in rows])
+    within = [r["within"] for r in rows]
+    ds.attrs.update({"all_within": int(all(within)), "n_within": int(sum(within)), "n_quantities": len(rows),
+                     "max_abs_z": float(np.nanmax(z)) if z.size else float("nan")})
     for tag, m in (("lookup", lookup), ("direct", direct)):
         for k, v in m.describe().items():
             ds.attrs[f"{tag}_{k}"] = v
@@ -263,12 +313,10 @@ def validation_markdown(ds: xr.Dataset) -> str:
     """The comparison as a Markdown table."""
     lines = ["| quantity | setup | lookup (mean ± se) | direct (mean ± se) | relative difference | z | within 2 se |",
              "|---|---|---|---|---|---|---|"]
-    for q in ds.quantity.values:
-        r = ds.sel(quantity=q)
-        lines.append(f"| {q} | {r.setup.item()} | {float(r.lookup_mean):.5g} ± {float(r.lookup_se):.2g} | "
-                     f"{float(r.direct_mean):.5g} ± {float(r.direct_se):.2g} | {float(r.rel_diff):+.2%} | "
-                     f"{float(r.z):+.2f} | "
-                     f"{'yes' if int(r.within) else 'NO'} |")
+    for r in comparison_rows(ds):
+        lines.append(f"| {r['quantity']} | {r['setup']} | {r['lookup_mean']:.5g} ± {r['lookup_se']:.2g} | "
+                     f"{r['direct_mean']:.5g} ± {r['direct_se']:.2g} | {r['rel_diff']:+.2%} | {r['z']:+.2f} | "
+                     f"{'yes' if r['within'] else 'NO'} |")
     lines.append("")
     lines.append(f"{int(ds.attrs['n_within'])} of {int(ds.attrs['n_quantities'])} quantities within two "
                  f"combined standard errors; largest |z| = {ds.attrs['max_abs_z']:.2f}.")
@@ -315,8 +363,7 @@ def _write_csv(ds: xr.Dataset, path) -> Path:
             f.write(f"# {k}: {v}\n")
         w = csv.writer(f)
         w.writerow(["quantity"] + cols)
-        for q in ds.quantity.values:
-            r = ds.sel(quantity=q)
-            w.writerow([q] + [r[c].item() for c in cols])
+        for r in comparison_rows(ds):
+            w.writerow([r["quantity"]] + [r[c] for c in cols])
     tmp.replace(path)
     return path

@@ -32,11 +32,13 @@ __all__ = ["run_saltation", "simulate_saltation", "combine_saltation", "run_salt
 
 logger = logging.getLogger(__name__)
 
-_SCALARS = {"Q": ("kg m-1 s-1", "total horizontal mass flux Q"),
-            "saltation_height": ("m", "height below which half of Q flows"),
-            "steady_state": ("1", "1 if the run reached a steady state"),
-            "wall_time_s": ("s", "wall-clock time of the run"),
-            "particle_steps": ("1", "grain-steps computed")}
+#: summary numbers kept as attributes of a single run: variables over ``seed`` in a multi-seed Dataset
+_PER_SEED = {"steady_state": ("1", "1 if the run reached a steady state"),
+             "wall_time_s": ("s", "wall-clock time of the run"),
+             "particle_steps": ("1", "grain-steps computed")}
+#: 0-d variables of a single run that stack to variables over ``seed``: their means and standard errors are
+#: the attributes of a multi-seed Dataset
+_MEANS = ("Q", "saltation_height")
 
 
 def _drive(sim: SaltationSimulation, *, seed: int, progress: bool, checkpoint=None,
@@ -209,8 +211,14 @@ def _seeded_run(setup, model, rng, max_particles=None):
 
 def combine_saltation(runs) -> xr.Dataset:
     """Stack single-seed runs along ``seed``: records and profiles over (seed, ...), flights concatenated
-    with ``flight_seed``; the summary per seed as variables, their means (and standard errors) as
-    attributes; ``steady_state`` = 1 only if every seed is steady."""
+    with ``flight_seed``.
+
+    The 0-d summary variables of each run (``Q``, ``Q_total``, ``saltation_height``, ``zq``, ...) become
+    variables over ``seed`` of the same name; ``steady_state``, ``wall_time_s`` and ``particle_steps``
+    (attributes of a single run) become ``<name>_per_seed``.  Attributes: the means of ``Q`` and
+    ``saltation_height`` over the seeds with their standard errors (``Q_se``, ...), ``steady_state`` = 1
+    only if every seed is steady, ``n_steady``, ``n_seeds``, the total ``particle_steps`` and the mean
+    ``wall_time_s``."""
     runs = list(runs)
     if len(runs) == 1:
         return runs[0]
@@ -227,13 +235,16 @@ def combine_saltation(runs) -> xr.Dataset:
     ds = stacked.assign(data)
     seeds = np.array([int(r.attrs["seed"]) for r in runs])
     ds = ds.assign_coords(seed=("seed", seeds, {"units": "1", "long_name": "seed of numpy.random.default_rng"}))
-    for k, (u, ln) in _SCALARS.items():
+    for k, (u, ln) in _PER_SEED.items():
         v = np.array([float(r.attrs[k]) for r in runs])
         ds[f"{k}_per_seed"] = ("seed", v, {"units": u, "long_name": f"{ln}, per seed"})
         fin = v[np.isfinite(v)]
         ds.attrs[k] = float(fin.mean()) if fin.size else float("nan")
-        if k in ("Q", "saltation_height"):
-            ds.attrs[f"{k}_se"] = float(fin.std(ddof=1) / math.sqrt(fin.size)) if fin.size > 1 else float("nan")
+    for k in _MEANS:  # the stacked 0-d variables: Q(seed), saltation_height(seed)
+        v = ds[k].values
+        fin = v[np.isfinite(v)]
+        ds.attrs[k] = float(fin.mean()) if fin.size else float("nan")
+        ds.attrs[f"{k}_se"] = float(fin.std(ddof=1) / math.sqrt(fin.size)) if fin.size > 1 else float("nan")
     ds.attrs["steady_state"] = int(all(int(r.attrs["steady_state"]) == 1 for r in runs))
     ds.attrs["n_steady"] = int(sum(int(r.attrs["steady_state"]) == 1 for r in runs))
     ds.attrs["seed"] = int(seeds[0])

@@ -45,6 +45,31 @@ def flight_pairs(ds: xr.Dataset) -> dict[str, np.ndarray]:
     return {k[len("flight_"):]: ds[k].values for k in ds.data_vars if k.startswith("flight_")}
 
 
+#: units and long_name of the per-pair variables: the recorded flight's start, the impacts of each source, the
+#: errors of each comparison
+_PAIR_META = {"e1": ("J", "ejection energy"), "theta1": ("degree", "ejection angle from the vertical"),
+              "phi1": ("degree", "ejection angle from the wind"), "d": ("m", "grain diameter"),
+              "z1": ("m", "ejection height")}
+_IMPACT_META = {"e0": ("J", "impact energy"), "theta0": ("degree", "impact angle from the vertical"),
+                "t_flight": ("s", "flight time")}
+_SOURCES = {"sim": "Algorithm 1 (its own fixed-dt integration)", "model": "the trajectory model under test",
+            "ref": "the reference integration"}
+_ERROR_META = {"e0_rel": ("1", "relative error of the impact energy", "(a - b) / b"),
+               "theta0_abs": ("degree", "error of the impact angle", "a - b"),
+               "t_flight_rel": ("1", "relative error of the flight time", "(a - b) / b")}
+_COMPARISONS = {"sim_model": ("sim", "model"), "sim_ref": ("sim", "ref"), "model_ref": ("model", "ref")}
+
+
+def _kind_attrs() -> dict[str, Any]:
+    """The flag attributes of the grain's kind, as Algorithm 1's ``flight_kind`` has them."""
+    from trajdb.simulate.saltation.output import _KIND_MEANINGS
+    from trajdb.simulate.saltation.simulation import KINDS
+
+    codes = sorted(KINDS.items(), key=lambda kv: kv[1])
+    return {"long_name": "how the grain left the bed", "flag_values": np.array([c for _, c in codes], np.int8),
+            "flag_meanings": " ".join(_KIND_MEANINGS[n] for n, _ in codes)}
+
+
 def _errors(a: dict, b: dict) -> dict[str, np.ndarray]:
     with np.errstate(invalid="ignore", divide="ignore"):
         return {"e0_rel": (a["e0"] - b["e0"]) / b["e0"],
@@ -127,21 +152,25 @@ def compare_flights(pairs: dict[str, np.ndarray], ustar: float, z0: float, model
                "t_flight": np.asarray(ro["t_impact"], float)}
         comps["sim_ref"] = _errors(sim, ref)
         comps["model_ref"] = _errors(mod, ref)
-    units = {"e0_rel": "1", "theta0_abs": "degree", "t_flight_rel": "1"}
     data: dict[str, Any] = {}
-    for k in ("e1", "theta1", "phi1", "d", "z1", "kind", "e0", "theta0", "t_flight"):
-        data[f"sim_{k}" if k in ("e0", "theta0", "t_flight") else k] = ("pair", p[k])
-    for k in ("e0", "theta0", "t_flight"):
-        data[f"model_{k}"] = ("pair", mod[k])
-        if ref is not None:
-            data[f"ref_{k}"] = ("pair", ref[k])
+    for k, (u, ln) in _PAIR_META.items():
+        data[k] = ("pair", p[k], {"units": u, "long_name": f"{ln} of the recorded flight"})
+    data["kind"] = ("pair", np.asarray(p["kind"]).astype(np.int8), _kind_attrs())
+    for src, values in (("sim", sim), ("model", mod), ("ref", ref)):
+        if values is None:
+            continue
+        for k, (u, ln) in _IMPACT_META.items():
+            data[f"{src}_{k}"] = ("pair", values[k], {"units": u, "long_name": f"{ln}, {_SOURCES[src]}"})
     attrs: dict[str, Any] = {"n_pairs_recorded": int(pairs["e0"].size), "n_pairs_compared": int(n),
                              "n_pairs_outside_model": n_outside, "ground_only": int(ground_only),
                              "model": repr(model), "reference": repr(reference) if reference is not False else "none",
                              "ustar": float(ustar), "z0": float(z0)}
     for cname, errs in comps.items():
         for ek, ev in errs.items():
-            data[f"err_{cname}_{ek}"] = ("pair", ev, {"units": units[ek]})
+            u, ln, formula = _ERROR_META[ek]
+            a_src, b_src = _COMPARISONS[cname]
+            data[f"err_{cname}_{ek}"] = ("pair", ev, {
+                "units": u, "long_name": f"{ln}, a = {_SOURCES[a_src]} against b = {_SOURCES[b_src]}: {formula}"})
             for sk, sv in error_summary(ev).items():
                 attrs[f"{cname}_{ek}_{sk}"] = sv
             on_bed = p["z1"] == 0.0
