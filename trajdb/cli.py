@@ -291,6 +291,11 @@ def _cmd_figures(args):
 
         files = make_feedback(out, workers=args.workers, quick=args.quick, progress=not args.quiet,
                               family_root=args.families)
+    elif args.chapter == "map":  # Algorithm 3 over (alpha_sup, e_min), on a local cluster
+        from trajdb.plots.study_maps import make_map
+
+        files = make_map(out, database=args.database, workers=args.workers, quick=args.quick,
+                         progress=not args.quiet)
     elif args.chapter == "impact":  # impact models against measured impacts (the calibration)
         from trajdb.plots.impacts import make_impact
 
@@ -617,8 +622,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     pf = sub.add_parser("figures", help="regenerate the figures of a thesis chapter, or of the wind-feedback "
                                         "studies (feedback: steady states over u*; validation: against measurements; "
-                                        "impact: impact models against measured impacts)")
-    pf.add_argument("chapter", choices=["chapter2", "chapter4", "chapter5", "feedback", "validation", "impact"])
+                                        "impact: impact models against measured impacts; map: Algorithm 3 over "
+                                        "(alpha_sup, e_min) on a local cluster)")
+    pf.add_argument("chapter", choices=["chapter2", "chapter4", "chapter5", "feedback", "validation", "impact", "map"])
     pf.add_argument("--database", default=None,
                     help="trajectory database (chapter2: the Table 2.1 database of `make database`; chapter5: "
                          "the surrogate database of `make database`)")
@@ -633,7 +639,8 @@ def build_parser() -> argparse.ArgumentParser:
                          "checkout)")
     pf.add_argument("--config", default=None,
                     help="validation: the Algorithm 1 preset (default pipelines/feedback/quartz242.toml)")
-    pf.add_argument("--workers", type=COUNT, default=1, help="feedback, validation: processes over runs")
+    pf.add_argument("--workers", type=COUNT, default=1,
+                    help="feedback, validation: processes over runs; map: worker processes of its local cluster")
     pf.add_argument("--families", default=None,
                     help="feedback: folder of the wind families of the DES path (kept and reused; default OUT/families)")
     pf.add_argument("--quiet", action="store_true", help="no progress bars")

@@ -9,9 +9,9 @@ a base setup, :mod:`trajdb.setup.sweeps`) of any simulator — genealogy
 the scheduler and the number of workers: run i of a case uses
 ``SeedSequence(root_seed).spawn(seeds)[i]`` (genealogy, DES; the seeds of
 ``trajdb genealogy``/``des``) or the integer seed ``root_seed + i``
-(Algorithm 1, as ``trajdb saltation --seeds``), every result is written to
-its part file and read back the same way, and the runs of a case are
-combined in seed order.
+(Algorithm 1, as ``trajdb saltation --seeds``), and the runs of a case are
+combined in seed order (the data of a run read back from its part file on a
+rerun are those of the run, to the bit).
 
 With ``out`` the finished runs are kept in ``<out>.parts/``: a killed or
 interrupted sweep run again recomputes only the missing (case, seed) runs.
@@ -317,12 +317,8 @@ def run_sweep(sweep, *, seeds: int = 1, root_seed=None, out=None, per_run: bool 
 
     def on_result(key, ds):
         _, c, i = key
-        if parts is not None:
-            f = _part(parts, c, i)
-            write_netcdf(ds, f, title=f"trajdb sweep {sw.name}: case {c}, seed {i}")
-            ds = _read_part(f)
-        else:  # the same round trip through NetCDF, so results do not depend on resuming
-            ds = _round_trip(ds)
+        if parts is not None:  # kept for a rerun; the data read back from a part are the same to the bit
+            write_netcdf(ds, _part(parts, c, i), title=f"trajdb sweep {sw.name}: case {c}, seed {i}")
         results[(c, i)] = ds
         if all((c, j) in results for j in range(seeds)):
             bar.update(1)
@@ -370,13 +366,3 @@ def run_sweep(sweep, *, seeds: int = 1, root_seed=None, out=None, per_run: bool 
                              extra_attrs={"case_label": labels[c]})
         shutil.rmtree(parts, ignore_errors=True)
     return SweepResult(ds, list(zip(labels, combined)), sw, wall, len(todo))
-
-
-def _round_trip(ds: xr.Dataset) -> xr.Dataset:
-    """``ds`` written to NetCDF in memory and read back (what a part file gives)."""
-    import tempfile
-
-    with tempfile.TemporaryDirectory(prefix="trajdb-sweep-") as tmp:
-        f = Path(tmp) / "run.nc"
-        write_netcdf(ds, f, title="trajdb sweep run")
-        return _read_part(f)
