@@ -18,7 +18,8 @@ def test_each_cell_is_the_des_run_of_its_parameters(sim_database):
     for i, a in enumerate(alpha):
         for j, e in enumerate(emin):
             one = run_des("table53", database=sim_database, record_events=False,
-                          overrides={**QUICK, "impact.dissipation.alpha_sup": a, "impact.ejection.e_min": e})
+                          overrides={**QUICK, "impact.dissipation.alpha_inf": round(a - 0.4, 6),
+                                     "impact.dissipation.alpha_sup": a, "impact.ejection.e_min": e})
             assert float(m["mean_N"][i, j]) == one.attrs["mean_N"]
             assert float(m["balance"][i, j]) == one.attrs["balance"]
             assert float(m["f_out"][i, j]) == one.attrs["f_out"]
@@ -31,10 +32,11 @@ def test_each_cell_is_the_des_run_of_its_parameters(sim_database):
 def test_regime_sweep_covers_the_grid_alpha_slowest():
     sw = regime_sweep(alpha_sup=(0.4, 0.6, 0.8), e_min=(1e-9, 1e-8))
     labels = [c for c, _, _ in sw.cases]
-    assert len(labels) == 6 and labels[0] == "alpha_sup = 0.4, e_min = 1e-09 J" and \
-        labels[-1] == "alpha_sup = 0.8, e_min = 1e-08 J"
+    assert len(labels) == 6 and labels[0] == "alpha in [0, 0.4], e_min = 1e-09 J" and \
+        labels[-1] == "alpha in [0.4, 0.8], e_min = 1e-08 J"
     setups = [s for _, _, s in sw.cases]
-    assert setups[3].impact.dissipation.alpha_sup == 0.6 and setups[3].impact.ejection.e_min == 1e-8
+    d = setups[3].impact.dissipation
+    assert (d.alpha_inf, d.alpha_sup, setups[3].impact.ejection.e_min) == (0.2, 0.6, 1e-8)
 
 
 def test_make_map_writes_figure_table_and_file(sim_database, tmp_path, monkeypatch):

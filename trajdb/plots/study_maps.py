@@ -4,7 +4,7 @@
 runaway, not steady — with contours of the mean number of grains, and (b)
 the Eq. (5.1) balance (N_in f_in - f_out) / f_out of every cell, the
 steady-state tolerance band outlined; the thesis's standard setup (Table 5.3)
-and the Fig. 5.22 (c) cases (other e_min) are marked.  :func:`make_map` runs the map on
+and the Fig. 5.22 (b, c) cases are marked.  :func:`make_map` runs the map on
 a local cluster and writes the figure, a table (Markdown, CSV) with the wall
 time and the measured tasks/s, and the NetCDF of the map.
 """
@@ -68,10 +68,10 @@ def fig_des_regime_map(ds: xr.Dataset) -> Figure:
     for ax in axs:
         ax.set_xscale("log")
         ax.set_xlabel("e_min [J]")
-        ax.set_ylabel(f"alpha_sup [1] (alpha_inf = {ds.attrs.get('alpha_inf', 0.2):g})")
+        ax.set_ylabel(f"alpha_sup [1] (alpha_inf = alpha_sup - {ds.attrs.get('alpha_width', 0.4):g})")
         ax.plot([5e-9], [0.6], marker="*", ms=13, color="w", mec="k", ls="none", label="Table 5.3")
-        ax.plot([1e-9, 1e-8, 5e-8], [0.6] * 3, marker="o", ms=5, color="w", mec="k", ls="none",
-                label="Fig. 5.22 (c) cases")
+        ax.plot([5e-9] * 3 + [1e-9, 1e-8, 5e-8], [0.4, 0.8, 0.9] + [0.6] * 3, marker="o", ms=5, color="w",
+                mec="k", ls="none", label="Fig. 5.22 (b, c) cases")
     axs[1].legend(loc="upper right", fontsize=8, framealpha=0.9)
     return fig
 

@@ -1,7 +1,8 @@
 """Maps over two parameters, one sweep task per cell: what no single run shows (issue 15, item 2).
 
 :func:`des_regime_map` runs Algorithm 3 (the thesis's model, Table 5.3) at
-every (alpha_sup, e_min) of a grid — Fig. 5.22 (b) and (c) generalised from
+every (alpha_sup, e_min) of a grid (the restitution interval
+[alpha_sup - 0.4, alpha_sup] of Dissipation Model 1, as in Fig. 5.22 (b)) — Fig. 5.22 (b) and (c) generalised from
 one change at a time to the whole plane — and returns, per cell, whether
 the run reached a steady state or ran away, the mean number of grains and
 the two sides of the Eq. (5.1) balance N_in f_in = f_out.  The cells are the
@@ -19,21 +20,26 @@ import xarray as xr
 
 __all__ = ["regime_sweep", "des_regime_map", "DEFAULT_ALPHA_SUP", "DEFAULT_E_MIN"]
 
-#: Upper end of the restitution interval [alpha_inf, alpha_sup] of Dissipation Model 1 (alpha_inf 0.2, Table 5.3).
-DEFAULT_ALPHA_SUP = tuple(float(x) for x in np.round(np.linspace(0.3, 0.965, 20), 3))
+#: Upper end of the restitution interval [alpha_sup - 0.4, alpha_sup] of Dissipation Model 1: the intervals of
+#: Fig. 5.22 (b) and Table 5.3 ([0.0, 0.4], [0.2, 0.6], [0.4, 0.8], [0.5, 0.9]) all have the width 0.4.
+DEFAULT_ALPHA_SUP = tuple(float(x) for x in np.round(np.linspace(0.4, 0.99, 20), 3))
+#: Width alpha_sup - alpha_inf of the restitution interval of the map.
+ALPHA_WIDTH = 0.4
 #: Smallest ejection energy e_min [J] of Ejection Model 2, log-spaced around Table 5.3's 5e-9 J.
 DEFAULT_E_MIN = tuple(float(f"{x:.3g}") for x in np.geomspace(1e-9, 1e-7, 20))
 
 
 def regime_sweep(base="table53", alpha_sup=DEFAULT_ALPHA_SUP, e_min=DEFAULT_E_MIN,
-                 overrides: Mapping[str, Any] | None = None):
-    """A :class:`~trajdb.setup.Sweep` with one case per (alpha_sup, e_min), alpha_sup varying slowest."""
+                 overrides: Mapping[str, Any] | None = None, width: float = ALPHA_WIDTH):
+    """A :class:`~trajdb.setup.Sweep` with one case per (alpha_sup, e_min), alpha_sup varying slowest;
+    alpha_inf = max(alpha_sup - width, 0)."""
     from trajdb.setup import Sweep, SweepCase, SweepPanel, load_setup
 
     over = dict(overrides or {})
     setup = load_setup(base, over or None, algorithm="des")
-    cases = tuple(SweepCase(f"alpha_sup = {a:g}, e_min = {e:.3g} J",
-                            {"impact.dissipation.alpha_sup": float(a), "impact.ejection.e_min": float(e)})
+    cases = tuple(SweepCase(f"alpha in [{max(a - width, 0.0):.3g}, {a:g}], e_min = {e:.3g} J",
+                            {"impact.dissipation.alpha_inf": round(max(float(a) - width, 0.0), 6),
+                             "impact.dissipation.alpha_sup": float(a), "impact.ejection.e_min": float(e)})
                   for a in alpha_sup for e in e_min)
     sweep = Sweep(name="des_regime_map", figure="5.22 (b, c) generalised",
                   description="Algorithm 3 over (alpha_sup, e_min): steady state or runaway",
@@ -44,7 +50,8 @@ def regime_sweep(base="table53", alpha_sup=DEFAULT_ALPHA_SUP, e_min=DEFAULT_E_MI
 
 
 def des_regime_map(base="table53", alpha_sup=DEFAULT_ALPHA_SUP, e_min=DEFAULT_E_MIN, *, seeds: int = 1,
-                   overrides: Mapping[str, Any] | None = None, **sweep_kwargs) -> xr.Dataset:
+                   overrides: Mapping[str, Any] | None = None, width: float = ALPHA_WIDTH,
+                   **sweep_kwargs) -> xr.Dataset:
     """Run :func:`regime_sweep` and lay its summaries out on (alpha_sup, e_min).
 
     ``sweep_kwargs`` go to :func:`trajdb.studies.sweep.run_sweep` (scheduler,
@@ -57,7 +64,7 @@ def des_regime_map(base="table53", alpha_sup=DEFAULT_ALPHA_SUP, e_min=DEFAULT_E_
     from trajdb.studies.sweep import run_sweep
 
     alpha_sup, e_min = tuple(alpha_sup), tuple(e_min)
-    sweep = regime_sweep(base, alpha_sup, e_min, overrides)
+    sweep = regime_sweep(base, alpha_sup, e_min, overrides, width)
     res = run_sweep(sweep, seeds=seeds, **sweep_kwargs)
     g = res.dataset
     shape = (len(alpha_sup), len(e_min))
@@ -98,7 +105,8 @@ def des_regime_map(base="table53", alpha_sup=DEFAULT_ALPHA_SUP, e_min=DEFAULT_E_
     tasks = res.n_tasks_run
     out.attrs.update({k: v for k, v in g.attrs.items() if k.startswith(("sweep_", "root_seed", "n_seeds",
                                                                         "base_setup", "database", "lookup"))})
-    out.attrs.update({"alpha_inf": float(sweep.base.impact.dissipation.alpha_inf), "n_cells": int(np.prod(shape)),
+    out.attrs.update({"alpha_width": float(width), "alpha_inf": "max(alpha_sup - alpha_width, 0)",
+                      "n_cells": int(np.prod(shape)),
                       "tasks_run": tasks, "wall_seconds": round(res.wall_s, 3),
                       "tasks_per_second": round(tasks / res.wall_s, 3) if res.wall_s > 0 else float("nan")})
     return out
