@@ -5,9 +5,10 @@ an absolute time with the machine named at the top.  Cheap measurements are
 repeated and their median quoted; the long Newmark runs (minutes each) are
 run once and say so.  Nothing here is part of `make test`.
 
-    python benchmarks/run.py [--quick] [--repeat N] [--out benchmarks/results.md]
+    python benchmarks/run.py [--quick] [--only lookup] [--repeat N] [--out benchmarks/results.md]
 
---quick skips the long Newmark runs (whole-grid integration and `make database`).
+--quick skips the long Newmark runs (whole-grid integration and `make database`); --only lookup runs the
+lookup section alone (about a minute) and rewrites that section of the results file, leaving the rest.
 """
 
 from __future__ import annotations
@@ -57,6 +58,19 @@ def timed(fn, repeat):
         result = fn()
         times.append(time.perf_counter() - t)
     return statistics.median(times), times, result
+
+
+def timed_cpu(fn, repeat):
+    """Like :func:`timed` by the CPU time of this process (one core, so the time other processes on a shared
+    machine take is left out): (median CPU time, CPU times, median wall time, result)."""
+    cpu, wall = [], []
+    result = None
+    for _ in range(repeat):
+        t, c = time.perf_counter(), time.process_time()
+        result = fn()
+        cpu.append(time.process_time() - c)
+        wall.append(time.perf_counter() - t)
+    return statistics.median(cpu), cpu, statistics.median(wall), result
 
 
 def grid_points(spec):
@@ -122,8 +136,18 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true", help="skip the long Newmark runs")
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--out", default=str(HERE / "results.md"))
+    ap.add_argument("--only", choices=["lookup"], help="run one section and rewrite it in --out")
     args = ap.parse_args(argv)
     R = args.repeat
+    if args.only == "lookup":
+        print(f"machine: {machine()}", flush=True)
+        t21 = ROOT / "data" / "table21.nc"
+        if not t21.exists():
+            subprocess.run([sys.executable, "-m", "trajdb.cli", "build", "--grid", "pipelines/table21.toml", "--out",
+                            str(t21), "--method", "adaptive", "--quiet"], check=True, cwd=ROOT)
+        trajdb.integrate([1e-7], 45, 0, 5e-4, 0.5, 1e-3, method="adaptive", parallel=False)
+        write_lookup_section(Path(args.out), bench_lookup(R, t21))
+        return
     rows = {}
     spec = load_grid(ROOT / "pipelines" / "table21.toml")
     pts = grid_points(spec)
@@ -206,82 +230,183 @@ def ensure_surrogate():
     return path
 
 
-def bench_lookup(R, table21_path):
-    """Lookup speed against RegularGridInterpolator and direct integration; accuracy."""
+def _lookup_queries(rng, n, ranges, **fixed):
+    """n random queries over the whole domain of a lookup (phi1 mirrored: over [-max, max]); ``fixed``: axes
+    held at one value."""
+    q = {"e1": np.exp(rng.uniform(*np.log(ranges["e1"]), n)), "theta1": rng.uniform(*ranges["theta1"], n),
+         "phi1": rng.uniform(*ranges["phi1"], n), "d": rng.uniform(*ranges["d"], n),
+         "ustar": rng.uniform(*ranges["ustar"], n), "z0": np.full(n, ranges["z0"][0])}
+    q.update({k: np.full(n, v) for k, v in fixed.items()})
+    return q
+
+
+def _rgi_for(lk):
+    """scipy's RegularGridInterpolator over the lookup's own table: same transformed axes, same channels."""
     from scipy.interpolate import RegularGridInterpolator
 
+    keep = [ax for ax, v in lk.axes.items() if len(v) > 1]
+    axes = [np.log(lk.axes[ax]) if ax in ("e1", "d", "z0") else lk.axes[ax] for ax in keep]
+    shape = [len(v) for v in lk.axes.values()]
+    values = lk._table.reshape(*shape, -1).squeeze(axis=tuple(k for k, v in enumerate(shape) if v == 1))
+    rgi = RegularGridInterpolator(axes, values, method="linear")
+
+    def query(q):
+        cols = {"e1": np.log(q["e1"]), "theta1": q["theta1"], "phi1": np.abs(q["phi1"]), "d": np.log(q["d"]),
+                "ustar": q["ustar"], "z0": np.log(q["z0"])}
+        return rgi(np.column_stack([cols[ax] for ax in keep]))
+
+    return query
+
+
+def _synthetic_family(folder, path, d=5e-4, z0=1e-3):
+    """A wind-family folder made of slices of a database at one (d, z0): the states are its u* nodes (the
+    log-law wind at u* = u*_s), which is how FamilyLookup stacks a family, at the size of the shipped grid."""
+    import json
+
+    from trajdb.database import open_database
+    from trajdb.family import FAMILY_MANIFEST, WindFamily
+    from trajdb.grid import AXES, GridSpec
+
+    with open_database(path) as ds:
+        ds = ds.load()
+    states = ds.ustar.values
+    for k, us in enumerate(states):
+        part = ds.sel(d=[d], ustar=[us], z0=[z0])
+        spec = GridSpec(**{ax: tuple(float(v) for v in part[ax].values) for ax in AXES}, name="family_slice")
+        part.attrs["grid_spec_toml"] = spec.to_toml()
+        part.to_netcdf(folder / f"state_{k:03d}.nc")
+    fam = WindFamily(d=d, ustar=float(states[-1]), z0=z0, dl=0.1, shape=np.ones(8), states=states,
+                     source=f"slices of {Path(path).name}")
+    (folder / FAMILY_MANIFEST).write_text(json.dumps(fam.to_json()))
+    return folder
+
+
+_LOOKUP_BEFORE = (
+    "Before issue 15 (commit 2364bb3, this machine, `make bench` of 2026-12-15 06:40): surrogate.nc 9.35e+05 "
+    "queries/s random (theta1 in [10, 80], |phi1| <= 80), 3.02e+06 with d and u* fixed; 3x RGI, 26x direct "
+    "integration.  FamilyLookup, measured against that commit's code in one process on 2026-12-15: 2.66e+06 "
+    "queries/s in batches of 1e6, 2.17e+06 in batches of 256 (the same workloads as the two FamilyLookup rows "
+    "above).\n")
+
+
+def bench_lookup(R, table21_path):
+    """Lookup speed against RegularGridInterpolator and direct integration, same run, same queries; accuracy."""
+    from trajdb.family import FamilyLookup
     from trajdb.surrogate import TrajectoryLookup
     from trajdb.validation import summarize_errors, validate_lookup
 
-    L = ["## Trajectory lookup (issue 4)\n"]
+    L = ["## Trajectory lookup (issues 4, 15)\n"]
+    L.append(f"Measured on {machine()}, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())} "
+             "(`python benchmarks/run.py --only lookup` rewrites this section alone).\n")
     rng = np.random.default_rng(11)
-    n = 1_000_000
-    rows = []
+    n, m, n_dir = 1_000_000, 200_000, 2000
+    reps = max(R, 7)
+    speed, acc = [], []
     for label, path in (("surrogate.nc (default)", ensure_surrogate()), ("table21.nc", table21_path)):
         lk = TrajectoryLookup(path)
+        rgi = _rgi_for(lk)
         r = lk.ranges()
-        q_rand = dict(e1=np.exp(rng.uniform(np.log(1e-9), np.log(1e-5), n)), theta1=rng.uniform(10, 80, n),
-                      phi1=rng.uniform(-80, 80, n), d=rng.uniform(*r["d"], n), ustar=rng.uniform(*r["ustar"], n),
-                      z0=np.full(n, lk.axes["z0"][0]))
-        q_sim = dict(q_rand, d=np.full(n, 5e-4), ustar=np.full(n, 0.5),
-                     e1=np.exp(rng.uniform(np.log(1e-9), np.log(1e-6), n)))
-        lk.impact_arrays(**{k: v[:10] for k, v in q_rand.items()})
-        for wl, q in (("random over the domain", q_rand), ("fixed d = 0.5 mm, u* = 0.5 m/s", q_sim)):
-            t, ts, _ = timed(lambda: lk.impact_arrays(**q), max(R, 3))
-            rows.append((label, wl, n / t, ts))
-        # RegularGridInterpolator, same database, same variables, same queries (first 2e5)
-        m = 200_000
-        axes = [np.log(lk.axes["e1"]), lk.axes["theta1"], lk.axes["phi1"], np.log(lk.axes["d"]), lk.axes["ustar"]]
-        shape = tuple(len(a) for a in axes)
-        values = lk._table.reshape(*shape, -1)
-        rgi = RegularGridInterpolator(axes, values, method="linear")
-        qq = {k: v[:m] for k, v in q_rand.items()}
-        pts = np.column_stack([np.log(qq["e1"]), qq["theta1"], np.abs(qq["phi1"]), np.log(qq["d"]), qq["ustar"]])
-        t_rgi, _, raw = timed(lambda: rgi(pts), 1)
-        t_lk, _, res = timed(lambda: lk.impact_arrays(**qq), max(R, 3))
-        e0_rgi = qq["e1"] * np.exp(raw[:, 0])
-        agree = float(np.max(np.abs(e0_rgi / res["e0"] - 1)))
-        sub = {k: v[:2000] for k, v in q_rand.items()}
-        t_dir, _, _ = timed(lambda: trajdb.integrate(**sub, method="adaptive", parallel=False), 1)
-        rows.append((label, "RGI", t_rgi / m, t_lk / m, agree, t_dir / 2000))
+        workloads = (("fixed d = 0.5 mm, u* = 0.5 m/s", _lookup_queries(rng, n, r, d=5e-4, ustar=0.5)),
+                     ("random over the whole domain", _lookup_queries(rng, n, r)))
+        for wl, q in workloads:
+            lk.impact_arrays(**{k: v[:10] for k, v in q.items()})
+            t, ts, wall, _ = timed_cpu(lambda: lk.impact_arrays(**q), reps)
+            qq = {k: v[:m] for k, v in q.items()}
+            t_rgi, _, _, raw = timed_cpu(lambda: rgi(qq), 3)
+            t_lk, _, _, res = timed_cpu(lambda: lk.impact_arrays(**qq), reps)
+            agree = float(np.max(np.abs(qq["e1"] * np.exp(raw[:, 0]) / res["e0"] - 1)))
+            sub = {k: v[:n_dir] for k, v in q.items()}
+            t_dir, _, _, _ = timed_cpu(lambda: trajdb.integrate(**sub, method="adaptive", parallel=False), 1)
+            speed.append((label, wl, n / t, ts, n / wall, t_rgi / m, t_lk / m, agree, t_dir / n_dir))
         val = validate_lookup(lk, 5000, np.random.default_rng(1))
-        rows.append((label, "accuracy", summarize_errors(val)[0], lk.nbytes, Path(path).stat().st_size))
-    L.append("Queries per second on one core (`TrajectoryLookup.impact_arrays`, 1e6 queries, theta1 in "
-             "[10, 80], |phi1| <= 80 degrees):\n")
-    L.append("| database | workload | queries/s | runs [s] | target |")
-    L.append("|---|---|---|---|---|")
-    for row in rows:
-        if row[1] not in ("RGI", "accuracy"):
-            L.append(f"| {row[0]} | {row[1]} | {row[2]:.3g} | {_fmt_times(row[3])} | >= 2e6: "
-                     f"{'met' if row[2] >= 2e6 else 'MISSED'} |")
-    L.append("")
-    L.append("Against `scipy.interpolate.RegularGridInterpolator` (linear, same database, same transformed "
-             "variables, same 2e5 random queries) and direct adaptive integration (2,000 of the points, one "
-             "core):\n")
-    L.append("| database | RGI [us/query] | lookup [us/query] | lookup vs RGI | max e0 difference | "
+        acc.append((label, summarize_errors(val)[0], lk.nbytes, Path(path).stat().st_size))
+    # the wind-family lookup (FamilyLookup) on a family of the surrogate grid's size
+    with tempfile.TemporaryDirectory() as tmp:
+        fl = FamilyLookup(_synthetic_family(Path(tmp), ensure_surrogate()))
+    fl.set_wind_state(0.43)  # between two states
+    fr = fl.ranges()
+    q = _lookup_queries(rng, n, fr)
+    fl.impact_arrays(**{k: v[:10] for k, v in q.items()})
+    t, ts, wall, _ = timed_cpu(lambda: fl.impact_arrays(**q), reps)
+    qq = {k: v[:m] for k, v in q.items()}
+    frgi = _rgi_for(fl._lookup)
+    t_rgi, _, _, raw = timed_cpu(lambda: frgi({**qq, "ustar": np.full(m, 0.43)}), 3)
+    t_lk, _, _, res = timed_cpu(lambda: fl.impact_arrays(**qq), reps)
+    agree = float(np.max(np.abs(qq["e1"] * np.exp(raw[:, 0]) / res["e0"] - 1)))
+    sub = {k: v[:n_dir] for k, v in q.items()}
+    t_dir, _, _, _ = timed_cpu(lambda: trajdb.integrate(**{**sub, "ustar": 0.43}, method="adaptive",
+                                                        parallel=False), 1)
+    speed.append(("FamilyLookup, 11 states (slices of surrogate.nc at d = 0.5 mm)", "u*_s = 0.43 m/s, random "
+                  "(e1, theta1, phi1)", n / t, ts, n / wall, t_rgi / m, t_lk / m, agree, t_dir / n_dir))
+    # and in the DES's batches: a few hundred queries, the state moved before each
+    batch = 256
+    qs = [{k: v[i * batch:(i + 1) * batch] for k, v in q.items()} for i in range(400)]
+
+    def des_like():
+        for i, b in enumerate(qs):
+            fl.set_wind_state(0.2 + 0.5 * (i % 97) / 97)
+            fl.impact_arrays(**b)
+
+    des_like()
+    t_b, ts_b, wall_b, _ = timed_cpu(des_like, reps)
+    n_b = batch * len(qs)
+    speed.append(("FamilyLookup, 11 states", f"batches of {batch}, the state moved before each", n_b / t_b, ts_b,
+                  n_b / wall_b, None, None, None, None))
+
+    targets = {"fixed": 1e7, "random": 3e6}
+    L.append("Queries per second on one core (`impact_arrays`, 1e6 queries per call; whole domain of each database, "
+             "phi1 over [-max, max] by mirror symmetry; the fixed workload holds d, u* and z0 at one value, "
+             "which the lookup answers from a table pre-interpolated there, `TrajectoryLookup.fixed`). Against "
+             "`scipy.interpolate.RegularGridInterpolator` (linear, the same table, transformed variables and "
+             f"queries: the first {m:,}, where the lookup is timed again) and direct adaptive integration (the "
+             f"first {n_dir:,}, one core), measured in the same run.  Rates and times by the CPU time of the "
+             "process (single-threaded throughout; the machine is shared by other jobs, whose time the wall "
+             f"clock would count): medians of {reps} runs (RGI: 3, direct: 1); the wall-clock rate beside.\n")
+    L.append("| lookup | workload | queries/s | runs, CPU [s] | target | queries/s, wall clock | RGI [us/query] | "
+             "lookup, same queries [us/query] | lookup vs RGI (target >= 20x) | max e0 difference vs RGI | "
              "direct adaptive [us/query] | lookup vs direct |")
-    L.append("|---|---|---|---|---|---|---|")
-    for row in rows:
-        if row[1] == "RGI":
-            _, _, t_rgi, t_lk, agree, t_dir = row
-            L.append(f"| {row[0]} | {1e6 * t_rgi:.2f} | {1e6 * t_lk:.3f} | {t_rgi / t_lk:.0f}x (target >= 20x: "
-                     f"{'met' if t_rgi / t_lk >= 20 else 'MISSED'}) | {agree:.1e} | {1e6 * t_dir:.1f} | "
-                     f"{t_dir / t_lk:.0f}x |")
+    L.append("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for label, wl, qps, ts, qps_wall, t_rgi, t_lk, agree, t_dir in speed:
+        kind = "fixed" if wl.startswith("fixed") else "random" if wl.startswith("random") else None
+        target = (f">= {targets[kind]:.0e}: {'met' if qps >= targets[kind] else 'MISSED'}"
+                  if kind and label.startswith("surrogate") else "")
+        if t_rgi is None:
+            L.append(f"| {label} | {wl} | {qps:.3g} | {_fmt_times(ts)} | {target} | {qps_wall:.3g} | | | | | | |")
+            continue
+        ratio = t_rgi / t_lk
+        L.append(f"| {label} | {wl} | {qps:.3g} | {_fmt_times(ts)} | {target} | {qps_wall:.3g} | {1e6 * t_rgi:.2f} | "
+                 f"{1e6 * t_lk:.3f} | {ratio:.0f}x ({'met' if ratio >= 20 else 'MISSED'}) | {agree:.1e} | "
+                 f"{1e6 * t_dir:.1f} | {t_dir / t_lk:.0f}x |")
     L.append("")
+    L.append(_LOOKUP_BEFORE)
     L.append("Accuracy (`trajdb validate`, 5,000 random ejections of the simulators' domain against direct "
              "integration; targets at the default settings: e0 p99 <= 1%, max <= 3%, theta0 max <= 0.5 degree):\n")
     L.append("| database | e0 median / p95 / p99 / max | t_impact p99 / max | hop p99 / max | theta0 max [deg] | "
              "phi0 max [deg] | table in memory [MiB] | file [MiB] |")
     L.append("|---|---|---|---|---|---|---|---|")
-    for row in rows:
-        if row[1] == "accuracy":
-            a, nbytes, fsize = row[2], row[3], row[4]
-            L.append(f"| {row[0]} | {a['e0_median']:.2%} / {a['e0_p95']:.2%} / {a['e0_p99']:.2%} / "
-                     f"{a['e0_max']:.2%} | {a['t_impact_p99']:.2%} / {a['t_impact_max']:.2%} | "
-                     f"{a['hop_length_p99']:.2%} / {a['hop_length_max']:.2%} | {a['theta0_max']:.3f} | "
-                     f"{a['phi0_max']:.3f} | {nbytes / 2**20:.0f} | {fsize / 2**20:.0f} |")
+    for label, a, nbytes, fsize in acc:
+        L.append(f"| {label} | {a['e0_median']:.2%} / {a['e0_p95']:.2%} / {a['e0_p99']:.2%} / "
+                 f"{a['e0_max']:.2%} | {a['t_impact_p99']:.2%} / {a['t_impact_max']:.2%} | "
+                 f"{a['hop_length_p99']:.2%} / {a['hop_length_max']:.2%} | {a['theta0_max']:.3f} | "
+                 f"{a['phi0_max']:.3f} | {nbytes / 2**20:.0f} | {fsize / 2**20:.0f} |")
     L.append("")
     return L
+
+
+def write_lookup_section(out, lookup_lines):
+    """Replace the lookup section of an existing results file (``--only lookup``)."""
+    text = out.read_text() if out.exists() else "# trajdb benchmark results\n\n"
+    body = text.rstrip("\n")
+    ending = text[len(body):] or "\n"
+    lines = body.split("\n")
+    start = next((i for i, ln in enumerate(lines) if ln.startswith("## Trajectory lookup")), None)
+    if start is None:
+        lines += [""] + lookup_lines
+    else:
+        end = next((i for i in range(start + 1, len(lines)) if lines[i].startswith("## ")), len(lines))
+        lines = lines[:start] + lookup_lines + lines[end:]
+    out.write_text("\n".join(lines).rstrip("\n") + ending)
+    print(f"wrote the lookup section of {out}")
 
 
 def _fmt_times(ts):

@@ -168,3 +168,224 @@ def test_describe_states_the_lookup_accuracy(lookup, tmp_path):
     assert acc.startswith("not measured for this grid: run `trajdb validate --database ")
     assert set(MEASURED_ACCURACY) == {"surrogate", "table21"}
     assert "p99 0.93 %" in MEASURED_ACCURACY["surrogate"]
+
+
+# --------------------------------------------------------------------------
+# The fast paths (issue 15): against a straightforward reference, and each other
+# --------------------------------------------------------------------------
+
+def _rgi_reference(lk, pts):
+    """The lookup by scipy's RegularGridInterpolator on the same transformed axes and channels, scaled back
+    with the same closed-form vacuum flight: what TrajectoryLookup computes, written plainly."""
+    from scipy.interpolate import RegularGridInterpolator
+
+    from trajdb.physics import particle_mass
+
+    keep = [k for k, ax in enumerate(lk.axes) if len(lk.axes[ax]) > 1]
+    names = list(lk.axes)
+    axes = [np.log(lk.axes[names[k]]) if names[k] in ("e1", "d", "z0") else lk.axes[names[k]] for k in keep]
+    values = lk._table.reshape(*(len(a) for a in lk.axes.values()), -1).squeeze(
+        axis=tuple(k for k in range(6) if k not in keep))
+    rgi = RegularGridInterpolator(axes, values, method="linear")
+    phi = (np.asarray(pts["phi1"], float) + 180.0) % 360.0 - 180.0
+    flip = phi < 0
+    q = {"e1": np.log(pts["e1"]), "theta1": pts["theta1"], "phi1": np.abs(phi), "d": np.log(pts["d"]),
+         "ustar": pts["ustar"], "z0": np.log(pts["z0"])}
+    a = rgi(np.column_stack([np.broadcast_to(q[names[k]], np.shape(pts["e1"])) for k in keep]))
+    a[flip, 2] *= -1
+    a[flip, 6] *= -1
+    e1, th = pts["e1"], np.radians(pts["theta1"])
+    v = np.sqrt(2 * e1 / particle_mass(pts["d"], lk.physics))
+    vz, vh = v * np.cos(th), v * np.sin(th)
+    tvac = 2 * vz / lk.physics.g
+    return {"e0": e1 * np.exp(a[:, 0]), "theta0": np.degrees(np.arctan2(np.hypot(a[:, 1], a[:, 2]), a[:, 3])),
+            "phi0": np.degrees(np.arctan2(a[:, 2], a[:, 1])), "t_impact": a[:, 4] * tvac,
+            "x_impact": a[:, 5] * vh * tvac, "y_impact": a[:, 6] * vh * tvac,
+            "z_max": a[:, 7] * vz * vz / (2 * lk.physics.g)}
+
+
+def _random_points(rng, n, fixed=False):
+    pts = dict(e1=np.exp(rng.uniform(np.log(1e-8), np.log(1e-7), n)), theta1=rng.uniform(30, 60, n),
+               phi1=rng.uniform(-40, 40, n), d=rng.uniform(4.5e-4, 5.5e-4, n), ustar=rng.uniform(0.45, 0.55, n),
+               z0=np.full(n, 1e-3))
+    if fixed:
+        pts.update(d=np.full(n, 4.83e-4), ustar=np.full(n, 0.512))
+    return pts
+
+
+def _assert_close(got, ref, rtol=1e-12, fields=OUT):
+    for v in fields:
+        scale = {"phi0": 180.0, "theta0": 90.0, "y_impact": np.abs(ref["x_impact"]).max()}.get(v, 0.0)
+        np.testing.assert_allclose(got[v], ref[v], rtol=rtol, atol=rtol * scale, err_msg=v)
+
+
+def test_matches_regular_grid_interpolator(lookup, rng):
+    """The general path (six axes, 32 corners here) and the fixed path against RGI, to 1e-12."""
+    for fixed in (False, True):
+        pts = _random_points(rng, 3000, fixed)
+        got = lookup.impact_arrays(**pts)
+        _assert_close(got, _rgi_reference(lookup, pts))
+        assert (got["status"] == 0).all()
+
+
+def test_fixed_equals_general_path(lookup, rng):
+    pts = _random_points(rng, 2000, fixed=True)
+    fx = lookup.fixed(4.83e-4, 0.512, 1e-3)
+    a = fx.impact_arrays(pts["e1"], pts["theta1"], pts["phi1"])
+    # one query at another d: the batch is not at one (d, u*, z0), so the general path answers it
+    d = pts["d"].copy()
+    d[-1] = 5e-4
+    b = lookup.impact_arrays(pts["e1"], pts["theta1"], pts["phi1"], d, pts["ustar"], pts["z0"])
+    _assert_close({k: v[:-1] for k, v in a.items()}, {k: v[:-1] for k, v in b.items()}, rtol=1e-12)
+    # automatic specialisation (scalars, or arrays of equal values) gives the fixed path's results exactly
+    lookup._fixed_cache.clear()
+    lookup._fixed_seen.clear()
+    c = lookup.impact_arrays(pts["e1"][:100], pts["theta1"][:100], pts["phi1"][:100], 4.83e-4, 0.512, 1e-3)
+    assert not lookup._fixed_cache  # a small batch on an uncached (d, u*, z0): the general path
+    _assert_close(c, {k: v[:100] for k, v in a.items()}, rtol=1e-12)
+    c = lookup.impact_arrays(pts["e1"][:150], pts["theta1"][:150], pts["phi1"][:150], 4.83e-4, 0.512, 1e-3)
+    assert list(lookup._fixed_cache) == [(4.83e-4, 0.512, 1e-3)]  # 250 queries there, 210 nodes: the table
+    for v in OUT:
+        np.testing.assert_array_equal(c[v], a[v][:150], err_msg=v)
+    lookup._fixed_cache.clear()
+    c = lookup.impact_arrays(pts["e1"], pts["theta1"], pts["phi1"], pts["d"], pts["ustar"], pts["z0"])
+    assert list(lookup._fixed_cache) == [(4.83e-4, 0.512, 1e-3)]  # one large batch (arrays of equal values)
+    for v in OUT:
+        np.testing.assert_array_equal(c[v], a[v], err_msg=v)
+    # at grid nodes of d and u* the fixed path is the general path bit for bit
+    pts = _random_points(rng, 500)
+    fx = lookup.fixed(5e-4, 0.5, 1e-3)
+    a = fx.impact_arrays(pts["e1"], pts["theta1"], pts["phi1"])
+    d = np.full(500, 5e-4)
+    d[-1] = 4.9e-4
+    b = lookup.impact_arrays(pts["e1"], pts["theta1"], pts["phi1"], d, 0.5, 1e-3)
+    for v in OUT:
+        np.testing.assert_array_equal(a[v][:-1], b[v][:-1], err_msg=v)
+
+
+def test_fixed_lookup_face(lookup, local_db, rng):
+    fx = lookup.fixed(5e-4, 0.5, 1e-3)
+    assert isinstance(fx, TrajectoryModel)
+    assert fx.ranges()["d"] == (5e-4, 5e-4) and fx.ranges()["phi1"] == (-40.0, 40.0)
+    assert fx.describe()["trajectory_model"] == "FixedLookup" and "d = 0.0005 m" in fx.describe()["lookup_fixed"]
+    assert 0 < fx.nbytes < lookup.nbytes
+    ds = fx.impact([5e-8, 6e-8], 45.0, -10.0)
+    np.testing.assert_array_equal(ds.e0.values, lookup.impact([5e-8, 6e-8], 45.0, -10.0, 5e-4, 0.5, 1e-3).e0.values)
+    with pytest.raises(ValueError, match="not this FixedLookup's d"):
+        fx.impact_arrays([5e-8], [45.0], [0.0], d=4e-4)
+    # mirror symmetry and the outside policies on the fixed path
+    pts = _random_points(rng, 300)
+    a = fx.impact_arrays(pts["e1"], pts["theta1"], pts["phi1"])
+    b = fx.impact_arrays(pts["e1"], pts["theta1"], -pts["phi1"])
+    np.testing.assert_array_equal(b["y_impact"], -a["y_impact"])
+    np.testing.assert_array_equal(b["e0"], a["e0"])
+    e1, th = np.array([5e-8, 5e-8, 5e-6]), np.array([45.0, 70.0, 45.0])
+    with pytest.raises(ValueError, match="e1 = 5e-06 J is outside the database grid"):
+        fx.impact_arrays(e1, th, 0.0)
+    nan = TrajectoryLookup(local_db, outside="nan").fixed(5e-4, 0.5, 1e-3).impact_arrays(e1, th, 0.0)
+    assert list(nan["status"]) == [0, STATUS_OUTSIDE, STATUS_OUTSIDE] and np.isnan(nan["e0"][1:]).all()
+    hyb = TrajectoryLookup(local_db, outside="integrate").fixed(5e-4, 0.5, 1e-3).impact_arrays(e1, th, 0.0)
+    direct = trajdb.integrate(e1[1:], th[1:], 0.0, 5e-4, 0.5, 1e-3, method="adaptive")
+    np.testing.assert_array_equal(hyb["e0"][1:], direct.e0.values)
+    assert (hyb["status"] == 0).all()
+    # a fixed (d, u*, z0) outside the grid: every query is outside
+    with pytest.raises(ValueError, match="d = 0.0007 m is outside the database grid"):
+        lookup.fixed(7e-4, 0.5, 1e-3).impact_arrays([5e-8], [45.0], [0.0])
+
+
+def test_fields_selection(lookup, rng):
+    pts = _random_points(rng, 500)
+    full = lookup.impact_arrays(**pts)
+    some = lookup.impact_arrays(**pts, fields=("e0", "t_impact"))
+    assert set(some) == {"e0", "t_impact", "status"}
+    for v in ("e0", "t_impact", "status"):
+        np.testing.assert_array_equal(some[v], full[v])
+    fx = lookup.fixed(5e-4, 0.5, 1e-3)
+    one = fx.impact_arrays(pts["e1"], pts["theta1"], pts["phi1"], fields="phi0")
+    assert set(one) == {"phi0", "status"}
+    np.testing.assert_array_equal(one["phi0"], fx.impact_arrays(pts["e1"], pts["theta1"], pts["phi1"])["phi0"])
+    with pytest.raises(ValueError, match=r"fields \['hop'\] are not known"):
+        lookup.impact_arrays(**pts, fields=("e0", "hop"))
+
+
+def test_sorted_batches_and_parallel_equal_the_plain_path(local_db, lookup, rng, monkeypatch):
+    import trajdb.surrogate as S
+
+    pts = _random_points(rng, 5000)
+    plain = lookup.impact_arrays(**pts)
+    monkeypatch.setattr(S, "_SORT_MIN", 10)
+    monkeypatch.setattr(S, "_SORT_TABLE_BYTES", 0)
+    for lk in (lookup, TrajectoryLookup(local_db, parallel=True)):
+        got = lk.impact_arrays(**pts)
+        for v in OUT + ("status",):
+            np.testing.assert_array_equal(got[v], plain[v], err_msg=v)
+
+
+def test_cell_index_equals_binary_search(rng):
+    from trajdb import lookup_kernels as K
+
+    axes = [np.geomspace(1e-9, 1e-5, 37), np.array([10.0, 15, 20, 40, 60, 62.5, 65, 80]), np.array([0.0, 90.0]),
+            np.array([1.0, 1.0 + 1e-7, 2.0, 1e3])]  # the last: finer than the bin index can resolve
+    taxes = [K.log_array(axes[0])] + axes[1:]
+    ip, fp, axis, bins = K.pack_grid(taxes, [1, 1, 1, 1], [0] * 4, [0] * 4, 2650.0, 9.81)
+    for k, t in enumerate(taxes):
+        x = np.concatenate([t, rng.uniform(t[0] - 1, t[-1] + 1, 2000), np.nextafter(t, np.inf),
+                            np.nextafter(t, -np.inf)])
+        for xv in x:
+            i, w = K.locate(axis, bins, ip, fp, k, xv)
+            if xv <= t[0]:
+                assert (i, w) == (0, 0.0)
+            elif xv >= t[-1]:
+                assert (i, w) == (len(t) - 2, 1.0)
+            else:
+                j = int(np.searchsorted(t, xv, side="right")) - 1
+                assert i == j and w == (xv - t[j]) / (t[j + 1] - t[j])
+
+
+def test_vector_math_within_two_ulp_of_libm(rng):
+    """The branch-free exp, log, atan2 and sin/cos of the kernels against glibc's (through math)."""
+    import math
+
+    from numba import njit
+
+    from trajdb import lookup_kernels as K
+
+    @njit
+    def apply(x, y):
+        out = np.empty((6, x.shape[0]))
+        for i in range(x.shape[0]):
+            out[0, i] = K.vexp(x[i])
+            out[1, i] = K.vlog(abs(y[i]) * 1e-6 + 1e-300)
+            out[2, i] = K.vatan2(y[i], x[i])
+            s, c = K.vsincos(abs(x[i]) * (math.pi / 180.0) % (math.pi / 2.0))
+            out[3, i] = s
+            out[4, i] = c
+        return out
+
+    x = np.concatenate([rng.uniform(-30, 10, 20000), rng.uniform(-700, 700, 2000), rng.standard_normal(5000),
+                        [0.0, -0.0, 0.0, -0.0, 1.0, -1.0, 0.0, np.nan]])
+    y = np.concatenate([rng.standard_normal(27000), [0.0, 0.0, -0.0, -0.0, 0.0, 0.0, 1.0, 1.0]])
+    got = apply(x, y)
+    t = np.abs(x) * (math.pi / 180.0) % (math.pi / 2.0)
+    ref = [np.array([f(*a) for a in zip(*args)]) for f, args in (
+        (math.exp, (x,)), (math.log, (np.abs(y) * 1e-6 + 1e-300,)), (math.atan2, (y, x)), (math.sin, (t,)),
+        (math.cos, (t,)))]
+    for k, r in enumerate(ref):
+        g = got[k]
+        np.testing.assert_array_equal(np.isnan(g), np.isnan(r))
+        ok = ~np.isnan(r)
+        ulp = np.abs(g[ok] - r[ok]) / np.spacing(np.abs(r[ok]))
+        assert ulp.max() <= 2.0, (k, ulp.max())
+        np.testing.assert_array_equal(np.signbit(g[ok][r[ok] == 0]), np.signbit(r[ok][r[ok] == 0]))
+
+
+def test_nan_inputs_give_nan_outputs(local_db):
+    """impact_arrays does not check its inputs: a NaN gives NaN outputs and status 1 (as a node that did not
+    land), beyond the grid status 3 -- on the general and the fixed path alike."""
+    lk = TrajectoryLookup(local_db, outside="nan")
+    e1 = np.array([np.nan, 5e-8, 5e-8, 5e-8, 5e-6])
+    th, ph = np.array([45.0, np.nan, 45.0, 45.0, 45.0]), np.array([0.0, 0.0, np.nan, 0.0, 0.0])
+    r = lk.impact_arrays(e1, th, ph, 5e-4, np.array([0.5, 0.5, 0.5, np.nan, 0.5]), 1e-3)
+    assert list(r["status"]) == [1, 1, 1, 1, STATUS_OUTSIDE] and np.isnan(r["e0"]).all()
+    r = lk.fixed(5e-4, 0.5, 1e-3).impact_arrays(e1, th, ph)
+    assert list(r["status"]) == [1, 1, 1, 0, STATUS_OUTSIDE] and np.isnan(r["e0"][[0, 1, 2, 4]]).all()

@@ -142,8 +142,9 @@ class FamilyLookup:
     The family's databases are stacked into one table with the state u*_s as
     an axis, so a query is one multilinear interpolation in (log e1, theta1,
     phi1, u*_s) -- 16 corners, the (d, u*, z0) of the family being single
-    values -- by the kernel of :class:`~trajdb.surrogate.TrajectoryLookup`.
-    Queries must be at the family's d, u* and z0.
+    values -- by the kernel of :class:`~trajdb.surrogate.TrajectoryLookup`
+    (a large batch: 8 corners, from the table pre-interpolated at the current
+    state, cached).  Queries must be at the family's d, u* and z0.
 
     Parameters
     ----------
@@ -187,10 +188,11 @@ class FamilyLookup:
             raise ValueError(f"ustar = {float(u[0])!r} m s-1 is not the wind family's u* = "
                              f"{self.family.ustar!r} m s-1")
 
-    def impact_arrays(self, e1, theta1, phi1, d, ustar, z0) -> dict[str, np.ndarray]:
+    def impact_arrays(self, e1, theta1, phi1, d, ustar, z0, fields=None) -> dict[str, np.ndarray]:
+        """Like :meth:`trajdb.surrogate.TrajectoryLookup.impact_arrays` (``fields``: the outputs to compute),
+        at the current wind state."""
         self._check_flow(ustar)
-        n = np.size(e1)
-        return self._lookup.impact_arrays(e1, theta1, phi1, d, np.full(n, self.ustar_surface), z0)
+        return self._lookup.impact_arrays(e1, theta1, phi1, d, self.ustar_surface, z0, fields=fields)
 
     def impact(self, e1, theta1, phi1, d, ustar, z0):
         import xarray as xr

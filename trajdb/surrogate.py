@@ -27,25 +27,33 @@ integrated directly: a hybrid model).
 Both this lookup and :class:`trajdb.trajectory.DirectTrajectories` offer
 ``.impact(e1, theta1, phi1, d, ustar, z0) -> Dataset``, the
 :class:`~trajdb.trajectory.TrajectoryModel` face the simulators take.
+
+Speed (issue 15; the kernels are :mod:`trajdb.lookup_kernels`): a run that
+holds d, u* and z0 fixed (every monodisperse study) is answered from the
+database pre-interpolated there, a table of (e1, theta1, phi1) that stays in
+cache: :meth:`TrajectoryLookup.fixed`, or automatically for a large enough
+batch at one (d, u*, z0), cached.  ``impact_arrays(..., fields=...)``
+computes only the outputs asked for.  Large batches over the whole table are
+taken in the order of their cells.  Every path gives the same results, to
+rounding (~1e-15 relative; the general path is within 1-2 ulp of the plain
+multilinear interpolation with glibc's exp, log, atan2, sin and cos).
 """
 
 from __future__ import annotations
 
 import logging
-import math
 from pathlib import Path
 
 import numpy as np
 import xarray as xr
-from numba import prange
 
-from trajdb._jit import jit, jit_parallel
+from trajdb import lookup_kernels as K
 from trajdb.grid import AXES
-from trajdb.physics import Physics, particle_mass, particle_mass_kernel
+from trajdb.physics import Physics, particle_mass
 from trajdb.trajectory import (OUTPUT_VARIABLES, STATUS_ATTRS, VARIABLE_ATTRS, DirectTrajectories,
                                check_inputs, result_dims)
 
-__all__ = ["TrajectoryLookup", "STATUS_OUTSIDE", "OUTSIDE_POLICIES"]
+__all__ = ["TrajectoryLookup", "FixedLookup", "STATUS_OUTSIDE", "OUTSIDE_POLICIES", "LOOKUP_FIELDS"]
 
 log = logging.getLogger(__name__)
 
@@ -62,132 +70,16 @@ LOOKUP_STATUS_ATTRS.update(
 _LOG_AXES = {"e1": True, "theta1": False, "phi1": False, "d": True, "ustar": False, "z0": True}
 _CHANNELS = ("log_gain", "ux", "uy", "uz", "t_over_tvac", "x_over_vac", "y_over_vac", "zmax_over_hvac")
 _EXACT_RTOL = 1e-9
-
-
-# --------------------------------------------------------------------------
-# Kernel
-# --------------------------------------------------------------------------
-
-@jit
-def _locate(axis, lo, n, x):
-    """Cell index i (axis[lo+i] <= x <= axis[lo+i+1]) and weight of the upper node."""
-    if n == 1:
-        return 0, 0.0
-    a = lo
-    b = lo + n - 1
-    if x <= axis[a]:
-        return 0, 0.0
-    if x >= axis[b]:
-        return n - 2, 1.0
-    while b - a > 1:  # binary search
-        m = (a + b) >> 1
-        if axis[m] <= x:
-            a = m
-        else:
-            b = m
-    return a - lo, (x - axis[a]) / (axis[a + 1] - axis[a])
-
-
-@jit
-def _vacuum(e1, th_deg, d, rho_s, g):
-    """Speed, horizontal speed, flight time and apex height of the vacuum parabola."""
-    v = math.sqrt(2.0 * e1 / particle_mass_kernel(d, rho_s))
-    t = math.radians(th_deg)
-    vz = v * math.cos(t)
-    return v, v * math.sin(t), 2.0 * vz / g, vz * vz / (2.0 * g)
-
-
-@jit
-def _lookup_one(e1, th, ph, d, us, z0, mirror, axis, offsets, lengths, strides, lo, hi, table, out,
-                wc, off, wd, rho_s, g):
-    """Interpolate one query; write e0, theta0, phi0, t, x, y, z_max, status into ``out``.
-
-    ``wc`` and ``off`` (length 64: corner weights and flat offsets) and
-    ``wd`` (length 6: per-axis weights) are scratch arrays reused across queries.
-    """
-    # wrap phi1 into [-180, 180), then (-180, 180]; mirror phi1 < 0 onto the grid's half plane
-    if ph < -180.0 or ph > 180.0:
-        ph = (ph + 180.0) % 360.0 - 180.0
-    if ph == -180.0:
-        ph = 180.0
-    flip = mirror and ph < 0.0
-    if flip:
-        ph = -ph
-    raw = (e1, th, ph, d, us, z0)
-    for k in range(6):
-        if raw[k] < lo[k] or raw[k] > hi[k]:
-            for c in range(7):
-                out[c] = np.nan
-            out[7] = 3.0  # outside the grid
-            return
-    x = (math.log(e1), th, ph, math.log(d), us, math.log(z0) if lengths[5] > 1 else 0.0)
-    base = 0
-    for k in range(6):
-        i, w = _locate(axis, offsets[k], lengths[k], x[k])
-        base += i * strides[k]
-        wd[k] = w
-    # corner weights and flat offsets, one active dimension at a time: 2^n_active corners
-    wc[0] = 1.0
-    off[0] = base
-    cnt = 1
-    for k in range(6):
-        if lengths[k] == 1:
-            continue
-        w = wd[k]
-        s = strides[k]
-        for j in range(cnt):
-            wc[j + cnt] = wc[j] * w
-            wc[j] *= 1.0 - w
-            off[j + cnt] = off[j] + s
-        cnt *= 2
-    a0 = a1 = a2 = a3 = a4 = a5 = a6 = a7 = 0.0
-    for j in range(cnt):
-        weight = wc[j]
-        if weight == 0.0:
-            continue
-        f = off[j]
-        a0 += weight * table[f, 0]
-        a1 += weight * table[f, 1]
-        a2 += weight * table[f, 2]
-        a3 += weight * table[f, 3]
-        a4 += weight * table[f, 4]
-        a5 += weight * table[f, 5]
-        a6 += weight * table[f, 6]
-        a7 += weight * table[f, 7]
-    if flip:
-        a2 = -a2
-        a6 = -a6
-    v, vh, tvac, hvac = _vacuum(e1, th, d, rho_s, g)
-    out[0] = e1 * math.exp(a0)
-    out[1] = math.degrees(math.atan2(math.sqrt(a1 * a1 + a2 * a2), a3))
-    p0 = math.degrees(math.atan2(a2, a1))
-    out[2] = p0 + 360.0 if p0 <= -180.0 else p0
-    out[3] = a4 * tvac
-    out[4] = a5 * vh * tvac
-    out[5] = a6 * vh * tvac
-    out[6] = a7 * hvac
-    out[7] = 1.0 if math.isnan(a0) else 0.0
-
-
-_CHUNK = 4096
-
-
-def _lookup_batch(e1, th, ph, d, us, z0, mirror, axis, offsets, lengths, strides, lo, hi, table, rho_s, g):
-    n = e1.shape[0]
-    out = np.empty((n, 8))
-    n_chunks = (n + _CHUNK - 1) // _CHUNK
-    for c in prange(n_chunks):
-        wc = np.empty(64)
-        off = np.empty(64, dtype=np.int64)
-        wd = np.empty(6)
-        for i in range(c * _CHUNK, min(n, (c + 1) * _CHUNK)):
-            _lookup_one(e1[i], th[i], ph[i], d[i], us[i], z0[i], mirror, axis, offsets, lengths,
-                        strides, lo, hi, table, out[i], wc, off, wd, rho_s, g)
-    return out
-
-
-_lookup_serial = jit(_lookup_batch)
-_lookup_parallel = jit_parallel(_lookup_batch)
+#: the outputs ``impact_arrays(..., fields=...)`` may select (``status`` is always returned)
+LOOKUP_FIELDS = tuple(v for v in OUTPUT_VARIABLES if v != "status")
+#: queries at one (d, u*, z0) are answered from a table pre-interpolated there (``TrajectoryLookup.fixed``)
+#: once that table is cached, or once they number this many per node of the table (in one batch or many)
+_AUTO_FIXED_PER_NODE = 1.0
+_FIXED_CACHE = 8
+#: a batch of at least _SORT_MIN queries on a table of at least _SORT_TABLE_BYTES (larger than the caches) is
+#: taken in the order of its cells (:func:`trajdb.lookup_kernels.sort_queries`), so the table is read from cache
+_SORT_MIN = 150_000
+_SORT_TABLE_BYTES = 8 << 20
 
 
 # --------------------------------------------------------------------------
@@ -274,22 +166,22 @@ class TrajectoryLookup:
         vz, vh = v * np.cos(th1), v * np.sin(th1)
         tvac = 2.0 * vz / self._g
         hvac = vz * vz / (2.0 * self._g)
+        shape = ds.e0.shape
+        # one node's eight channels side by side, on one 64-byte cache line
+        table = K.aligned_empty(shape + (len(_CHANNELS),))
         with np.errstate(divide="ignore", invalid="ignore"):
             ch = [np.log(ds.e0.values / e1), np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th),
                   ds.t_impact.values / tvac, ds.x_impact.values / (vh * tvac),
                   ds.y_impact.values / (vh * tvac), ds.z_max.values / hvac]
-        ch = [np.broadcast_to(c, ds.e0.shape) for c in ch]
+            for c, values in enumerate(ch):
+                table[..., c] = values
         bad = ds.status.values != 0
-        table = np.stack(ch, axis=-1)
         table[bad] = np.nan
         self.n_bad_nodes = int(bad.sum())
-        self._table = np.ascontiguousarray(table.reshape(-1, len(_CHANNELS)))
-        shape = ds.e0.shape
+        self._table = table.reshape(-1, len(_CHANNELS))
         self._lengths = np.array(shape, dtype=np.int64)
         self._strides = np.array([int(np.prod(shape[k + 1:])) for k in range(6)], dtype=np.int64)
-        taxes = [self._transform(ax, self.axes[ax]) for ax in AXES]
-        self._offsets = np.cumsum([0] + [len(a) for a in taxes[:-1]]).astype(np.int64)
-        self._axis = np.ascontiguousarray(np.concatenate(taxes))
+        self._taxes = [self._transform(ax, self.axes[ax]) for ax in AXES]
         lo, hi = [], []
         for ax in AXES:
             a = self.axes[ax]
@@ -298,14 +190,22 @@ class TrajectoryLookup:
             hi.append(a[-1] + tol)
         self._lo = np.array(lo)
         self._hi = np.array(hi)
+        self._ip, self._fp, self._axis, self._bins = K.pack_grid(self._taxes, self._strides, self._lo, self._hi,
+                                                                 self._rho_s, self._g)
+        self._fixed_cache = {}
+        self._fixed_seen = {}  # queries so far at a (d, u*, z0) without a table
+        self._act = K.active_axes(self._ip)
+        # the queries at one (d, u*, z0) pay for its pre-interpolated table from this many on
+        self._auto_fixed_min = _AUTO_FIXED_PER_NODE * int(np.prod(self._lengths[:3]))
 
     @staticmethod
     def _transform(ax, v):
-        return np.log(v) if _LOG_AXES[ax] else np.asarray(v, float)
+        v = np.ascontiguousarray(v, dtype=float)
+        return K.log_array(v) if _LOG_AXES[ax] else v
 
     @property
     def nbytes(self) -> int:
-        return int(self._table.nbytes + self._axis.nbytes)
+        return int(self._table.nbytes + self._axis.nbytes + self._bins.nbytes)
 
     def ranges(self) -> dict[str, tuple[float, float]]:
         r = {ax: (float(v[0]), float(v[-1])) for ax, v in self.axes.items()}
@@ -321,43 +221,129 @@ class TrajectoryLookup:
         x_impact, y_impact, z_max and status, broadcast like numpy.
         """
         check_inputs(e1=e1, theta1=theta1, phi1=phi1, d=d, ustar=ustar, z0=z0)
+        return self._dataset(e1, theta1, phi1, d, ustar, z0, self.impact_arrays)
+
+    def _dataset(self, e1, theta1, phi1, d, ustar, z0, query, **attrs):
         arrays = np.broadcast_arrays(*(np.asarray(a, dtype=float) for a in (e1, theta1, phi1, d, ustar, z0)))
         shape = arrays[0].shape
-        cols = [np.array(a).ravel() for a in arrays]
-        res = self._query(cols)
+        res = query(*(np.array(a).ravel() for a in arrays))
         dims = result_dims(shape)
-        data = {k: (dims, res[k].reshape(shape), dict(VARIABLE_ATTRS[k])) for k in OUTPUT_VARIABLES}
+        data = {k: (dims, res[k].reshape(shape), dict(VARIABLE_ATTRS[k])) for k in LOOKUP_FIELDS}
         data["status"] = (dims, res["status"].reshape(shape), LOOKUP_STATUS_ATTRS)
         ds = xr.Dataset(data, coords={k: (dims, a, VARIABLE_ATTRS[k]) for k, a in zip(AXES, arrays)})
         ds.attrs.update({"trajectory_model": "TrajectoryLookup", "lookup_method": self.method,
-                         "lookup_outside": self.outside, "database": self.path})
+                         "lookup_outside": self.outside, "database": self.path, **attrs})
         return ds
 
-    def impact_arrays(self, e1, theta1, phi1, d, ustar, z0) -> dict[str, np.ndarray]:
+    def impact_arrays(self, e1, theta1, phi1, d, ustar, z0, fields=None) -> dict[str, np.ndarray]:
         """Like :meth:`impact` for 1-D arrays, returning a dict of arrays (no xarray, no checks
-        beyond the grid ranges): the fast path for samplers."""
-        n = np.shape(e1)
-        cols = [a if (isinstance(a, np.ndarray) and a.dtype == np.float64 and a.shape == n and a.flags.c_contiguous)
-                else np.ascontiguousarray(np.broadcast_to(np.asarray(a, float), n))
-                for a in (e1, theta1, phi1, d, ustar, z0)]
-        return self._query([c.ravel() for c in cols])
+        beyond the grid ranges): the fast path for samplers.
 
-    def _query(self, cols):
-        cols = [np.ascontiguousarray(c, dtype=float) for c in cols]
-        kern = _lookup_parallel if self.parallel else _lookup_serial
-        out = kern(*cols, self._phi_mirror, self._axis, self._offsets, self._lengths, self._strides,
-                   self._lo, self._hi, self._table, self._rho_s, self._g)
-        res = {k: out[:, i] for i, k in enumerate(OUTPUT_VARIABLES)}
-        res["status"] = out[:, 7].astype(np.int8)
-        outside = res["status"] == STATUS_OUTSIDE
-        if outside.any():
+        ``fields`` (optional): the outputs to compute, a subset of :data:`LOOKUP_FIELDS`; ``status`` is
+        always returned.  Where d, u* and z0 each hold one value (scalars, or arrays of equal values) the
+        batch is answered from a table pre-interpolated at that (d, u*, z0), as :meth:`fixed` does, once
+        that pays: once the queries at that (d, u*, z0), in this batch and earlier ones, number as many as
+        the table's nodes (it is then cached; the results equal the general path's to rounding, ~1e-15
+        relative).
+        """
+        rows, names = _field_rows(fields)
+        e1, theta1, phi1 = _columns(e1, theta1, phi1)
+        n = e1.shape[0]
+        consts = (_single_value(d, n), _single_value(ustar, n), _single_value(z0, n))
+        if None not in consts:
+            spec = self._fixed_cache.get(consts)
+            if spec is None:
+                # build the table once the queries at this (d, u*, z0) pay for it, in one batch or in many
+                seen = self._fixed_seen.get(consts, 0) + n
+                if seen >= self._auto_fixed_min:
+                    self._fixed_seen.pop(consts, None)
+                    spec = self._fixed_spec(*consts)
+                else:
+                    if len(self._fixed_seen) >= 64:
+                        self._fixed_seen.clear()
+                    self._fixed_seen[consts] = seen
+            if spec is not None:
+                return self._run(spec, e1, theta1, phi1, consts, consts, rows, names)
+        return self._run(self, e1, theta1, phi1, (d, ustar, z0), consts, rows, names)
+
+    def fixed(self, d, ustar, z0) -> "FixedLookup":
+        """This lookup at one (d [m], u* [m s-1], z0 [m]), as a run that holds them fixed queries it: the
+        database pre-interpolated there into a table of (e1, theta1, phi1) that stays in cache (8 corners a
+        query instead of up to 64).  The results equal this lookup's to rounding (~1e-15 relative)."""
+        return FixedLookup(self, d, ustar, z0)
+
+    # -- kernels' drivers ----------------------------------------------------
+    def _run(self, grid, e1, theta1, phi1, dus, consts, rows, names):
+        """Run the kernel on ``grid`` (this lookup's or a fixed table's) and apply the outside policy."""
+        n = e1.shape[0]
+        cols = [np.array([c]) if c is not None else _column(a, n) for a, c in zip(dus, consts)]
+        steps = _STEPS[tuple(c is None for c in consts)]
+        q = [e1, theta1, phi1, *cols]
+        out = np.empty((len(names), n))
+        status = np.empty(n, dtype=np.int8)
+        if n >= _SORT_MIN and grid._table.nbytes >= _SORT_TABLE_BYTES:
+            # a large batch on a table larger than the caches: taken in the order of its cells, the results
+            # gathered back from rows of one cache line a query
+            sorted_q = np.empty((6, n))
+            where = np.empty(n, dtype=np.int64)
+            K.sort_queries(*q, steps, grid._ip, grid._fp, grid._bins, sorted_q, where)
+            q = [sorted_q[k] if k < 3 or steps[k] else q[k] for k in range(6)]
+            rows_sorted = K.aligned_empty((n, K.N_CHANNELS))
+            status_sorted = np.empty(n, dtype=np.int8)
+            n_out = self._kernel(grid, q, steps, rows, rows_sorted.T, status_sorted, n)
+            K.unsort_results(rows_sorted, status_sorted, where, out, status)
+        else:
+            n_out = self._kernel(grid, q, steps, rows, out, status, n)
+        res = dict(zip(names, out))
+        res["status"] = status
+        if n_out:
+            cols = [e1, theta1, phi1] + [c if c.shape[0] == n else np.full(n, c[0]) for c in cols]
+            outside = status == STATUS_OUTSIDE
             if self.outside == "raise":
                 self._raise_outside(cols, outside)
             elif self.outside == "integrate":
                 sub = self._direct_model().impact_arrays(*(c[outside] for c in cols))
-                for k in OUTPUT_VARIABLES:
+                for k in names + ["status"]:
                     res[k][outside] = sub[k]
         return res
+
+    def _kernel(self, grid, q, steps, rows, out, status, n):
+        args = (*q, steps, self._phi_mirror, grid._ip, grid._fp, grid._axis, grid._bins, grid._table, rows, out,
+                status)
+        return K.lookup_parallel(*args, grid._act) if self.parallel else K.lookup(*args, 0, n, grid._act)
+
+    def _fixed_spec(self, d, ustar, z0):
+        """The table pre-interpolated at (d, u*, z0) (cached), or None outside the grid."""
+        key = (d, ustar, z0)
+        spec = self._fixed_cache.get(key)
+        if spec is not None:
+            return spec
+        n_nodes = int(np.prod(self._lengths[:3]))
+        raw = (d, ustar, z0)
+        if any(not (self._lo[3 + k] <= raw[k] <= self._hi[3 + k]) for k in range(3)):
+            return None
+        x = (K.vlog(d), ustar, K.vlog(z0) if self._lengths[5] > 1 else 0.0)
+        base = 0
+        weights = [1.0]
+        bases = [0]
+        for k in range(3):
+            i, w = K.locate(self._axis, self._bins, self._ip, self._fp, 3 + k, x[k])
+            base += i * int(self._strides[3 + k])
+            if self._lengths[3 + k] > 1:
+                s = int(self._strides[3 + k])
+                weights = [wc * (1.0 - w) for wc in weights] + [wc * w for wc in weights]
+                bases = bases + [b + s for b in bases]
+        table = K.aligned_empty((n_nodes, len(_CHANNELS)))
+        K.reduce_fixed(self._table, self._strides[:3], self._lengths[:3], np.array(bases, dtype=np.int64) + base,
+                       np.array(weights), table)
+        n1, n2 = int(self._lengths[1]), int(self._lengths[2])
+        taxes = self._taxes[:3] + [np.array([v]) for v in x]
+        spec = _FixedSpec(table, *K.pack_grid(taxes, (n1 * n2, n2, 1, 0, 0, 0), self._lo, self._hi, self._rho_s,
+                                              self._g))
+        if len(self._fixed_cache) >= _FIXED_CACHE:
+            self._fixed_cache.pop(next(iter(self._fixed_cache)))
+        self._fixed_cache[key] = spec
+        return spec
 
     def _raise_outside(self, cols, outside):
         ranges = self.ranges()
@@ -408,3 +394,152 @@ class TrajectoryLookup:
         r = self.ranges()
         return (f"TrajectoryLookup({self.path!r}, method={self.method!r}, outside={self.outside!r}; "
                 + ", ".join(f"{ax} [{lo:g}, {hi:g}]" for ax, (lo, hi) in r.items()) + ")")
+
+
+# --------------------------------------------------------------------------
+# Fixed (d, u*, z0)
+# --------------------------------------------------------------------------
+
+class _FixedSpec:
+    """The kernel's arrays for a table pre-interpolated at one (d, u*, z0): a grid whose d, u*, z0 axes hold
+    one node each (so the kernel interpolates in e1, theta1, phi1 alone: 8 corners)."""
+
+    __slots__ = ("_table", "_ip", "_fp", "_axis", "_bins", "_act")
+
+    def __init__(self, table, ip, fp, axis, bins):
+        self._table, self._ip, self._fp, self._axis, self._bins = table, ip, fp, axis, bins
+        self._act = K.active_axes(ip)
+
+    @property
+    def nbytes(self) -> int:
+        return int(self._table.nbytes + self._axis.nbytes + self._bins.nbytes)
+
+
+class FixedLookup:
+    """A :class:`TrajectoryLookup` at one (d, u*, z0): what a run that holds them fixed queries.
+
+    Made by :meth:`TrajectoryLookup.fixed`.  The database is interpolated
+    once at (d, u*, z0) into a table of (e1, theta1, phi1) (for
+    ``data/surrogate.nc`` 7,030 nodes, 0.4 MiB: it stays in cache), and every
+    query is a trilinear interpolation in it: 8 corners.  Results equal the
+    full lookup's to rounding (~1e-15 relative; bit for bit where d, u* and
+    z0 are grid nodes).  A :class:`~trajdb.trajectory.TrajectoryModel`:
+    ``impact_arrays`` and ``impact`` take the same arguments as the full
+    lookup's, and d, u*, z0 there must be the fixed values (or None).
+    """
+
+    def __init__(self, lookup: TrajectoryLookup, d, ustar, z0):
+        check_inputs(d=d, ustar=ustar, z0=z0)
+        self.lookup = lookup
+        self.d, self.ustar, self.z0 = float(d), float(ustar), float(z0)
+        self._spec = lookup._fixed_spec(self.d, self.ustar, self.z0)  # None: outside the grid
+
+    @property
+    def nbytes(self) -> int:
+        return self._spec.nbytes if self._spec is not None else 0
+
+    def _check(self, name, value, fixed):
+        if value is None:
+            return
+        v = _single_value(value, None)
+        if v is None or not (abs(v - fixed) <= 1e-12 * abs(fixed)):
+            got = float(np.ravel(np.asarray(value, float))[0]) if v is None else v
+            raise ValueError(f"{name} = {got!r} is not this FixedLookup's {name} = {fixed!r}")
+
+    def impact_arrays(self, e1, theta1, phi1, d=None, ustar=None, z0=None, fields=None) -> dict[str, np.ndarray]:
+        """Like :meth:`TrajectoryLookup.impact_arrays` at the fixed (d, u*, z0)."""
+        for name, v, f in (("d", d, self.d), ("ustar", ustar, self.ustar), ("z0", z0, self.z0)):
+            self._check(name, v, f)
+        rows, names = _field_rows(fields)
+        e1, theta1, phi1 = _columns(e1, theta1, phi1)
+        consts = (self.d, self.ustar, self.z0)
+        if self._spec is None:
+            return self.lookup._run(self.lookup, e1, theta1, phi1, consts, consts, rows, names)
+        return self.lookup._run(self._spec, e1, theta1, phi1, consts, consts, rows, names)
+
+    def impact(self, e1, theta1, phi1, d=None, ustar=None, z0=None) -> xr.Dataset:
+        """Like :meth:`TrajectoryLookup.impact` at the fixed (d, u*, z0)."""
+        d = self.d if d is None else d
+        ustar = self.ustar if ustar is None else ustar
+        z0 = self.z0 if z0 is None else z0
+        check_inputs(e1=e1, theta1=theta1, phi1=phi1, d=d, ustar=ustar, z0=z0)
+        return self.lookup._dataset(e1, theta1, phi1, d, ustar, z0, self.impact_arrays,
+                                    lookup_fixed=self._label())
+
+    def ranges(self) -> dict[str, tuple[float, float]]:
+        r = self.lookup.ranges()
+        r.update(d=(self.d, self.d), ustar=(self.ustar, self.ustar), z0=(self.z0, self.z0))
+        return r
+
+    def _label(self):
+        return f"d = {self.d!r} m, ustar = {self.ustar!r} m s-1, z0 = {self.z0!r} m"
+
+    def describe(self) -> dict[str, str]:
+        desc = self.lookup.describe()
+        desc.update(trajectory_model=type(self).__name__, trajectory_model_repr=repr(self),
+                    lookup_fixed=self._label())
+        return desc
+
+    def __repr__(self):
+        return f"FixedLookup({self.lookup.path!r}, {self._label()}, outside={self.lookup.outside!r})"
+
+
+# --------------------------------------------------------------------------
+# Arguments
+# --------------------------------------------------------------------------
+
+#: the kernel's steps (0 where d, u* or z0 is one value), by which of them are arrays
+_STEPS = {(a, b, c): np.array([1, 1, 1, a, b, c], dtype=np.int64)
+          for a in (False, True) for b in (False, True) for c in (False, True)}
+
+
+def _field_rows(fields):
+    """(rows, names): rows[c] the output row of output c of LOOKUP_FIELDS, -1 where not asked for."""
+    if fields is None:
+        return _ALL_ROWS, _ALL_NAMES
+    else:
+        if isinstance(fields, str):
+            fields = (fields,)
+        wanted = set(fields) - {"status"}
+        unknown = wanted - set(LOOKUP_FIELDS)
+        if unknown:
+            raise ValueError(f"fields {sorted(unknown)} are not known; allowed: {', '.join(LOOKUP_FIELDS)}")
+        names = [k for k in LOOKUP_FIELDS if k in wanted]
+    rows = np.full(len(LOOKUP_FIELDS), -1, dtype=np.int64)
+    for r, k in enumerate(names):
+        rows[LOOKUP_FIELDS.index(k)] = r
+    return rows, names
+
+
+_ALL_NAMES = list(LOOKUP_FIELDS)
+_ALL_ROWS = np.arange(len(LOOKUP_FIELDS), dtype=np.int64)
+
+
+def _column(a, n):
+    if isinstance(a, np.ndarray) and a.dtype == np.float64 and a.ndim == 1 and a.shape[0] == n \
+            and a.flags.c_contiguous:
+        return a
+    a = np.asarray(a, dtype=float)
+    if a.size == n and a.ndim:
+        return np.ascontiguousarray(a).ravel()
+    return np.ascontiguousarray(np.broadcast_to(a.ravel() if a.size == 1 else a, (n,)))
+
+
+def _columns(e1, theta1, phi1):
+    """e1, theta1, phi1 as contiguous float64 1-D arrays of e1's size (theta1, phi1 broadcast)."""
+    e1 = _column(e1, np.size(e1))
+    n = e1.shape[0]
+    return e1, _column(theta1, n), _column(phi1, n)
+
+
+def _single_value(a, n):
+    """The one value of a scalar, a length-1 array or an array of equal values; else None."""
+    if isinstance(a, (float, int)) and not isinstance(a, bool):
+        return float(a)
+    a = np.asarray(a, dtype=float)
+    if a.size == 1:
+        return float(a.ravel()[0])
+    if a.size == 0 or (n is not None and a.size != n):
+        return None
+    a = np.ascontiguousarray(a).ravel()
+    return float(a[0]) if K.all_equal(a) else None
