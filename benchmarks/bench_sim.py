@@ -6,8 +6,9 @@ compiles (or loads from the numba cache) every kernel.  Everything runs on
 one core: the lookup's serial kernel, direct integration with
 ``parallel=False``.  In the same run:
 
-* the DES of Table 5.3 with the lookup (target >= 2e5 events/s), on the
-  standard 3 s and on a 30 s run (fixed costs amortised);
+* the DES of Table 5.3 with the lookup (target >= 2e6 events/s, issue 15;
+  >= 2e5 in issue 6), on the standard 3 s and on a 30 s run (fixed costs
+  amortised): the compiled event loop of :mod:`trajdb.simulate.des_kernels`;
 * the same DES with direct integration (adaptive Dormand-Prince), and the
   ratio of the two (target >= 10x);
 * the one-event-at-a-time reference DES (one model call per impact) with the
@@ -72,14 +73,14 @@ def run() -> list[dict]:
 
     rate_l, t_l, ts_l, ds_l = _des_rate(des, lookup)
     rows.append({"benchmark": "DES (Table 5.3, T_final = 3 s), lookup, one core", "value": rate_l,
-                 "unit": "events/s", "target": ">= 2e5",
+                 "unit": "events/s", "target": ">= 2e6",
                  "notes": f"{ds_l.attrs['n_events']} events, {ds_l.attrs['flights']} flights; median of "
-                          f"{REPEATS}: {t_l:.3f} s ({', '.join(f'{x:.3f}' for x in ts_l)})"})
+                          f"{REPEATS}: {t_l * 1e3:.2f} ms ({', '.join(f'{x * 1e3:.2f}' for x in ts_l)})"})
     long = des.replace({"des.t_final": 30.0})
     rate_30, t_30, _, ds_30 = _des_rate(long, lookup, repeats=3)
     rows.append({"benchmark": "DES (Table 5.3, T_final = 30 s), lookup, one core", "value": rate_30,
-                 "unit": "events/s", "target": ">= 2e5",
-                 "notes": f"{ds_30.attrs['n_events']} events; median of 3: {t_30:.2f} s"})
+                 "unit": "events/s", "target": ">= 2e6",
+                 "notes": f"{ds_30.attrs['n_events']} events; median of 3: {t_30 * 1e3:.1f} ms"})
     rate_d, t_d, ts_d, ds_d = _des_rate(des, direct, repeats=3)
     rows.append({"benchmark": "DES (Table 5.3, T_final = 3 s), direct integration, one core", "value": rate_d,
                  "unit": "events/s", "target": "(baseline)",

@@ -1,5 +1,6 @@
 """Algorithm 3 (discrete-event simulation): event queue, bookkeeping, Eq. (5.1), caps, seeds, bad input."""
 
+import hashlib
 import math
 from pathlib import Path
 
@@ -8,6 +9,8 @@ import pytest
 import xarray as xr
 
 from trajdb import setup as C
+from trajdb.simulate import des as des_module
+from trajdb.simulate import des_kernels as K
 from trajdb.simulate.des import run_des, simulate_des
 from trajdb.simulate.des_events import EVENT_FLUID, EVENT_IMPACT, des_summary
 from trajdb.simulate.des_reference import simulate_des_reference
@@ -31,6 +34,41 @@ class FixedFlight(StandInModel):
         return {"e0": self.gain * np.asarray(e1, float), "theta0": np.full(n, 60.0), "phi0": np.zeros(n),
                 "t_impact": np.full(n, self.tau), "x_impact": np.zeros(n), "y_impact": np.zeros(n),
                 "z_max": np.zeros(n), "status": np.zeros(n, np.int8)}
+
+
+class ChaoticFlight(StandInModel):
+    """A stand-in trajectory model whose flights differ (t_impact ~ sqrt(e1)) and sometimes do not land
+    (theta1 > 79): streams that interleave.  Only +, *, %, sqrt: the same bits on every machine."""
+
+    def __init__(self, tau=0.03, gain=1.3):
+        self.tau = tau
+        self.gain = gain
+
+    def impact_arrays(self, e1, theta1, phi1, d, ustar, z0):
+        e1, theta1 = np.asarray(e1, float), np.asarray(theta1, float)
+        n = e1.size
+        return {"e0": self.gain * e1, "theta0": 20.0 + theta1 % 60.0, "phi0": 0.5 * np.asarray(phi1, float),
+                "t_impact": self.tau * np.sqrt(e1 / 1e-7), "x_impact": np.zeros(n), "y_impact": np.zeros(n),
+                "z_max": np.zeros(n), "status": np.where(theta1 > 79.0, 1, 0).astype(np.int8)}
+
+
+def _digest(ds):
+    h = hashlib.sha256()
+    for k in ("event_time", "event_kind", "event_n_in", "event_n_out"):
+        h.update(np.ascontiguousarray(ds[k].values).tobytes())
+    return h.hexdigest()[:16]
+
+
+#: setups of the bit-for-bit test: (overrides, n_events, N_final, flights, digest of the event log)
+_GOLDEN = {
+    "thesis": ({"des.t_final": 0.8, "des.t_transient": 0.4, "des.n0": 2}, 3129, 96, 4442, "a4eca4338ad94431"),
+    "budget": ({"des.t_final": 0.6, "des.t_transient": 0.3, "des.n0": 5, "des.pool_budget": 150,
+                "des.pool_roots": 32}, 2391, 84, 2232, "ecfe0c0ecebd4c74"),
+    "model2": ({"des.t_final": 0.6, "des.t_transient": 0.3, "impact.dissipation.model": "energy_angle",
+                "impact.dissipation.alpha0_inf": 0.4, "impact.dissipation.alpha0_sup": 0.9,
+                "impact.dissipation.e_inf": 1e-8, "impact.dissipation.e_sup": 1e-8}, 2659, 99, 5452,
+               "479bb2cd360f1286"),
+}
 
 
 @pytest.fixture(scope="module")
@@ -242,3 +280,89 @@ def test_database_must_cover_the_setup(table53, lookup):
         simulate_des(table53.replace({"impact.diameters.d": 1.2e-3}), lookup, np.random.default_rng(0))
     with pytest.raises(ValueError, match=r"entrainment.e1 \(high\)"):
         simulate_des(table53.replace({"entrainment.e1": [5e-8, 5e-5]}), lookup, np.random.default_rng(0))
+
+
+# --------------------------------------------------------------------------
+# The compiled engine (trajdb.simulate.des_kernels): the same runs, bit for bit
+# --------------------------------------------------------------------------
+
+@pytest.mark.parametrize("case", sorted(_GOLDEN))
+def test_engine_reproduces_the_pure_python_engine_bit_for_bit(table53, case):
+    """The event logs of the pure-Python event loop the compiled one replaced (its last version, with the
+    stop of the "budget" case below), pinned: the thesis's impact model (fused kernel), a growth cut by
+    the budget, and Dissipation Model 2 (the impact model called as it is).  The "budget" case never ended
+    in the Python loop: once every started root's stream reached T_final the loop asked for a growth
+    that could not happen; the compiled loop stops there (every event up to T_final is known), which
+    changes no run that ended."""
+    overrides, n_events, n_final, flights, digest = _GOLDEN[case]
+    ds = simulate_des(table53.replace(overrides), ChaoticFlight(), np.random.default_rng(11))
+    a = ds.attrs
+    assert (a["n_events"], a["N_final"], a["flights"], a["stop_reason"]) == (n_events, n_final, flights, "t_final")
+    assert _digest(ds) == digest
+
+
+@pytest.mark.parametrize("n, scale", [(700, 2e-6), (20, 2e-3)])
+def test_fused_impact_kernel_draws_what_the_impact_model_draws(table53, n, scale):
+    """impact_uniform_sequential = ImpactModel.impact (Dissipation Model 1, Ejection Model 2, Dirac bed):
+    the same grains, angles, diameters and N_ej, and the Generator left in the same state; the second
+    batch ejects more grains than the kernel's first room (4 per impact), so it grows it in mid-impact."""
+    impact = table53.impact
+    par = des_module._fused_impact(impact)
+    assert par is not None
+    rng = np.random.default_rng(4)
+    e0 = rng.uniform(0.0, 1.0, n) ** 3 * scale if n > 100 else rng.uniform(0.5, 1.0, n) * scale
+    e0[:2] = (0.0, 2e-4)  # nothing ejected; many
+    s_f = np.stack([rng.uniform(0.0, 1.0, n), e0, rng.uniform(0, 90, n), rng.uniform(-30, 30, n),
+                    np.full(n, impact.diameters.d)])
+    s_i = rng.integers(0, 50, n)
+    a, b = np.random.default_rng(9), np.random.default_rng(9)
+    ui, uf, n_ej = K.impact_uniform_sequential(s_i, s_f, par, *K.rng_pointers(a))
+    res = impact.impact(s_f[1], s_f[2], s_f[3], b, d0=s_f[4])
+    np.testing.assert_array_equal(n_ej, res.n_ejected)
+    np.testing.assert_array_equal(ui, s_i[res.parent])
+    np.testing.assert_array_equal(uf[0], s_f[0][res.parent])
+    for row, want in zip(uf[1:], (res.e1, res.theta1, res.phi1, res.d)):
+        np.testing.assert_array_equal(row, want)
+    assert n_ej[0] == 0 and n_ej[1] > 3 and a.random() == b.random()
+    if n < 100:
+        assert n_ej.sum() > 2 * max(64, 4 * n)
+
+
+def test_fused_impact_kernel_and_the_impact_model_give_the_same_run(table53, lookup, monkeypatch):
+    s = table53.replace({"des.t_final": 0.6, "des.t_transient": 0.3})
+    fused = simulate_des(s, lookup, np.random.default_rng(2))
+    monkeypatch.setattr(des_module, "_fused_impact", lambda impact: None)
+    plain = simulate_des(s, lookup, np.random.default_rng(2))
+    xr.testing.assert_identical(fused, plain)
+
+
+@pytest.mark.parametrize("overrides", [{}, {"impact.ejection.model": "equipartition", "impact.ejection.e_min": 2e-8}])
+def test_room_of_the_engine_arrays_changes_nothing(table53, monkeypatch, overrides):
+    """Every array of the engine (roots, pools, streams, heap, event log, a growth's events) grown from
+    one entry on: the same run as with the usual first room."""
+    s = table53.replace({"des.t_final": 0.5, "des.t_transient": 0.25, "des.n0": 3, **overrides})
+    usual = simulate_des(s, ChaoticFlight(), np.random.default_rng(6))
+    monkeypatch.setattr(des_module, "_ROOM", (1, 1, 1, 1, 1))
+    tight = simulate_des(s, ChaoticFlight(), np.random.default_rng(6))
+    xr.testing.assert_identical(usual, tight)
+    assert usual.attrs["n_events"] > 1000
+
+
+def test_run_does_not_depend_on_what_the_lookup_answered_before(table53, sim_database, lookup):
+    """The DES asks the lookup at the run's one (d, u*, z0) (TrajectoryLookup.fixed), so a lookup used
+    before (its tables cached) and a fresh one give the same run."""
+    s = table53.replace({"des.t_final": 0.5, "des.t_transient": 0.25})
+    fresh = C.trajectory_model(C.TrajectoryConfig(database=str(sim_database)))
+    a = simulate_des(s, fresh, np.random.default_rng(8))
+    lookup.impact_arrays(np.full(5000, 2e-7), np.full(5000, 45.0), np.zeros(5000), 5e-4, 0.5, 1e-3)
+    b = simulate_des(s, lookup, np.random.default_rng(8))
+    xr.testing.assert_identical(a, b)
+
+
+def test_sort_of_a_growth_is_lexsort():
+    """The streams' order (root, then time, ties kept): np.lexsort((t, r))."""
+    rng = np.random.default_rng(0)
+    for k, m, digits in [(1, 0, 3), (7, 300, 1), (512, 3000, 9), (3, 500, 2)]:
+        r = rng.integers(0, k, m)
+        t = np.round(rng.random(m), digits)
+        np.testing.assert_array_equal(K._sort_by_root_then_time(r, t, k), np.lexsort((t, r)))

@@ -171,34 +171,27 @@ def mean_n_ejected(S):
 # --------------------------------------------------------------------------
 
 @jit
-def _sequential_kernel(e_post, e_min, rng):
-    """Ejected energies of Ejection Model 2 for many impacts, rebound (largest) first.
-
-    One ``rng.random()`` per extraction, in impact order: the same stream as
-    :meth:`EjectionSequential.eject` called impact after impact.
-    """
+def _sequential_into(e_post, e_min, rng, i, m, energies, parent, fs, js):
+    """Ejection Model 2 for impacts i, i+1, ... into ``energies``/``parent`` from entry m, until done or out
+    of room; returns (next impact, m).  Out of room within an impact, its state (residual, largest so far,
+    its first entry, the largest's entry) is left in ``fs``/``js`` (``js[0] = 1``) and the next call goes
+    on from there, before any further draw.  The arrays are never reallocated here, which keeps the
+    extraction loop fast."""
     n = e_post.size
-    cap = max(64, 4 * n)
-    energies = np.empty(cap)
-    parent = np.empty(cap, np.int64)
-    m = 0
-    for i in range(n):
-        r = e_post[i]
-        start = m
-        imax = -1
-        emax = -1.0
+    cap = energies.size
+    while i < n:
+        if js[0]:
+            r, emax, start, imax = fs[0], fs[1], js[1], js[2]
+            js[0] = 0
+        else:
+            r, emax, start, imax = e_post[i], -1.0, m, -1
         while r >= e_min:
+            if m == cap:
+                fs[0], fs[1], js[0], js[1], js[2] = r, emax, 1, start, imax
+                return i, m
             r_new = r * rng.random()  # residual ~ U(0, r), Eq. (4.15)
             ex = r - r_new  # extraction, Eq. (4.11)
             if ex >= e_min:
-                if m == cap:
-                    cap *= 2
-                    e2 = np.empty(cap)
-                    e2[:m] = energies[:m]
-                    energies = e2
-                    p2 = np.empty(cap, np.int64)
-                    p2[:m] = parent[:m]
-                    parent = p2
                 energies[m] = ex
                 parent[m] = i
                 if ex > emax:
@@ -210,6 +203,33 @@ def _sequential_kernel(e_post, e_min, rng):
             tmp = energies[start]
             energies[start] = energies[imax]
             energies[imax] = tmp
+        i += 1
+    return i, m
+
+
+@jit
+def _sequential_kernel(e_post, e_min, rng):
+    """Ejected energies of Ejection Model 2 for many impacts, rebound (largest) first.
+
+    One ``rng.random()`` per extraction, in impact order: the same stream as
+    :meth:`EjectionSequential.eject` called impact after impact.
+    """
+    n = e_post.size
+    cap = max(64, 4 * n)
+    energies = np.empty(cap)
+    parent = np.empty(cap, np.int64)
+    fs = np.zeros(2)
+    js = np.zeros(3, np.int64)
+    i, m = _sequential_into(e_post, e_min, rng, 0, 0, energies, parent, fs, js)
+    while i < n:  # out of room: twice as much, and on
+        cap *= 2
+        e2 = np.empty(cap)
+        e2[:m] = energies[:m]
+        p2 = np.empty(cap, np.int64)
+        p2[:m] = parent[:m]
+        energies = e2
+        parent = p2
+        i, m = _sequential_into(e_post, e_min, rng, i, m, energies, parent, fs, js)
     return energies[:m].copy(), parent[:m].copy()
 
 

@@ -9,9 +9,10 @@ The number of grains N changes only at events:
   N -> N + 1, and the next fluid event is scheduled 1 / f_wind(N) later,
   f_wind(N) = f0 exp(-N / N_inf) (Eq. 3.7).
 
-Pending events sit in a priority queue (``heapq``) keyed on their absolute
-times, so nothing is updated at every event (the thesis's lines 14 and 18
-decrement every lifetime; keying on absolute times is the same schedule).
+Pending events sit in a priority queue keyed on their absolute times (and a
+sequence number), so nothing is updated at every event (the thesis's lines
+14 and 18 decrement every lifetime; keying on absolute times is the same
+schedule).
 
 Speed: batches instead of one call per event
 --------------------------------------------
@@ -27,12 +28,22 @@ the impact model per generation for the whole pool.  Each subtree's impact
 events, sorted by time, are a ready-made stream; the queue holds the next
 event of every active subtree plus the pending fluid event and pops them in
 time order; a pool grows further when the clock reaches the end of what is
-known.  The event loop itself costs about a microsecond of Python per
-event.  A subtree is never grown past T_final, and a root not yet launched
+known.  A subtree is never grown past T_final, and a root not yet launched
 only as far as its earliest possible launch allows (the next fluid event,
 then one 1/f0 per root, since f_wind <= f0).  The slab halves when a growth
 needs more than 1e5 flights, so runaway cases grow only what the clock
 needs; ``des.pool_budget`` bounds the flights of one growth (memory).
+
+Compiled: the event loop, the queue (a binary heap in arrays), the streams
+(linked lists in one flat store), a growth's bookkeeping and, for the
+thesis's impact model, each generation's landing and impacts run in numba
+(:mod:`trajdb.simulate.des_kernels`); Python keeps the schedule (when to
+grow which pool, when to draw the next pool), the trajectory model's call
+(one batch per generation; a lookup is asked at the run's one (d, u*, z0)
+through ``TrajectoryLookup.fixed`` when every grain has one diameter) and any
+other impact model's.  About 0.37 us per event on one core over a 30 s run
+of Table 5.3, a third of it the lookup (issue 15: 1.6 us in the pure-Python
+loop it replaced, whose runs it reproduces bit for bit, ``tests/test_des.py``).
 
 Each pool draws from the run's Generator in a fixed order, so the same seed
 gives the same run; the pool size is part of the setup (``des`` section)
@@ -57,7 +68,7 @@ exactly; the run is in steady state if it reached T_final and
 
 from __future__ import annotations
 
-import heapq
+import inspect
 import logging
 import math
 from typing import Any, Mapping
@@ -67,8 +78,8 @@ import xarray as xr
 
 from trajdb.checks import check_rng
 from trajdb.setup import DESConfig, check_coverage
-from trajdb.simulate.common import (DEFAULT_ROOT_SEED, prepare_run, run_provenance, run_seeds, seed_sequences,
-                                    trajectory_flights)
+from trajdb.simulate import des_kernels as K
+from trajdb.simulate.common import DEFAULT_ROOT_SEED, prepare_run, run_provenance, run_seeds, seed_sequences
 from trajdb.simulate.des_events import combine_des, des_dataset, lifetimes
 from trajdb.simulate.des_reference import simulate_des_reference
 
@@ -81,135 +92,156 @@ logger = logging.getLogger(__name__)
 # Pools of subtrees
 # --------------------------------------------------------------------------
 
-class _Pool:
-    """The subtrees of ``k`` root grains, grown by vectorised batches in time relative to each root.
+#: the outputs of the trajectory model a growth uses
+_FLIGHT_FIELDS = ("e0", "theta0", "phi0", "t_impact")
+_EMPTY_F = np.empty(0)
+_EMPTY_I = np.empty(0, np.int64)
+_EMPTY_S = np.empty(0, np.int8)
+_EMPTY_F5 = np.empty((5, 0))
+_NO_FLIGHTS = (_EMPTY_F, _EMPTY_F, _EMPTY_F, _EMPTY_F, _EMPTY_S)
+_PARAMS: dict = {}
 
-    Root j's impact events (times relative to its launch, and N_ej) are in
-    ``times[j]`` and ``nej[j]``, sorted, and complete up to the relative time
-    ``grown[j]``: every grain of the subtree that impacts before it has been
-    flown and impacted.  :meth:`grow` extends them.  A root's start time
-    ``t0[j]`` is set when the event loop launches it; before that, growth
-    uses a lower bound of it (the next fluid event, then one 1/f0 per root),
-    and nothing is grown past T_final.
+
+def _params(model) -> tuple:
+    """The parameter names of ``model.impact_arrays`` (cached per class)."""
+    key = type(model)
+    if key not in _PARAMS:
+        try:
+            _PARAMS[key] = tuple(inspect.signature(model.impact_arrays).parameters)
+        except (TypeError, ValueError):
+            _PARAMS[key] = ()
+    return _PARAMS[key]
+
+
+def _takes_fields(model) -> bool:
+    """Whether ``model.impact_arrays`` takes ``fields=`` (the lookup: compute only the outputs used)."""
+    return "fields" in _params(model)
+
+
+def _single_diameter(setup, ent):
+    """The one grain diameter of the run [m] (Dirac bed, fluid grains ``ent`` from the same bed), else None."""
+    from trajdb.beds import DiracDiameter
+
+    beds = (getattr(setup.impact, "diameters", None), ent.diameters)
+    if all(type(b) is DiracDiameter for b in beds) and beds[0].d == beds[1].d:
+        return float(beds[0].d)
+    return None
+
+
+def _fixed_lookup(model, setup, ent):
+    """The lookup specialised at the run's (d, u*, z0) (``TrajectoryLookup.fixed``) when every grain has one
+    diameter: a table in cache, and the same answers whatever the lookup answered before; else None."""
+    fixed = getattr(model, "fixed", None)
+    d = _single_diameter(setup, ent)
+    if fixed is None or d is None or "fields" not in _params(model):
+        return None
+    return fixed(d, setup.flow.ustar, setup.flow.z0)
+
+
+def _fused_impact(impact):
+    """The parameters of :func:`~trajdb.simulate.des_kernels.impact_uniform_sequential` when ``impact`` is
+    the thesis's model (ImpactModel with Dissipation Model 1, Ejection Model 2 in joules, a Dirac bed),
+    else None (the impact model is then called as it is)."""
+    from trajdb.beds import DiracDiameter
+    from trajdb.impact.dissipation import DissipationUniform
+    from trajdb.impact.ejection import EjectionSequential
+    from trajdb.impact.model import ImpactModel
+
+    if type(impact) is not ImpactModel:
+        return None
+    dis, ej, ang, bed = impact.dissipation, impact.ejection_joules, impact.angles, impact.diameters
+    if (type(dis) is not DissipationUniform or type(ej) is not EjectionSequential or ej.e_min_units != "J"
+            or type(bed) is not DiracDiameter):
+        return None
+    a_lo, a_hi = float(dis.alpha_inf), float(dis.alpha_sup)
+    t_lo, t_hi = float(ang.theta[0]), float(ang.theta[1])
+    p_lo, p_hi = float(ang.phi[0]), float(ang.phi[1])
+    # the spans as numpy's uniform(low, high) and alpha's lo + (hi - lo) u take them: the same bits
+    return np.array([a_lo, a_hi - a_lo, float(ej.e_min), t_lo, t_hi - t_lo, p_lo, p_hi - p_lo, float(bed.d)])
+
+
+class _Pool:
+    """The subtrees of ``k`` root grains (roots ``g0 .. g0 + k - 1`` of the run), grown by vectorised
+    batches in time relative to each root.
+
+    Root j's impact events (times relative to its launch, and N_ej) are
+    appended to its stream in the engine's store, sorted, complete up to the
+    relative time ``rf[1, g0 + j]``: every grain of the subtree that impacts
+    before it has been flown and impacted.  :meth:`grow` extends them.  A
+    root's start time ``rf[0, g0 + j]`` is set when the event loop launches
+    it; before that, growth uses a lower bound of it (the next fluid event,
+    then one 1/f0 per root), and nothing is grown past T_final.
     """
 
-    def __init__(self, e1, th1, ph1, d, t_final, slab):
+    def __init__(self, pid, g0, e1, th1, ph1, d, t_final, slab):
         k = e1.size
-        self.k = k
+        self.pid, self.g0, self.k = pid, g0, k
         self.t_final = t_final
-        self.t0 = np.full(k, np.nan)
-        self.grown = np.zeros(k)
-        self.times = [[] for _ in range(k)]
-        self.nej = [[] for _ in range(k)]
-        self.idle: dict[int, tuple[float, int]] = {}  # started roots with no known next event: (t0, next index)
-        # grains launched but not flown: root, launch time, ejection state (times relative to the root)
-        self.u = (np.arange(k), np.zeros(k), e1, th1, ph1, d)
-        # grains flown, not yet impacted: root, impact time, impact state, diameter
-        self.p = (np.empty(0, np.int64), np.empty(0), np.empty(0), np.empty(0), np.empty(0), np.empty(0))
+        # grains launched but not flown: roots, rows (launch time, e1, theta1, phi1, d) relative to the root
+        self.u = (np.arange(k), np.stack([np.zeros(k), e1, th1, ph1, d]))
+        # grains flown, not yet impacted: roots, rows (impact time, e0, theta0, phi0, d)
+        self.p = (_EMPTY_I, _EMPTY_F5)
         # impacts computed beyond their root's grown time (kept back so that the streams stay sorted)
-        self.staged = (np.empty(0, np.int64), np.empty(0), np.empty(0, np.int64))
+        self.staged = (_EMPTY_I, _EMPTY_F, _EMPTY_I)
         self.done = k == 0
         self.flights = 0
         self.slab = slab
-        self.n_started = 0
 
-    def start(self, j: int, t0: float) -> float:
-        """Launch root j at the absolute time t0; returns the time up to which its stream is complete."""
-        self.t0[j] = t0
-        self.n_started = j + 1
-        return math.inf if self.done else t0 + self.grown[j]
-
-    @property
-    def valid_until(self) -> float:
-        """Absolute time up to which every started root's stream is complete [s]."""
-        if self.done or self.n_started == 0:
-            return math.inf
-        s = self.n_started
-        return float(np.min(self.t0[:s] + self.grown[:s]))
-
-    def grow(self, need, t_next, min_life, model, impact, ustar, z0, rng, budget, target):
+    def grow(self, eng, need, t_next):
         """Extend the started roots' streams a slab past the absolute time ``need`` [s].
 
         ``t_next`` is the time of the pending fluid event (the earliest start
-        of the next root), ``min_life`` = 1/f0 the shortest fluid lifetime.
+        of the next root).  The new events go to the streams
+        (:func:`~trajdb.simulate.des_kernels.finish_growth`), which queues the
+        roots that were waiting for them.
         """
-        k, s = self.k, self.n_started
-        start = self.t0.copy()
-        j = np.arange(s, k)
-        start[s:] = t_next + (j - s) * min_life  # lower bounds of the starts to come
-        horizon = np.maximum(self.t_final - start, 0.0)
-        bound = np.minimum(horizon, np.maximum(self.grown, need - start + self.slab))
-        ev_r, ev_t, ev_n = [self.staged[0]], [self.staged[1]], [self.staged[2]]
-        root, tl, e1, th1, ph1, d = self.u
-        p_root, p_t, p_e0, p_th0, p_ph0, p_d = self.p
+        k, s, g0 = self.k, int(eng.pi[1, self.pid]), self.g0
+        horizon, bound = K.growth_window(eng.rf, g0, k, s, float(t_next), eng.min_life, float(self.t_final),
+                                         float(need), float(self.slab))
+        count = eng.put_events(0, *self.staged)
+        ui, uf = self.u
+        pi_, pf = self.p
         calls = 0
+        budget, fused = eng.budget, eng.fused
         while True:
-            if root.size:
-                if calls and calls + root.size > budget:
+            if ui.size:
+                if calls and calls + ui.size > budget:
                     logger.debug("des: pool growth stopped at pool_budget = %d flights", budget)
                     break
-                fl = trajectory_flights(model, e1, th1, ph1, d, ustar, z0)
-                calls += root.size
-                t_imp = tl + fl["t_impact"]
-                keep = fl["landed"] & (t_imp <= horizon[root])  # a grain that never lands stays airborne
-                p_root = np.concatenate([p_root, root[keep]])
-                p_t = np.concatenate([p_t, t_imp[keep]])
-                p_e0 = np.concatenate([p_e0, fl["e0"][keep]])
-                p_th0 = np.concatenate([p_th0, fl["theta0"][keep]])
-                p_ph0 = np.concatenate([p_ph0, fl["phi0"][keep]])
-                p_d = np.concatenate([p_d, d[keep]])
-                root = root[:0]
-            sel = p_t <= bound[p_root]
-            if not sel.any():
+                fl = eng.flights(uf)
+                calls += ui.size
+            else:
+                fl = _NO_FLIGHTS
+            if fused is not None:
+                eng.room_events(count, count + pi_.size + ui.size)
+                pi_, pf, hits, ui, uf = K.generation(*fl, ui, uf, horizon, bound, pi_, pf, fused, *eng.rng_ptr,
+                                                     eng.ev_r, eng.ev_t, eng.ev_n, count)
+                if not hits:
+                    break
+                count += hits
+                continue
+            (s_i, s_f), (pi_, pf) = K.land_select(*fl, ui, uf, horizon, bound, pi_, pf)
+            ui, uf = _EMPTY_I, _EMPTY_F5
+            if not s_i.size:
                 break
-            res = impact.impact(p_e0[sel], p_th0[sel], p_ph0[sel], rng, d0=p_d[sel])
-            r_hit, t_hit = p_root[sel], p_t[sel]
-            ev_r.append(r_hit)
-            ev_t.append(t_hit)
-            ev_n.append(res.n_ejected)
-            root, tl = r_hit[res.parent], t_hit[res.parent]
-            e1, th1, ph1, d = res.e1, res.theta1, res.phi1, res.d
-            rest = ~sel
-            p_root, p_t, p_e0, p_th0, p_ph0, p_d = (p_root[rest], p_t[rest], p_e0[rest], p_th0[rest],
-                                                    p_ph0[rest], p_d[rest])
-        grown = bound
-        if root.size:  # stopped by the budget: a stream is complete up to its first unflown launch
-            np.minimum.at(grown, root, tl)
-        # what is left beyond a root's horizon is never needed: drop it
-        keep = p_t <= horizon[p_root]
-        self.p = tuple(a[keep] for a in (p_root, p_t, p_e0, p_th0, p_ph0, p_d))
-        self.u = (root, tl, e1, th1, ph1, d)
-        r = np.concatenate(ev_r)
-        t = np.concatenate(ev_t)
-        n = np.concatenate(ev_n)
-        now = t <= grown[r]
-        self.staged = (r[~now], t[~now], n[~now])
-        r, t, n = r[now], t[now], n[now]
-        order = np.lexsort((t, r))
-        r, t, n = r[order], t[order], n[order]
-        touched = []
-        if r.size:
-            cuts = np.flatnonzero(np.diff(r)) + 1
-            starts = np.concatenate([[0], cuts])
-            ends = np.concatenate([cuts, [r.size]])
-            t_list, n_list = t.tolist(), n.tolist()
-            for a, b, jj in zip(starts.tolist(), ends.tolist(), r[starts].tolist()):
-                self.times[jj].extend(t_list[a:b])
-                self.nej[jj].extend(n_list[a:b])
-                touched.append(jj)
-        self.grown = grown
+            res = eng.impact.impact(s_f[1], s_f[2], s_f[3], eng.rng, d0=s_f[4])
+            count = eng.put_events(count, s_i, s_f[0], res.n_ejected)
+            ui = s_i[res.parent]
+            uf = np.stack([s_f[0][res.parent], res.e1, res.theta1, res.phi1, res.d])
+        self.staged, self.p = eng.finish(g0, k, count, bound, horizon, ui, uf[0], pi_, pf)
+        self.u = (ui, uf)
         self.flights += calls
-        if not root.size and not self.p[0].size and not self.staged[0].size:
+        if not ui.size and not self.p[0].size and not self.staged[0].size:
             self.done = True
-        if calls < target // 4:
+            eng.pi[0, self.pid] = 1
+        if calls < eng.target // 4:
             self.slab = min(2.0 * self.slab, _MAX_SLAB)
-        elif calls > target:
+        elif calls > eng.target:
             self.slab *= 0.5
-        return touched
 
 
 # --------------------------------------------------------------------------
-# The event loop
+# The engine: arrays of the event loop, pools, growth
 # --------------------------------------------------------------------------
 
 #: grain flights aimed at per growth of a pool (sets the adaptive time slab)
@@ -218,6 +250,209 @@ _GROW_TARGET = 100_000
 _FIRST_SLAB = 1.0
 _MAX_SLAB = 1.0
 
+
+#: first room of the engine's arrays (they grow as needed): roots, pools, stream store, event log, one growth
+_ROOM = (1024, 16, 16384, 16384, 4096)
+
+
+def _wider(a, n, fill):
+    """``a`` (1-D or rows x columns) with room for ``n`` entries (columns), the new ones ``fill``."""
+    out = np.empty(a.shape[:-1] + (n,), dtype=a.dtype)
+    out[..., :a.shape[-1]] = a
+    out[..., a.shape[-1]:] = fill
+    return out
+
+
+def _longer(a, n, fill):
+    """``a`` (entries x fields) with room for ``n`` entries (rows), the new ones ``fill``."""
+    out = np.empty((n,) + a.shape[1:], dtype=a.dtype)
+    out[:a.shape[0]] = a
+    out[a.shape[0]:] = fill
+    return out
+
+
+class _Engine:
+    """The state of one run: the event loop's arrays (see :mod:`trajdb.simulate.des_kernels`), the pools
+    not yet fully grown, and what growing them needs."""
+
+    def __init__(self, setup, trajectory_model, rng, ent, life):
+        p = setup.des
+        self.setup, self.model, self.rng = setup, trajectory_model, rng
+        self.T, self.cap, self.max_events = p.t_final, p.max_particles, p.max_events
+        self.pool_roots = p.pool_roots
+        self.us, self.z0 = setup.flow.ustar, setup.flow.z0
+        self.impact = setup.impact
+        self.fused = _fused_impact(self.impact)
+        self.rng_ptr = K.rng_pointers(rng) if self.fused is not None else None
+        self.ent = ent
+        self.f0, self.n_inf = setup.entrainment.f0, setup.entrainment.n_inf
+        self.min_life = 1.0 / float(self.f0)
+        self.budget = p.pool_budget
+        self.target = min(_GROW_TARGET, self.budget)
+        self.fields = {"fields": _FLIGHT_FIELDS} if _takes_fields(trajectory_model) else {}
+        self.fixed = _fixed_lookup(trajectory_model, setup, ent)
+        self.life = life
+        self.si = np.zeros(K.N_I, np.int64)
+        self.si[K.I_POOL] = -1
+        self.sf = np.zeros(K.N_F)
+        self.sf[K.F_CHECK] = math.inf
+        self.sf[K.F_TEND] = self.T
+        n, n_pools, n_store, n_log, n_growth = _ROOM
+        self.rf = np.zeros((2, n))
+        self.rf[0] = np.nan
+        self.ri = np.full((5, n), -1, np.int64)
+        self.ri[3] = 0
+        self.pi = np.zeros((4, n_pools), np.int64)
+        self.h_t = np.empty(n + 1)
+        self.h_i = np.empty((n + 1, 3), np.int64)
+        self.s_t = np.empty(n_store)
+        self.s_i = np.empty((n_store, 2), np.int64)
+        self.rec_t = np.empty(n_log)
+        self.rec_c = np.empty(n_log, np.int64)
+        self.ev_r = np.empty(n_growth, np.int64)  # the events of one growth
+        self.ev_t = np.empty(n_growth)
+        self.ev_n = np.empty(n_growth, np.int64)
+        self.n_roots = 0
+        self.n_pools = 0
+        self.pools: list[_Pool] = []  # pools not yet fully grown
+        self.flights_done = 0
+
+    # -- growth of the arrays
+    def _room_roots(self, k):
+        need = self.n_roots + k
+        if need > self.rf.shape[1]:
+            n = max(need, 2 * self.rf.shape[1])
+            self.rf = _wider(self.rf, n, 0.0)
+            self.rf[0, self.n_roots:] = np.nan
+            self.ri = _wider(self.ri, n, -1)
+            self.ri[3, self.n_roots:] = 0
+        if need + 1 > self.h_t.size:
+            self.h_t = _wider(self.h_t, self.rf.shape[1] + 1, 0.0)
+            self.h_i = _longer(self.h_i, self.rf.shape[1] + 1, 0)
+        if self.n_pools >= self.pi.shape[1]:
+            self.pi = _wider(self.pi, 2 * self.pi.shape[1], 0)
+
+    def room_events(self, count, n):
+        """Room for ``n`` events of one growth, the first ``count`` kept."""
+        if n > self.ev_t.size:
+            m = max(n, 2 * self.ev_t.size)
+            self.ev_r = _wider(self.ev_r[:count], m, 0)
+            self.ev_t = _wider(self.ev_t[:count], m, 0.0)
+            self.ev_n = _wider(self.ev_n[:count], m, 0)
+
+    def put_events(self, count, r, t, n):
+        """Write events (pool-local root, relative time, N_ej) of a growth from ``count`` on; returns the new
+        count."""
+        end = count + r.size
+        self.room_events(count, end)
+        self.ev_r[count:end] = r
+        self.ev_t[count:end] = t
+        self.ev_n[count:end] = n
+        return end
+
+    def finish(self, g0, k, count, bound, horizon, ui, utl, pi_, pf):
+        """The end of a growth (:func:`~trajdb.simulate.des_kernels.finish_growth`): its events within the
+        grown times to the streams, queueing the roots that waited for them; returns (events kept back,
+        grains still in flight)."""
+        need = int(self.si[K.I_STORE]) + count
+        if need > self.s_t.size:
+            m = max(need, 2 * self.s_t.size)
+            self.s_t = _wider(self.s_t, m, 0.0)
+            self.s_i = _longer(self.s_i, m, -1)
+        return K.finish_growth(self.si, g0, k, self.ev_r, self.ev_t, self.ev_n, count, bound, horizon, ui, utl,
+                               pi_, pf, self.rf, self.ri, self.s_t, self.s_i, self.h_t, self.h_i)
+
+    # -- what the event loop asks for
+    def flights(self, uf):
+        """(e0, theta0, phi0, t_impact, status) of the launches ``uf`` (rows: launch time, e1, theta1, phi1,
+        d), from the trajectory model."""
+        e1, th1, ph1, d = uf[1], uf[2], uf[3], uf[4]
+        if self.fixed is not None:
+            res = self.fixed.impact_arrays(e1, th1, ph1, fields=_FLIGHT_FIELDS)
+        else:
+            res = self.model.impact_arrays(e1, th1, ph1, d, self.us, self.z0, **self.fields)
+        return (np.asarray(res["e0"], float).ravel(), np.asarray(res["theta0"], float).ravel(),
+                np.asarray(res["phi0"], float).ravel(), np.asarray(res["t_impact"], float).ravel(),
+                np.asarray(res["status"]).ravel())
+
+    def new_pool(self, t_now, n_now, n_simultaneous):
+        """Draw the next pool of roots; the event loop starts them one by one."""
+        T = self.T
+        # how many roots the rest of the run may need (expected fluid events, with margin)
+        rate = self.f0 * math.exp(-n_now / self.n_inf)
+        k = int(min(self.pool_roots, max(16, n_simultaneous, math.ceil(1.25 * rate * max(T - t_now, 0.0)) + 2)))
+        lifted = self.ent.entrain(self.rng, k)
+        self._room_roots(k)
+        pid, g0 = self.n_pools, self.n_roots
+        self.pi[:, pid] = (0, 0, g0, k)
+        self.ri[4, g0:g0 + k] = pid
+        self.n_roots += k
+        self.n_pools += 1
+        pool = _Pool(pid, g0, lifted.e1, lifted.theta1, lifted.phi1, lifted.d, T, _FIRST_SLAB)
+        if pool.done:
+            self.pi[0, pid] = 1
+        self.si[K.I_POOL], self.si[K.I_NEXT] = pid, 0
+        self.pools.append(pool)
+
+    def grow_until(self, t, t_next):
+        """One growth step (a slab past its current horizon) of every pool not complete up to t; the loop
+        then handles the events that became known before growing further.  Returns the new check time."""
+        for pool in list(self.pools):
+            v = K.valid_until(self.rf, self.pi, pool.pid)
+            if v < t:
+                pool.grow(self, v, t_next)
+            if pool.done:
+                self.pools.remove(pool)
+                self.flights_done += pool.flights
+        return min((K.valid_until(self.rf, self.pi, q.pid) for q in self.pools), default=math.inf)
+
+    def start_initial(self, n0):
+        """The initial grains: roots at t = 0, drawn by the fluid rule (3.8)."""
+        left = n0
+        while left > 0:
+            pid = int(self.si[K.I_POOL])
+            if pid < 0 or self.si[K.I_NEXT] >= self.pi[3, pid]:
+                self.new_pool(0.0, n0, left)
+            left -= K.start_roots(self.si, self.sf, 0.0, left, self.rf, self.ri, self.pi, self.s_t, self.h_t,
+                                  self.h_i)
+
+    def run(self):
+        """The event loop, with Python called in for growth, pools and room; returns (times, codes, stop)."""
+        while True:
+            code = K.run_events(self.si, self.sf, self.life, float(self.T), int(self.cap), int(self.max_events),
+                                self.rf, self.ri, self.pi, self.s_t, self.s_i, self.h_t, self.h_i, self.rec_t,
+                                self.rec_c)
+            if code == K.DONE:
+                break
+            if code == K.NEED_GROW:
+                self.sf[K.F_CHECK] = self.grow_until(min(float(self.h_t[0]), self.T), float(self.sf[K.F_FLUID]))
+            elif code == K.NEED_POOL:
+                self.new_pool(float(self.h_t[0]), int(self.si[K.I_N]) + 1, 1)
+            elif code == K.NEED_LIFE:
+                n_new = int(self.si[K.I_N]) + 1
+                cap = self.cap
+                self.life = np.concatenate([self.life, lifetimes(self.ent, self.us, self.life.size,
+                                                                 min(cap + 2, 2 * n_new))])
+            elif code == K.NEED_SPACE:
+                m = 2 * self.rec_t.size
+                self.rec_t = _wider(self.rec_t, m, 0.0)
+                self.rec_c = _wider(self.rec_c, m, 0)
+            else:  # pragma: no cover
+                raise RuntimeError(f"des: unknown event-loop code {code}")
+        n = int(self.si[K.I_NREC])
+        return self.rec_t[:n].copy(), self.rec_c[:n].copy(), _STOP_REASONS[int(self.si[K.I_STOP])]
+
+    @property
+    def flights_total(self) -> int:
+        return self.flights_done + sum(q.flights for q in self.pools)
+
+
+_STOP_REASONS = {K.STOP_T_FINAL: "t_final", K.STOP_PARTICLE_CAP: "particle_cap", K.STOP_EVENT_CAP: "event_cap"}
+
+
+# --------------------------------------------------------------------------
+# The event loop
+# --------------------------------------------------------------------------
 
 def simulate_des(setup: DESConfig, trajectory_model, rng: np.random.Generator, *,
                  record_events: bool = True) -> xr.Dataset:
@@ -252,144 +487,24 @@ def simulate_des(setup: DESConfig, trajectory_model, rng: np.random.Generator, *
         raise TypeError(f"setup must be a DESConfig (see load_des_config), got {type(setup).__name__}")
     check_coverage(setup, trajectory_model)
     p = setup.des
-    T = p.t_final
-    cap = p.max_particles
-    us, z0 = setup.flow.ustar, setup.flow.z0
-    impact = setup.impact
+    T, cap, n0 = p.t_final, p.max_particles, p.n0
     ent = setup.entrainment_model()
     # lifetimes 1/f_wind(N) of Eq. (3.7), tabulated as far as N goes
-    life = lifetimes(ent, us, 0, min(cap + 2, 1024))
-    f0 = setup.entrainment.f0
-    min_life = 1.0 / f0
-    budget = p.pool_budget
-    grow_args = (min_life, trajectory_model, impact, us, z0, rng, budget, min(_GROW_TARGET, budget))
-
-    times: list[float] = []
-    codes: list[int] = []  # N_ej of an impact, -1 for a fluid event
-    append_t = times.append
-    append_c = codes.append
-    heap: list = []
-    push, replace, pop = heapq.heappush, heapq.heapreplace, heapq.heappop
-    seq = 0
-    pools: list[_Pool] = []  # pools not yet fully grown
-    cur = {"pool": None, "next": 0, "flights": 0}
-
-    def new_pool(t_now, n_now, n_simultaneous):
-        # how many roots the rest of the run may need (expected fluid events, with margin)
-        rate = f0 * math.exp(-n_now / setup.entrainment.n_inf)
-        k = int(min(p.pool_roots, max(16, n_simultaneous, math.ceil(1.25 * rate * max(T - t_now, 0.0)) + 2)))
-        lifted = ent.entrain(rng, k)
-        pool = _Pool(lifted.e1, lifted.theta1, lifted.phi1, lifted.d, T, _FIRST_SLAB)
-        cur["pool"], cur["next"] = pool, 0
-        pools.append(pool)
-        return pool
-
-    def start_root(t0, n_now, n_simultaneous):
-        # launch the next root grain at t0; returns the time up to which its stream is known
-        nonlocal seq
-        pool = cur["pool"]
-        if pool is None or cur["next"] >= pool.k:
-            pool = new_pool(t0, n_now, n_simultaneous)
-        j = cur["next"]
-        cur["next"] = j + 1
-        valid = pool.start(j, t0)
-        ts = pool.times[j]
-        if ts:
-            push(heap, [t0 + ts[0], seq, t0, ts, pool.nej[j], 0, pool, j])
-            seq += 1
-        elif not pool.done:
-            pool.idle[j] = (t0, 0)
-        return valid
-
-    def grow_until(t, t_next):
-        # one growth step (a slab past its current horizon) of every pool not complete up to t;
-        # the loop then handles the events that became known before growing further
-        nonlocal seq
-        for pool in list(pools):
-            v = pool.valid_until
-            if v < t:
-                touched = pool.grow(v, t_next, *grow_args)
-                for j in touched:
-                    if j in pool.idle:
-                        t0, i = pool.idle.pop(j)
-                        push(heap, [t0 + pool.times[j][i], seq, t0, pool.times[j], pool.nej[j], i, pool, j])
-                        seq += 1
-            if pool.done:
-                pools.remove(pool)
-                cur["flights"] += pool.flights
-        return min((q.valid_until for q in pools), default=math.inf)
-
-    N = p.n0
-    t_fluid = life[N]
-    check = math.inf
-    # initial grains: roots at t = 0, drawn by the fluid rule (3.8)
-    for i in range(p.n0):
-        check = min(check, start_root(0.0, N, p.n0 - i))
-    # queue entries, keyed on (absolute time, sequence number), mutated in place when re-queued:
-    # impact: [t, seq, t0 of its root, the root's event times, its N_ej, index, pool, root]
-    # fluid:  [t, seq, 0.0, None, None, 0, None, 0]
-    push(heap, [t_fluid, seq, 0.0, None, None, 0, None, 0])
-    seq += 1
-    stop_reason = "t_final"
-    max_events = p.max_events
-    n_events = 0
-    t_end = T
-    while True:
-        ev = heap[0]
-        t = ev[0]
-        if t > check:
-            check = grow_until(min(t, T), t_fluid)
-            continue
-        if t > T:
-            break
-        ts = ev[3]
-        if ts is not None:  # an impact
-            i = ev[5]
-            k = ev[4][i]
-            N += k - 1
-            append_t(t)
-            append_c(k)
-            i += 1
-            if i < len(ts):
-                ev[0] = ev[2] + ts[i]
-                ev[1] = seq
-                ev[5] = i
-                seq += 1
-                replace(heap, ev)
-            else:
-                pop(heap)
-                pool = ev[6]
-                if not pool.done:
-                    pool.idle[ev[7]] = (ev[2], i)
-        else:
-            N += 1
-            append_t(t)
-            append_c(-1)
-            if N >= len(life):
-                life += lifetimes(ent, us, len(life), min(cap + 2, 2 * N))
-            t_fluid = t + life[N]
-            ev[0] = t_fluid
-            ev[1] = seq
-            seq += 1
-            replace(heap, ev)
-            v = start_root(t, N, 1)
-            if v < check:
-                check = v
-        n_events += 1
-        if N >= cap:
-            stop_reason = "particle_cap"
-            t_end = t
-            break
-        if n_events >= max_events:
-            stop_reason = "event_cap"
-            t_end = t
-            break
-    flights = cur["flights"] + sum(q.flights for q in pools)
+    life = np.asarray(lifetimes(ent, setup.flow.ustar, 0, min(cap + 2, 1024)), float)
+    if n0 >= life.size:
+        life = np.concatenate([life, lifetimes(ent, setup.flow.ustar, life.size, n0 + 1)])
+    eng = _Engine(setup, trajectory_model, rng, ent, life)
+    eng.si[K.I_N] = n0
+    eng.start_initial(n0)
+    # the fluid event: the one queue entry with no root
+    eng.sf[K.F_FLUID] = life[n0]
+    K.heap_push(eng.h_t, eng.h_i, eng.si, life[n0], -1, 0)
+    times, codes, stop_reason = eng.run()
+    t_end = T if stop_reason == "t_final" else float(eng.sf[K.F_TEND])
     if stop_reason != "t_final":
         logger.warning("des %s: stopped at t = %.4g s (%s, N = %d): no steady state", setup.name, t_end,
-                       stop_reason, N)
-    return des_dataset(setup, np.asarray(times, float), np.asarray(codes, np.int64), stop_reason, t_end,
-                        flights, record_events)
+                       stop_reason, int(eng.si[K.I_N]))
+    return des_dataset(setup, times, codes, stop_reason, t_end, eng.flights_total, record_events)
 
 
 def run_des(config, seeds: int = 1, out=None, trajectory_model=None, database=None, workers: int = 1,
