@@ -239,14 +239,13 @@ def test_fixed_equals_general_path(lookup, rng):
     _assert_close({k: v[:-1] for k, v in a.items()}, {k: v[:-1] for k, v in b.items()}, rtol=1e-12)
     # automatic specialisation (scalars, or arrays of equal values) gives the fixed path's results exactly
     lookup._fixed_cache.clear()
-    lookup._fixed_seen.clear()
-    c = lookup.impact_arrays(pts["e1"][:100], pts["theta1"][:100], pts["phi1"][:100], 4.83e-4, 0.512, 1e-3)
-    assert not lookup._fixed_cache  # a small batch on an uncached (d, u*, z0): the general path
-    _assert_close(c, {k: v[:100] for k, v in a.items()}, rtol=1e-12)
-    c = lookup.impact_arrays(pts["e1"][:150], pts["theta1"][:150], pts["phi1"][:150], 4.83e-4, 0.512, 1e-3)
-    assert list(lookup._fixed_cache) == [(4.83e-4, 0.512, 1e-3)]  # 250 queries there, 210 nodes: the table
-    for v in OUT:
-        np.testing.assert_array_equal(c[v], a[v][:150], err_msg=v)
+    small = lookup.impact_arrays(pts["e1"][:100], pts["theta1"][:100], pts["phi1"][:100], 4.83e-4, 0.512, 1e-3)
+    assert not lookup._fixed_cache  # a batch smaller than the table (210 nodes): the general path
+    _assert_close(small, {k: v[:100] for k, v in a.items()}, rtol=1e-12)
+    lookup.fixed(4.83e-4, 0.512, 1e-3).impact_arrays(pts["e1"], pts["theta1"], pts["phi1"])
+    again = lookup.impact_arrays(pts["e1"][:100], pts["theta1"][:100], pts["phi1"][:100], 4.83e-4, 0.512, 1e-3)
+    for v in OUT:  # the choice is the batch's alone: a cached table, or earlier queries, change nothing
+        np.testing.assert_array_equal(again[v], small[v], err_msg=v)
     lookup._fixed_cache.clear()
     c = lookup.impact_arrays(pts["e1"], pts["theta1"], pts["phi1"], pts["d"], pts["ustar"], pts["z0"])
     assert list(lookup._fixed_cache) == [(4.83e-4, 0.512, 1e-3)]  # one large batch (arrays of equal values)

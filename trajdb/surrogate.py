@@ -31,8 +31,8 @@ Both this lookup and :class:`trajdb.trajectory.DirectTrajectories` offer
 Speed (issue 15; the kernels are :mod:`trajdb.lookup_kernels`): a run that
 holds d, u* and z0 fixed (every monodisperse study) is answered from the
 database pre-interpolated there, a table of (e1, theta1, phi1) that stays in
-cache: :meth:`TrajectoryLookup.fixed`, or automatically for a large enough
-batch at one (d, u*, z0), cached.  ``impact_arrays(..., fields=...)``
+cache: :meth:`TrajectoryLookup.fixed`, or automatically for a batch at one
+(d, u*, z0) large enough to pay for it (decided per batch, not by history).  ``impact_arrays(..., fields=...)``
 computes only the outputs asked for.  Large batches over the whole table are
 taken in the order of their cells.  Every path gives the same results, to
 rounding (~1e-15 relative; the general path is within 1-2 ulp of the plain
@@ -73,7 +73,7 @@ _EXACT_RTOL = 1e-9
 #: the outputs ``impact_arrays(..., fields=...)`` may select (``status`` is always returned)
 LOOKUP_FIELDS = tuple(v for v in OUTPUT_VARIABLES if v != "status")
 #: queries at one (d, u*, z0) are answered from a table pre-interpolated there (``TrajectoryLookup.fixed``)
-#: once that table is cached, or once they number this many per node of the table (in one batch or many)
+#: when one batch holds this many of them per node of the table
 _AUTO_FIXED_PER_NODE = 1.0
 _FIXED_CACHE = 8
 #: a batch of at least _SORT_MIN queries on a table of at least _SORT_TABLE_BYTES (larger than the caches) is
@@ -193,7 +193,6 @@ class TrajectoryLookup:
         self._ip, self._fp, self._axis, self._bins = K.pack_grid(self._taxes, self._strides, self._lo, self._hi,
                                                                  self._rho_s, self._g)
         self._fixed_cache = {}
-        self._fixed_seen = {}  # queries so far at a (d, u*, z0) without a table
         self._act = K.active_axes(self._ip)
         # the queries at one (d, u*, z0) pay for its pre-interpolated table from this many on
         self._auto_fixed_min = _AUTO_FIXED_PER_NODE * int(np.prod(self._lengths[:3]))
@@ -241,29 +240,20 @@ class TrajectoryLookup:
 
         ``fields`` (optional): the outputs to compute, a subset of :data:`LOOKUP_FIELDS`; ``status`` is
         always returned.  Where d, u* and z0 each hold one value (scalars, or arrays of equal values) the
-        batch is answered from a table pre-interpolated at that (d, u*, z0), as :meth:`fixed` does, once
-        that pays: once the queries at that (d, u*, z0), in this batch and earlier ones, number as many as
-        the table's nodes (it is then cached; the results equal the general path's to rounding, ~1e-15
-        relative).
+        batch is answered from a table pre-interpolated at that (d, u*, z0), as :meth:`fixed` does, when
+        that pays: when the batch holds at least as many queries as the table has nodes (the table is then
+        cached; the results equal the general path's to rounding, ~1e-15 relative).  The choice depends on
+        the batch alone, never on earlier queries, so results do not depend on a process's history.
         """
         rows, names = _field_rows(fields)
         e1, theta1, phi1 = _columns(e1, theta1, phi1)
         n = e1.shape[0]
         consts = (_single_value(d, n), _single_value(ustar, n), _single_value(z0, n))
-        if None not in consts:
-            spec = self._fixed_cache.get(consts)
-            if spec is None:
-                # build the table once the queries at this (d, u*, z0) pay for it, in one batch or in many
-                seen = self._fixed_seen.get(consts, 0) + n
-                if seen >= self._auto_fixed_min:
-                    self._fixed_seen.pop(consts, None)
-                    spec = self._fixed_spec(*consts)
-                else:
-                    if len(self._fixed_seen) >= 64:
-                        self._fixed_seen.clear()
-                    self._fixed_seen[consts] = seen
-            if spec is not None:
-                return self._run(spec, e1, theta1, phi1, consts, consts, rows, names)
+        if None not in consts and n >= self._auto_fixed_min:
+            # decided by this batch alone (not by earlier queries), so a run's results do not depend on what
+            # the process looked up before it, nor on the number of workers
+            spec = self._fixed_spec(*consts)  # cached
+            return self._run(spec, e1, theta1, phi1, consts, consts, rows, names)
         return self._run(self, e1, theta1, phi1, (d, ustar, z0), consts, rows, names)
 
     def fixed(self, d, ustar, z0) -> "FixedLookup":

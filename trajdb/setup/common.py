@@ -161,7 +161,6 @@ def check_coverage(setup, model) -> None:
     r = model.ranges()
     if not r:
         return
-    where = repr(model.describe().get("database", type(model).__name__))
     section = getattr(setup, "MODEL_SECTION", "trajectory")
     for name, value, units, axis, lo_only in setup.coverage_items():
         if axis not in r:
@@ -170,6 +169,7 @@ def check_coverage(setup, model) -> None:
         span = 1e-9 * max(abs(lo), abs(hi), 1e-300)
         if value < lo - span or (not lo_only and value > hi + span):
             what = f"= {lo!r}" if lo == hi else f"range [{lo!r}, {hi!r}]"
+            where = repr(model.describe().get("database", type(model).__name__))  # only on error: describe() is slow
             raise ValueError(f"{name} = {value!r} {units} is not covered by the trajectory database {where} "
                              f"({axis} {what}); use a database that covers it or {section}.model = 'direct'")
 
