@@ -146,7 +146,7 @@ def test_kill_and_resume_equals_clean_build(tmp_path):
     proc = subprocess.Popen([sys.executable, "-c", KILL_SCRIPT, str(out), "threads"])
     try:
         deadline = time.time() + 120
-        while time.time() < deadline and len(list(parts.glob("part_*.nc"))) < 1:
+        while time.time() < deadline and len(list(parts.glob("part_*.npz"))) < 1:
             time.sleep(0.02)
             assert proc.poll() is None, "build ended before it could be killed"
         os.kill(proc.pid, signal.SIGKILL)
@@ -154,7 +154,7 @@ def test_kill_and_resume_equals_clean_build(tmp_path):
     finally:
         if proc.poll() is None:
             proc.kill()
-    n_parts = len(list(parts.glob("part_*.nc")))
+    n_parts = len(list(parts.glob("part_*.npz")))
     assert 1 <= n_parts < 6, n_parts
     assert not out.exists()  # no half-written target
     # the same command again: resumes and completes

@@ -8,6 +8,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -71,11 +72,16 @@ def _interrupt_tries(tmp_path, delays):
         assert "Traceback" not in err, (delay, err)
         if proc.returncode == 0:
             continue
+        if proc.returncode == -signal.SIGINT and not err and out.exists():
+            # the signal came while the finished build's interpreter was shutting down (after Python restored
+            # the default SIGINT action): the database was complete before, nothing to resume
+            database.open_database(out).close()
+            continue
         assert proc.returncode == 130, (delay, proc.returncode, err)
         assert err.strip().splitlines()[-1].startswith("trajdb: interrupted"), err
         assert took < 10, (delay, took)
         parts = out.with_name(out.name + ".parts")
-        interrupted_with_parts += parts.is_dir() and any(parts.glob("part_*.nc"))
+        interrupted_with_parts += parts.is_dir() and any(parts.glob("part_*.npz"))
     # resume to the end (unless the last try finished before its signal) and compare with an uninterrupted build
     if not out.exists():
         res = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
@@ -106,6 +112,54 @@ def test_interrupt_flag_defers_sigint_to_the_wait_loop():
         with pytest.raises(KeyboardInterrupt):
             runner.run([("a", abs, (1,))], lambda k, r: None, stop)
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_default_runner_is_plain_threads_and_stops_within_a_poll():
+    runner = tcluster.make_runner(None, 2)
+    assert isinstance(runner, tcluster._Threads) and runner.label == "threads"
+    got = {}
+    runner.run([(i, pow, (i, 2)) for i in range(10)], got.__setitem__)
+    assert got == {i: i * i for i in range(10)}
+    with pytest.raises(ZeroDivisionError):  # a task's exception reaches the caller
+        runner.run([("a", divmod, (1, 0))], lambda k, r: None)
+    # the stop flag (Ctrl-C): KeyboardInterrupt within a poll while tasks still run; no task is started after it
+    started = []
+
+    def slow(i):
+        started.append(i)
+        time.sleep(1.0)
+        return i
+
+    stop = threading.Event()
+    threading.Timer(0.3, stop.set).start()
+    t0 = time.monotonic()
+    with pytest.raises(KeyboardInterrupt):
+        runner.run([(i, slow, (i,)) for i in range(8)], lambda k, r: pytest.fail("no result after the stop"), stop)
+    assert time.monotonic() - t0 < 0.3 + 2 * tcluster.POLL_S
+    time.sleep(1.5)  # the two running tasks have finished by now
+    assert sorted(started) == [0, 1], started
+    runner.close()
+
+
+def test_default_runner_does_not_import_dask():
+    code = ("import sys; from trajdb import cluster; r = cluster.make_runner(None, 2); out = {}; "
+            "r.run([(i, abs, (-i,)) for i in range(4)], out.__setitem__); r.close(); "
+            "print(out == {i: i for i in range(4)}, 'distributed' in sys.modules, 'dask' in sys.modules)")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert res.stdout.split() == ["True", "False", "False"], (res.stdout, res.stderr)
+
+
+def test_dashboard_keeps_the_dask_cluster_of_threads(monkeypatch):
+    made = []
+
+    class Fake:
+        def __init__(self, scheduler, workers, **kw):
+            made.append((scheduler, workers, kw["dashboard"]))
+
+    monkeypatch.setattr(tcluster, "_Distributed", Fake)
+    tcluster.make_runner("threads", 2, dashboard=True)
+    tcluster.make_runner("processes", 2)
+    assert made == [("threads", 2, True), ("processes", 2, False)]
 
 
 # --------------------------------------------------------------------------
@@ -147,8 +201,8 @@ def test_no_workers_is_said_and_worker_timeout_stops_with_parts_kept(tmp_path, m
         orig = database._write_part
         calls = []
 
-        def write_then_lose_the_worker(path, ds):
-            orig(path, ds)
+        def write_then_lose_the_worker(path, *a):
+            orig(path, *a)
             calls.append(path)
             if len(calls) == 1:
                 cl.scale(0)
@@ -161,7 +215,7 @@ def test_no_workers_is_said_and_worker_timeout_stops_with_parts_kept(tmp_path, m
         assert time.monotonic() - t0 < 20
         assert any(n.startswith(f"0 workers at {cl.scheduler_address}: waiting") for n in notes), notes
         parts = out.with_name("X.nc.parts")
-        assert len(list(parts.glob("part_*.nc"))) >= 1 and not out.exists()
+        assert len(list(parts.glob("part_*.npz"))) >= 1 and not out.exists()
         # a worker joins again: the rerun resumes and finishes
         monkeypatch.setattr(database, "_write_part", orig)
         cl.scale(1)
@@ -177,8 +231,8 @@ def test_lost_scheduler_is_one_line(tmp_path, monkeypatch):
     cl = _tcp_cluster(1)
     orig = database._write_part
 
-    def write_then_lose_the_scheduler(path, ds):
-        orig(path, ds)
+    def write_then_lose_the_scheduler(path, *a):
+        orig(path, *a)
         cl.close()
 
     monkeypatch.setattr(database, "_write_part", write_then_lose_the_scheduler)
@@ -200,7 +254,7 @@ def _grid_file(tmp_path, spec=TINY):
 
 
 def test_full_disk_on_the_first_part_leaves_nothing(tmp_path, monkeypatch, capsys):
-    def full(path, ds):
+    def full(path, *a):
         raise OSError(errno.ENOSPC, "No space left on device")
 
     monkeypatch.setattr(database, "_write_part", full)
@@ -219,7 +273,7 @@ def test_hdf_error_at_assembly_is_one_line_and_keeps_the_parts(tmp_path, monkeyp
 
     out = tmp_path / "X.nc"
     monkeypatch.setattr(xr.Dataset, "to_netcdf", hdf_error)
-    monkeypatch.setattr(database, "_write_part", lambda path, ds: path.write_bytes(b"x"))  # parts "written"
+    monkeypatch.setattr(database, "_write_part", lambda path, *a: path.write_bytes(b"x"))  # parts "written"
     monkeypatch.setattr(database, "_assemble", lambda *a, **k: xr.Dataset().to_netcdf(out))
     rc = main(["build", "--grid", _grid_file(tmp_path), "--out", str(out), "--method", "adaptive", "--quiet",
                "--scheduler", "synchronous"])
@@ -258,7 +312,7 @@ def test_corrupt_part_is_recomputed(tmp_path):
     build_database(TINY, out, method="adaptive", scheduler="synchronous", progress=False, keep_parts=True)
     first = tmp_path / "first.nc"
     out.rename(first)
-    part = sorted((tmp_path / "X.nc.parts").glob("part_*.nc"))[1]
+    part = sorted((tmp_path / "X.nc.parts").glob("part_*.npz"))[1]
     part.write_bytes(part.read_bytes()[:200])  # truncated
     notes = []
     build_database(TINY, out, method="adaptive", scheduler="synchronous", progress=False, notify=notes.append)
@@ -266,6 +320,58 @@ def test_corrupt_part_is_recomputed(tmp_path):
     _same_data(out, first)
     with xr.open_dataset(out) as ds:
         assert ds.attrs["build_sessions"] == 2  # the first build's session was kept with its parts
+
+
+def test_damaged_part_is_recomputed(tmp_path):
+    out = tmp_path / "X.nc"
+    build_database(TINY, out, method="adaptive", scheduler="synchronous", progress=False, keep_parts=True)
+    first = tmp_path / "first.nc"
+    out.rename(first)
+    part = sorted((tmp_path / "X.nc.parts").glob("part_*.npz"))[2]
+    data = bytearray(part.read_bytes())
+    data[len(data) // 2] ^= 0x40  # one bit inside the arrays: the zip CRC no longer matches
+    part.write_bytes(bytes(data))
+    notes = []
+    build_database(TINY, out, method="adaptive", scheduler="synchronous", progress=False, notify=notes.append)
+    assert len(notes) == 1 and part.name in notes[0] and "corrupt" in notes[0], notes
+    _same_data(out, first)
+
+
+def _legacy_part(spec, idx, arrays, path):
+    """A part as trajdb wrote it before the .npz parts: a NetCDF file of the block over all six axes."""
+    from trajdb.trajectory import VARIABLE_ATTRS
+
+    i_d, i_u, i_z = idx
+    coords = {ax: (ax, spec.axis(ax), VARIABLE_ATTRS[ax]) for ax in ("e1", "theta1", "phi1")}
+    coords.update({"d": ("d", [spec.d[i_d]]), "ustar": ("ustar", [spec.ustar[i_u]]), "z0": ("z0", [spec.z0[i_z]])})
+    ds = xr.Dataset({k: (database.AXES, arrays[k][..., None, None, None]) for k in database.DATABASE_VARIABLES},
+                    coords=coords)
+    ds.attrs["total_steps"] = int(arrays["_total_steps"])
+    ds.attrs["compute_seconds"] = float(arrays["_seconds"])
+    ds.to_netcdf(path, engine="netcdf4", format="NETCDF4")
+
+
+def test_parts_of_an_older_build_resume(tmp_path):
+    """NetCDF parts left by an interrupted build of an older trajdb are read, not recomputed."""
+    out = tmp_path / "X.nc"
+    build_database(TINY, out, method="adaptive", scheduler="synchronous", progress=False, keep_parts=True)
+    first = tmp_path / "first.nc"
+    out.rename(first)
+    parts = tmp_path / "X.nc.parts"
+    npz = sorted(parts.glob("part_*.npz"))
+    shape = (len(TINY.e1), len(TINY.theta1), len(TINY.phi1))
+    for f in npz[:3]:
+        idx = tuple(int(x) for x in np.load(f)["block"])
+        _legacy_part(TINY, idx, database._read_part(f, idx, shape), f.with_suffix(".nc"))
+        f.unlink()
+    npz[3].unlink()  # one block left to compute
+    notes = []
+    build_database(TINY, out, method="adaptive", scheduler="synchronous", progress=False, notify=notes.append)
+    assert notes == []
+    _same_data(out, first)
+    with xr.open_dataset(out) as a, xr.open_dataset(first) as b:
+        assert a.attrs["total_steps"] == b.attrs["total_steps"] and a.attrs["build_sessions"] == 2
+    assert not parts.exists()
 
 
 def test_a_second_build_to_the_same_output_is_refused(tmp_path, capsys):
@@ -293,8 +399,8 @@ def test_provenance_counts_every_session_of_a_resumed_build(tmp_path, monkeypatc
     orig = database._write_part
     n = []
 
-    def stop_after_two(path, ds):
-        orig(path, ds)
+    def stop_after_two(path, *a):
+        orig(path, *a)
         n.append(1)
         if len(n) == 2:
             raise KeyboardInterrupt

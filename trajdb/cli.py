@@ -122,6 +122,8 @@ def _cmd_integrate(args):
 
 
 def _cmd_build(args):
+    import gc
+
     from trajdb.database import build_database
     from trajdb.grid import load_grid
 
@@ -139,6 +141,10 @@ def _cmd_build(args):
                          dashboard=args.dashboard, **kw)
     if not args.quiet:
         print(f"wrote {out} ({spec.describe()})")
+    # The interpreter's shutdown garbage collections walk every object numba, xarray and pandas made: ~0.2 s
+    # of a 4.5 s build.  Collect once now and exempt what survives (frozen objects stay alive until exit).
+    gc.collect()
+    gc.freeze()
 
 
 def _read_points_csv(path):

@@ -1,4 +1,4 @@
-"""Running many tasks: serially, on a dask cluster in this process, or on a ``tcp://`` cluster.
+"""Running many tasks: serially, on threads of this process, on a local dask cluster, or on a ``tcp://`` cluster.
 
 One place for what every batch job (``trajdb build``, sweeps) needs from a
 scheduler and must get right:
@@ -14,9 +14,15 @@ scheduler and must get right:
   ``worker_timeout`` seconds, the run stops with :class:`ClusterError`; a
   lost scheduler is a :class:`ClusterError` too, in one line.  Finished
   results have been handed to the caller's ``on_result`` already.
-- **A quiet, private local cluster.**  The in-process cluster listens on the
+- **A quiet, private local cluster.**  The local dask cluster listens on the
   loopback interface only and starts no dashboard unless asked; dask's
   INFO/WARNING lines are silenced unless the caller wants them.
+- **No cluster where none is needed.**  The default (``None`` or
+  ``"threads"``) runs the tasks on plain daemon threads of this process
+  (:class:`_Threads`): no dask import (~0.4 s), no scheduler to start and
+  stop (~0.3 s), no event-loop threads competing with the caller's result
+  handling; the same interrupt behaviour.  With ``dashboard=True`` it is an
+  in-process dask cluster of threads, for the dashboard.
 """
 
 from __future__ import annotations
@@ -100,6 +106,66 @@ class _Serial:
             if stop is not None and stop.is_set():
                 raise KeyboardInterrupt
             on_result(key, fn(*args))
+
+    def close(self):
+        pass
+
+
+class _Threads:
+    """Tasks on ``workers`` daemon threads of this process (``scheduler=None`` or ``"threads"``), without dask.
+
+    The tasks must release the GIL for the threads to run in parallel (the
+    numba kernels do).  Results reach ``on_result`` in this (the calling)
+    thread as they finish; a task's exception is raised here.  Ctrl-C (the
+    ``stop`` flag) is seen within :data:`POLL_S`: the tasks not started are
+    dropped and ``KeyboardInterrupt`` is raised at once; a task already
+    running finishes in the background on its daemon thread (which does not
+    keep the process alive) and its result is discarded.
+    """
+
+    label = "threads"
+
+    def __init__(self, workers: int):
+        self.workers = max(1, int(workers))
+
+    def run(self, tasks, on_result, stop: threading.Event | None = None):
+        import queue
+
+        todo = queue.SimpleQueue()
+        n = 0
+        for task in tasks:
+            todo.put(task)
+            n += 1
+        results = queue.SimpleQueue()
+        cancel = threading.Event()
+
+        def work():
+            while not cancel.is_set():
+                try:
+                    key, fn, args = todo.get_nowait()
+                except queue.Empty:
+                    return
+                try:
+                    results.put((key, True, fn(*args)))
+                except BaseException as exc:  # noqa: BLE001 - raised in the calling thread
+                    results.put((key, False, exc))
+
+        for i in range(min(self.workers, n)):
+            threading.Thread(target=work, name=f"trajdb-worker-{i}", daemon=True).start()
+        try:
+            while n:
+                if stop is not None and stop.is_set():
+                    raise KeyboardInterrupt
+                try:
+                    key, ok, value = results.get(timeout=POLL_S)
+                except queue.Empty:
+                    continue
+                n -= 1
+                if not ok:
+                    raise value
+                on_result(key, value)
+        finally:
+            cancel.set()  # the threads take no new task
 
     def close(self):
         pass
@@ -222,15 +288,19 @@ def make_runner(scheduler, workers: int | None = None, *, worker_timeout: float 
                 dashboard: bool = False, notify=None, verbose: bool = False):
     """A task runner: ``run(tasks, on_result, stop)`` with ``tasks`` (key, fn, args) triples, and ``close()``.
 
-    ``scheduler``: None or "threads" (an in-process cluster of ``workers``
-    threads), "processes" (a local cluster of ``workers`` processes),
-    "synchronous" (no dask), a ``tcp://`` address or a ``distributed.Client``.
+    ``scheduler``: None or "threads" (``workers`` threads of this process, no
+    dask; with ``dashboard=True`` an in-process dask cluster of threads),
+    "processes" (a local dask cluster of ``workers`` processes),
+    "synchronous" (no dask, one task after another), a ``tcp://`` address or
+    a ``distributed.Client``.
     """
     check_scheduler(scheduler)
     if worker_timeout is not None and not worker_timeout > 0:
         raise ValueError(f"worker_timeout = {worker_timeout!r} s must be > 0")
     if scheduler == "synchronous":
         return _Serial()
+    if scheduler in (None, "threads") and not dashboard:
+        return _Threads(int(workers or os.cpu_count() or 1))
     return _Distributed(scheduler, int(workers or os.cpu_count() or 1), worker_timeout=worker_timeout,
                         dashboard=dashboard, notify=notify, verbose=verbose)
 

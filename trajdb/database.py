@@ -1,12 +1,15 @@
 """Trajectory databases: build T(e, theta, phi; d, u*, z0) over a grid into NetCDF.
 
 :func:`build_database` splits the grid into one chunk per (d, ustar, z0)
-block, computes the chunks with dask (threads or processes on this machine,
-or an existing dask.distributed cluster), and streams each finished chunk to
-a part file in ``<out>.parts/`` (temporary name, then rename).  When every
-part exists they are assembled into one compressed NetCDF4 file, written to
-a temporary name and renamed onto the target: the target path only ever
-holds a complete database.
+block, computes the chunks on threads of this process (the default), with
+dask (a local cluster of processes, or an existing dask.distributed
+cluster) or one after another, and streams each finished chunk to a part
+file in ``<out>.parts/`` (a ``.npz`` with a format tag and the block's
+index, written to a temporary name, fsynced, then renamed) and into the
+database file itself: one compressed NetCDF4 file, written block by block
+with netCDF4 under a temporary name while the workers compute, completed
+with the provenance and renamed onto the target when every block is in it.
+The target path only ever holds a complete database.
 
 A killed build resumes: run the same command again and the finished parts
 are kept.  The parts folder holds a manifest of the grid, the method and the
@@ -34,9 +37,10 @@ import xarray as xr
 from trajdb.grid import AXES, GridSpec
 from trajdb.checks import check_memory
 from trajdb.cluster import check_scheduler, interrupt_flag, make_runner
-from trajdb.io import atomic_path, check_output_path, clean_stale_temps, output_error, write_netcdf, write_text
+from trajdb.io import atomic_path, check_output_path, clean_stale_temps, output_error, provenance_attrs, write_text
 from trajdb.physics import DEFAULT_PHYSICS, Physics
-from trajdb.trajectory import OUTPUT_VARIABLES, VARIABLE_ATTRS, Integrator, check_wind, integrate, wind_attrs
+from trajdb.trajectory import (OUTPUT_VARIABLES, VARIABLE_ATTRS, Integrator, _integrate, _output_arrays, check_wind,
+                               wind_attrs)
 
 __all__ = ["build_database", "open_database", "compute_block", "LAYOUT", "DATABASE_VARIABLES"]
 
@@ -52,6 +56,13 @@ DERIVED_ATTRS = {
 #: Data variables of a database, in file order.
 DATABASE_VARIABLES = tuple(OUTPUT_VARIABLES) + ("energy_gain", "hop_length")
 
+#: zlib level of the database file (shuffle on, one chunk per block).  Table 2.1, adaptive: level 1 writes
+#: 6.73 MB in 0.23 s, level 4 6.70 MB in 0.29 s (measured as one whole-file write).
+COMPLEVEL = 1
+
+#: Format tag of a part file (``part_dNNN_uNNN_zNNN.npz``); parts of older builds are NetCDF (``.nc``).
+PART_FORMAT = "trajdb-build-part-2"
+
 _MANIFEST = "manifest.json"
 #: Wall time of each session of a (resumed) build, in the parts folder.
 _SESSIONS = "sessions.json"
@@ -66,33 +77,23 @@ def compute_block(spec: GridSpec, i_d: int, i_u: int, i_z: int, integrator: Inte
     """Integrate the (e1, theta1, phi1) block at d[i_d], ustar[i_u], z0[i_z].
 
     Returns arrays of shape (n_e1, n_theta1, n_phi1) for every database
-    variable.  Runs on a dask worker: the serial kernel, since dask already
-    spreads the blocks over the cores.
+    variable (the values of :func:`trajdb.trajectory.integrate`, without
+    its Dataset), ``_total_steps`` and ``_seconds``.  Runs on a worker: the
+    serial kernel, since the runner already spreads the blocks over the cores.
     """
     t0 = time.perf_counter()
     e1, th, ph = np.meshgrid(spec.axis("e1"), spec.axis("theta1"), spec.axis("phi1"), indexing="ij")
-    ds = integrate(e1, th, ph, spec.d[i_d], spec.ustar[i_u], spec.z0[i_z], method=integrator,
-                   physics=physics, parallel=parallel, wind=wind)
-    out = {k: ds[k].values for k in OUTPUT_VARIABLES}
+    raw, m, arrays, _ = _integrate(e1, th, ph, spec.d[i_d], spec.ustar[i_u], spec.z0[i_z], integrator, physics,
+                                   parallel, wind)
+    out = {k: v.reshape(e1.shape) for k, v in _output_arrays(raw, m).items()}
     out["energy_gain"] = out["e0"] / e1
     out["hop_length"] = np.hypot(out["x_impact"], out["y_impact"])
-    out["_total_steps"] = np.int64(ds.attrs["total_steps"])
+    out["_total_steps"] = np.int64(raw[:, 8].sum())
+    n_bad = int((raw[:, 7] != 0).sum())
+    if n_bad:
+        log.warning("%d of %d grains did not land (status != 0)", n_bad, raw.shape[0])
     out["_seconds"] = time.perf_counter() - t0
     return out
-
-
-def _block_dataset(spec: GridSpec, idx, arrays) -> xr.Dataset:
-    i_d, i_u, i_z = idx
-    coords = {ax: (ax, spec.axis(ax), VARIABLE_ATTRS[ax]) for ax in AXES[:3]}
-    coords.update({"d": ("d", [spec.d[i_d]], VARIABLE_ATTRS["d"]),
-                   "ustar": ("ustar", [spec.ustar[i_u]], VARIABLE_ATTRS["ustar"]),
-                   "z0": ("z0", [spec.z0[i_z]], VARIABLE_ATTRS["z0"])})
-    attrs = {**VARIABLE_ATTRS, **DERIVED_ATTRS}
-    data = {k: (AXES, arrays[k][..., None, None, None], attrs[k]) for k in DATABASE_VARIABLES}
-    ds = xr.Dataset(data, coords=coords)
-    ds.attrs["total_steps"] = int(arrays["_total_steps"])
-    ds.attrs["compute_seconds"] = float(arrays.get("_seconds", 0.0))
-    return ds
 
 
 # --------------------------------------------------------------------------
@@ -106,7 +107,17 @@ def _manifest(spec: GridSpec, integrator: Integrator, physics: Physics, wind=Non
 
 
 def _part_name(idx) -> str:
+    return "part_d{:03d}_u{:03d}_z{:03d}.npz".format(*idx)
+
+
+def _legacy_part_name(idx) -> str:
+    """The NetCDF part of a build by trajdb before the ``.npz`` parts (still read when a build resumes)."""
     return "part_d{:03d}_u{:03d}_z{:03d}.nc".format(*idx)
+
+
+def _part_files(parts: Path) -> list[Path]:
+    """The finished part files in ``parts`` (either format)."""
+    return [p for p in parts.glob("part_*") if p.suffix in (".npz", ".nc")] if parts.is_dir() else []
 
 
 def _prepare_parts(parts: Path, manifest: dict[str, Any]) -> None:
@@ -132,16 +143,62 @@ def _prepare_parts(parts: Path, manifest: dict[str, Any]) -> None:
     os.replace(tmp, mpath)
 
 
-def _write_part(path: Path, ds: xr.Dataset) -> None:
+def _write_part(path: Path, arrays: dict[str, Any], idx) -> None:
+    """Write one block's arrays (of :func:`compute_block`) as an uncompressed ``.npz`` part, durably.
+
+    The zip archive holds a CRC of every array, the format tag and the block
+    index, so a truncated or damaged part is found when it is read
+    (:func:`_read_part`).
+    """
     tmp = atomic_path(path)
     try:
-        ds.to_netcdf(tmp, engine="netcdf4", format="NETCDF4")
-        with open(tmp, "rb") as fh:  # durable before it counts as finished
-            os.fsync(fh.fileno())
+        with open(tmp, "wb") as fh:
+            np.savez(fh, part_format=np.array(PART_FORMAT), block=np.asarray(idx, dtype=np.int64),
+                     total_steps=np.int64(arrays["_total_steps"]),
+                     compute_seconds=np.float64(arrays.get("_seconds", 0.0)),
+                     **{k: np.asarray(arrays[k]) for k in DATABASE_VARIABLES})
+            fh.flush()
+            os.fsync(fh.fileno())  # durable before it counts as finished
         os.replace(tmp, path)
     finally:
         if tmp.exists():
             tmp.unlink()
+
+
+def _read_part(path: Path, idx, shape) -> dict[str, Any]:
+    """A part's arrays of shape ``shape`` (n_e1, n_theta1, n_phi1), ``_total_steps`` and ``_seconds``.
+
+    Raises (``ValueError``, ``OSError``, ``zipfile.BadZipFile``, netCDF4
+    errors) for a part that is not whole: truncated, damaged (a CRC
+    mismatch), of another format or block, or missing a variable.  Reads
+    the ``.nc`` parts of older builds as well.
+    """
+    if path.suffix == ".nc":
+        with xr.open_dataset(path, engine="netcdf4") as p:
+            missing = [v for v in DATABASE_VARIABLES if v not in p.data_vars]
+            if missing:
+                raise ValueError(f"missing variable(s) {missing}")
+            if "total_steps" not in p.attrs:
+                raise ValueError("no total_steps attribute")
+            out = {k: p[k].transpose(*AXES).values[..., 0, 0, 0] for k in DATABASE_VARIABLES}
+            out["_total_steps"] = int(p.attrs["total_steps"])
+            out["_seconds"] = float(p.attrs.get("compute_seconds", 0.0))
+    else:
+        with np.load(path, allow_pickle=False) as z:
+            if "part_format" not in z.files or str(z["part_format"]) != PART_FORMAT:
+                raise ValueError(f"not a trajdb part file of format {PART_FORMAT!r}")
+            if tuple(int(i) for i in z["block"]) != tuple(idx):
+                raise ValueError(f"holds block {tuple(z['block'])}, expected {tuple(idx)}")
+            missing = [v for v in DATABASE_VARIABLES if v not in z.files]
+            if missing:
+                raise ValueError(f"missing variable(s) {missing}")
+            out = {k: z[k] for k in DATABASE_VARIABLES}  # reads every byte: the zip CRCs are checked
+            out["_total_steps"] = int(z["total_steps"])
+            out["_seconds"] = float(z["compute_seconds"])
+    bad = [k for k in DATABASE_VARIABLES if out[k].shape != tuple(shape)]
+    if bad:
+        raise ValueError(f"variable(s) {bad} of shape {out[bad[0]].shape}, expected {tuple(shape)}")
+    return out
 
 
 # --------------------------------------------------------------------------
@@ -153,19 +210,101 @@ def _write_part(path: Path, ds: xr.Dataset) -> None:
 BLOCK_BYTES_PER_TRAJECTORY = 8 * 64
 
 
-def _part_ok(path: Path) -> str | None:
-    """None if the part file is whole, else why not (truncated, unreadable, missing variables)."""
+def _part_ok(path: Path, idx, shape) -> tuple[dict | None, str | None]:
+    """``(arrays, None)`` if the part file is whole, else ``(None, why not)`` (truncated, unreadable, ...)."""
     try:
-        with xr.open_dataset(path, engine="netcdf4") as p:
-            missing = [v for v in DATABASE_VARIABLES if v not in p.data_vars]
-            if missing:
-                return f"missing variable(s) {missing}"
-            if "total_steps" not in p.attrs:
-                return "no total_steps attribute"
-            p["status"].values  # noqa: B018 - reads data: fails on a truncated file
-    except Exception as exc:  # noqa: BLE001 - netCDF4/HDF5 raise OSError, RuntimeError, ValueError, ...
-        return " ".join(str(exc).split())[:160] or type(exc).__name__
-    return None
+        return _read_part(path, idx, shape), None
+    except Exception as exc:  # noqa: BLE001 - zipfile, numpy, netCDF4/HDF5 raise many kinds
+        return None, " ".join(str(exc).split())[:160] or type(exc).__name__
+
+
+def _file_dtype(name: str) -> np.dtype:
+    """dtype of a database variable in the file (the kernels' outputs): ``status`` int8, the rest float64."""
+    return np.dtype(np.int8) if name == "status" else np.dtype(np.float64)
+
+
+class _DatabaseFile:
+    """The database file, written block by block while the build runs (netCDF4, to a temporary name).
+
+    The file xarray makes of the whole Dataset through :func:`trajdb.io.write_netcdf` (the same variables,
+    coordinates, attributes and provenance; ``_FillValue`` NaN on the float variables and none on the
+    coordinates; one zlib chunk per block), but each block is compressed and written as it arrives, while
+    the workers compute the next ones: the file is complete a few ms after the last block instead of a
+    whole-database write later, and neither the database nor dask (xarray's writer imports it) is loaded.
+    :meth:`finish` adds the global attributes and renames the file onto ``path``; :meth:`abort` removes it.
+    """
+
+    def __init__(self, spec: GridSpec, path: Path):
+        import netCDF4
+
+        self.path = Path(path)
+        self.tmp = atomic_path(self.path)
+        self.block_shape = (len(spec.e1), len(spec.theta1), len(spec.phi1))
+        self.filled: set = set()
+        self.total_steps = 0
+        self.task_seconds = 0.0
+        self.n_not_landed = 0
+        self.nc = netCDF4.Dataset(self.tmp, "w", format="NETCDF4")
+        try:
+            var_attrs = {**VARIABLE_ATTRS, **DERIVED_ATTRS}
+            for ax in AXES:
+                self.nc.createDimension(ax, len(spec.axis(ax)))
+            self.vars = {}
+            for k in DATABASE_VARIABLES:
+                dt = _file_dtype(k)
+                v = self.nc.createVariable(k, dt, AXES, zlib=True, complevel=COMPLEVEL, shuffle=True,
+                                           chunksizes=(*self.block_shape, 1, 1, 1),
+                                           fill_value=np.nan if dt.kind == "f" else None)
+                v.set_auto_maskandscale(False)
+                for name, value in var_attrs[k].items():
+                    v.setncattr(name, value)
+                self.vars[k] = v
+            for ax in AXES:  # CF: no _FillValue on coordinates
+                v = self.nc.createVariable(ax, np.float64, (ax,), fill_value=None)
+                v.set_auto_maskandscale(False)
+                for name, value in var_attrs[ax].items():
+                    v.setncattr(name, value)
+                v[:] = np.asarray(spec.axis(ax), dtype=np.float64)
+        except BaseException:
+            self.abort()
+            raise
+
+    def add(self, idx, arrays) -> None:
+        """Write one block (the arrays of :func:`compute_block` or of a part) into the file."""
+        if idx in self.filled:
+            return
+        i, j, k = idx
+        for name in DATABASE_VARIABLES:
+            a = np.asarray(arrays[name])
+            if a.shape != self.block_shape or a.dtype != _file_dtype(name):
+                raise RuntimeError(f"block {idx}: {name} of shape {a.shape} and dtype {a.dtype}, expected "
+                                   f"{self.block_shape} and {_file_dtype(name)}")
+            self.vars[name][:, :, :, i, j, k] = a
+        self.nc.sync()  # compressed and handed to the OS now, not at close
+        self.filled.add(idx)
+        self.total_steps += int(arrays["_total_steps"])
+        self.task_seconds += float(arrays.get("_seconds", 0.0))
+        self.n_not_landed += int(np.count_nonzero(arrays["status"]))
+
+    def finish(self, attrs: dict[str, Any], title: str) -> Path:
+        """Add ``attrs`` and the provenance of :func:`trajdb.io.provenance_attrs` (in write_netcdf's order),
+        close, rename onto the target."""
+        prov = provenance_attrs(title, attrs)  # the values as write_netcdf stores them
+        for name in [*attrs, *(k for k in prov if k not in attrs)]:
+            self.nc.setncattr(name, prov[name])
+        self.nc.close()
+        self.nc = None
+        os.replace(self.tmp, self.path)
+        return self.path
+
+    def abort(self) -> None:
+        """Close and remove the temporary file (nothing once :meth:`finish` has renamed it)."""
+        if self.nc is not None:
+            with contextlib.suppress(Exception):
+                self.nc.close()
+            self.nc = None
+        with contextlib.suppress(OSError):
+            self.tmp.unlink()
 
 
 @contextlib.contextmanager
@@ -224,8 +363,9 @@ def build_database(spec: GridSpec, path, *, method: str | Integrator = "newmark"
     method : {"newmark", "adaptive"} or Integrator
         Newmark with the Table 2.2 rule is the thesis's method.
     scheduler : None, "threads", "processes", "synchronous", address or Client
-        None / "threads": a dask.distributed cluster in this process with
-        ``workers`` threads; "processes": a local cluster of ``workers``
+        None / "threads": ``workers`` threads of this process, no dask (with
+        ``dashboard=True`` a dask.distributed cluster of threads in this
+        process); "processes": a local dask cluster of ``workers``
         processes; "synchronous": no dask, one block after another;
         ``"tcp://host:port"``: an existing dask.distributed scheduler.
         Local clusters listen on 127.0.0.1 only (see :mod:`trajdb.cluster`).
@@ -247,7 +387,8 @@ def build_database(spec: GridSpec, path, *, method: str | Integrator = "newmark"
         after this long without a worker (a ``tcp://`` cluster); default:
         wait, saying so.
     dashboard : bool
-        Start dask's dashboard (127.0.0.1:8787) for a local cluster.
+        Start dask's dashboard (127.0.0.1:8787) for a local cluster (the
+        default scheduler then runs on a dask cluster of threads).
     notify : callable, optional
         Receives one-line notices (recomputed parts, no workers); default:
         print them to stderr.
@@ -312,6 +453,7 @@ def _build_locked(spec, path, integrator, physics, scheduler, workers, progress,
               for k in range(len(spec.z0))]
     t0 = time.perf_counter()
     n_new = 0
+    db = None
     with interrupt_flag() as stop:
         runner = make_runner(scheduler, workers, worker_timeout=worker_timeout, dashboard=dashboard, notify=notify,
                              verbose=log.isEnabledFor(logging.INFO))
@@ -322,16 +464,27 @@ def _build_locked(spec, path, integrator, physics, scheduler, workers, progress,
                 _prepare_parts(parts, manifest)
             except OSError as exc:
                 raise output_error(parts, exc) from None
-            done = set()
+            try:
+                db = _DatabaseFile(spec, path)
+            except (OSError, RuntimeError) as exc:
+                raise output_error(path, exc) from None
             for b in blocks:
-                f = parts / _part_name(b)
-                if f.exists():
-                    why = _part_ok(f)
+                for f in (parts / _part_name(b), parts / _legacy_part_name(b)):
+                    if not f.exists():
+                        continue
+                    if b in db.filled:  # a part of an older build beside a newer one
+                        f.unlink()
+                        continue
+                    arrays, why = _part_ok(f, b, db.block_shape)
                     if why is None:
-                        done.add(b)
+                        try:
+                            db.add(b, arrays)
+                        except (OSError, RuntimeError) as exc:
+                            raise output_error(path, exc) from None
                     else:
                         notify(f"part {f.name} of {parts} is corrupt ({why}): recomputing it")
                         f.unlink()
+            done = set(db.filled)
             todo = [b for b in blocks if b not in done]
             log.info("%s; %d of %d blocks already done", spec.describe(), len(done), len(blocks))
             bar = tqdm(total=spec.size, initial=len(done) * per_block, unit="traj", unit_scale=True,
@@ -340,89 +493,77 @@ def _build_locked(spec, path, integrator, physics, scheduler, workers, progress,
             def on_result(idx, arrays):
                 nonlocal n_new
                 try:
-                    _write_part(parts / _part_name(idx), _block_dataset(spec, idx, arrays))
+                    _write_part(parts / _part_name(idx), arrays, idx)
                 except (OSError, RuntimeError) as exc:
                     raise output_error(parts / _part_name(idx), exc) from None
                 n_new += 1
+                try:
+                    db.add(idx, arrays)
+                except (OSError, RuntimeError) as exc:
+                    raise output_error(path, exc) from None
                 bar.update(per_block)
 
             try:
                 # the costliest blocks (small, slow-settling grains in strong wind) first
                 todo.sort(key=lambda b: (spec.d[b[0]], -spec.ustar[b[1]]))
                 tasks = [(("block", *b), compute_block, (spec, *b, integrator, physics, False, wind)) for b in todo]
-                runner.run(tasks, lambda key, arrays: on_result(key[1:], arrays), stop)
+                runner.run(tasks, lambda key, arrays: on_result(tuple(key[1:]), arrays), stop)
             finally:
                 bar.close()
         except BaseException as exc:
             runner.close()
+            if db is not None:
+                db.abort()
             _add_session(parts, time.perf_counter() - t0, n_new)
-            if created and parts.is_dir() and not any(parts.glob("part_*.nc")):
+            if created and parts.is_dir() and not _part_files(parts):
                 shutil.rmtree(parts, ignore_errors=True)  # nothing finished: leave nothing behind
             if isinstance(exc, KeyboardInterrupt):
-                n = len(list(parts.glob("part_*.nc"))) if parts.is_dir() else 0
+                n = len(_part_files(parts))
                 raise KeyboardInterrupt(f"{n} of {len(blocks)} parts finished and kept in {parts}; run the same "
                                         "command again to resume" if n else "no part had finished") from None
             raise
         runner.close()
     _add_session(parts, time.perf_counter() - t0, n_new)
     try:
-        _assemble(spec, parts, blocks, path, integrator, physics, workers, getattr(runner, "label", scheduler), wind)
+        _assemble(spec, parts, db, path, integrator, physics, workers, getattr(runner, "label", scheduler), wind)
     except (OSError, RuntimeError) as exc:
         raise output_error(path, exc) from None
+    finally:
+        db.abort()  # a no-op once the file is complete
     if not keep_parts:
         shutil.rmtree(parts)
     return path
 
 
-def _assemble(spec, parts, blocks, path, integrator, physics, workers, scheduler_label, wind=None):
-    import dask
-
-    files = [parts / _part_name(b) for b in blocks]
+def _assemble(spec, parts, db: _DatabaseFile, path, integrator, physics, workers, scheduler_label, wind=None):
+    """Complete the database file ``db`` (every block written) with the build's provenance; rename it onto ``path``."""
+    missing = [b for b in ((i, j, k) for i in range(len(spec.d)) for j in range(len(spec.ustar))
+                           for k in range(len(spec.z0))) if b not in db.filled]
+    if missing:  # not reached: every block has a part or raised
+        raise RuntimeError(f"{len(missing)} block(s) missing at assembly, e.g. {missing[0]}")
     sessions = _read_sessions(parts)
-    with dask.config.set(scheduler="synchronous"):
-        ds = xr.open_mfdataset(files, combine="by_coords", engine="netcdf4", parallel=False,
-                               data_vars="all", coords="minimal", compat="override", join="exact",
-                               combine_attrs="drop")
-        try:
-            total_steps = 0
-            task_s = 0.0
-            for f in files:
-                with xr.open_dataset(f, engine="netcdf4") as p:
-                    total_steps += int(p.attrs["total_steps"])
-                    task_s += float(p.attrs.get("compute_seconds", 0.0))
-            ds = ds[list(DATABASE_VARIABLES)].transpose(*AXES)
-            var_attrs = {**VARIABLE_ATTRS, **DERIVED_ATTRS}
-            for k in list(DATABASE_VARIABLES) + list(AXES):
-                ds[k].attrs = dict(var_attrs[k])
-            n_bad = int((ds["status"] != 0).sum().compute())
-            ds.attrs = {
-                "trajdb_layout": LAYOUT,
-                "build_complete": 1,
-                "n_trajectories": spec.size,
-                "n_not_landed": n_bad,
-                "total_steps": total_steps,
-                "build_compute_seconds": round(sum(x.get("wall_s", 0.0) for x in sessions), 3),
-                "build_task_seconds": round(task_s, 3),
-                "build_sessions": len(sessions),
-                "build_seconds_comment": "build_compute_seconds: wall-clock time of every session of the build "
-                                         "(a resumed build counts each; a session killed by SIGKILL is not recorded); "
-                                         "build_task_seconds: integration time of every block, summed over workers",
-                "build_workers": workers,
-                "build_scheduler": str(scheduler_label),
-                **integrator.attrs(),
-                **physics.to_attrs(),
-                **wind_attrs(wind),
-                "grid_spec_toml": spec.to_toml(),
-                "comment": "trajectory function T(e1, theta1, phi1; d, ustar, z0) of Eq. (2.5); "
-                           "phi1 < 0 follows by mirror symmetry (y_impact, phi0 change sign)",
-            }
-            block = (len(spec.e1), len(spec.theta1), len(spec.phi1), 1, 1, 1)
-            encoding = {k: {"zlib": True, "complevel": 4, "shuffle": True, "chunksizes": block}
-                        for k in DATABASE_VARIABLES}
-            write_netcdf(ds, path, title=f"trajdb trajectory database: {spec.name}",
-                         encoding=encoding)
-        finally:
-            ds.close()
+    attrs = {
+        "trajdb_layout": LAYOUT,
+        "build_complete": 1,
+        "n_trajectories": spec.size,
+        "n_not_landed": db.n_not_landed,
+        "total_steps": db.total_steps,
+        "build_compute_seconds": round(sum(x.get("wall_s", 0.0) for x in sessions), 3),
+        "build_task_seconds": round(db.task_seconds, 3),
+        "build_sessions": len(sessions),
+        "build_seconds_comment": "build_compute_seconds: wall-clock time of every session of the build "
+                                 "(a resumed build counts each; a session killed by SIGKILL is not recorded); "
+                                 "build_task_seconds: integration time of every block, summed over workers",
+        "build_workers": workers,
+        "build_scheduler": str(scheduler_label),
+        **integrator.attrs(),
+        **physics.to_attrs(),
+        **wind_attrs(wind),
+        "grid_spec_toml": spec.to_toml(),
+        "comment": "trajectory function T(e1, theta1, phi1; d, ustar, z0) of Eq. (2.5); "
+                   "phi1 < 0 follows by mirror symmetry (y_impact, phi0 change sign)",
+    }
+    return db.finish(attrs, f"trajdb trajectory database: {spec.name}")
 
 
 # --------------------------------------------------------------------------
