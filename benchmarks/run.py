@@ -469,13 +469,15 @@ def write_results(out, mach, rows, n, t_sp, ts_sp, t_ad1, t_adp, t_nm1, t_nml, r
         L.append(f"| `make database` (Table 2.1, newmark, linear rule) | {spec.size:,} | {t:.1f} | 1 run | "
                  f"(none; engine target 150 s) | {rss:.0f} | {size / 2**20:.1f} |")
     t, ts, rss, size = builds["adaptive"]
-    L.append(f"| Table 2.1, adaptive | {spec.size:,} | {t:.1f} | {_fmt_times(ts)} | <= 15 s: "
-             f"{'met' if t <= 15 else 'MISSED'} | {rss:.0f} | {size / 2**20:.1f} |")
+    L.append(f"| Table 2.1, adaptive (the whole command) | {spec.size:,} | {t:.1f} | {_fmt_times(ts)} | <= 5 s "
+             f"(issue 15): {'met' if t <= 5 else 'MISSED'} | {rss:.0f} | {size / 2**20:.1f} |")
     t, ts, rss, size = builds["big"]
     L.append(f"| `pipelines/table21x10.toml`, adaptive | {big_spec.size:,} | {t:.1f} | 1 run | "
              f"peak RSS < 1536 MiB: {'met' if rss < 1536 else 'MISSED'} | {rss:.0f} | {size / 2**20:.1f} |")
     L.append("\nPeak RSS: `VmHWM` of the build process (`/proc/self/status`; default scheduler: "
-             "dask.distributed threads inside that process, so it covers the workers too).\n")
+             "plain threads inside that process, so it covers the workers too).  Before issue 15 (commit 2364bb3, "
+             "dask.distributed threads, NetCDF parts, open_mfdataset assembly): adaptive Table 2.1 9.3-10.9 s, "
+             "peak RSS 351-365 MiB.\n")
     L += lookup_lines
     if extra:
         L.append("## Other components\n")
