@@ -502,7 +502,7 @@ def _cmd_sampler(args):
 
 def _add_run_args(p, preset: str, seed_help: str):
     """The options every simulator command takes: setup, overrides, seeds, workers, output, quiet."""
-    from trajdb.paths import PIPELINES, preset_path
+    from trajdb.paths import preset_path
 
     p.add_argument("--config", default=str(preset_path(preset)),
                    help=f"setup TOML or preset name (default {preset.removesuffix('.toml')}; "

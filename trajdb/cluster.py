@@ -34,7 +34,7 @@ import signal
 import sys
 import threading
 import time
-from typing import Callable, Iterable
+from typing import Callable
 
 __all__ = ["ClusterError", "interrupt_flag", "make_runner", "check_scheduler", "SCHEDULERS", "quiet_dask_logs"]
 
