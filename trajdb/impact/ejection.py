@@ -208,6 +208,17 @@ def _sequential_into(e_post, e_min, rng, i, m, energies, parent, fs, js):
 
 
 @jit
+def grow_ejecta(energies, parent, m):
+    """The ejecta buffers (energies, parent impact) twice as long, their first ``m`` entries kept."""
+    cap = 2 * energies.size
+    e2 = np.empty(cap)
+    e2[:m] = energies[:m]
+    p2 = np.empty(cap, np.int64)
+    p2[:m] = parent[:m]
+    return e2, p2
+
+
+@jit
 def _sequential_kernel(e_post, e_min, rng):
     """Ejected energies of Ejection Model 2 for many impacts, rebound (largest) first.
 
@@ -222,13 +233,7 @@ def _sequential_kernel(e_post, e_min, rng):
     js = np.zeros(3, np.int64)
     i, m = _sequential_into(e_post, e_min, rng, 0, 0, energies, parent, fs, js)
     while i < n:  # out of room: twice as much, and on
-        cap *= 2
-        e2 = np.empty(cap)
-        e2[:m] = energies[:m]
-        p2 = np.empty(cap, np.int64)
-        p2[:m] = parent[:m]
-        energies = e2
-        parent = p2
+        energies, parent = grow_ejecta(energies, parent, m)
         i, m = _sequential_into(e_post, e_min, rng, i, m, energies, parent, fs, js)
     return energies[:m].copy(), parent[:m].copy()
 

@@ -50,6 +50,7 @@ from __future__ import annotations
 import numpy as np
 
 from trajdb._jit import jit
+from trajdb.impact.ejection import grow_ejecta
 
 # integer state
 I_N = 0  # number of grains
@@ -498,13 +499,7 @@ def impact_uniform_sequential(s_i, s_f, par, nd, st):
     js = np.zeros(3, np.int64)
     i, m = _eject(e_post, e_min, 0, 0, energies, parent, n_ej, nd, st, fs, js)
     while i < n:  # out of room: twice as much, and on
-        cap *= 2
-        e2 = np.empty(cap)
-        e2[:m] = energies[:m]
-        p2 = np.empty(cap, np.int64)
-        p2[:m] = parent[:m]
-        energies = e2
-        parent = p2
+        energies, parent = grow_ejecta(energies, parent, m)
         i, m = _eject(e_post, e_min, i, m, energies, parent, n_ej, nd, st, fs, js)
     ui, uf = _launch(s_i, s_f, energies, parent, m, par, nd, st)
     return ui, uf, n_ej
