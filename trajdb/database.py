@@ -37,7 +37,8 @@ import xarray as xr
 from trajdb.grid import AXES, GridSpec
 from trajdb.checks import check_memory
 from trajdb.cluster import check_scheduler, interrupt_flag, make_runner
-from trajdb.io import atomic_path, check_output_path, clean_stale_temps, output_error, provenance_attrs, write_text
+from trajdb.io import (atomic_path, check_output_path, clean_stale_temps, output_error, prepare_parts_folder,
+                       provenance_attrs, write_text)
 from trajdb.physics import DEFAULT_PHYSICS, Physics
 from trajdb.trajectory import (OUTPUT_VARIABLES, VARIABLE_ATTRS, Integrator, _integrate, _output_arrays, check_wind,
                                wind_attrs)
@@ -63,7 +64,6 @@ COMPLEVEL = 1
 #: Format tag of a part file (``part_dNNN_uNNN_zNNN.npz``); parts of older builds are NetCDF (``.nc``).
 PART_FORMAT = "trajdb-build-part-2"
 
-_MANIFEST = "manifest.json"
 #: Wall time of each session of a (resumed) build, in the parts folder.
 _SESSIONS = "sessions.json"
 
@@ -118,29 +118,6 @@ def _legacy_part_name(idx) -> str:
 def _part_files(parts: Path) -> list[Path]:
     """The finished part files in ``parts`` (either format)."""
     return [p for p in parts.glob("part_*") if p.suffix in (".npz", ".nc")] if parts.is_dir() else []
-
-
-def _prepare_parts(parts: Path, manifest: dict[str, Any]) -> None:
-    mpath = parts / _MANIFEST
-    if parts.exists():
-        if not mpath.exists():
-            raise FileExistsError(
-                f"{parts} exists but holds no {_MANIFEST}: it is not a trajdb parts folder; "
-                "remove it or choose another output path")
-        old = json.loads(mpath.read_text())
-        if old != json.loads(json.dumps(manifest)):
-            diff = sorted(k for k in manifest if old.get(k) != json.loads(json.dumps(manifest[k])))
-            raise ValueError(
-                f"the finished parts in {parts} were made with a different setup "
-                f"(differs in: {', '.join(diff)}); refusing to mix them. Rerun with the same "
-                f"grid, method and physics, or delete {parts} to start again")
-        for stale in parts.glob(".*.tmp-*"):  # a part being written when the build was killed
-            stale.unlink()
-        return
-    parts.mkdir(parents=True)
-    tmp = atomic_path(mpath)
-    tmp.write_text(json.dumps(manifest, indent=1, sort_keys=True))
-    os.replace(tmp, mpath)
 
 
 def _write_part(path: Path, arrays: dict[str, Any], idx) -> None:
@@ -461,7 +438,8 @@ def _build_locked(spec, path, integrator, physics, scheduler, workers, progress,
             if stop.is_set():
                 raise KeyboardInterrupt
             try:
-                _prepare_parts(parts, manifest)
+                prepare_parts_folder(parts, manifest, made="parts", setup="setup",
+                                     hint="Rerun with the same grid, method and physics, or: ")
             except OSError as exc:
                 raise output_error(parts, exc) from None
             try:

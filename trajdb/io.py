@@ -25,7 +25,7 @@ import xarray as xr
 from trajdb._version import __version__
 
 __all__ = ["provenance_attrs", "write_netcdf", "write_table", "write_text", "git_commit", "atomic_path", "read_toml", "to_toml",
-           "to_toml_line", "check_output_path", "clean_stale_temps", "output_error"]
+           "to_toml_line", "check_output_path", "clean_stale_temps", "output_error", "prepare_parts_folder"]
 
 
 @functools.lru_cache(maxsize=1)
@@ -151,6 +151,35 @@ def write_text(path, text: str) -> Path:
         if tmp is not None and tmp.exists():
             tmp.unlink()
     return path
+
+
+def prepare_parts_folder(parts, manifest: Mapping[str, Any], *, made: str = "parts", setup: str = "setup",
+                         hint: str = "") -> None:
+    """The folder of a resumable job's finished pieces (a build's parts, a sweep's runs), checked or created.
+
+    It holds ``manifest.json`` (what the pieces were made with): an existing folder without one, or with
+    another manifest, is refused in one line rather than mixed; a new one is created with the manifest.
+    """
+    import json
+
+    parts = Path(parts)
+    mpath = parts / "manifest.json"
+    want = json.loads(json.dumps(manifest))
+    if parts.exists():
+        if not mpath.exists():
+            raise FileExistsError(f"{parts} exists but holds no manifest.json: it is not a trajdb {made} folder; "
+                                  "remove it or choose another output path")
+        old = json.loads(mpath.read_text())
+        if old != want:
+            diff = sorted(k for k in want if old.get(k) != want[k])
+            raise ValueError(f"the finished {made} in {parts} were made with a different {setup} (differs in: "
+                             f"{', '.join(diff)}); refusing to mix them. {hint}Delete {parts} to start again")
+        return
+    try:
+        parts.mkdir(parents=True)
+        write_text(mpath, json.dumps(want, indent=1, sort_keys=True))
+    except OSError as exc:
+        raise output_error(parts, exc) from None
 
 
 def write_netcdf(ds: xr.Dataset, path, *, title: str, extra_attrs: Mapping[str, Any] | None = None,

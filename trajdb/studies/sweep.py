@@ -39,7 +39,7 @@ import numpy as np
 import xarray as xr
 
 from trajdb.cluster import interrupt_flag, make_runner
-from trajdb.io import check_output_path, output_error, write_netcdf, write_text
+from trajdb.io import check_output_path, prepare_parts_folder, write_netcdf
 
 __all__ = ["run_sweep", "SweepResult", "SUMMARY_UNITS"]
 
@@ -170,9 +170,6 @@ class SweepResult:
 # Parts
 # --------------------------------------------------------------------------
 
-_MANIFEST = "manifest.json"
-
-
 def _part(parts: Path, case: int, seed: int) -> Path:
     return parts / f"case{case:04d}_seed{seed:04d}.nc"
 
@@ -183,25 +180,6 @@ def _read_part(path: Path) -> xr.Dataset | None:
             return p.load()
     except Exception:  # noqa: BLE001 - truncated or foreign: recomputed
         return None
-
-
-def _prepare(parts: Path, manifest: dict) -> None:
-    mpath = parts / _MANIFEST
-    if parts.exists():
-        if not mpath.exists():
-            raise FileExistsError(f"{parts} exists but holds no {_MANIFEST}: not a trajdb sweep parts folder; "
-                                  "remove it or choose another output")
-        old = json.loads(mpath.read_text())
-        if old != manifest:
-            diff = sorted(k for k in manifest if old.get(k) != manifest[k])
-            raise ValueError(f"the finished runs in {parts} were made with a different sweep (differs in: "
-                             f"{', '.join(diff)}); refusing to mix them. Delete {parts} to start again")
-        return
-    try:
-        parts.mkdir(parents=True)
-        write_text(mpath, json.dumps(manifest, indent=1, sort_keys=True))
-    except OSError as exc:
-        raise output_error(parts, exc) from None
 
 
 # --------------------------------------------------------------------------
@@ -295,7 +273,7 @@ def run_sweep(sweep, *, seeds: int = 1, root_seed=None, out=None, per_run: bool 
         manifest = {"sweep": sw.name, "source": str(sw.source), "overrides": json.loads(json.dumps(
             sw.overrides, default=str)), "algorithm": algorithm, "seeds": seeds, "root_seed": str(root),
             "keep_first": int(keep_first), "setups": [s.toml for s in cases]}
-        _prepare(parts, manifest)
+        prepare_parts_folder(parts, manifest, made="runs", setup="sweep")
 
     n_cases = len(cases)
     results: dict[tuple[int, int], xr.Dataset] = {}
