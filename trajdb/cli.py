@@ -362,12 +362,7 @@ def _cmd_sweep(args):
     if args.worker_timeout is not None and not args.worker_timeout > 0:
         raise UsageError(f"--worker-timeout = {args.worker_timeout} must be > 0 seconds")
     sw = load_sweep(args.config, parse_assignments(args.set) or None)
-    out = None
-    if args.out is not None:
-        out = Path(args.out) / f"{sw.name}.nc"
-        from trajdb.io import check_output_path
-
-        check_output_path(out, "--out", (".nc",), overwrite=args.overwrite)
+    out = None if args.out is None else Path(args.out) / f"{sw.name}.nc"  # run_sweep checks it before any work
     res = run_sweep(sw, seeds=args.seeds, root_seed=args.seed, out=out, per_run=args.per_run,
                     scheduler=args.scheduler, workers=args.workers, database=args.database, progress=not args.quiet,
                     overwrite=args.overwrite, worker_timeout=args.worker_timeout)
