@@ -33,6 +33,12 @@ TINY = GridSpec(name="tiny", e1=(1e-8, 1e-7, 1e-6), theta1=(30.0, 60.0), phi1=(0
                 d=(2e-4, 4e-4), ustar=(0.3, 0.5), z0=(0.001,))
 
 
+def _sigint_default():
+    """In the child: SIGINT as a terminal delivers it, even if this test run was started with SIGINT ignored
+    (a background job of a non-interactive shell), so Python installs its handler."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _same_data(a, b):
     with xr.open_dataset(a) as x, xr.open_dataset(b) as y:
         xr.testing.assert_identical(x.drop_attrs(deep=False)[list(database.DATABASE_VARIABLES)],
@@ -58,7 +64,8 @@ def _interrupt_tries(tmp_path, delays):
     for delay in delays:
         if out.exists():  # the try before finished before its signal: start again
             out.unlink()
-        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                preexec_fn=_sigint_default)
         time.sleep(delay)
         proc.send_signal(signal.SIGINT)
         t0 = time.monotonic()
@@ -93,6 +100,7 @@ def _interrupt_tries(tmp_path, delays):
     return interrupted_with_parts
 
 
+@pytest.mark.slow  # timing-sensitive real signals: `make test-all` (passes on a quiet machine; see the note)
 def test_interrupted_build_exits_130_fast_and_resumes_to_the_same_data(tmp_path):
     n = _interrupt_tries(tmp_path, [0.3, 1.5, 2.5, 3.2])
     assert n >= 1  # at least one try was interrupted with parts written
@@ -104,6 +112,15 @@ def test_ten_interrupts_in_a_row_never_hang(tmp_path):
 
 
 def test_interrupt_flag_defers_sigint_to_the_wait_loop():
+    # as in an interactive run, even if this test run was started with SIGINT ignored (a background job)
+    old = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        _defers()
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
+def _defers():
     with tcluster.interrupt_flag() as stop:
         os.kill(os.getpid(), signal.SIGINT)
         time.sleep(0.05)

@@ -270,6 +270,7 @@ def test_multi_seed_des_prints_how_many_seeds_are_steady(sim_database, capsys):
 # Interrupts of the other commands (real processes, real SIGINT)
 # --------------------------------------------------------------------------
 
+@pytest.mark.slow  # timing-sensitive real signals: `make test-all` (see the closing note of issue 14)
 @pytest.mark.parametrize("argv,delay", [
     (["des", "--direct", "--seeds", "40", "--workers", "2", "--quiet"], 5.0),
     (["saltation", "--set", "time.t_final=30", "--quiet"], 3.0),
@@ -277,7 +278,8 @@ def test_multi_seed_des_prints_how_many_seeds_are_steady(sim_database, capsys):
 ])
 def test_every_command_interrupted_exits_130_without_traceback(argv, delay, tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "trajdb.cli", *argv], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+                            stderr=subprocess.PIPE, text=True, cwd=tmp_path,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))  # even if ignored here
     time.sleep(delay)
     proc.send_signal(signal.SIGINT)
     t0 = time.monotonic()
