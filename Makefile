@@ -52,6 +52,7 @@ figures: data/table21.nc data/surrogate.nc | $(STAMP)
 	$(VENV)/bin/trajdb figures validation --out figures/validation_flux --workers 2 --quiet
 	$(VENV)/bin/trajdb figures impact --out figures/impact
 	$(VENV)/bin/trajdb figures map --database data/surrogate.nc --out figures/map --workers 2 --quiet
+	$(VENV)/bin/trajdb figures fluxmap --out figures/fluxmap --workers 2 --quiet
 	$(VENV)/bin/trajdb figures validation --config pipelines/calibrated/creyssels242.toml --out figures/validation_calibrated --workers 2 --quiet
 
 clean:

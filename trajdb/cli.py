@@ -302,6 +302,11 @@ def _cmd_figures(args):
 
         files = make_map(out, database=args.database, workers=args.workers, quick=args.quick,
                          progress=not args.quiet)
+    elif args.chapter == "fluxmap":  # Q over (u*, d) on the DES path with feedback, on a local cluster
+        from trajdb.plots.study_maps import make_flux_map
+
+        files = make_flux_map(out, workers=args.workers, quick=args.quick, progress=not args.quiet,
+                              family_root=args.families, seed=0 if args.seed is None else args.seed)
     elif args.chapter == "impact":  # impact models against measured impacts (the calibration)
         from trajdb.plots.impacts import make_impact
 
@@ -624,26 +629,31 @@ def build_parser() -> argparse.ArgumentParser:
     pf = sub.add_parser("figures", help="regenerate the figures of a thesis chapter, or of the wind-feedback "
                                         "studies (feedback: steady states over u*; validation: against measurements; "
                                         "impact: impact models against measured impacts; map: Algorithm 3 over "
-                                        "(alpha_sup, e_min) on a local cluster)")
-    pf.add_argument("chapter", choices=["chapter2", "chapter4", "chapter5", "feedback", "validation", "impact", "map"])
+                                        "(alpha_sup, e_min) on a local cluster; fluxmap: Q over (u*, d) on the "
+                                        "DES path with feedback, on a local cluster)")
+    pf.add_argument("chapter", choices=["chapter2", "chapter4", "chapter5", "feedback", "validation", "impact", "map",
+                                            "fluxmap"])
     pf.add_argument("--database", default=None,
                     help="trajectory database (chapter2: the Table 2.1 database of `make database`; chapter5: "
                          "the surrogate database of `make database`)")
     pf.add_argument("--out", default=None, help="output folder (default figures/<chapter>)")
     pf.add_argument("--format", action="append", choices=["png", "pdf"], default=None,
                     help="chapter2: image format(s), png by default")
-    pf.add_argument("--seed", type=SEED, default=None, help="chapter4: seed of the Monte Carlo runs")
+    pf.add_argument("--seed", type=SEED, default=None, help="chapter4: seed of the Monte Carlo runs; fluxmap: seed of the runs (0)")
     pf.add_argument("--quick", action="store_true",
-                    help="chapter5, feedback, validation: fewer seeds, points and shorter runs (a quick look)")
+                    help="chapter5, feedback, validation, map, fluxmap: fewer seeds, points and shorter runs "
+                         "(a quick look)")
     pf.add_argument("--measurements", default=None,
                     help="validation, impact: experiments.json (default ../shared/reference/experiments.json beside the "
                          "checkout)")
     pf.add_argument("--config", default=None,
                     help="validation: the Algorithm 1 preset (default pipelines/feedback/quartz242.toml)")
     pf.add_argument("--workers", type=COUNT, default=1,
-                    help="feedback, validation: processes over runs; map: worker processes of its local cluster")
+                    help="feedback, validation: processes over runs; map, fluxmap: worker processes of their local "
+                         "cluster (1: no cluster)")
     pf.add_argument("--families", default=None,
-                    help="feedback: folder of the wind families of the DES path (kept and reused; default OUT/families)")
+                    help="feedback, fluxmap: folder of the wind families of the DES path (kept and reused; default "
+                         "OUT/families)")
     pf.add_argument("--quiet", action="store_true", help="no progress bars")
     pf.set_defaults(func=_cmd_figures)
 

@@ -36,7 +36,8 @@ import threading
 import time
 from typing import Callable
 
-__all__ = ["ClusterError", "interrupt_flag", "make_runner", "check_scheduler", "SCHEDULERS", "quiet_dask_logs"]
+__all__ = ["ClusterError", "interrupt_flag", "make_runner", "check_scheduler", "SCHEDULERS", "quiet_dask_logs",
+           "local_cluster"]
 
 log = logging.getLogger(__name__)
 
@@ -303,6 +304,25 @@ def make_runner(scheduler, workers: int | None = None, *, worker_timeout: float 
         return _Threads(int(workers or os.cpu_count() or 1))
     return _Distributed(scheduler, int(workers or os.cpu_count() or 1), worker_timeout=worker_timeout,
                         dashboard=dashboard, notify=notify, verbose=verbose)
+
+
+@contextlib.contextmanager
+def local_cluster(workers: int, verbose: bool = False):
+    """A dask LocalCluster of ``workers`` one-thread processes on the loopback interface, no dashboard.
+
+    Yields ``(address, note)``: its ``tcp://`` address (for :func:`make_runner`,
+    so the tasks reach it as they would reach a remote cluster) and a line
+    saying what it is, for the reports that quote its tasks/s.
+    """
+    from distributed import LocalCluster
+
+    if not verbose:
+        quiet_dask_logs()
+    with LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True, host="127.0.0.1",
+                      dashboard_address=None, silence_logs=logging.ERROR if not verbose else logging.INFO,
+                      scheduler_kwargs={"dashboard": False, "dashboard_address": "127.0.0.1:0"}) as cl:
+        yield cl.scheduler_address, (f"a LocalCluster of {int(workers)} worker processes reached by its tcp "
+                                     f"address, on this machine")
 
 
 # --------------------------------------------------------------------------

@@ -19,12 +19,20 @@ import xarray as xr
 from matplotlib.colors import BoundaryNorm, ListedColormap, SymLogNorm
 from matplotlib.figure import Figure
 
-__all__ = ["fig_des_regime_map", "map_markdown", "make_map"]
+__all__ = ["fig_des_regime_map", "map_markdown", "make_map", "fig_des_flux_map", "flux_map_markdown",
+           "make_flux_map"]
 
 logger = logging.getLogger(__name__)
 
 _REGIME_COLOURS = ("#4c9a5b", "#c4453c", "#d9c27a")  # steady, runaway, not steady
 _REGIME_LABELS = ("steady", "runaway", "not steady")
+
+
+def _machine() -> str:
+    import os
+    import platform
+
+    return f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores"
 
 
 def _edges(v, log=False):
@@ -128,20 +136,14 @@ def make_map(outdir, *, database=None, workers: int = 2, quick: bool = False, pr
         over = {"des.t_final": 1.0, "des.t_transient": 0.5}
     kw = dict(database=database, progress=progress, seeds=seeds, overrides=over)
     if workers >= 2:
-        from distributed import LocalCluster
+        from trajdb.cluster import local_cluster
 
-        with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                          dashboard_address=None,
-                          scheduler_kwargs={"dashboard": False, "dashboard_address": "127.0.0.1:0"}) as cl:
-            ds = des_regime_map(alpha_sup=alpha, e_min=emin, scheduler=cl.scheduler_address, **kw)
-        note = f"a LocalCluster of {workers} worker processes reached by its tcp address, on this machine"
+        with local_cluster(workers) as (address, note):
+            ds = des_regime_map(alpha_sup=alpha, e_min=emin, scheduler=address, **kw)
     else:
         ds = des_regime_map(alpha_sup=alpha, e_min=emin, scheduler="synchronous", **kw)
         note = "one process, no cluster"
-    import os
-    import platform
-
-    machine = f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores"
+    machine = _machine()
     ds.attrs["cluster"] = note
     ds.attrs["machine"] = machine
     outdir = Path(outdir)
@@ -156,4 +158,171 @@ def make_map(outdir, *, database=None, workers: int = 2, quick: bool = False, pr
     written += write_table(outdir, "des_regime_map", header + "\n\n" + map_markdown(ds, f"{note}; {machine}"),
                            _rows(ds), prov)
     written.append(write_netcdf(ds, outdir / "des_regime_map.nc", title="trajdb: Algorithm 3 regime map"))
+    return written
+
+
+# --------------------------------------------------------------------------
+# Q over (u*, d) on the DES path with feedback
+# --------------------------------------------------------------------------
+
+def fig_des_flux_map(ds: xr.Dataset) -> Figure:
+    """(a) Q of the DES with feedback over (u*, d); (b) Q(u*) per d with Algorithm 1's runs; (c) their ratio."""
+    from matplotlib.colors import LogNorm
+
+    fig = Figure(figsize=(15.5, 4.6), layout="constrained")
+    fig.get_layout_engine().set(wspace=0.06)
+    axs = fig.subplots(1, 3)
+    u, d_um = ds["ustar"].values, ds["d"].values * 1e6
+    q = ds["Q"].values
+    ax = axs[0]
+    pos = q[np.isfinite(q) & (q > 0)]
+    lo = max(float(pos.min()) if pos.size else 1e-4, float(pos.max()) * 1e-3 if pos.size else 1e-4)
+    hi = float(pos.max()) if pos.size else 1.0
+    m = ax.pcolormesh(_edges(u), _edges(d_um, log=True), np.clip(q, lo, None), norm=LogNorm(lo, hi),
+                      cmap="viridis", shading="flat")
+    fig.colorbar(m, ax=ax, label="Q [kg m-1 s-1]")
+    if len(u) > 1 and len(d_um) > 1:
+        levels = [lv for lv in (0.003, 0.01, 0.03, 0.1, 0.3) if lo < lv < hi]
+        if levels:
+            cs = ax.contour(u, d_um, q, levels=levels, colors="w", linewidths=0.8)
+            ax.clabel(cs, fmt="%g", fontsize=7, inline=True)
+    ns = ds["steady"].values == 0
+    uu, dd = np.meshgrid(u, d_um)
+    ax.plot(uu[ns], dd[ns], "x", color="r", ms=5, ls="none", label="DES not steady")
+    ax.plot(ds["ustar_ft"].values, d_um, "--", color="orange", lw=1.5, label="fluid threshold (Shao & Lu)")
+    ax.set_yscale("log")
+    ax.set_yticks(d_um, [f"{v:.0f}" for v in d_um])
+    ax.minorticks_off()
+    ax.set_xlabel("u* [m s-1]")
+    ax.set_ylabel("d [um]")
+    ax.set_title("(a) Q, DES with feedback on wind families")
+    ax.legend(loc="upper left", fontsize=7, framealpha=0.9)
+    ua = ds["ustar_alg1"].values
+    role = ds["role_alg1"].values
+    colours = [f"C{k}" for k in range(len(d_um))]
+    ax = axs[1]
+    for i, c in enumerate(colours):
+        ax.plot(u, q[i], "-", color=c, lw=1.3, label=f"DES, d = {d_um[i]:.0f} um")
+        for r, face in ((0, c), (1, "none")):
+            k = role == r
+            ax.plot(ua[k], ds["Q_alg1"].values[i, k], "o", mfc=face, mec=c, ms=6, ls="none")
+    ax.plot([], [], "o", color="0.4", ls="none", label="Algorithm 1 (shape reference)")
+    ax.plot([], [], "o", mfc="none", mec="0.4", ls="none", label="Algorithm 1 (held out)")
+    ax.set_yscale("log")
+    ax.set_xlabel("u* [m s-1]")
+    ax.set_ylabel("Q [kg m-1 s-1]")
+    ax.set_title("(b) Q(u*) per grain size")
+    ax.legend(fontsize=7, framealpha=0.9, loc="lower right")
+    ax = axs[2]
+    ratio = ds["Q_ratio"].values
+    for i, c in enumerate(colours):
+        for r, face in ((0, c), (1, "none")):
+            k = role == r
+            ax.plot(ua[k], ratio[i, k], "o", mfc=face, mec=c, ms=6, ls="none",
+                    label=f"d = {d_um[i]:.0f} um" if r == 0 else None)
+    ax.axhline(1.0, color="k", lw=0.8)
+    for y in (0.9, 1.1):
+        ax.axhline(y, color="k", lw=0.6, ls=":")
+    ax.set_xlabel("u* [m s-1]")
+    ax.set_ylabel("Q DES / Q Algorithm 1 [1]")
+    ax.plot([], [], "o", color="0.4", ls="none", label="shape reference")
+    ax.plot([], [], "o", mfc="none", mec="0.4", ls="none", label="held out")
+    ax.set_title("(c) DES against Algorithm 1 (dotted: +-10 %)")
+    ax.legend(fontsize=7, framealpha=0.9)
+    return fig
+
+
+def flux_map_markdown(ds: xr.Dataset, cluster_note: str) -> str:
+    """The phases' wall times and tasks/s, the check against Algorithm 1, the map as a table."""
+    a = ds.attrs
+    nd, nu = ds.sizes["d"], ds.sizes["ustar"]
+    per_cell = a["cell_wall_seconds"] / max(a["cell_tasks"], 1)
+    L = [f"Q of the DES with wind feedback over {nd} d x {nu} u* = {nd * nu} cells, each cell one task (build its "
+         f"wind family, {a['families_reused']} of them found built and reused, then run the DES); Algorithm 1 at "
+         f"{ds.sizes['ustar_alg1']} u* per d ({a['alg1_tasks']} runs) for the families' shapes and the check.", "",
+         f"Wall time **{a['wall_seconds']:.1f} s** ({cluster_note}): Algorithm 1 phase {a['alg1_wall_seconds']:.1f} s "
+         f"({a['alg1_tasks']} tasks, **{a['alg1_tasks_per_second']:.3g} tasks/s**), cell phase "
+         f"{a['cell_wall_seconds']:.1f} s ({a['cell_tasks']} tasks, **{a['cell_tasks_per_second']:.3g} tasks/s**, "
+         f"{per_cell:.2g} s a cell). Mean per cell: family {float(ds['wall_family'].mean()):.2f} s, "
+         f"DES {float(ds['wall_des'].mean()):.2f} s. A map of n cells on w such workers takes about "
+         f"n / ({a['cell_tasks_per_second']:.3g} x w / 2) s (families built once are reused).", "",
+         f"DES / Algorithm 1, Q, where both reached a steady state: held-out runs (not used for any shape) "
+         f"median {a['held_out_Q_ratio_median']:.3g}, range {a['held_out_Q_ratio_range']} "
+         f"({a['held_out_cells']} cells); reference runs (the shape's own u*) median "
+         f"{a['reference_Q_ratio_median']:.3g}, range {a['reference_Q_ratio_range']} ({a['reference_cells']} cells).",
+         "", "Q [g m-1 s-1] of the DES per cell (* not steady); rows: d [um], columns: u* [m s-1].", "",
+         "| d | " + " | ".join(f"{v:g}" for v in ds["ustar"].values) + " |", "|---|" + "---|" * nu]
+    for i, d in enumerate(ds["d"].values):
+        cells = [f"{1e3 * q:.3g}" + ("*" if s == 0 else "") for q, s in zip(ds["Q"].values[i], ds["steady"].values[i])]
+        L.append(f"| {d * 1e6:.0f} | " + " | ".join(cells) + " |")
+    L += ["", "Against Algorithm 1:", "", "| d [um] | u* [m s-1] | run | Q Algorithm 1 | Q DES | DES / Alg. 1 | "
+          "steady (Alg. 1, DES) |", "|---|---|---|---|---|---|---|"]
+    col = {float(u): k for k, u in enumerate(ds["ustar"].values)}
+    for i, d in enumerate(ds["d"].values):
+        for j, u in enumerate(ds["ustar_alg1"].values):
+            k = col.get(float(u))
+            s_des = "-" if k is None else int(ds["steady"].values[i, k])
+            L.append(f"| {d * 1e6:.0f} | {u:g} | {'reference' if ds['role_alg1'].values[j] == 0 else 'held out'} | "
+                     f"{ds['Q_alg1'].values[i, j]:.4g} | {ds['Q_des_at_alg1'].values[i, j]:.4g} | "
+                     f"{ds['Q_ratio'].values[i, j]:.3f} | {int(ds['steady_alg1'].values[i, j])}, {s_des} |")
+    return "\n".join(L) + "\n"
+
+
+def _flux_rows(ds: xr.Dataset) -> list[dict]:
+    rows = []
+    for i, d in enumerate(ds["d"].values):
+        for j, u in enumerate(ds["ustar"].values):
+            rows.append({"d_m": float(d), "ustar_m_s": float(u), "Q_kg_m_s": float(ds["Q"].values[i, j]),
+                         "mean_N": float(ds["mean_N"].values[i, j]),
+                         "ustar_surface_m_s": float(ds["ustar_surface"].values[i, j]),
+                         "steady": int(ds["steady"].values[i, j]), "stop_reason": str(ds["stop_reason"].values[i, j]),
+                         "wall_family_s": float(ds["wall_family"].values[i, j]),
+                         "wall_des_s": float(ds["wall_des"].values[i, j])})
+    return rows
+
+
+def make_flux_map(outdir, *, workers: int = 2, quick: bool = False, progress: bool = True, family_root=None,
+                  seed: int = 0, config: str = "feedback/quartz242") -> list[Path]:
+    """Run the Q(u*, d) map of the DES with feedback and write fig_des_flux_map.png, des_flux_map.{md,csv,nc}.
+
+    ``workers >= 2`` runs it on a local cluster of that many worker processes
+    (the tasks/s reported are that cluster's); 1 runs it here.  Families go
+    to ``family_root`` (default OUT/families) and are reused by a rerun.
+    ``quick``: 2 d x 3 u*, coarse families, 2 s runs (a smoke test, not the figure).
+    """
+    from trajdb.io import provenance_attrs, write_netcdf, write_table
+    from trajdb.plots.writer import save_figure
+    from trajdb.studies import flux_map as fm
+
+    outdir = Path(outdir)
+    kw: dict = dict(family_root=Path(family_root) if family_root is not None else outdir / "families",
+                    progress=progress, seed=seed)
+    if quick:
+        kw.update(diameters=(2.0e-4, 4.0e-4), ustars=(0.3, 0.5, 0.7), reference_ustar=(0.5,), check_ustar=(0.7,),
+                  axes=fm.QUICK_AXES, state_step=0.25, des_times=(2.0, 1.0),
+                  overrides={"time.t_final": 2.0, "sampling.t_start": 1.0, "sampling.n_samples": 20})
+    from trajdb.setup import load_saltation_config
+
+    load_saltation_config(config)  # a bad preset is reported before any folder is made
+    if workers >= 2:
+        from trajdb.cluster import local_cluster
+
+        with local_cluster(workers) as (address, note):
+            ds = fm.flux_map(config, scheduler=address, **kw)
+    else:
+        ds = fm.flux_map(config, scheduler="synchronous", **kw)
+        note = "one process, no cluster"
+    machine = _machine()
+    ds.attrs.update(cluster=note, machine=machine)
+    prov = provenance_attrs("Q over (u*, d): discrete events with wind feedback on wind families",
+                            {"preset": config, "quick": int(quick), "cluster": note, "machine": machine,
+                             "wall_seconds": ds.attrs["wall_seconds"],
+                             "cell_tasks_per_second": ds.attrs["cell_tasks_per_second"],
+                             "families": str(kw["family_root"])})
+    written = [save_figure(fig_des_flux_map(ds), outdir / "fig_des_flux_map.png",
+                           title="Q over (u*, d), DES with wind feedback", provenance=prov)]
+    header = "\n".join(f"<!-- {k}: {v} -->" for k, v in prov.items())
+    written += write_table(outdir, "des_flux_map", header + "\n\n" + flux_map_markdown(ds, f"{note}; {machine}"),
+                           _flux_rows(ds), prov)
+    written.append(write_netcdf(ds, outdir / "des_flux_map.nc", title="trajdb: Q over (u*, d), DES with feedback"))
     return written

@@ -1,0 +1,116 @@
+"""Issue 15, item 2: Q over (u*, d) on the DES path with feedback, cell by cell equal to single runs."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+import xarray as xr
+
+from trajdb.studies.flux_map import QUICK_AXES, flux_map, interpolate_shape
+
+PRESET = "feedback/quartz242"
+#: a map small enough for a test: 1 s Algorithm 1 runs and DES runs on coarse families
+SMALL = dict(diameters=(3.0e-4,), ustars=(0.45, 0.6), reference_ustar=(0.6,), check_ustar=(0.45,),
+             axes=QUICK_AXES, state_step=0.3, des_times=(1.2, 0.6), seed=3, progress=False,
+             overrides={"time.t_final": 1.2, "sampling.t_start": 0.6, "sampling.n_samples": 12})
+_WALLS = ("wall_family", "wall_des", "wall_alg1", "family_reused")
+
+
+def _data(ds):
+    return ds.drop_vars([v for v in _WALLS if v in ds]).drop_attrs(deep=False)
+
+
+@pytest.fixture(scope="module")
+def small_map(tmp_path_factory):
+    root = tmp_path_factory.mktemp("families")
+    return flux_map(PRESET, family_root=root, **SMALL), root
+
+
+def test_shape_is_linear_in_ustar_between_references_and_held_outside():
+    a, b = np.array([1.0, 0.5, 0.1]), np.array([1.0, 0.7, 0.3])
+    assert np.allclose(interpolate_shape(0.5, [0.4, 0.6], [a, b]), 0.5 * (a + b))
+    assert np.allclose(interpolate_shape(0.45, [0.6, 0.4], [b, a]), 0.75 * a + 0.25 * b)  # order of refs free
+    assert np.array_equal(interpolate_shape(0.2, [0.4, 0.6], [a, b]), a)
+    assert np.array_equal(interpolate_shape(0.9, [0.4, 0.6], [a, b]), b)
+    assert np.array_equal(interpolate_shape(0.9, [0.4], [a]), a)
+
+
+def test_each_cell_is_the_des_run_on_its_family_and_alg1_the_run_of_its_overrides(small_map):
+    from trajdb.family import FamilyLookup
+    from trajdb.simulate.des_feedback import simulate_des_feedback
+    from trajdb.studies.flux import _one_run, preset_for_diameter
+    from trajdb.studies.lookup_feedback import des_setup_from_saltation
+
+    m, root = small_map
+    assert m["Q"].dims == ("d", "ustar") and m["Q"].shape == (1, 2)
+    over = {**preset_for_diameter(PRESET, 3.0e-4), **SMALL["overrides"]}
+    folders = json.loads(m.attrs["family_folders"])
+    for j, u in enumerate(SMALL["ustars"]):
+        folder = root / folders[f"{3e-4:g},{u:g}"]
+        setup = des_setup_from_saltation(PRESET, ustar=u, family_folder=folder, overrides=over, t_final=1.2,
+                                         t_transient=0.6)
+        one = simulate_des_feedback(setup, FamilyLookup(folder), np.random.default_rng([3, 0, j]))
+        assert float(m["Q"][0, j]) == one.attrs["Q"] and float(m["mean_N"][0, j]) == one.attrs["mean_N"]
+        assert int(m["steady"][0, j]) == one.attrs["steady_state"]
+        alg1 = _one_run(PRESET, {**over, "flow.ustar": u}, 3)
+        k = list(m["ustar_alg1"].values).index(u)
+        assert float(m["Q_alg1"][0, k]) == alg1["Q"]
+        assert math.isclose(float(m["Q_ratio"][0, k]), one.attrs["Q"] / alg1["Q"], rel_tol=1e-12)
+    # role: the reference run shapes the families, the other is held out
+    assert dict(zip(m["ustar_alg1"].values.tolist(), m["role_alg1"].values.tolist())) == {0.45: 1, 0.6: 0}
+    assert m.attrs["alg1_tasks"] == 2 and m.attrs["cell_tasks"] == 2 and m.attrs["cell_tasks_per_second"] > 0
+
+
+def test_family_records_the_interpolated_shape_and_states(small_map):
+    from trajdb.family import FamilyLookup
+
+    m, root = small_map
+    folders = json.loads(m.attrs["family_folders"])
+    fam = FamilyLookup(root / folders[f"{3e-4:g},{0.45:g}"]).family
+    assert fam.ustar == 0.45 and np.allclose(fam.states, [0.0, 0.3, 0.45]) and fam.shape[0] == 1.0
+    assert "interpolated from Algorithm 1 at u* = [0.6]" in fam.source
+
+
+def test_a_two_worker_tcp_cluster_gives_the_same_map_and_reuses_the_families(small_map):
+    from trajdb.cluster import local_cluster
+
+    serial, root = small_map
+    with local_cluster(2) as (address, note):
+        assert address.startswith("tcp://127.0.0.1:") and "2 worker processes" in note
+        cluster = flux_map(PRESET, family_root=root, scheduler=address, **SMALL)
+    xr.testing.assert_identical(_data(serial), _data(cluster))
+    assert cluster.attrs["families_reused"] == 2 and int(cluster["family_reused"].sum()) == 2
+
+
+def test_a_changed_shape_never_reuses_a_family(small_map, tmp_path):
+    _, root = small_map
+    other = flux_map(PRESET, family_root=root, **{**SMALL, "reference_ustar": (0.45,), "check_ustar": (0.6,)})
+    assert other.attrs["families_reused"] == 0  # the shape comes from another run: new folders
+
+
+@pytest.mark.parametrize("field, value", [("diameters", (-1e-4,)), ("ustars", ()), ("ustars", (0.4, 0.4)),
+                                          ("reference_ustar", (float("nan"),))])
+def test_bad_axes_are_refused_before_work(tmp_path, field, value):
+    with pytest.raises(ValueError, match=field):
+        flux_map(PRESET, family_root=tmp_path / "f", **{**SMALL, field: value})
+    assert not (tmp_path / "f").exists()
+
+
+def test_make_flux_map_writes_figure_table_and_file(tmp_path):
+    from trajdb.plots.study_maps import make_flux_map
+
+    files = make_flux_map(tmp_path / "m", workers=1, quick=True, progress=False)
+    assert sorted(f.name for f in files) == ["des_flux_map.csv", "des_flux_map.md", "des_flux_map.nc",
+                                             "fig_des_flux_map.png"]
+    md = (tmp_path / "m" / "des_flux_map.md").read_text()
+    assert "tasks/s" in md and "held out" in md and "| d |" in md
+    from .test_cf_outputs import cf_problems
+
+    assert cf_problems(tmp_path / "m" / "des_flux_map.nc") == []
+    with xr.open_dataset(tmp_path / "m" / "des_flux_map.nc") as ds:
+        assert ds["Q"].attrs["units"] == "kg m-1 s-1" and ds.sizes["d"] == 2 and ds.sizes["ustar"] == 3
+        assert ds["role_alg1"].attrs["flag_meanings"] == "family_shape held_out_check"
+    assert (tmp_path / "m" / "families").is_dir()

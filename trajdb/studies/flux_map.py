@@ -1,0 +1,303 @@
+"""Q over (u*, d) on the discrete-event path with wind feedback (issue 15, item 2).
+
+A map of the steady saltation flux over shear velocity and grain size, run
+where it is cheap: Algorithm 3 with feedback on a wind family per cell
+(:mod:`trajdb.family`, :mod:`trajdb.simulate.des_feedback`), with Algorithm 1
+run only at a few cells per grain size.  Per grain size d (the preset moved
+there by :func:`trajdb.studies.flux.preset_for_diameter`, nothing refitted):
+
+1. **Algorithm 1 at the reference u*** (:data:`REFERENCE_USTAR`): its steady
+   grain-borne stress tau_p(z) / tau_p(0) is the *shape* of the wind family;
+   at other u* the shape is interpolated linearly in u* between the
+   references (held at the nearest one outside them).  Measured for 242 um
+   sand: the shape at 0.5 m/s used at 0.3 and 0.7 m/s changes the DES's Q by
+   -2 % and +5 % against each u*'s own shape, so one shape per d would do
+   roughly; interpolating between three does better.
+2. **Algorithm 1 at the held-out u*** (:data:`CHECK_USTAR`): not used for
+   any shape; the DES's Q there against Algorithm 1's is the map's
+   validation (and the reference cells give the same check with their own
+   shape).
+3. **Every cell** (d, u*): one task builds the cell's wind family (states
+   u*_s = 0, 0.1, ... m/s and u*; the (e1, theta1, phi1) axes of
+   :data:`MAP_AXES`) and runs the DES with feedback on it.  Families are
+   kept in ``family_root`` under a name with a hash of everything they are
+   built from, so a rerun (or a later map sharing cells) reuses them and a
+   changed shape never reuses a stale one.
+
+The cell tasks and the Algorithm 1 runs go through
+:func:`trajdb.cluster.make_runner` (serial, threads, a local dask cluster or
+``tcp://``); each DES is seeded by (seed, d index, u* index), so the map is
+the same whatever the scheduler and number of workers.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import math
+import time
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+import xarray as xr
+
+from trajdb.setup import load_saltation_config
+
+__all__ = ["flux_map", "DEFAULT_D", "DEFAULT_USTAR", "REFERENCE_USTAR", "CHECK_USTAR", "MAP_AXES", "STATE_STEP",
+           "QUICK_AXES", "interpolate_shape"]
+
+logger = logging.getLogger(__name__)
+
+#: Grain diameters of the map [m]: fine to coarse sand.
+DEFAULT_D = (1.5e-4, 2.0e-4, 2.5e-4, 3.5e-4, 5.0e-4)
+#: Shear velocities of the map [m s-1]: below the impact threshold of the finest sand to 0.8 m/s.
+DEFAULT_USTAR = tuple(float(u) for u in np.round(np.arange(0.2, 0.8001, 0.05), 3))
+#: u* [m s-1] of the Algorithm 1 runs whose steady tau_p(z) shapes the wind families (above every d's threshold).
+REFERENCE_USTAR = (0.4, 0.6, 0.8)
+#: u* [m s-1] of the held-out Algorithm 1 runs: the map's validation, not used for any shape.
+CHECK_USTAR = (0.5, 0.7)
+#: Spacing of the u*_s states of a cell's family [m s-1].  Measured (242 um, u* = 0.3 and 0.7 m/s, 3 seeds):
+#: 0.1 instead of :func:`~trajdb.studies.lookup_feedback.family_states`'s 0.05 changes Q by <= 1 %.
+STATE_STEP = 0.1
+#: (e1 [J], theta1, phi1 [degree]) axes of a cell's family: :data:`~trajdb.studies.lookup_feedback.FAMILY_AXES`
+#: with 28 energies instead of 37 and phi1 every 30 instead of 15 degrees (each measured to change Q by <= 0.5 %
+#: at 242 um, u* = 0.7 m/s; theta1 every 8 degrees instead of 4 changed it by +8 %, so theta1 is kept).
+MAP_AXES = {"e1": tuple(float(e) for e in np.geomspace(1e-14, 1e-5, 28)),
+            "theta1": (0.25, *(float(t) for t in np.arange(1.0, 89.1, 4.0))),
+            "phi1": tuple(float(p) for p in np.arange(0.0, 180.1, 30.0))}
+#: Coarse axes of the ``quick`` smoke test (not a map to read).
+QUICK_AXES = {"e1": tuple(float(e) for e in np.geomspace(1e-14, 1e-5, 12)),
+              "theta1": (0.25, 5.0, 15.0, 30.0, 45.0, 60.0, 75.0, 89.0),
+              "phi1": (0.0, 60.0, 120.0, 180.0)}
+
+
+def interpolate_shape(ustar: float, ref_ustar, ref_shapes) -> np.ndarray:
+    """The family shape at ``ustar``: linear in u* between the reference shapes, the nearest one outside them."""
+    ref_ustar = np.asarray(ref_ustar, float)
+    ref_shapes = np.asarray(ref_shapes, float)
+    if ref_ustar.size == 1:
+        return ref_shapes[0].copy()
+    order = np.argsort(ref_ustar)
+    ref_ustar, ref_shapes = ref_ustar[order], ref_shapes[order]
+    u = min(max(float(ustar), ref_ustar[0]), ref_ustar[-1])
+    k = int(np.clip(np.searchsorted(ref_ustar, u) - 1, 0, ref_ustar.size - 2))
+    w = (u - ref_ustar[k]) / (ref_ustar[k + 1] - ref_ustar[k])
+    return (1.0 - w) * ref_shapes[k] + w * ref_shapes[k + 1]
+
+
+def _states(ustar: float, step: float) -> np.ndarray:
+    st = np.arange(0.0, ustar - 1e-9, step)
+    return np.append(st, ustar)
+
+
+def _alg1_task(config, overrides, seed):
+    from trajdb.studies.flux import _one_run
+
+    s = _one_run(config, overrides, seed)
+    keep = ("Q", "n_airborne", "ustar_surface", "steady_state", "stop_reason", "wall_time", "level", "tau_p")
+    return {k: s[k] for k in keep}
+
+
+def _family_folder(root: Path, family, axes) -> Path:
+    doc = {"family": {k: v for k, v in family.to_json().items() if k != "source"},
+           "axes": {k: list(v) for k, v in axes.items()}}
+    digest = hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:10]
+    return root / f"d{family.d * 1e6:.0f}um_ustar{family.ustar:.3f}_{digest}"
+
+
+def _cell_task(config, overrides, ustar, family_doc, folder, axes, seed_key, des_times):
+    """Build (or reuse) the cell's family, run the DES with feedback on it; a summary."""
+    from trajdb.family import FAMILY_MANIFEST, FamilyLookup, WindFamily, build_family
+    from trajdb.simulate.des_feedback import simulate_des_feedback
+    from trajdb.studies.lookup_feedback import des_setup_from_saltation
+
+    folder = Path(folder)
+    t = time.perf_counter()
+    reused = (folder / FAMILY_MANIFEST).is_file()
+    if not reused:
+        build_family(WindFamily.from_json(family_doc), folder, **axes, overwrite=True, scheduler="synchronous")
+    wall_family = time.perf_counter() - t
+    setup = des_setup_from_saltation(config, ustar=ustar, family_folder=folder, overrides=overrides,
+                                     t_final=des_times[0], t_transient=des_times[1])
+    ds = simulate_des_feedback(setup, FamilyLookup(folder), np.random.default_rng(list(seed_key)))
+    a = ds.attrs
+    return {"Q": float(a["Q"]), "mean_N": float(a["mean_N"]), "ustar_surface": float(a["ustar_surface"]),
+            "steady_state": int(a["steady_state"]), "stop_reason": str(a["stop_reason"]),
+            "n_impacts": int(a["n_impacts"]), "wall_des": float(a["wall_time_s"]), "wall_family": wall_family,
+            "family_reused": int(reused)}
+
+
+def _run_tasks(tasks, runner, stop, desc: str, progress: bool) -> tuple[dict, float]:
+    from tqdm.auto import tqdm
+
+    out: dict = {}
+    bar = tqdm(total=len(tasks), desc=desc, unit="task", disable=not progress)
+    t = time.perf_counter()
+
+    def on_result(key, result):
+        out[key[1:]] = result  # (phase, i, j): dask task keys must differ between the phases
+        bar.update(1)
+
+    try:
+        runner.run(tasks, on_result, stop)
+    finally:
+        bar.close()
+    return out, time.perf_counter() - t
+
+
+def flux_map(config="feedback/quartz242", diameters=DEFAULT_D, ustars=DEFAULT_USTAR, *, family_root,
+             reference_ustar=REFERENCE_USTAR, check_ustar=CHECK_USTAR, seed: int = 0, axes=None,
+             state_step: float = STATE_STEP, overrides: Mapping[str, Any] | None = None,
+             des_times: tuple[float | None, float | None] = (None, None), scheduler="synchronous", workers: int | None = None,
+             progress: bool = True) -> xr.Dataset:
+    """Q over (d, u*) on the DES path with feedback, validated against Algorithm 1 (see the module docstring).
+
+    ``config`` is an Algorithm 1 feedback preset (moved to each d by
+    :func:`~trajdb.studies.flux.preset_for_diameter`, then ``overrides``);
+    ``des_times`` = (t_final, t_transient) [s] of the DES runs (None: the preset's
+    time.t_final and sampling.t_start, as Algorithm 1's).
+    Returns a Dataset over (d, ustar) — ``Q``, ``mean_N``, ``ustar_surface``,
+    ``steady``, the wall times of each cell's family and DES — and over
+    (d, ustar_alg1) the Algorithm 1 runs (``Q_alg1``, ``steady_alg1``,
+    ``role_alg1``: reference or held out) with ``Q_ratio`` = DES / Algorithm 1
+    at those cells; the phases' wall times and tasks/s as attributes.
+    """
+    from trajdb.cluster import interrupt_flag, make_runner
+    from trajdb.family import WindFamily
+    from trajdb.physics import threshold_shao_lu
+    from trajdb.studies.flux import preset_for_diameter
+
+    diameters = tuple(float(d) for d in diameters)
+    ustars = tuple(float(u) for u in ustars)
+    for name, vals in (("diameters", diameters), ("ustars", ustars), ("reference_ustar", tuple(reference_ustar)),
+                       ("check_ustar", tuple(check_ustar))):
+        bad = [v for v in vals if not (math.isfinite(float(v)) and float(v) > 0)]
+        if bad or (not vals and name in ("diameters", "ustars", "reference_ustar")):
+            raise ValueError(f"flux_map: {name} must be positive, finite and not empty, got {list(vals)}")
+        if len(set(vals)) != len(vals):
+            raise ValueError(f"flux_map: {name} has repeated values: {list(vals)}")
+    if not state_step > 0:
+        raise ValueError(f"flux_map: state_step = {state_step!r} m/s must be > 0")
+    axes = {k: tuple(v) for k, v in (axes or MAP_AXES).items()}
+    over = dict(overrides or {})
+    per_d = {d: {**preset_for_diameter(config, d), **over} for d in diameters}
+    cfgs = {d: load_saltation_config(config, per_d[d]) for d in diameters}  # every setup checked before work
+    root = Path(family_root)
+    root.mkdir(parents=True, exist_ok=True)
+    refs, checks = tuple(float(u) for u in reference_ustar), tuple(float(u) for u in check_ustar)
+    alg1_u = tuple(sorted(set(refs) | set(checks)))
+    runner = make_runner(scheduler, workers)
+    try:
+        with interrupt_flag() as stop:
+            a_tasks = [(("alg1", i, j), _alg1_task, (config, {**per_d[d], "flow.ustar": u}, seed))
+                       for i, d in enumerate(diameters) for j, u in enumerate(alg1_u)]
+            alg1, wall_alg1 = _run_tasks(a_tasks, runner, stop, "Algorithm 1 runs", progress)
+            c_tasks, fams = [], {}
+            for i, d in enumerate(diameters):
+                cfg = cfgs[d]
+                ok = [j for j, u in enumerate(alg1_u) if u in refs and alg1[(i, j)]["steady_state"] == 1
+                      and np.isfinite(alg1[(i, j)]["tau_p"][0]) and alg1[(i, j)]["tau_p"][0] > 0]
+                if not ok:
+                    raise RuntimeError(f"flux_map: no reference Algorithm 1 run reached a steady state with grains "
+                                       f"at d = {d:g} m (u* = {list(refs)} m/s); choose larger reference_ustar")
+                level = alg1[(i, ok[0])]["level"]
+                dl = math.log(level[2] / level[1] - 1.0)
+                shapes = [np.nan_to_num(alg1[(i, j)]["tau_p"]) / alg1[(i, j)]["tau_p"][0] for j in ok]
+                for j, u in enumerate(ustars):
+                    fam = WindFamily(d=d, ustar=u, z0=cfg.flow.z0, dl=dl,
+                                     shape=interpolate_shape(u, [alg1_u[k] for k in ok], shapes),
+                                     states=_states(u, state_step), physics=cfg.physics,
+                                     source=f"flux map: {cfg.name} at d = {d:g} m, u* = {u:g} m/s, shape "
+                                            f"interpolated from Algorithm 1 at u* = {[alg1_u[k] for k in ok]} m/s")
+                    folder = _family_folder(root, fam, axes)
+                    fams[(i, j)] = folder
+                    c_tasks.append((("cell", i, j), _cell_task, (config, per_d[d], u, fam.to_json(), str(folder), axes,
+                                                         (int(seed), i, j), tuple(des_times))))
+            cells, wall_cells = _run_tasks(c_tasks, runner, stop, "DES cells", progress)
+    finally:
+        runner.close()
+    return _assemble(config, diameters, ustars, alg1_u, refs, alg1, cells, cfgs, fams, axes, state_step,
+                     wall_alg1, wall_cells, seed, threshold_shao_lu)
+
+
+def _assemble(config, diameters, ustars, alg1_u, refs, alg1, cells, cfgs, fams, axes, state_step, wall_alg1,
+              wall_cells, seed, threshold_shao_lu) -> xr.Dataset:
+    nd, nu, na = len(diameters), len(ustars), len(alg1_u)
+
+    def grid(key, dtype=float):
+        return np.array([[cells[(i, j)][key] for j in range(nu)] for i in range(nd)], dtype)
+
+    def agrid(key, dtype=float):
+        return np.array([[alg1[(i, j)][key] for j in range(na)] for i in range(nd)], dtype)
+
+    dims, adims = ("d", "ustar"), ("d", "ustar_alg1")
+    q = grid("Q")
+    q_alg1 = agrid("Q")
+    # the map's column of each Algorithm 1 u* (where it is on the map's grid)
+    col = {j: k for j, u in enumerate(alg1_u) for k, v in enumerate(ustars) if math.isclose(v, u, rel_tol=1e-9)}
+    q_at = np.full((nd, na), np.nan)  # the DES's Q at the Algorithm 1 cells
+    steady_at = np.zeros((nd, na), bool)
+    for j, k in col.items():
+        q_at[:, j] = q[:, k]
+        steady_at[:, j] = grid("steady_state")[:, k] == 1
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(q_alg1 > 0, q_at / q_alg1, np.nan)
+    u_ft = np.array([float(threshold_shao_lu(cfgs[d].bed.bounds()[0], physics=cfgs[d].physics)) for d in diameters])
+    data = {
+        "Q": (dims, q, {"units": "kg m-1 s-1", "long_name": "steady horizontal mass flux Q, DES with feedback"}),
+        "mean_N": (dims, grid("mean_N"), {"units": "1", "long_name": "mean number of airborne grains (DES)"}),
+        "ustar_surface": (dims, grid("ustar_surface"), {"units": "m s-1", "long_name": "surface friction velocity u*_s (DES)"}),
+        "steady": (dims, grid("steady_state", np.int8),
+                   {"units": "1", "long_name": "1 if the DES reached a steady state",
+                    "flag_values": np.array([0, 1], np.int8), "flag_meanings": "not_steady steady"}),
+        "stop_reason": (dims, grid("stop_reason", str), {"long_name": "why the DES stopped"}),
+        "n_impacts": (dims, grid("n_impacts", np.int64), {"units": "1", "long_name": "impacts simulated (DES)"}),
+        "wall_family": (dims, grid("wall_family"),
+                        {"units": "s", "long_name": "time to build (or open) the cell's wind family"}),
+        "family_reused": (dims, grid("family_reused", np.int8),
+                          {"units": "1", "long_name": "1 where the cell's family was found built and reused",
+                           "flag_values": np.array([0, 1], np.int8), "flag_meanings": "built reused"}),
+        "wall_des": (dims, grid("wall_des"), {"units": "s", "long_name": "wall time of the cell's DES run"}),
+        "Q_alg1": (adims, q_alg1, {"units": "kg m-1 s-1", "long_name": "Q of Algorithm 1 (Q_total of the run)"}),
+        "steady_alg1": (adims, agrid("steady_state", np.int8),
+                        {"units": "1", "long_name": "1 if the Algorithm 1 run reached a steady state",
+                         "flag_values": np.array([0, 1], np.int8), "flag_meanings": "not_steady steady"}),
+        "wall_alg1": (adims, agrid("wall_time"), {"units": "s", "long_name": "wall time of the Algorithm 1 run"}),
+        "Q_des_at_alg1": (adims, q_at, {"units": "kg m-1 s-1", "long_name": "Q of the DES at the Algorithm 1 cells"}),
+        "Q_ratio": (adims, ratio, {"units": "1", "long_name": "Q of the DES / Q of Algorithm 1"}),
+        "ustar_ft": ("d", u_ft, {"units": "m s-1", "long_name": "fluid threshold of Shao & Lu, Eq. (1.3)"}),
+    }
+    role = np.array([0 if u in refs else 1 for u in alg1_u], np.int8)
+    coords = {"d": ("d", np.array(diameters), {"units": "m", "long_name": "grain diameter"}),
+              "ustar": ("ustar", np.array(ustars), {"units": "m s-1", "long_name": "shear velocity u*"}),
+              "ustar_alg1": ("ustar_alg1", np.array(alg1_u), {"units": "m s-1",
+                                                               "long_name": "u* of the Algorithm 1 runs"}),
+              "role_alg1": ("ustar_alg1", role, {"units": "1", "long_name": "what the Algorithm 1 run is for",
+                                                 "flag_values": np.array([0, 1], np.int8),
+                                                 "flag_meanings": "family_shape held_out_check"})}
+    out = xr.Dataset(data, coords=coords)
+    n_a, n_c = len(alg1), len(cells)
+    # the check counts cells where both paths reached a steady state (near a threshold both are transients)
+    both = np.isfinite(ratio) & (agrid("steady_state") == 1) & steady_at
+    ratios = {}
+    for name, r in (("reference", 0), ("held_out", 1)):
+        m = both & (role[None, :] == r)
+        ratios[f"{name}_cells"] = int(m.sum())
+        ratios[f"{name}_Q_ratio_median"] = round(float(np.median(ratio[m])), 4) if m.any() else float("nan")
+        ratios[f"{name}_Q_ratio_range"] = (json.dumps([round(float(ratio[m].min()), 4),
+                                                       round(float(ratio[m].max()), 4)]) if m.any() else "[]")
+    out.attrs.update({
+        "preset": str(config), "seed": int(seed), "state_step": float(state_step),
+        "axes": json.dumps({k: [len(v), min(v), max(v)] for k, v in axes.items()}),
+        "family_folders": json.dumps({f"{diameters[i]:g},{ustars[j]:g}": Path(f).name for (i, j), f in fams.items()}),
+        "alg1_tasks": n_a, "alg1_wall_seconds": round(wall_alg1, 3),
+        "alg1_tasks_per_second": round(n_a / wall_alg1, 4) if wall_alg1 > 0 else float("nan"),
+        "cell_tasks": n_c, "cell_wall_seconds": round(wall_cells, 3),
+        "cell_tasks_per_second": round(n_c / wall_cells, 4) if wall_cells > 0 else float("nan"),
+        "wall_seconds": round(wall_alg1 + wall_cells, 3),
+        "families_reused": int(grid("family_reused").sum()),
+        **ratios,
+    })
+    return out
