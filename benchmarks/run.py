@@ -288,6 +288,15 @@ _LOOKUP_BEFORE = (
     "queries/s in batches of 1e6, 2.17e+06 in batches of 256 (the same workloads as the two FamilyLookup rows "
     "above).\n")
 
+_LOOKUP_RANDOM_NOTE = (
+    "Random queries against RGI (session 4 of issue 15): the whole-domain query reads 32 corners, one 64-byte line "
+    "each, of a 99 MB table.  Measured on 1e6 queries (profiled, one core): the kernel ~160 ns a query, the sort by "
+    "cell ~40 ms and the gather back ~29 ms a call; fresh work arrays cost the kernel's page zeroing of ~120 bytes "
+    "a query (17 %), now reused between calls; a constant-column check scanned every query (16 ms), now stops at "
+    "the first difference; the sort key now holds the phi1 cell too (+6 % on 200,000 queries).  Together 14-15x "
+    "-> 16-17x RGI: the 20x target stays missed.  Tried without gain: four accumulators for the corner sum, a "
+    "branch-free zero-weight skip; the table is on huge pages already (numpy's madvise).\n")
+
 
 def bench_lookup(R, table21_path):
     """Lookup speed against RegularGridInterpolator and direct integration, same run, same queries; accuracy."""
@@ -379,6 +388,7 @@ def bench_lookup(R, table21_path):
                  f"{1e6 * t_dir:.1f} | {t_dir / t_lk:.0f}x |")
     L.append("")
     L.append(_LOOKUP_BEFORE)
+    L.append("\n" + _LOOKUP_RANDOM_NOTE)
     L.append("Accuracy (`trajdb validate`, 5,000 random ejections of the simulators' domain against direct "
              "integration; targets at the default settings: e0 p99 <= 1%, max <= 3%, theta0 max <= 0.5 degree):\n")
     L.append("| database | e0 median / p95 / p99 / max | t_impact p99 / max | hop p99 / max | theta0 max [deg] | "

@@ -311,13 +311,23 @@ def test_sorted_batches_and_parallel_equal_the_plain_path(local_db, lookup, rng,
     import trajdb.surrogate as S
 
     pts = _random_points(rng, 5000)
+    # phi1 beyond +-180 (wrapped), NaN inputs: sorted by the cell the kernel uses, or kept as they are
+    pts["phi1"][:50] += 360.0
+    pts["phi1"][50:60] = np.nan
+    pts["e1"][60:70] = np.nan
     plain = lookup.impact_arrays(**pts)
+    small = {k: v[:700] for k, v in pts.items()}
+    plain_small = lookup.impact_arrays(**small)
     monkeypatch.setattr(S, "_SORT_MIN", 10)
     monkeypatch.setattr(S, "_SORT_TABLE_BYTES", 0)
     for lk in (lookup, TrajectoryLookup(local_db, parallel=True)):
         got = lk.impact_arrays(**pts)
+        got_small = lk.impact_arrays(**small)  # reuses the work arrays of the larger call
         for v in OUT + ("status",):
             np.testing.assert_array_equal(got[v], plain[v], err_msg=v)
+            np.testing.assert_array_equal(got_small[v], plain_small[v], err_msg=v)
+    S.release_scratch()
+    np.testing.assert_array_equal(lookup.impact_arrays(**small)["e0"], plain_small["e0"])
 
 
 def test_cell_index_equals_binary_search(rng):
@@ -388,3 +398,11 @@ def test_nan_inputs_give_nan_outputs(local_db):
     assert list(r["status"]) == [1, 1, 1, 1, STATUS_OUTSIDE] and np.isnan(r["e0"]).all()
     r = lk.fixed(5e-4, 0.5, 1e-3).impact_arrays(e1, th, ph)
     assert list(r["status"]) == [1, 1, 1, 0, STATUS_OUTSIDE] and np.isnan(r["e0"][[0, 1, 2, 4]]).all()
+
+
+def test_all_equal_stops_at_the_first_difference_and_refuses_nan():
+    from trajdb import lookup_kernels as K
+
+    assert K.all_equal(np.full(10, 0.3)) and K.all_equal(np.empty(0))
+    assert not K.all_equal(np.array([0.3, 0.3, 0.30000000000000004]))
+    assert not K.all_equal(np.array([np.nan, np.nan])) and not K.all_equal(np.array([1.0, np.nan]))

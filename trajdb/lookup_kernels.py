@@ -671,20 +671,24 @@ def lookup(e1, th, ph, d, us, z0, steps, mirror, ip, fp, axis, bins, table, rows
 
 
 @jit
-def sort_queries(e1, th, ph, d, us, z0, steps, ip, fp, bins, sorted_q, where):
-    """Counting sort (stable) of the queries by their (e1, theta1) cell (as the bin index finds it, to a
-    node): ``sorted_q[k]`` the k-th input (rows e1, theta1, phi1, d, u*, z0; those of step 0 are left alone)
-    in that order, ``where[i]`` the position of query i.  A large batch taken in this order reads the table
-    a few slabs at a time, from cache."""
+def sort_queries(e1, th, ph, d, us, z0, steps, mirror, ip, fp, bins, sorted_q, where):
+    """Counting sort (stable) of the queries by their (e1, theta1, phi1) cell (as the bin index finds it, to
+    a node; phi1 as the kernel wraps and mirrors it): ``sorted_q[k]`` the k-th input (rows e1, theta1,
+    phi1, d, u*, z0; those of step 0 are left alone) in that order, ``where[i]`` the position of query i.
+    A large batch taken in this order reads the table a few slabs at a time, from cache."""
     n = e1.shape[0]
     nb0 = ip[IP_NB]
     nb1 = ip[IP_NB + 1]
     bo0 = ip[IP_BOFF]
     bo1 = ip[IP_BOFF + 1]
+    nb2 = ip[IP_NB + 2]
+    bo2 = ip[IP_BOFF + 2]
     n_c1 = max(ip[IP_LEN + 1] - 1, 1)
+    n_c2 = max(ip[IP_LEN + 2] - 1, 1)
     t0, inv0 = fp[FP_T0], fp[FP_INV]
     t1, inv1 = fp[FP_T0 + 1], fp[FP_INV + 1]
-    n_keys = max(ip[IP_LEN] - 1, 1) * n_c1
+    t2, inv2 = fp[FP_T0 + 2], fp[FP_INV + 2]
+    n_keys = max(ip[IP_LEN] - 1, 1) * n_c1 * n_c2
     cnt = np.zeros(n_keys + 1, dtype=np.int64)
     for i in range(n):
         u0 = (vlog(e1[i]) - t0) * inv0
@@ -699,7 +703,13 @@ def sort_queries(e1, th, ph, d, us, z0, steps, ip, fp, bins, sorted_q, where):
             j1 = nb1 - 1
         elif u1 > 0.0:
             j1 = int(u1)
-        key = bins[bo0 + j0] * n_c1 + bins[bo1 + j1]
+        u2 = (wrap_phi(ph[i], mirror)[0] - t2) * inv2
+        j2 = 0
+        if u2 >= nb2:
+            j2 = nb2 - 1
+        elif u2 > 0.0:
+            j2 = int(u2)
+        key = (bins[bo0 + j0] * n_c1 + bins[bo1 + j1]) * n_c2 + bins[bo2 + j2]
         where[i] = key
         cnt[key + 1] += 1
     for k in range(n_keys):
@@ -776,10 +786,10 @@ def all_equal(x):
     if n == 0:
         return True
     v = x[0]
-    ok = True
     for i in range(n):
-        ok &= x[i] == v
-    return ok
+        if x[i] != v:  # (True for NaN): stops at the first difference
+            return False
+    return True
 
 
 _CHUNK = 4096

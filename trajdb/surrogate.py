@@ -42,6 +42,7 @@ multilinear interpolation with glibc's exp, log, atan2, sin and cos).
 from __future__ import annotations
 
 import logging
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -53,7 +54,7 @@ from trajdb.physics import Physics, particle_mass
 from trajdb.trajectory import (OUTPUT_VARIABLES, STATUS_ATTRS, VARIABLE_ATTRS, DirectTrajectories,
                                check_inputs, result_dims)
 
-__all__ = ["TrajectoryLookup", "FixedLookup", "STATUS_OUTSIDE", "OUTSIDE_POLICIES", "LOOKUP_FIELDS"]
+__all__ = ["TrajectoryLookup", "FixedLookup", "STATUS_OUTSIDE", "OUTSIDE_POLICIES", "LOOKUP_FIELDS", "release_scratch"]
 
 log = logging.getLogger(__name__)
 
@@ -80,6 +81,33 @@ _FIXED_CACHE = 8
 #: taken in the order of its cells (:func:`trajdb.lookup_kernels.sort_queries`), so the table is read from cache
 _SORT_MIN = 150_000
 _SORT_TABLE_BYTES = 8 << 20
+
+_scratch = threading.local()
+
+
+def _sort_scratch(n: int):
+    """The sorted path's work arrays for n queries, reused between calls of this thread (fresh arrays of
+    this size cost the kernel's zeroing of ~120 bytes a query, 17 % of a 1e6-query call): sorted inputs
+    (6, n), positions (n), rows (n, 8) on 64-byte lines, status (n).  :func:`release_scratch` frees them."""
+    have = getattr(_scratch, "n", 0)
+    if have < n:
+        cap = max(n, int(have * 1.25))
+        _scratch.q = np.empty(6 * cap)
+        _scratch.where = np.empty(cap, dtype=np.int64)
+        _scratch.rows = K.aligned_empty((cap * K.N_CHANNELS,))
+        _scratch.status = np.empty(cap, dtype=np.int8)
+        _scratch.n = cap
+    return (_scratch.q[:6 * n].reshape(6, n), _scratch.where[:n], _scratch.rows[:n * K.N_CHANNELS].reshape(n, -1),
+            _scratch.status[:n])
+
+
+def release_scratch() -> None:
+    """Free this thread's work arrays of large lookups (kept between calls; ~120 bytes per query of the largest
+    batch since the last release)."""
+    for k in ("q", "where", "rows", "status"):
+        if hasattr(_scratch, k):
+            delattr(_scratch, k)
+    _scratch.n = 0
 
 
 # --------------------------------------------------------------------------
@@ -274,12 +302,9 @@ class TrajectoryLookup:
         if n >= _SORT_MIN and grid._table.nbytes >= _SORT_TABLE_BYTES:
             # a large batch on a table larger than the caches: taken in the order of its cells, the results
             # gathered back from rows of one cache line a query
-            sorted_q = np.empty((6, n))
-            where = np.empty(n, dtype=np.int64)
-            K.sort_queries(*q, steps, grid._ip, grid._fp, grid._bins, sorted_q, where)
+            sorted_q, where, rows_sorted, status_sorted = _sort_scratch(n)
+            K.sort_queries(*q, steps, self._phi_mirror, grid._ip, grid._fp, grid._bins, sorted_q, where)
             q = [sorted_q[k] if k < 3 or steps[k] else q[k] for k in range(6)]
-            rows_sorted = K.aligned_empty((n, K.N_CHANNELS))
-            status_sorted = np.empty(n, dtype=np.int8)
             n_out = self._kernel(grid, q, steps, rows, rows_sorted.T, status_sorted, n)
             K.unsort_results(rows_sorted, status_sorted, where, out, status)
         else:
