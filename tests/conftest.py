@@ -1,5 +1,24 @@
+import os
+import shutil
+import tempfile
+
 import numpy as np
 import pytest
+
+
+def pytest_configure(config):
+    """The lookup's table cache (trajdb.lookup_cache) in a folder of this test run, not the user's ~/.cache
+    (set before any test, so the CLI subprocesses inherit it)."""
+    if "TRAJDB_CACHE_DIR" not in os.environ:
+        config._trajdb_cache = tempfile.mkdtemp(prefix="trajdb-test-cache-")
+        os.environ["TRAJDB_CACHE_DIR"] = config._trajdb_cache
+
+
+def pytest_unconfigure(config):
+    folder = getattr(config, "_trajdb_cache", None)
+    if folder:
+        shutil.rmtree(folder, ignore_errors=True)
+        os.environ.pop("TRAJDB_CACHE_DIR", None)
 
 
 @pytest.fixture

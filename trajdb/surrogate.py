@@ -34,7 +34,9 @@ database pre-interpolated there, a table of (e1, theta1, phi1) that stays in
 cache: :meth:`TrajectoryLookup.fixed`, or automatically for a batch at one
 (d, u*, z0) large enough to pay for it (decided per batch, not by history).  ``impact_arrays(..., fields=...)``
 computes only the outputs asked for.  Large batches over the whole table are
-taken in the order of their cells.  Every path gives the same results, to
+taken in the order of their cells.  A database opened by path gets its packed
+table from a cache file, memory-mapped and shared by every process
+(:mod:`trajdb.lookup_cache`; ``cache=False`` builds a private one).  Every path gives the same results, to
 rounding (~1e-15 relative; the general path is within 1-2 ulp of the plain
 multilinear interpolation with glibc's exp, log, atan2, sin and cos).
 """
@@ -143,20 +145,37 @@ class TrajectoryLookup:
     parallel : bool
         Spread large queries over all cores (default False: one core, as the
         samplers call it from their own loops).
+    cache : bool
+        For a database given by path: take the packed table from the cache
+        of :mod:`trajdb.lookup_cache` (written on first use), memory-mapped
+        read-only and shared between processes (default True; the folder's
+        ``TRAJDB_CACHE_DIR=none`` turns it off everywhere).  The results are
+        the same either way, to the bit.  ``table_source`` says which it was.
     """
 
     def __init__(self, database, method: str = "linear", outside: str = "raise", direct=None,
-                 parallel: bool = False):
+                 parallel: bool = False, cache: bool = True):
+        from trajdb import lookup_cache
         from trajdb.database import open_database
 
         if method != "linear":
             raise ValueError(f"method = {method!r} is not known; allowed: 'linear'")
         if outside not in OUTSIDE_POLICIES:
             raise ValueError(f"outside = {outside!r}; allowed: {', '.join(OUTSIDE_POLICIES)}")
+        cached_table = cache_file = None
+        self.table_source = "built in memory"
         if isinstance(database, (str, Path)):
             self.path = str(database)
             with open_database(database) as ds:
-                ds = ds.load()
+                # the packed table from the cache (memory-mapped, shared between processes) when it is there:
+                # then only the coordinates, attributes and status are read from the file
+                cache_file = lookup_cache.table_path(database) if cache else None
+                shape = (int(np.prod([ds.sizes[ax] for ax in AXES])), len(_CHANNELS))
+                cached_table = lookup_cache.load_table(cache_file, shape)
+                if cached_table is None:
+                    ds = ds.load()
+                else:
+                    ds = ds[["status"]].load()
         elif isinstance(database, xr.Dataset):
             self.path = database.encoding.get("source", "<in-memory dataset>")
             ds = database
@@ -176,15 +195,47 @@ class TrajectoryLookup:
             if len(v) > 1 and not np.all(np.diff(v) > 0):
                 raise ValueError(f"database axis {ax} is not strictly increasing")
         self._phi_mirror = bool(self.axes["phi1"][0] >= 0.0)
-        self._build_table(ds)
+        self._build_table(ds, cached_table)
+        if cached_table is not None:
+            self.table_source = f"memory-mapped from {cache_file}"
+        elif cache_file is not None and lookup_cache.store_table(cache_file, self._table) is not None:
+            mapped = lookup_cache.load_table(cache_file, self._table.shape)
+            if mapped is not None:  # this process shares the mapped copy too
+                self._table = mapped
+                self.table_source = f"memory-mapped from {cache_file} (written now)"
 
     # -- setup ---------------------------------------------------------------
-    def _build_table(self, ds):
+    def _build_table(self, ds, table=None):
+        """The packed table (``table``: one read from the cache, of the database's outputs) and the grid."""
         self.physics = Physics.from_attrs(self.attrs)
         if not self.physics.g > 0:
             raise ValueError(f"physics_g = {self.physics.g!r}: the lookup needs gravity > 0")
         self._rho_s = float(self.physics.rho_sand)
         self._g = float(self.physics.g)
+        shape = ds.status.shape
+        bad = ds.status.values != 0
+        self.n_bad_nodes = int(bad.sum())
+        self._table = table if table is not None else self._pack(ds, bad)
+        self._lengths = np.array(shape, dtype=np.int64)
+        self._strides = np.array([int(np.prod(shape[k + 1:])) for k in range(6)], dtype=np.int64)
+        self._taxes = [self._transform(ax, self.axes[ax]) for ax in AXES]
+        lo, hi = [], []
+        for ax in AXES:
+            a = self.axes[ax]
+            tol = _EXACT_RTOL * abs(a[0]) if len(a) == 1 else 1e-12 * (a[-1] - a[0])
+            lo.append(a[0] - tol)
+            hi.append(a[-1] + tol)
+        self._lo = np.array(lo)
+        self._hi = np.array(hi)
+        self._ip, self._fp, self._axis, self._bins = K.pack_grid(self._taxes, self._strides, self._lo, self._hi,
+                                                                 self._rho_s, self._g)
+        self._fixed_cache = {}
+        self._act = K.active_axes(self._ip)
+        # the queries at one (d, u*, z0) pay for its pre-interpolated table from this many on
+        self._auto_fixed_min = _AUTO_FIXED_PER_NODE * int(np.prod(self._lengths[:3]))
+
+    def _pack(self, ds, bad):
+        """One node's eight channels (see the module docstring) side by side: (n_nodes, 8), 64-byte lines."""
         th = np.deg2rad(ds.theta0.values)
         ph = np.deg2rad(ds.phi0.values)
         e1 = ds.e1.values[:, None, None, None, None, None]
@@ -203,27 +254,8 @@ class TrajectoryLookup:
                   ds.y_impact.values / (vh * tvac), ds.z_max.values / hvac]
             for c, values in enumerate(ch):
                 table[..., c] = values
-        bad = ds.status.values != 0
         table[bad] = np.nan
-        self.n_bad_nodes = int(bad.sum())
-        self._table = table.reshape(-1, len(_CHANNELS))
-        self._lengths = np.array(shape, dtype=np.int64)
-        self._strides = np.array([int(np.prod(shape[k + 1:])) for k in range(6)], dtype=np.int64)
-        self._taxes = [self._transform(ax, self.axes[ax]) for ax in AXES]
-        lo, hi = [], []
-        for ax in AXES:
-            a = self.axes[ax]
-            tol = _EXACT_RTOL * abs(a[0]) if len(a) == 1 else 1e-12 * (a[-1] - a[0])
-            lo.append(a[0] - tol)
-            hi.append(a[-1] + tol)
-        self._lo = np.array(lo)
-        self._hi = np.array(hi)
-        self._ip, self._fp, self._axis, self._bins = K.pack_grid(self._taxes, self._strides, self._lo, self._hi,
-                                                                 self._rho_s, self._g)
-        self._fixed_cache = {}
-        self._act = K.active_axes(self._ip)
-        # the queries at one (d, u*, z0) pay for its pre-interpolated table from this many on
-        self._auto_fixed_min = _AUTO_FIXED_PER_NODE * int(np.prod(self._lengths[:3]))
+        return table.reshape(-1, len(_CHANNELS))
 
     @staticmethod
     def _transform(ax, v):
