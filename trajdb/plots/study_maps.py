@@ -35,6 +35,43 @@ def _machine() -> str:
     return f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores"
 
 
+def _on_cluster(workers: int, run):
+    """``run(scheduler)`` on a local cluster of ``workers`` processes (>= 2; reached by its tcp address) or
+    here (1): (its result, a line saying which)."""
+    if workers >= 2:
+        from trajdb.cluster import local_cluster
+
+        with local_cluster(workers) as (address, note):
+            return run(address), note
+    return run("synchronous"), "one process, no cluster"
+
+
+def _grid_rows(ds: xr.Dataset, coords: dict, columns: dict) -> list[dict]:
+    """One table row per cell of a map over two dimensions: ``coords`` {column: dimension} then ``columns``
+    {column: (variable, cast)}, in the order of the cells (first dimension slowest)."""
+    (ca, da), (cb, db) = coords.items()
+    rows = []
+    for i, a in enumerate(ds[da].values):
+        for j, b in enumerate(ds[db].values):
+            rows.append({ca: float(a), cb: float(b),
+                         **{c: cast(ds[v].values[i, j]) for c, (v, cast) in columns.items()}})
+    return rows
+
+
+def _write_map(outdir: Path, stem: str, fig: Figure, fig_title: str, ds: xr.Dataset, markdown: str, rows,
+               title: str, extra: dict) -> list[Path]:
+    """fig_<stem>.png, <stem>.md/.csv and <stem>.nc of a map, each with the provenance of ``title`` + ``extra``."""
+    from trajdb.io import provenance_attrs, write_netcdf, write_table
+    from trajdb.plots.writer import save_figure
+
+    prov = provenance_attrs(title, extra)
+    written = [save_figure(fig, outdir / f"fig_{stem}.png", title=fig_title, provenance=prov)]
+    header = "\n".join(f"<!-- {k}: {v} -->" for k, v in prov.items())
+    written += write_table(outdir, stem, header + "\n\n" + markdown, rows, prov)
+    written.append(write_netcdf(ds, outdir / f"{stem}.nc", title=f"trajdb: {title}"))
+    return written
+
+
 def _edges(v, log=False):
     v = np.log10(v) if log else np.asarray(v, float)
     mid = 0.5 * (v[1:] + v[:-1])
@@ -103,16 +140,10 @@ def map_markdown(ds: xr.Dataset, cluster_note: str) -> str:
 
 
 def _rows(ds: xr.Dataset) -> list[dict]:
-    rows = []
-    for i, a in enumerate(ds["alpha_sup"].values):
-        for j, e in enumerate(ds["e_min"].values):
-            rows.append({"alpha_sup": float(a), "e_min_J": float(e), "regime": int(ds["regime"].values[i, j]),
-                         "steady_fraction": float(ds["steady"].values[i, j]),
-                         "mean_N": float(ds["mean_N"].values[i, j]),
-                         "N_in_f_in_Hz": float(ds["balance"].values[i, j]),
-                         "f_out_Hz": float(ds["f_out"].values[i, j]),
-                         "imbalance": float(ds["imbalance"].values[i, j])})
-    return rows
+    return _grid_rows(ds, {"alpha_sup": "alpha_sup", "e_min_J": "e_min"},
+                      {"regime": ("regime", int), "steady_fraction": ("steady", float), "mean_N": ("mean_N", float),
+                       "N_in_f_in_Hz": ("balance", float), "f_out_Hz": ("f_out", float),
+                       "imbalance": ("imbalance", float)})
 
 
 def make_map(outdir, *, database=None, workers: int = 2, quick: bool = False, progress: bool = True,
@@ -123,9 +154,7 @@ def make_map(outdir, *, database=None, workers: int = 2, quick: bool = False, pr
     (the tasks/s reported are that cluster's); 1 runs it here.  ``quick``: a
     6 x 6 map with T_final = 1 s (a smoke test, not the figure).
     """
-    from trajdb.io import provenance_attrs, write_netcdf, write_table
     from trajdb.paths import DEFAULT_DATABASE, resolve_database
-    from trajdb.plots.writer import save_figure
     from trajdb.studies.maps import DEFAULT_ALPHA_SUP, DEFAULT_E_MIN, des_regime_map
 
     database = resolve_database(database or DEFAULT_DATABASE, "--database")  # checked before any folder is made
@@ -134,31 +163,18 @@ def make_map(outdir, *, database=None, workers: int = 2, quick: bool = False, pr
     if quick:
         alpha, emin = alpha[::4] + alpha[-1:], emin[::4] + emin[-1:]
         over = {"des.t_final": 1.0, "des.t_transient": 0.5}
-    kw = dict(database=database, progress=progress, seeds=seeds, overrides=over)
-    if workers >= 2:
-        from trajdb.cluster import local_cluster
-
-        with local_cluster(workers) as (address, note):
-            ds = des_regime_map(alpha_sup=alpha, e_min=emin, scheduler=address, **kw)
-    else:
-        ds = des_regime_map(alpha_sup=alpha, e_min=emin, scheduler="synchronous", **kw)
-        note = "one process, no cluster"
+    ds, note = _on_cluster(workers, lambda sched: des_regime_map(
+        alpha_sup=alpha, e_min=emin, scheduler=sched, database=database, progress=progress, seeds=seeds,
+        overrides=over))
     machine = _machine()
-    ds.attrs["cluster"] = note
-    ds.attrs["machine"] = machine
+    ds.attrs.update(cluster=note, machine=machine)
     outdir = Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)
-    prov = provenance_attrs("Algorithm 3 regime map over (alpha_sup, e_min)",
-                            {"database": str(database), "quick": int(quick), "cluster": note, "machine": machine,
-                             "wall_seconds": ds.attrs["wall_seconds"],
-                             "tasks_per_second": ds.attrs["tasks_per_second"]})
-    written = [save_figure(fig_des_regime_map(ds), outdir / "fig_des_regime_map.png",
-                           title="Algorithm 3 over (alpha_sup, e_min): steady or runaway", provenance=prov)]
-    header = "\n".join(f"<!-- {k}: {v} -->" for k, v in prov.items())
-    written += write_table(outdir, "des_regime_map", header + "\n\n" + map_markdown(ds, f"{note}; {machine}"),
-                           _rows(ds), prov)
-    written.append(write_netcdf(ds, outdir / "des_regime_map.nc", title="trajdb: Algorithm 3 regime map"))
-    return written
+    return _write_map(outdir, "des_regime_map", fig_des_regime_map(ds),
+                      "Algorithm 3 over (alpha_sup, e_min): steady or runaway", ds,
+                      map_markdown(ds, f"{note}; {machine}"), _rows(ds), "Algorithm 3 regime map over (alpha_sup, e_min)",
+                      {"database": str(database), "quick": int(quick), "cluster": note, "machine": machine,
+                       "wall_seconds": ds.attrs["wall_seconds"], "tasks_per_second": ds.attrs["tasks_per_second"]})
 
 
 # --------------------------------------------------------------------------
@@ -269,16 +285,11 @@ def flux_map_markdown(ds: xr.Dataset, cluster_note: str) -> str:
 
 
 def _flux_rows(ds: xr.Dataset) -> list[dict]:
-    rows = []
-    for i, d in enumerate(ds["d"].values):
-        for j, u in enumerate(ds["ustar"].values):
-            rows.append({"d_m": float(d), "ustar_m_s": float(u), "Q_kg_m_s": float(ds["Q"].values[i, j]),
-                         "mean_N": float(ds["mean_N"].values[i, j]),
-                         "ustar_surface_m_s": float(ds["ustar_surface"].values[i, j]),
-                         "steady": int(ds["steady"].values[i, j]), "stop_reason": str(ds["stop_reason"].values[i, j]),
-                         "wall_family_s": float(ds["wall_family"].values[i, j]),
-                         "wall_des_s": float(ds["wall_des"].values[i, j])})
-    return rows
+    return _grid_rows(ds, {"d_m": "d", "ustar_m_s": "ustar"},
+                      {"Q_kg_m_s": ("Q", float), "mean_N": ("mean_N", float),
+                       "ustar_surface_m_s": ("ustar_surface", float), "steady": ("steady", int),
+                       "stop_reason": ("stop_reason", str), "wall_family_s": ("wall_family", float),
+                       "wall_des_s": ("wall_des", float)})
 
 
 def make_flux_map(outdir, *, workers: int = 2, quick: bool = False, progress: bool = True, family_root=None,
@@ -290,10 +301,10 @@ def make_flux_map(outdir, *, workers: int = 2, quick: bool = False, progress: bo
     to ``family_root`` (default OUT/families) and are reused by a rerun.
     ``quick``: 2 d x 3 u*, coarse families, 2 s runs (a smoke test, not the figure).
     """
-    from trajdb.io import provenance_attrs, write_netcdf, write_table
-    from trajdb.plots.writer import save_figure
+    from trajdb.setup import load_saltation_config
     from trajdb.studies import flux_map as fm
 
+    load_saltation_config(config)  # a bad preset is reported before any folder is made
     outdir = Path(outdir)
     kw: dict = dict(family_root=Path(family_root) if family_root is not None else outdir / "families",
                     progress=progress, seed=seed)
@@ -301,28 +312,13 @@ def make_flux_map(outdir, *, workers: int = 2, quick: bool = False, progress: bo
         kw.update(diameters=(2.0e-4, 4.0e-4), ustars=(0.3, 0.5, 0.7), reference_ustar=(0.5,), check_ustar=(0.7,),
                   axes=fm.QUICK_AXES, state_step=0.25, des_times=(2.0, 1.0),
                   overrides={"time.t_final": 2.0, "sampling.t_start": 1.0, "sampling.n_samples": 20})
-    from trajdb.setup import load_saltation_config
-
-    load_saltation_config(config)  # a bad preset is reported before any folder is made
-    if workers >= 2:
-        from trajdb.cluster import local_cluster
-
-        with local_cluster(workers) as (address, note):
-            ds = fm.flux_map(config, scheduler=address, **kw)
-    else:
-        ds = fm.flux_map(config, scheduler="synchronous", **kw)
-        note = "one process, no cluster"
+    ds, note = _on_cluster(workers, lambda sched: fm.flux_map(config, scheduler=sched, **kw))
     machine = _machine()
     ds.attrs.update(cluster=note, machine=machine)
-    prov = provenance_attrs("Q over (u*, d): discrete events with wind feedback on wind families",
-                            {"preset": config, "quick": int(quick), "cluster": note, "machine": machine,
-                             "wall_seconds": ds.attrs["wall_seconds"],
-                             "cell_tasks_per_second": ds.attrs["cell_tasks_per_second"],
-                             "families": str(kw["family_root"])})
-    written = [save_figure(fig_des_flux_map(ds), outdir / "fig_des_flux_map.png",
-                           title="Q over (u*, d), DES with wind feedback", provenance=prov)]
-    header = "\n".join(f"<!-- {k}: {v} -->" for k, v in prov.items())
-    written += write_table(outdir, "des_flux_map", header + "\n\n" + flux_map_markdown(ds, f"{note}; {machine}"),
-                           _flux_rows(ds), prov)
-    written.append(write_netcdf(ds, outdir / "des_flux_map.nc", title="trajdb: Q over (u*, d), DES with feedback"))
-    return written
+    return _write_map(outdir, "des_flux_map", fig_des_flux_map(ds), "Q over (u*, d), DES with wind feedback", ds,
+                      flux_map_markdown(ds, f"{note}; {machine}"), _flux_rows(ds),
+                      "Q over (u*, d): discrete events with wind feedback on wind families",
+                      {"preset": config, "quick": int(quick), "cluster": note, "machine": machine,
+                       "wall_seconds": ds.attrs["wall_seconds"],
+                       "cell_tasks_per_second": ds.attrs["cell_tasks_per_second"],
+                       "families": str(kw["family_root"])})

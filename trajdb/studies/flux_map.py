@@ -87,11 +87,6 @@ def interpolate_shape(ustar: float, ref_ustar, ref_shapes) -> np.ndarray:
     return (1.0 - w) * ref_shapes[k] + w * ref_shapes[k + 1]
 
 
-def _states(ustar: float, step: float) -> np.ndarray:
-    st = np.arange(0.0, ustar - 1e-9, step)
-    return np.append(st, ustar)
-
-
 def _alg1_task(config, overrides, seed):
     from trajdb.studies.flux import _one_run
 
@@ -165,9 +160,9 @@ def flux_map(config="feedback/quartz242", diameters=DEFAULT_D, ustars=DEFAULT_US
     at those cells; the phases' wall times and tasks/s as attributes.
     """
     from trajdb.cluster import interrupt_flag, make_runner
-    from trajdb.family import WindFamily
     from trajdb.physics import threshold_shao_lu
     from trajdb.studies.flux import preset_for_diameter
+    from trajdb.studies.lookup_feedback import family_from_saltation, family_states
 
     diameters = tuple(float(d) for d in diameters)
     ustars = tuple(float(u) for u in ustars)
@@ -203,14 +198,14 @@ def flux_map(config="feedback/quartz242", diameters=DEFAULT_D, ustars=DEFAULT_US
                     raise RuntimeError(f"flux_map: no reference Algorithm 1 run reached a steady state with grains "
                                        f"at d = {d:g} m (u* = {list(refs)} m/s); choose larger reference_ustar")
                 level = alg1[(i, ok[0])]["level"]
-                dl = math.log(level[2] / level[1] - 1.0)
                 shapes = [np.nan_to_num(alg1[(i, j)]["tau_p"]) / alg1[(i, j)]["tau_p"][0] for j in ok]
                 for j, u in enumerate(ustars):
-                    fam = WindFamily(d=d, ustar=u, z0=cfg.flow.z0, dl=dl,
-                                     shape=interpolate_shape(u, [alg1_u[k] for k in ok], shapes),
-                                     states=_states(u, state_step), physics=cfg.physics,
-                                     source=f"flux map: {cfg.name} at d = {d:g} m, u* = {u:g} m/s, shape "
-                                            f"interpolated from Algorithm 1 at u* = {[alg1_u[k] for k in ok]} m/s")
+                    # the shape (s(0) = 1) stands for tau_p: family_from_saltation normalises it to itself
+                    fam = family_from_saltation(
+                        level, interpolate_shape(u, [alg1_u[k] for k in ok], shapes), d=d, ustar=u,
+                        z0=cfg.flow.z0, physics=cfg.physics, states=family_states(u, state_step),
+                        source=f"flux map: {cfg.name} at d = {d:g} m, u* = {u:g} m/s, shape interpolated "
+                               f"from Algorithm 1 at u* = {[alg1_u[k] for k in ok]} m/s")
                     folder = _family_folder(root, fam, axes)
                     fams[(i, j)] = folder
                     c_tasks.append((("cell", i, j), _cell_task, (config, per_d[d], u, fam.to_json(), str(folder), axes,
