@@ -487,7 +487,7 @@ def write_results(out, mach, rows, n, t_sp, ts_sp, t_ad1, t_adp, t_nm1, t_nml, r
     L.append("\nPeak RSS: `VmHWM` of the build process (`/proc/self/status`; default scheduler: "
              "plain threads inside that process, so it covers the workers too).  Before issue 15 (commit 2364bb3, "
              "dask.distributed threads, NetCDF parts, open_mfdataset assembly): adaptive Table 2.1 9.3-10.9 s, "
-             "peak RSS 351-365 MiB.\n")
+             "peak RSS 351-365 MiB; the Newmark build (`make database`) 98.5-138.5 s.\n")
     L += lookup_lines
     if extra:
         L.append("## Other components\n")
