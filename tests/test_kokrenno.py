@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import stats
 
-from trajdb.beds import DiracDiameter
+from trajdb.beds import DiracDiameter, TruncatedNormalDiameter
 from trajdb.impact import SplashKokRenno2009
 from trajdb.impact.registry import impact_model_from_mapping
 from trajdb.physics import DEFAULT_PHYSICS, particle_mass
@@ -133,3 +133,22 @@ def test_same_seed_same_splash():
     b, _ = _impacts(3.0, 1000, seed=11)
     np.testing.assert_array_equal(a.e1, b.e1)
     np.testing.assert_array_equal(a.phi1, b.phi1)
+
+
+@pytest.mark.parametrize("model", [SplashKokRenno2009(), SplashKokRenno2009(e_min=1e-9), SplashKokRenno2009(a=0.0),
+                                   SplashKokRenno2009(diameters=TruncatedNormalDiameter(3e-4, 1e-4, 1e-4, 6e-4),
+                                                      e_min=1e-10)],
+                         ids=["published", "e_min", "no_ejecta", "polydisperse"])
+def test_compiled_impact_equals_the_numpy_reference_to_the_bit(model):
+    """The numba kernels draw numpy's numbers in numpy's order: same grains, same Generator state after."""
+    for seed in range(12):
+        g = np.random.default_rng(seed)
+        n = int(g.integers(0, 300))
+        e0, th, ph = 10 ** g.uniform(-10, -5, n), g.uniform(0, 90, n), g.uniform(-180, 180, n)
+        d0 = None if seed % 2 else g.uniform(1e-4, 5e-4, n)
+        r1, r2 = np.random.default_rng(100 + seed), np.random.default_rng(100 + seed)
+        a, b = model.impact(e0, th, ph, r1, d0=d0), model.impact_reference(e0, th, ph, r2, d0=d0)
+        for f in ("e1", "theta1", "phi1", "d", "parent", "is_rebound", "e_post"):
+            np.testing.assert_array_equal(getattr(a, f), getattr(b, f), err_msg=f)
+        assert a.n_impacts == b.n_impacts == n
+        assert r1.bit_generator.state == r2.bit_generator.state

@@ -37,6 +37,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from trajdb._jit import jit
 from trajdb.beds import DiracDiameter
 from trajdb.checks import check_interval, check_scalar
 from trajdb.impact.model import ImpactResult, empty_result, splash_inputs, to_thesis_angles
@@ -179,8 +180,31 @@ class SplashKokRenno2009:
         Random draws, in this order: rebound (uniform), alpha_R^2 (normal),
         rebound angle (exponential), number of ejecta (Poisson), then per
         ejected grain: diameter, speed, angle (exponentials), plane (uniform).
-        ``e_post`` is NaN (no dissipation stage).
+        ``e_post`` is NaN (no dissipation stage).  Compiled (:func:`_rebounds`,
+        :func:`_ejecta`: numba's Generator draws numpy's numbers from the same
+        state); :meth:`impact_reference` is the same in numpy, to the bit.
         """
+        e0, theta0, phi0, d0, m0, v_i = splash_inputs(self, e0, theta0, phi0, rng, d0)
+        n = e0.size
+        draw = (rng, self.rebound_probability(v_i), self.mean_ejecta(v_i, d0), v_i, m0, self.alpha_r2_mean,
+                self.alpha_r2_std, self.rebound_angle)
+        rest = (self.alpha_ej_divisor, self.a, math.sqrt(self.physics.g * self.bed_diameter), self.ejecta_angle,
+                self.phi_spread[0], self.phi_spread[1], self.e_min)
+        if isinstance(self.diameters, DiracDiameter):  # the bed draws nothing: one kernel call
+            d_bed = float(self.diameters.d)
+            m_bed = float(particle_mass(np.array([d_bed]), self.physics)[0])
+            e1, theta, phi, d, parent, flag = _impact_dirac(*draw, e0, phi0, d0, d_bed, m_bed, *rest)
+        else:  # the ejecta's diameters are drawn between the counts and their speeds
+            rebounds, alpha_r, ang_r, e_r, p_r, n_ej = _rebounds(*draw)
+            d_ej = np.asarray(self.diameters.sample(int(n_ej.sum()), rng), float)
+            e1, theta, phi, d, parent, flag = _ejecta(rng, n_ej, rebounds, alpha_r, ang_r, e_r, p_r, e0, phi0, d0,
+                                                      m0, v_i, d_ej, particle_mass(d_ej, self.physics), *rest)
+        if parent.size == 0:
+            return empty_result(n, np.full(n, np.nan))
+        return ImpactResult(e1, theta, phi, d, parent, flag, n, np.full(n, np.nan))
+
+    def impact_reference(self, e0, theta0, phi0, rng: np.random.Generator, d0=None) -> ImpactResult:
+        """:meth:`impact` in numpy (the first implementation, kept as its reference: same draws, same results)."""
         e0, theta0, phi0, d0, m0, v_i = splash_inputs(self, e0, theta0, phi0, rng, d0)
         n = e0.size
         D = self.bed_diameter
@@ -224,3 +248,116 @@ class SplashKokRenno2009:
         return ImpactResult(cat([e_r[reb], e_ej[keep]])[order], cat([th_r, th_e])[order], cat([ph_r, ph_e])[order],
                             cat([d0[reb], d_ej[keep]])[order], parent[order].astype(np.int64), flag[order], n,
                             np.full(n, np.nan))
+
+
+# --------------------------------------------------------------------------
+# Kernels of SplashKokRenno2009.impact: numpy's draws, in numpy's order, from the caller's Generator
+# (numba draws from the same bit generator state, with the same algorithms), and the same arithmetic in the
+# same order as impact_reference, so the results are equal to the bit.  Per call ~100 numpy operations
+# become two calls (an Algorithm 1 step with feedback calls it once per time step with a few impacts).
+# --------------------------------------------------------------------------
+
+@jit
+def _rebounds(rng, prob, lam, v_i, m0, r2_mean, r2_std, angle_mean):
+    """Per impact: rebound?, alpha_R, rebound angle from the horizontal, rebound energy and momentum, ejecta count."""
+    n = prob.shape[0]
+    rebounds = np.empty(n, dtype=np.bool_)
+    alpha_r = np.empty(n)
+    ang_r = np.empty(n)
+    e_r = np.empty(n)
+    p_r = np.empty(n)
+    n_ej = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        rebounds[i] = rng.random() < prob[i]
+    for i in range(n):
+        alpha_r[i] = math.sqrt(min(max(r2_mean + r2_std * rng.standard_normal(), 0.01), 0.999))
+    for i in range(n):
+        ang_r[i] = min(max(rng.exponential(angle_mean), 1.0), 179.0)
+    for i in range(n):
+        v_r = alpha_r[i] * v_i[i]
+        e_r[i] = 0.5 * m0[i] * v_r * v_r if rebounds[i] else 0.0
+        p_r[i] = m0[i] * v_r if rebounds[i] else 0.0
+    for i in range(n):
+        n_ej[i] = rng.poisson(lam[i])
+    return rebounds, alpha_r, ang_r, e_r, p_r, n_ej
+
+
+@jit
+def _ejecta(rng, n_ej, rebounds, alpha_r, ang_r, e_r, p_r, e0, phi0, d0, m0, v_i, d_ej, m_ej, divisor, a, sgd,
+            angle_mean, spread_lo, spread_hi, e_min):
+    """The ejecta's draws (speed, angle, plane), the conservation factor per impact, and the grains leaving the
+    bed, per impact the rebound first: (energy, theta from the vertical, phi (as :func:`to_thesis_angles`), d,
+    parent, is_rebound)."""
+    n = n_ej.shape[0]
+    k = d_ej.shape[0]
+    par = np.empty(k, dtype=np.int64)
+    j = 0
+    for i in range(n):
+        for _ in range(n_ej[i]):
+            par[j] = i
+            j += 1
+    v_ej = np.empty(k)
+    for j in range(k):
+        v_ej[j] = rng.exponential(1.0) * ((1.0 - alpha_r[par[j]]) / divisor / a * sgd)
+    ang_e = np.empty(k)
+    for j in range(k):
+        ang_e[j] = min(max(rng.exponential(angle_mean), 1.0), 179.0)
+    plane = np.empty(k)
+    for j in range(k):
+        plane[j] = phi0[par[j]] + rng.uniform(spread_lo, spread_hi)
+    e_sum = np.zeros(n)
+    p_sum = np.zeros(n)
+    for j in range(k):
+        e_sum[par[j]] += 0.5 * m_ej[j] * v_ej[j] * v_ej[j]
+    for j in range(k):
+        p_sum[par[j]] += m_ej[j] * v_ej[j]
+    f = np.ones(n)
+    for i in range(n):
+        if e_sum[i] > 0:
+            f_e = math.sqrt(max(e0[i] - e_r[i], 0.0) / e_sum[i])
+            f_p = max(m0[i] * v_i[i] - p_r[i], 0.0) / p_sum[i]
+            f[i] = min(1.0, min(f_e, f_p))
+    e_ej = np.empty(k)
+    for j in range(k):
+        v = v_ej[j] * f[par[j]]
+        e_ej[j] = 0.5 * m_ej[j] * v * v
+    m = 0
+    for i in range(n):
+        m += rebounds[i] and e_r[i] >= e_min and e_r[i] > 0
+    for j in range(k):
+        m += e_ej[j] >= e_min and e_ej[j] > 0
+    e1 = np.empty(m)
+    ang = np.empty(m)
+    pl = np.empty(m)
+    d = np.empty(m)
+    parent = np.empty(m, dtype=np.int64)
+    flag = np.empty(m, dtype=np.bool_)
+    o = 0
+    j = 0
+    for i in range(n):
+        if rebounds[i] and e_r[i] >= e_min and e_r[i] > 0:
+            e1[o], ang[o], pl[o], d[o], parent[o], flag[o] = e_r[i], ang_r[i], phi0[i], d0[i], i, True
+            o += 1
+        for _ in range(n_ej[i]):
+            if e_ej[j] >= e_min and e_ej[j] > 0:
+                e1[o], ang[o], pl[o], d[o], parent[o], flag[o] = e_ej[j], ang_e[j], plane[j], d_ej[j], i, False
+                o += 1
+            j += 1
+    theta = np.empty(m)
+    phi = np.empty(m)
+    for o in range(m):  # to_thesis_angles
+        theta[o] = abs(90.0 - ang[o])
+        p = pl[o] + 180.0 if ang[o] > 90.0 else pl[o]
+        p = (p + 180.0) % 360.0 - 180.0
+        phi[o] = 180.0 if p == -180.0 else p
+    return e1, theta, phi, d, parent, flag
+
+
+@jit
+def _impact_dirac(rng, prob, lam, v_i, m0, r2_mean, r2_std, angle_r, e0, phi0, d0, d_bed, m_bed, divisor, a, sgd,
+                  angle_e, spread_lo, spread_hi, e_min):
+    """:func:`_rebounds` then :func:`_ejecta` for a bed of one diameter (whose sample draws nothing)."""
+    rebounds, alpha_r, ang_r, e_r, p_r, n_ej = _rebounds(rng, prob, lam, v_i, m0, r2_mean, r2_std, angle_r)
+    k = n_ej.sum()
+    return _ejecta(rng, n_ej, rebounds, alpha_r, ang_r, e_r, p_r, e0, phi0, d0, m0, v_i, np.full(k, d_bed),
+                   np.full(k, m_bed), divisor, a, sgd, angle_e, spread_lo, spread_hi, e_min)
