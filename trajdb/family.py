@@ -95,8 +95,9 @@ def _state_file(k: int) -> str:
 
 def build_family(family: WindFamily, folder, *, e1, theta1, phi1, method: str = "adaptive",
                  scheduler="synchronous", workers: int | None = None, progress: bool = False,
-                 overwrite: bool = False) -> Path:
-    """One database per state of ``family`` over the (e1 [J], theta1, phi1 [degree]) axes, into ``folder``."""
+                 overwrite: bool = False, **method_params) -> Path:
+    """One database per state of ``family`` over the (e1 [J], theta1, phi1 [degree]) axes, into ``folder``
+    (``method_params``, e.g. ``rtol``, go to the integrator as in :func:`trajdb.database.build_database`)."""
     from trajdb.database import build_database
     from trajdb.grid import GridSpec
 
@@ -109,7 +110,8 @@ def build_family(family: WindFamily, folder, *, e1, theta1, phi1, method: str = 
                     z0=(family.z0,), name="wind_family")
     for k, us in enumerate(family.states):
         build_database(spec, folder / _state_file(k), method=method, scheduler=scheduler, workers=workers,
-                       progress=progress, overwrite=True, physics=family.physics, wind=family.profile(us))
+                       progress=progress, overwrite=True, physics=family.physics, wind=family.profile(us),
+                       **method_params)
     tmp = manifest.with_name(f".{manifest.name}.tmp")
     tmp.write_text(json.dumps(family.to_json(), indent=1))
     tmp.replace(manifest)

@@ -19,7 +19,7 @@ there by :func:`trajdb.studies.flux.preset_for_diameter`, nothing refitted):
    shape).
 3. **Every cell** (d, u*): one task builds the cell's wind family (states
    u*_s = 0, 0.1, ... m/s and u*; the (e1, theta1, phi1) axes of
-   :data:`MAP_AXES`) and runs the DES with feedback on it.  Families are
+   :data:`MAP_AXES`, integrated to :data:`FAMILY_RTOL`) and runs the DES with feedback on it.  Families are
    kept in ``family_root`` under a name with a hash of everything they are
    built from, so a rerun (or a later map sharing cells) reuses them and a
    changed shape never reuses a stale one.
@@ -46,6 +46,7 @@ import xarray as xr
 from trajdb.setup import load_saltation_config
 
 __all__ = ["flux_map", "DEFAULT_D", "DEFAULT_USTAR", "REFERENCE_USTAR", "CHECK_USTAR", "MAP_AXES", "STATE_STEP",
+           "FAMILY_RTOL",
            "QUICK_AXES", "interpolate_shape"]
 
 logger = logging.getLogger(__name__)
@@ -67,6 +68,11 @@ STATE_STEP = 0.1
 MAP_AXES = {"e1": tuple(float(e) for e in np.geomspace(1e-14, 1e-5, 28)),
             "theta1": (0.25, *(float(t) for t in np.arange(1.0, 89.1, 4.0))),
             "phi1": tuple(float(p) for p in np.arange(0.0, 180.1, 30.0))}
+#: Relative tolerance of the adaptive integration of a cell's family (the databases' default is 1e-10).  Measured
+#: (242 um, u* = 0.7 m/s, 8 states): 1e-8 builds the family in 1.5 s instead of 5.0 s, its nodes within 1e-5 (e0)
+#: and 1e-4 (x_impact) of the default's at the 99.9th percentile, far inside the interpolation error of the
+#: lookup; the DES's Q moved by -0.6 %, within the scatter of 3 seeds (+-0.7 %).
+FAMILY_RTOL = 1e-8
 #: Coarse axes of the ``quick`` smoke test (not a map to read).
 QUICK_AXES = {"e1": tuple(float(e) for e in np.geomspace(1e-14, 1e-5, 12)),
               "theta1": (0.25, 5.0, 15.0, 30.0, 45.0, 60.0, 75.0, 89.0),
@@ -95,14 +101,14 @@ def _alg1_task(config, overrides, seed):
     return {k: s[k] for k in keep}
 
 
-def _family_folder(root: Path, family, axes) -> Path:
+def _family_folder(root: Path, family, axes, rtol) -> Path:
     doc = {"family": {k: v for k, v in family.to_json().items() if k != "source"},
-           "axes": {k: list(v) for k, v in axes.items()}}
+           "axes": {k: list(v) for k, v in axes.items()}, "rtol": rtol}
     digest = hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:10]
     return root / f"d{family.d * 1e6:.0f}um_ustar{family.ustar:.3f}_{digest}"
 
 
-def _cell_task(config, overrides, ustar, family_doc, folder, axes, seed_key, des_times):
+def _cell_task(config, overrides, ustar, family_doc, folder, axes, rtol, seed_key, des_times):
     """Build (or reuse) the cell's family, run the DES with feedback on it; a summary."""
     from trajdb.family import FAMILY_MANIFEST, FamilyLookup, WindFamily, build_family
     from trajdb.simulate.des_feedback import simulate_des_feedback
@@ -112,7 +118,8 @@ def _cell_task(config, overrides, ustar, family_doc, folder, axes, seed_key, des
     t = time.perf_counter()
     reused = (folder / FAMILY_MANIFEST).is_file()
     if not reused:
-        build_family(WindFamily.from_json(family_doc), folder, **axes, overwrite=True, scheduler="synchronous")
+        build_family(WindFamily.from_json(family_doc), folder, **axes, overwrite=True, scheduler="synchronous",
+                     rtol=rtol)
     wall_family = time.perf_counter() - t
     setup = des_setup_from_saltation(config, ustar=ustar, family_folder=folder, overrides=overrides,
                                      t_final=des_times[0], t_transient=des_times[1])
@@ -144,7 +151,8 @@ def _run_tasks(tasks, runner, stop, desc: str, progress: bool) -> tuple[dict, fl
 
 def flux_map(config="feedback/quartz242", diameters=DEFAULT_D, ustars=DEFAULT_USTAR, *, family_root,
              reference_ustar=REFERENCE_USTAR, check_ustar=CHECK_USTAR, seed: int = 0, axes=None,
-             state_step: float = STATE_STEP, overrides: Mapping[str, Any] | None = None,
+             state_step: float = STATE_STEP, family_rtol: float = FAMILY_RTOL,
+             overrides: Mapping[str, Any] | None = None,
              des_times: tuple[float | None, float | None] = (None, None), scheduler="synchronous", workers: int | None = None,
              progress: bool = True) -> xr.Dataset:
     """Q over (d, u*) on the DES path with feedback, validated against Algorithm 1 (see the module docstring).
@@ -175,6 +183,8 @@ def flux_map(config="feedback/quartz242", diameters=DEFAULT_D, ustars=DEFAULT_US
             raise ValueError(f"flux_map: {name} has repeated values: {list(vals)}")
     if not state_step > 0:
         raise ValueError(f"flux_map: state_step = {state_step!r} m/s must be > 0")
+    if not 0 < family_rtol < 1:
+        raise ValueError(f"flux_map: family_rtol = {family_rtol!r} must be in (0, 1)")
     axes = {k: tuple(v) for k, v in (axes or MAP_AXES).items()}
     over = dict(overrides or {})
     per_d = {d: {**preset_for_diameter(config, d), **over} for d in diameters}
@@ -206,15 +216,17 @@ def flux_map(config="feedback/quartz242", diameters=DEFAULT_D, ustars=DEFAULT_US
                         z0=cfg.flow.z0, physics=cfg.physics, states=family_states(u, state_step),
                         source=f"flux map: {cfg.name} at d = {d:g} m, u* = {u:g} m/s, shape interpolated "
                                f"from Algorithm 1 at u* = {[alg1_u[k] for k in ok]} m/s")
-                    folder = _family_folder(root, fam, axes)
+                    folder = _family_folder(root, fam, axes, family_rtol)
                     fams[(i, j)] = folder
                     c_tasks.append((("cell", i, j), _cell_task, (config, per_d[d], u, fam.to_json(), str(folder), axes,
-                                                         (int(seed), i, j), tuple(des_times))))
+                                                         family_rtol, (int(seed), i, j), tuple(des_times))))
             cells, wall_cells = _run_tasks(c_tasks, runner, stop, "DES cells", progress)
     finally:
         runner.close()
-    return _assemble(config, diameters, ustars, alg1_u, refs, alg1, cells, cfgs, fams, axes, state_step,
+    out = _assemble(config, diameters, ustars, alg1_u, refs, alg1, cells, cfgs, fams, axes, state_step,
                      wall_alg1, wall_cells, seed, threshold_shao_lu)
+    out.attrs["family_rtol"] = float(family_rtol)
+    return out
 
 
 def _assemble(config, diameters, ustars, alg1_u, refs, alg1, cells, cfgs, fams, axes, state_step, wall_alg1,
