@@ -83,6 +83,8 @@ def test_a_two_worker_tcp_cluster_gives_the_same_map_and_reuses_the_families(sma
         cluster = flux_map(PRESET, family_root=root, scheduler=address, **SMALL)
     xr.testing.assert_identical(_data(serial), _data(cluster))
     assert cluster.attrs["families_reused"] == 2 and int(cluster["family_reused"].sum()) == 2
+    assert serial.attrs["alg1_reused"] == 0 and cluster.attrs["alg1_reused"] == 2  # the runs are kept too
+    assert len(list((root / "alg1").glob("*.npz"))) == 2
 
 
 def test_a_changed_shape_never_reuses_a_family(small_map, tmp_path):
@@ -116,3 +118,13 @@ def test_make_flux_map_writes_figure_table_and_file(tmp_path):
         assert ds["Q"].attrs["units"] == "kg m-1 s-1" and ds.sizes["d"] == 2 and ds.sizes["ustar"] == 3
         assert ds["role_alg1"].attrs["flag_meanings"] == "family_shape held_out_check"
     assert (tmp_path / "m" / "families").is_dir()
+
+
+def test_a_damaged_kept_algorithm1_run_is_run_again(tmp_path):
+    first = flux_map(PRESET, family_root=tmp_path, **SMALL)
+    files = sorted((tmp_path / "alg1").glob("*.npz"))
+    assert len(files) == 2
+    files[0].write_bytes(b"not an npz")
+    again = flux_map(PRESET, family_root=tmp_path, **SMALL)
+    assert again.attrs["alg1_reused"] == 1 and again.attrs["families_reused"] == 2
+    xr.testing.assert_identical(_data(first), _data(again))

@@ -22,7 +22,8 @@ there by :func:`trajdb.studies.flux.preset_for_diameter`, nothing refitted):
    :data:`MAP_AXES`, integrated to :data:`FAMILY_RTOL`) and runs the DES with feedback on it.  Families are
    kept in ``family_root`` under a name with a hash of everything they are
    built from, so a rerun (or a later map sharing cells) reuses them and a
-   changed shape never reuses a stale one.
+   changed shape never reuses a stale one.  The Algorithm 1 summaries are
+   kept there too (``alg1/``, named by a hash of the whole setup and seed).
 
 The cell tasks and the Algorithm 1 runs go through
 :func:`trajdb.cluster.make_runner` (serial, threads, a local dask cluster or
@@ -36,6 +37,7 @@ import hashlib
 import json
 import logging
 import math
+import os
 import time
 from pathlib import Path
 from typing import Any, Mapping
@@ -93,12 +95,39 @@ def interpolate_shape(ustar: float, ref_ustar, ref_shapes) -> np.ndarray:
     return (1.0 - w) * ref_shapes[k] + w * ref_shapes[k + 1]
 
 
-def _alg1_task(config, overrides, seed):
+_ALG1_KEEP = ("Q", "n_airborne", "ustar_surface", "steady_state", "stop_reason", "wall_time", "level", "tau_p")
+
+
+def _alg1_file(root: Path, config, overrides, seed) -> Path:
+    """Where the summary of the Algorithm 1 run of (setup, seed) is kept: named by a hash of the whole setup."""
+    toml = load_saltation_config(config, overrides).toml
+    digest = hashlib.sha256(f"{toml}|seed={int(seed)}".encode()).hexdigest()[:16]
+    return root / "alg1" / f"{digest}.npz"
+
+
+def _alg1_task(config, overrides, seed, cache_file):
+    """The summary of one Algorithm 1 run (read back from ``cache_file`` when a run of this setup and seed is
+    kept there; written there otherwise)."""
     from trajdb.studies.flux import _one_run
 
+    cache_file = Path(cache_file)
+    if cache_file.is_file():
+        try:
+            with np.load(cache_file, allow_pickle=False) as z:
+                out = {k: (str(z[k]) if k == "stop_reason" else z[k] if z[k].ndim else float(z[k]))
+                       for k in _ALG1_KEEP}
+            out["reused"] = 1
+            return out
+        except (OSError, ValueError, KeyError):
+            pass  # damaged: run again
     s = _one_run(config, overrides, seed)
-    keep = ("Q", "n_airborne", "ustar_surface", "steady_state", "stop_reason", "wall_time", "level", "tau_p")
-    return {k: s[k] for k in keep}
+    out = {k: s[k] for k in _ALG1_KEEP}
+    cache_file.parent.mkdir(parents=True, exist_ok=True)
+    tmp = cache_file.with_name(f".{cache_file.name}.tmp-{os.getpid()}.npz")
+    np.savez(tmp, **{k: np.asarray(v) for k, v in out.items()})
+    os.replace(tmp, cache_file)
+    out["reused"] = 0
+    return out
 
 
 def _family_folder(root: Path, family, axes, rtol) -> Path:
@@ -196,7 +225,9 @@ def flux_map(config="feedback/quartz242", diameters=DEFAULT_D, ustars=DEFAULT_US
     runner = make_runner(scheduler, workers)
     try:
         with interrupt_flag() as stop:
-            a_tasks = [(("alg1", i, j), _alg1_task, (config, {**per_d[d], "flow.ustar": u}, seed))
+            a_tasks = [(("alg1", i, j), _alg1_task, (config, {**per_d[d], "flow.ustar": u}, seed,
+                                                     str(_alg1_file(root, config, {**per_d[d], "flow.ustar": u},
+                                                                    seed))))
                        for i, d in enumerate(diameters) for j, u in enumerate(alg1_u)]
             alg1, wall_alg1 = _run_tasks(a_tasks, runner, stop, "Algorithm 1 runs", progress)
             c_tasks, fams = [], {}
@@ -305,6 +336,7 @@ def _assemble(config, diameters, ustars, alg1_u, refs, alg1, cells, cfgs, fams, 
         "cell_tasks_per_second": round(n_c / wall_cells, 4) if wall_cells > 0 else float("nan"),
         "wall_seconds": round(wall_alg1 + wall_cells, 3),
         "families_reused": int(grid("family_reused").sum()),
+        "alg1_reused": int(agrid("reused").sum()),
         **ratios,
     })
     return out
