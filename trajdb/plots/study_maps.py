@@ -172,7 +172,8 @@ def make_map(outdir, *, database=None, workers: int = 2, quick: bool = False, pr
     outdir.mkdir(parents=True, exist_ok=True)
     return _write_map(outdir, "des_regime_map", fig_des_regime_map(ds),
                       "Algorithm 3 over (alpha_sup, e_min): steady or runaway", ds,
-                      map_markdown(ds, f"{note}; {machine}"), _rows(ds), "Algorithm 3 regime map over (alpha_sup, e_min)",
+                      map_markdown(ds, f"{note}; {machine}"), _rows(ds),
+                      "Algorithm 3 regime map over (alpha_sup, e_min)",
                       {"database": str(database), "quick": int(quick), "cluster": note, "machine": machine,
                        "wall_seconds": ds.attrs["wall_seconds"], "tasks_per_second": ds.attrs["tasks_per_second"]})
 

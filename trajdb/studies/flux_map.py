@@ -182,8 +182,8 @@ def flux_map(config="feedback/quartz242", diameters=DEFAULT_D, ustars=DEFAULT_US
              reference_ustar=REFERENCE_USTAR, check_ustar=CHECK_USTAR, seed: int = 0, axes=None,
              state_step: float = STATE_STEP, family_rtol: float = FAMILY_RTOL,
              overrides: Mapping[str, Any] | None = None,
-             des_times: tuple[float | None, float | None] = (None, None), scheduler="synchronous", workers: int | None = None,
-             progress: bool = True) -> xr.Dataset:
+             des_times: tuple[float | None, float | None] = (None, None), scheduler="synchronous",
+             workers: int | None = None, progress: bool = True) -> xr.Dataset:
     """Q over (d, u*) on the DES path with feedback, validated against Algorithm 1 (see the module docstring).
 
     ``config`` is an Algorithm 1 feedback preset (moved to each d by
@@ -286,7 +286,8 @@ def _assemble(config, diameters, ustars, alg1_u, refs, alg1, cells, cfgs, fams, 
     data = {
         "Q": (dims, q, {"units": "kg m-1 s-1", "long_name": "steady horizontal mass flux Q, DES with feedback"}),
         "mean_N": (dims, grid("mean_N"), {"units": "1", "long_name": "mean number of airborne grains (DES)"}),
-        "ustar_surface": (dims, grid("ustar_surface"), {"units": "m s-1", "long_name": "surface friction velocity u*_s (DES)"}),
+        "ustar_surface": (dims, grid("ustar_surface"),
+                          {"units": "m s-1", "long_name": "surface friction velocity u*_s (DES)"}),
         "steady": (dims, grid("steady_state", np.int8),
                    {"units": "1", "long_name": "1 if the DES reached a steady state",
                     "flag_values": np.array([0, 1], np.int8), "flag_meanings": "not_steady steady"}),
