@@ -128,3 +128,16 @@ def test_a_damaged_kept_algorithm1_run_is_run_again(tmp_path):
     again = flux_map(PRESET, family_root=tmp_path, **SMALL)
     assert again.attrs["alg1_reused"] == 1 and again.attrs["families_reused"] == 2
     xr.testing.assert_identical(_data(first), _data(again))
+
+
+@pytest.mark.parametrize("option", ["--out", "--families"])
+def test_cli_refuses_a_file_for_a_folder_in_one_line(tmp_path, capsys, option):
+    from trajdb.cli import main
+
+    f = tmp_path / "a_file"
+    f.write_text("x")
+    args = ["figures", "fluxmap", "--quick", "--quiet", "--out", str(tmp_path / "out"), option, str(f)]
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == f"trajdb: error: {option} {f}: is a file, not a folder"
+    assert not (tmp_path / "out").exists()  # nothing made before the check

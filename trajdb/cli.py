@@ -271,6 +271,9 @@ def _cmd_figures(args):
 
     matplotlib.use("Agg")
     out = Path(args.out or f"figures/{args.chapter}")
+    for option, folder in (("--out", out), ("--families", args.families)):
+        if folder is not None and Path(folder).exists() and not Path(folder).is_dir():
+            raise UsageError(f"{option} {folder}: is a file, not a folder")
     if args.chapter == "chapter2":
         from trajdb.plots.chapter2 import make_chapter2
 
