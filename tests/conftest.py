@@ -21,6 +21,29 @@ def pytest_unconfigure(config):
         os.environ.pop("TRAJDB_CACHE_DIR", None)
 
 
+def interrupt_after(cmd, delay: float, timeout: float, cwd=None):
+    """Start ``cmd``, send it SIGINT after ``delay`` s and wait up to ``timeout`` s: (return code, stderr,
+    seconds from the signal to the exit), or None when it hung (then killed).  In the child SIGINT has its
+    default action, as a terminal delivers it, even if this test run was started with SIGINT ignored (a
+    background job of a non-interactive shell), so Python installs its handler."""
+    import signal
+    import subprocess
+    import time
+
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=cwd,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    time.sleep(delay)
+    proc.send_signal(signal.SIGINT)
+    t0 = time.monotonic()
+    try:
+        _, err = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.communicate()
+        return None
+    return proc.returncode, err, time.monotonic() - t0
+
+
 @pytest.fixture
 def rng():
     return np.random.default_rng(20261214)

@@ -23,6 +23,8 @@ from trajdb.database import build_database
 from trajdb.grid import GridSpec
 from trajdb.io import to_toml
 
+from .conftest import interrupt_after
+
 #: 20 blocks of 2072 trajectories: about 1.5 s of adaptive integration on 2 cores.
 GRID = GridSpec(name="robust", e1=tuple(float(x) for x in np.geomspace(1e-9, 1e-5, 37)),
                 theta1=(10.0, 20.0, 30.0, 40.0, 50.0, 60.0, 70.0, 80.0),
@@ -31,12 +33,6 @@ GRID = GridSpec(name="robust", e1=tuple(float(x) for x in np.geomspace(1e-9, 1e-
 #: 4 blocks of 24 trajectories, for the in-process tests.
 TINY = GridSpec(name="tiny", e1=(1e-8, 1e-7, 1e-6), theta1=(30.0, 60.0), phi1=(0.0, 45.0, 90.0, 180.0),
                 d=(2e-4, 4e-4), ustar=(0.3, 0.5), z0=(0.001,))
-
-
-def _sigint_default():
-    """In the child: SIGINT as a terminal delivers it, even if this test run was started with SIGINT ignored
-    (a background job of a non-interactive shell), so Python installs its handler."""
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def _same_data(a, b):
@@ -64,27 +60,19 @@ def _interrupt_tries(tmp_path, delays):
     for delay in delays:
         if out.exists():  # the try before finished before its signal: start again
             out.unlink()
-        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                                preexec_fn=_sigint_default)
-        time.sleep(delay)
-        proc.send_signal(signal.SIGINT)
-        t0 = time.monotonic()
-        try:
-            _, err = proc.communicate(timeout=15)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.communicate()
+        res = interrupt_after(cmd, delay, 15)
+        if res is None:
             pytest.fail(f"build interrupted after {delay} s hung for more than 15 s")
-        took = time.monotonic() - t0
+        returncode, err, took = res
         assert "Traceback" not in err, (delay, err)
-        if proc.returncode == 0:
+        if returncode == 0:
             continue
-        if proc.returncode == -signal.SIGINT and not err and out.exists():
+        if returncode == -signal.SIGINT and not err and out.exists():
             # the signal came while the finished build's interpreter was shutting down (after Python restored
             # the default SIGINT action): the database was complete before, nothing to resume
             database.open_database(out).close()
             continue
-        assert proc.returncode == 130, (delay, proc.returncode, err)
+        assert returncode == 130, (delay, returncode, err)
         assert err.strip().splitlines()[-1].startswith("trajdb: interrupted"), err
         assert took < 10, (delay, took)
         parts = out.with_name(out.name + ".parts")

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import errno
 import signal
-import subprocess
 import sys
 import time
 
@@ -14,6 +13,8 @@ import xarray as xr
 
 from trajdb.cli import _steady_text, main
 from trajdb.trajectory import STATUS_INVALID, STATUS_LANDED, Integrator, flag_invalid, integrate
+
+from .conftest import interrupt_after
 
 POINT = ["--e1", "1e-7", "--theta1", "45", "--phi1", "30", "--d", "5e-4", "--ustar", "0.5", "--z0", "1e-3"]
 QUICK_SALTATION = ["--set", "time.t_final=0.2", "--set", "sampling.t_start=0.1", "--set", "sampling.n_samples=5",
@@ -277,24 +278,16 @@ def test_multi_seed_des_prints_how_many_seeds_are_steady(sim_database, capsys):
     (["genealogy", "--direct", "--seeds", "5000", "--quiet"], 3.0),  # one process
 ])
 def test_every_command_interrupted_exits_130_without_traceback(argv, delay, tmp_path):
-    proc = subprocess.Popen([sys.executable, "-m", "trajdb.cli", *argv], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, cwd=tmp_path,
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))  # even if ignored here
-    time.sleep(delay)
-    proc.send_signal(signal.SIGINT)
-    t0 = time.monotonic()
-    try:
-        _, err = proc.communicate(timeout=20)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.communicate()
+    res = interrupt_after([sys.executable, "-m", "trajdb.cli", *argv], delay, 20, cwd=tmp_path)
+    if res is None:
         pytest.fail(f"{argv[0]} hung after SIGINT")
-    if proc.returncode == 0:
+    returncode, err, took = res
+    if returncode == 0:
         pytest.skip(f"{argv[0]} finished within {delay} s, before the signal")
-    assert proc.returncode != -signal.SIGINT, f"{argv[0]} was killed by SIGINT instead of handling it: {err}"
-    assert proc.returncode == 130, err
+    assert returncode != -signal.SIGINT, f"{argv[0]} was killed by SIGINT instead of handling it: {err}"
+    assert returncode == 130, err
     assert "Traceback" not in err and err.strip().splitlines()[-1].startswith("trajdb: interrupted"), err
-    assert time.monotonic() - t0 < 10
+    assert took < 10
 
 
 def test_figures_chapter5_checks_the_database_before_the_runs(tmp_path, capsys):
