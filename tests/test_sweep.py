@@ -20,15 +20,13 @@ def _data(ds: xr.Dataset) -> xr.Dataset:
 
 
 def test_serial_and_a_two_worker_tcp_cluster_give_the_same_sweep_bit_for_bit(sim_database):
-    from distributed import LocalCluster
+    from trajdb.cluster import local_cluster
 
     serial = run_sweep("sweeps/fig5_22", seeds=2, overrides=QUICK_DES, database=sim_database, progress=False)
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-                      dashboard_address=None,
-                      scheduler_kwargs={"dashboard": False, "dashboard_address": "127.0.0.1:0"}) as cl:
-        assert cl.scheduler_address.startswith("tcp://127.0.0.1:")
+    with local_cluster(2) as (address, _):
+        assert address.startswith("tcp://127.0.0.1:")
         cluster = run_sweep("sweeps/fig5_22", seeds=2, overrides=QUICK_DES, database=sim_database, progress=False,
-                            scheduler=cl.scheduler_address)
+                            scheduler=address)
     assert serial.dataset.sizes["case"] == 20 and serial.dataset.sizes["seed"] == 2
     xr.testing.assert_identical(_data(serial.dataset), _data(cluster.dataset))
     for (la, a), (lb, b) in zip(serial.cases, cluster.cases):
