@@ -103,7 +103,7 @@ class StandInModel:
     ``ranges`` is unbounded and ``describe`` names the class.
     """
 
-    def impact_arrays(self, e1, theta1, phi1, d, ustar, z0):  # pragma: no cover - abstract
+    def impact_arrays(self, e1, theta1, phi1, d, ustar, z0, fields=None):  # pragma: no cover - abstract
         raise NotImplementedError
 
     def impact(self, e1, theta1, phi1, d, ustar, z0):

@@ -52,7 +52,7 @@ def _sets(overrides):
 class FixedFlight(StandInModel):
     """Every flight lasts 0.05 s and keeps its energy: a cheap trajectory model for validate-sim."""
 
-    def impact_arrays(self, e1, theta1, phi1, d, ustar, z0):
+    def impact_arrays(self, e1, theta1, phi1, d, ustar, z0, fields=None):
         n = np.size(e1)
         return {"e0": np.asarray(e1, float), "theta0": np.full(n, 60.0), "phi0": np.zeros(n),
                 "t_impact": np.full(n, 0.05), "x_impact": np.zeros(n), "y_impact": np.zeros(n),

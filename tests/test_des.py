@@ -29,7 +29,7 @@ class FixedFlight(StandInModel):
         self.tau = tau
         self.gain = gain
 
-    def impact_arrays(self, e1, theta1, phi1, d, ustar, z0):
+    def impact_arrays(self, e1, theta1, phi1, d, ustar, z0, fields=None):
         n = np.size(e1)
         return {"e0": self.gain * np.asarray(e1, float), "theta0": np.full(n, 60.0), "phi0": np.zeros(n),
                 "t_impact": np.full(n, self.tau), "x_impact": np.zeros(n), "y_impact": np.zeros(n),
@@ -44,7 +44,7 @@ class ChaoticFlight(StandInModel):
         self.tau = tau
         self.gain = gain
 
-    def impact_arrays(self, e1, theta1, phi1, d, ustar, z0):
+    def impact_arrays(self, e1, theta1, phi1, d, ustar, z0, fields=None):
         e1, theta1 = np.asarray(e1, float), np.asarray(theta1, float)
         n = e1.size
         return {"e0": self.gain * e1, "theta0": 20.0 + theta1 % 60.0, "phi0": 0.5 * np.asarray(phi1, float),
@@ -303,7 +303,7 @@ def test_engine_reproduces_the_pure_python_engine_bit_for_bit(table53, case):
 
 @pytest.mark.parametrize("n, scale", [(700, 2e-6), (20, 2e-3)])
 def test_fused_impact_kernel_draws_what_the_impact_model_draws(table53, n, scale):
-    """impact_uniform_sequential = ImpactModel.impact (Dissipation Model 1, Ejection Model 2, Dirac bed):
+    """launch_impacts = ImpactModel.impact (Dissipation Model 1, Ejection Model 2, Dirac bed):
     the same grains, angles, diameters and N_ej, and the Generator left in the same state; the second
     batch ejects more grains than the kernel's first room (4 per impact), so it grows it in mid-impact."""
     impact = table53.impact
@@ -316,7 +316,7 @@ def test_fused_impact_kernel_draws_what_the_impact_model_draws(table53, n, scale
                     np.full(n, impact.diameters.d)])
     s_i = rng.integers(0, 50, n)
     a, b = np.random.default_rng(9), np.random.default_rng(9)
-    ui, uf, n_ej = K.impact_uniform_sequential(s_i, s_f, par, *K.rng_pointers(a))
+    ui, uf, n_ej = K.launch_impacts(s_i, s_f, *par, *K.rng_pointers(a))
     res = impact.impact(s_f[1], s_f[2], s_f[3], b, d0=s_f[4])
     np.testing.assert_array_equal(n_ej, res.n_ejected)
     np.testing.assert_array_equal(ui, s_i[res.parent])
@@ -365,4 +365,13 @@ def test_sort_of_a_growth_is_lexsort():
     for k, m, digits in [(1, 0, 3), (7, 300, 1), (512, 3000, 9), (3, 500, 2)]:
         r = rng.integers(0, k, m)
         t = np.round(rng.random(m), digits)
-        np.testing.assert_array_equal(K._sort_by_root_then_time(r, t, k), np.lexsort((t, r)))
+        np.testing.assert_array_equal(K.sort_by_root_then_time(r, t, k), np.lexsort((t, r)))
+
+
+def test_sort_of_a_growth_with_many_events_per_root_is_lexsort():
+    """Roots with many events (past the insertion sort's few) and many ties in time: np.lexsort((t, r))."""
+    rng = np.random.default_rng(1)
+    for k, m, digits in [(2, 5000, 1), (40, 20000, 2), (1, 49, 1), (1, 50, 3)]:
+        r = rng.integers(0, k, m)
+        t = np.round(rng.random(m), digits)
+        np.testing.assert_array_equal(K.sort_by_root_then_time(r, t, k), np.lexsort((t, r)))

@@ -25,7 +25,7 @@ class VacuumModel(StandInModel):
         self.theta0 = theta0
         self.calls = 0
 
-    def impact_arrays(self, e1, theta1, phi1, d, ustar, z0):
+    def impact_arrays(self, e1, theta1, phi1, d, ustar, z0, fields=None):
         self.calls += 1
         e1 = np.asarray(e1, float)
         m = 2650.0 * math.pi / 6 * np.asarray(d, float) ** 3

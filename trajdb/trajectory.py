@@ -436,8 +436,8 @@ class TrajectoryModel(Protocol):
         """Impact state of ejections as a Dataset (the variables of :data:`OUTPUT_VARIABLES`)."""
         ...
 
-    def impact_arrays(self, e1, theta1, phi1, d, ustar, z0) -> dict[str, np.ndarray]:  # pragma: no cover
-        """The same for 1-D arrays, as a dict of 1-D arrays (the samplers' fast path)."""
+    def impact_arrays(self, e1, theta1, phi1, d, ustar, z0, fields=None) -> dict[str, np.ndarray]:  # pragma: no cover
+        """The same for 1-D arrays, as a dict (fast path); ``fields``: outputs used (None: all; status always)."""
         ...
 
     def ranges(self) -> dict[str, tuple[float, float]]:  # pragma: no cover - protocol
@@ -477,8 +477,8 @@ class DirectTrajectories:
         ds.attrs["trajectory_model"] = "DirectTrajectories"
         return ds
 
-    def impact_arrays(self, e1, theta1, phi1, d, ustar, z0) -> dict[str, np.ndarray]:
-        """Like :meth:`impact`, as a dict of 1-D arrays (no Dataset is built: the samplers' fast path)."""
+    def impact_arrays(self, e1, theta1, phi1, d, ustar, z0, fields=None) -> dict[str, np.ndarray]:
+        """Like :meth:`impact`, as a dict of 1-D arrays (no Dataset built: the fast path); all, whatever ``fields``."""
         out, m, _, _ = _integrate(e1, theta1, phi1, d, ustar, z0, self.integrator, self.physics, self.parallel,
                                   self.wind)
         n_bad = int((out[:, 7] != 0).sum())

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from trajdb.checks import check_array, check_rng, check_scalar
+from trajdb.impact.kernels import DISSIPATION_UNIFORM, alpha_between, rng_pointers
 
 __all__ = [
     "DissipationUniform",
@@ -76,14 +77,23 @@ def _check_model2_bounds(model, scale: str, units: str) -> None:
 
 
 def _alpha(lo, hi, rng):
-    # U(lo, hi) as lo + (hi - lo) u, u in [0, 1): alpha < hi < 1 always.
-    return lo + (hi - lo) * rng.random(np.shape(lo))
+    """alpha ~ U(lo, hi) of each impact (:func:`trajdb.impact.kernels.alpha_between`, in C order): alpha < hi."""
+    lo, hi = np.broadcast_arrays(lo, hi)
+    shape = lo.shape
+    a = alpha_between(np.ascontiguousarray(lo, float).ravel(), np.ascontiguousarray(hi, float).ravel(),
+                      *rng_pointers(rng))
+    return a.reshape(shape) if shape else a[0]
 
 
 class _UniformAlpha:
     """alpha ~ U(lo, hi) between the model's :meth:`bounds`: the draw and Eq. (4.1), shared."""
 
     _uses_theta = True
+
+    def kernel_spec(self):
+        """None: the bounds depend on the impact, no compiled kernel (the draw is compiled,
+        :func:`trajdb.impact.kernels.alpha_between`)."""
+        return None
 
     def mean_alpha(self, e0, theta0):
         """Mean of alpha, (lo + hi) / 2 of the model's bounds [1]."""
@@ -149,6 +159,11 @@ class DissipationUniform(_UniformAlpha):
         return np.full(shape, self.alpha_inf), np.full(shape, self.alpha_sup)
 
     _uses_theta = False
+
+    def kernel_spec(self):
+        """(:data:`~trajdb.impact.kernels.DISSIPATION_UNIFORM`, (alpha_inf, alpha_sup)) of the compiled
+        kernel (:func:`trajdb.impact.kernels.dissipate`)."""
+        return DISSIPATION_UNIFORM, np.array([float(self.alpha_inf), float(self.alpha_sup)])
 
 
 @dataclass(frozen=True)

@@ -30,8 +30,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import special
 
-from trajdb._jit import jit
 from trajdb.checks import check_array, check_rng, check_scalar
+from trajdb.impact.kernels import EJECTION_SEQUENTIAL, extract, rng_pointers
 
 __all__ = [
     "EjectionEquipartition",
@@ -167,107 +167,6 @@ def mean_n_ejected(S):
 
 
 # --------------------------------------------------------------------------
-# Kernels (numba); the random stream is the caller's Generator
-# --------------------------------------------------------------------------
-
-@jit
-def _sequential_into(e_post, e_min, rng, i, m, energies, parent, fs, js):
-    """Ejection Model 2 for impacts i, i+1, ... into ``energies``/``parent`` from entry m, until done or out
-    of room; returns (next impact, m).  Out of room within an impact, its state (residual, largest so far,
-    its first entry, the largest's entry) is left in ``fs``/``js`` (``js[0] = 1``) and the next call goes
-    on from there, before any further draw.  The arrays are never reallocated here, which keeps the
-    extraction loop fast."""
-    n = e_post.size
-    cap = energies.size
-    while i < n:
-        if js[0]:
-            r, emax, start, imax = fs[0], fs[1], js[1], js[2]
-            js[0] = 0
-        else:
-            r, emax, start, imax = e_post[i], -1.0, m, -1
-        while r >= e_min:
-            if m == cap:
-                fs[0], fs[1], js[0], js[1], js[2] = r, emax, 1, start, imax
-                return i, m
-            r_new = r * rng.random()  # residual ~ U(0, r), Eq. (4.15)
-            ex = r - r_new  # extraction, Eq. (4.11)
-            if ex >= e_min:
-                energies[m] = ex
-                parent[m] = i
-                if ex > emax:
-                    emax = ex
-                    imax = m
-                m += 1
-            r = r_new
-        if imax > start:  # the largest is the rebound, Eq. (4.13), and goes first
-            tmp = energies[start]
-            energies[start] = energies[imax]
-            energies[imax] = tmp
-        i += 1
-    return i, m
-
-
-@jit
-def grow_ejecta(energies, parent, m):
-    """The ejecta buffers (energies, parent impact) twice as long, their first ``m`` entries kept."""
-    cap = 2 * energies.size
-    e2 = np.empty(cap)
-    e2[:m] = energies[:m]
-    p2 = np.empty(cap, np.int64)
-    p2[:m] = parent[:m]
-    return e2, p2
-
-
-@jit
-def _sequential_kernel(e_post, e_min, rng):
-    """Ejected energies of Ejection Model 2 for many impacts, rebound (largest) first.
-
-    One ``rng.random()`` per extraction, in impact order: the same stream as
-    :meth:`EjectionSequential.eject` called impact after impact.
-    """
-    n = e_post.size
-    cap = max(64, 4 * n)
-    energies = np.empty(cap)
-    parent = np.empty(cap, np.int64)
-    fs = np.zeros(2)
-    js = np.zeros(3, np.int64)
-    i, m = _sequential_into(e_post, e_min, rng, 0, 0, energies, parent, fs, js)
-    while i < n:  # out of room: twice as much, and on
-        energies, parent = grow_ejecta(energies, parent, m)
-        i, m = _sequential_into(e_post, e_min, rng, i, m, energies, parent, fs, js)
-    return energies[:m].copy(), parent[:m].copy()
-
-
-@jit
-def _sequences_kernel(e_post, e_min, rng):
-    """Every residual and extraction of Ejection Model 2 (flat), with N of each impact."""
-    n = e_post.size
-    cap = max(64, 4 * n)
-    residual = np.empty(cap)
-    extracted = np.empty(cap)
-    counts = np.zeros(n, np.int64)
-    m = 0
-    for i in range(n):
-        r = e_post[i]
-        while r >= e_min:
-            r_new = r * rng.random()
-            if m == cap:
-                cap *= 2
-                a = np.empty(cap)
-                a[:m] = residual[:m]
-                residual = a
-                b = np.empty(cap)
-                b[:m] = extracted[:m]
-                extracted = b
-            residual[m] = r_new
-            extracted[m] = r - r_new
-            counts[i] += 1
-            m += 1
-            r = r_new
-    return residual[:m].copy(), extracted[:m].copy(), counts
-
-
-# --------------------------------------------------------------------------
 # Models
 # --------------------------------------------------------------------------
 
@@ -377,26 +276,25 @@ class EjectionSequential:
     def __post_init__(self) -> None:
         _check_e_min(self, "EjectionSequential")
 
-    def eject(self, e_post: float, rng: np.random.Generator) -> np.ndarray:
-        """Ejected energies of one impact [J], rebound first (pure-Python reference).
+    def kernel_spec(self):
+        """(:data:`~trajdb.impact.kernels.EJECTION_SEQUENTIAL`, (e_min,)) of the compiled kernel
+        (:func:`trajdb.impact.kernels.eject`); None while e_min is in units of m g d (the bed's
+        :class:`ImpactModel` gives the model in joules)."""
+        if self.e_min_units != "J":
+            return None
+        return EJECTION_SEQUENTIAL, np.array([float(self.e_min)])
 
-        Draws one ``rng.random()`` per extraction, exactly as the vectorised
-        kernel of :meth:`eject_many` does.
-        """
+    def _extract(self, e_post, rng, record):
+        """The compiled extraction loop (:func:`trajdb.impact.kernels.extract`) on checked inputs."""
+        return extract(e_post, float(self.e_min), record, *rng_pointers(rng))
+
+    def eject(self, e_post: float, rng: np.random.Generator) -> np.ndarray:
+        """Ejected energies of one impact [J], rebound first: :meth:`eject_many` of one impact (one
+        ``rng.random()`` per extraction)."""
         check_rng(rng)
         _check_joules(self)
         r = float(check_scalar("e_post", e_post, 0.0, math.inf, units="J"))
-        out: list[float] = []
-        while r >= self.e_min:
-            r_new = r * rng.random()
-            ex = r - r_new
-            if ex >= self.e_min:
-                out.append(ex)
-            r = r_new
-        if out:
-            i = int(np.argmax(out))  # first of the largest, as the kernel
-            out[0], out[i] = out[i], out[0]
-        return np.asarray(out, dtype=float)
+        return self._extract(np.array([r]), rng, False)[0].copy()
 
     def eject_many(self, e_post, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
         """Ejected energies of many impacts (numba kernel).
@@ -416,28 +314,24 @@ class EjectionSequential:
         """
         check_rng(rng)
         _check_joules(self)
-        return _sequential_kernel(_check_e_post(e_post), self.e_min, rng)
+        energies, parent, _, _ = self._extract(_check_e_post(e_post), rng, False)
+        return energies.copy(), parent.copy()
 
     def extraction_sequence(self, e_post: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
         """Residuals and extractions of one impact [J] (Fig. 4.5): (e_k^res, e_k^ex), k = 1..N."""
         check_rng(rng)
         _check_joules(self)
         r = float(check_scalar("e_post", e_post, 0.0, math.inf, units="J"))
-        res, ext = [], []
-        while r >= self.e_min:
-            r_new = r * rng.random()
-            res.append(r_new)
-            ext.append(r - r_new)
-            r = r_new
-        return np.asarray(res, float), np.asarray(ext, float)
+        ext, _, res, _ = self._extract(np.array([r]), rng, True)
+        return res.copy(), ext.copy()
 
     def extraction_sequences(self, e_post, rng: np.random.Generator) -> ExtractionSequences:
         """Every residual and extraction of many impacts (numba kernel), see :class:`ExtractionSequences`."""
         check_rng(rng)
         _check_joules(self)
         e_post = _check_e_post(e_post)
-        res, ext, counts = _sequences_kernel(e_post, self.e_min, rng)
-        return ExtractionSequences(res, ext, counts, e_post, self.e_min)
+        ext, _, res, counts = self._extract(e_post, rng, True)
+        return ExtractionSequences(res.copy(), ext.copy(), counts, e_post, self.e_min)
 
 
 @dataclass(frozen=True)
@@ -467,6 +361,10 @@ class EjectionEquipartition:
 
     def __post_init__(self) -> None:
         _check_e_min(self, "EjectionEquipartition")
+
+    def kernel_spec(self):
+        """None: no compiled kernel (its draws are numpy's ``integers``)."""
+        return None
 
     def n_max(self, e_post) -> np.ndarray:
         """N_ej^max = floor(e0_post / e_min), Eq. (4.8), made safe against rounding so that

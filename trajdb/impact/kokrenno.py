@@ -174,6 +174,13 @@ class SplashKokRenno2009:
                 "ejecta_speed": np.full(shape, (1.0 - e1) / self.alpha_ej_divisor / self.a * sgd
                                         if self.a > 0 else math.nan)}
 
+    def kernel_spec(self):
+        """None: its compiled kernels (:func:`_impact_dirac`, :func:`_rebounds`, :func:`_ejecta`, which
+        :meth:`impact` calls) draw numpy's normal, exponential and Poisson numbers from the Generator itself,
+        which the role kernels of :mod:`trajdb.impact.kernels` (uniform doubles through the bit generator's
+        ``next_double``) cannot; simulators call :meth:`impact`."""
+        return None
+
     def impact(self, e0, theta0, phi0, rng: np.random.Generator, d0=None) -> ImpactResult:
         """Rebound and ejecta of many impacts (e0 [J], theta0 from the vertical, phi0 [degree]).
 

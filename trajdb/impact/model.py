@@ -29,6 +29,7 @@ import numpy as np
 
 from trajdb.beds import DiameterDistribution, DiracDiameter
 from trajdb.checks import check_array, check_interval, check_rng, check_size
+from trajdb.impact.kernels import ANGLES_UNIFORM, angles, bed_kernel_spec, place_diameters, rng_pointers
 from trajdb.physics import DEFAULT_PHYSICS, Physics, particle_mass
 
 __all__ = [
@@ -73,13 +74,18 @@ class EjectionAngles:
         object.__setattr__(self, "phi", check_interval("EjectionAngles.phi", self.phi, -90.0, 90.0,
                                                        units="degree"))
 
+    def kernel_spec(self):
+        """(:data:`~trajdb.impact.kernels.ANGLES_UNIFORM`, (theta_lo, theta_span, phi_lo, phi_span)) of the
+        compiled kernel (:func:`trajdb.impact.kernels.angles`); the spans as numpy's ``uniform`` takes them."""
+        (t_lo, t_hi), (p_lo, p_hi) = self.theta, self.phi
+        return ANGLES_UNIFORM, np.array([t_lo, t_hi - t_lo, p_lo, p_hi - p_lo], float)
+
     def sample(self, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-        """Draw ``n`` pairs (theta1 [degree], phi1 [degree]) of Eq. (4.7)."""
+        """Draw ``n`` pairs (theta1 [degree], phi1 [degree]) of Eq. (4.7): theta1 of every grain, then phi1
+        (the draws of ``rng.uniform(lo, hi, n)`` twice)."""
         n = check_size(n)
         check_rng(rng)
-        theta = rng.uniform(self.theta[0], self.theta[1], n)
-        phi = rng.uniform(self.phi[0], self.phi[1], n)
-        return theta, phi
+        return angles(*self.kernel_spec(), n, *rng_pointers(rng))
 
 
 # --------------------------------------------------------------------------
@@ -284,6 +290,19 @@ class ImpactModel:
         """The ejection model with e_min in joules (itself unless ``e_min_units = "mgd"``)."""
         return self._ejection_joules
 
+    def kernel_spec(self):
+        """(kinds, parameter arrays) of the compiled kernels of its dissipation, ejection (in joules), angles
+        and bed (:func:`trajdb.impact.kernels.impact_grains` composes them, in the draw order of
+        :meth:`impact`), or None when one of them has none."""
+        specs = []
+        for part in (self.dissipation, self.ejection_joules, self.angles):
+            spec = getattr(part, "kernel_spec", None)
+            specs.append(spec() if callable(spec) else None)
+        specs.append(bed_kernel_spec(self.diameters))
+        if any(s is None for s in specs):
+            return None
+        return np.array([k for k, _ in specs], np.int64), tuple(np.asarray(p, float) for _, p in specs)
+
     def impact(self, e0, theta0, phi0, rng: np.random.Generator, d0=None) -> ImpactResult:
         """Rebound and ejecta of many impacts at once.
 
@@ -334,8 +353,6 @@ class ImpactModel:
         theta1, phi1 = self.angles.sample(m, rng)
         if d0 is None:
             d = self.diameters.sample(m, rng)
-        else:
-            d = np.empty(m)
-            d[is_rebound] = d0[parent[is_rebound]]
-            d[~is_rebound] = self.diameters.sample(int(m - is_rebound.sum()), rng)
+        else:  # the rebound keeps its diameter
+            d = place_diameters(parent, d0, np.asarray(self.diameters.sample(int(m - is_rebound.sum()), rng), float))
         return ImpactResult(energies, theta1, phi1, d, parent, is_rebound, n, e_post)

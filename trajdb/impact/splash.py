@@ -187,6 +187,10 @@ class SplashYouXing2019:
             sigma = np.where(low, self.sigma_min, sigma)
         return sigma
 
+    def kernel_spec(self):
+        """None: no compiled kernel (see :mod:`trajdb.impact.kernels`); simulators call :meth:`impact`."""
+        return None
+
     def impact(self, e0, theta0, phi0, rng: np.random.Generator, d0=None) -> ImpactResult:
         """Rebound and ejecta of many impacts, Eqs. (1.8)-(1.12).
 

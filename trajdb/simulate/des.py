@@ -35,15 +35,17 @@ needs more than 1e5 flights, so runaway cases grow only what the clock
 needs; ``des.pool_budget`` bounds the flights of one growth (memory).
 
 Compiled: the event loop, the queue (a binary heap in arrays), the streams
-(linked lists in one flat store), a growth's bookkeeping and, for the
-thesis's impact model, each generation's landing and impacts run in numba
-(:mod:`trajdb.simulate.des_kernels`); Python keeps the schedule (when to
-grow which pool, when to draw the next pool), the trajectory model's call
-(one batch per generation; a lookup is asked at the run's one (d, u*, z0)
-through ``TrajectoryLookup.fixed`` when every grain has one diameter) and any
-other impact model's.  About 0.37 us per event on one core over a 30 s run
-of Table 5.3, a third of it the lookup (issue 15: 1.6 us in the pure-Python
-loop it replaced, whose runs it reproduces bit for bit, ``tests/test_des.py``).
+(linked lists in one flat store), a growth's bookkeeping and, for an impact
+model with compiled kernels (its ``kernel_spec()``, e.g. the thesis's), each
+generation's landing and impacts run in numba (:mod:`trajdb.simulate.des_kernels`,
+composing the impact model's own kernels, :mod:`trajdb.impact.kernels`);
+Python keeps the schedule (when to grow which pool, when to draw the next
+pool, :mod:`trajdb.simulate.des_pool`), the trajectory model's call (one
+batch per generation; a lookup is asked at the run's one (d, u*, z0) through
+``TrajectoryLookup.fixed`` when every grain has one diameter) and any other
+impact model's.  About 0.37 us per event on one core over a 30 s run of
+Table 5.3, a third of it the lookup (1.6 us in the pure-Python loop it
+replaced, whose runs it reproduces bit for bit, ``tests/test_des.py``).
 
 Each pool draws from the run's Generator in a fixed order, so the same seed
 gives the same run; the pool size is part of the setup (``des`` section)
@@ -68,7 +70,6 @@ exactly; the run is in steady state if it reached T_final and
 
 from __future__ import annotations
 
-import inspect
 import logging
 import math
 from typing import Any, Mapping
@@ -81,6 +82,7 @@ from trajdb.setup import DESConfig, check_coverage
 from trajdb.simulate import des_kernels as K
 from trajdb.simulate.common import DEFAULT_ROOT_SEED, prepare_run, run_provenance, run_seeds, seed_sequences
 from trajdb.simulate.des_events import combine_des, des_dataset, lifetimes
+from trajdb.simulate.des_pool import FIRST_SLAB, Pool
 from trajdb.simulate.des_reference import simulate_des_reference
 
 __all__ = ["simulate_des", "run_des"]
@@ -94,28 +96,6 @@ logger = logging.getLogger(__name__)
 
 #: the outputs of the trajectory model a growth uses
 _FLIGHT_FIELDS = ("e0", "theta0", "phi0", "t_impact")
-_EMPTY_F = np.empty(0)
-_EMPTY_I = np.empty(0, np.int64)
-_EMPTY_S = np.empty(0, np.int8)
-_EMPTY_F5 = np.empty((5, 0))
-_NO_FLIGHTS = (_EMPTY_F, _EMPTY_F, _EMPTY_F, _EMPTY_F, _EMPTY_S)
-_PARAMS: dict = {}
-
-
-def _params(model) -> tuple:
-    """The parameter names of ``model.impact_arrays`` (cached per class)."""
-    key = type(model)
-    if key not in _PARAMS:
-        try:
-            _PARAMS[key] = tuple(inspect.signature(model.impact_arrays).parameters)
-        except (TypeError, ValueError):
-            _PARAMS[key] = ()
-    return _PARAMS[key]
-
-
-def _takes_fields(model) -> bool:
-    """Whether ``model.impact_arrays`` takes ``fields=`` (the lookup: compute only the outputs used)."""
-    return "fields" in _params(model)
 
 
 def _single_diameter(setup, ent):
@@ -133,111 +113,17 @@ def _fixed_lookup(model, setup, ent):
     diameter: a table in cache, and the same answers whatever the lookup answered before; else None."""
     fixed = getattr(model, "fixed", None)
     d = _single_diameter(setup, ent)
-    if fixed is None or d is None or "fields" not in _params(model):
+    if fixed is None or d is None:
         return None
     return fixed(d, setup.flow.ustar, setup.flow.z0)
 
 
 def _fused_impact(impact):
-    """The parameters of :func:`~trajdb.simulate.des_kernels.impact_uniform_sequential` when ``impact`` is
-    the thesis's model (ImpactModel with Dissipation Model 1, Ejection Model 2 in joules, a Dirac bed),
-    else None (the impact model is then called as it is)."""
-    from trajdb.beds import DiracDiameter
-    from trajdb.impact.dissipation import DissipationUniform
-    from trajdb.impact.ejection import EjectionSequential
-    from trajdb.impact.model import ImpactModel
-
-    if type(impact) is not ImpactModel:
-        return None
-    dis, ej, ang, bed = impact.dissipation, impact.ejection_joules, impact.angles, impact.diameters
-    if (type(dis) is not DissipationUniform or type(ej) is not EjectionSequential or ej.e_min_units != "J"
-            or type(bed) is not DiracDiameter):
-        return None
-    a_lo, a_hi = float(dis.alpha_inf), float(dis.alpha_sup)
-    t_lo, t_hi = float(ang.theta[0]), float(ang.theta[1])
-    p_lo, p_hi = float(ang.phi[0]), float(ang.phi[1])
-    # the spans as numpy's uniform(low, high) and alpha's lo + (hi - lo) u take them: the same bits
-    return np.array([a_lo, a_hi - a_lo, float(ej.e_min), t_lo, t_hi - t_lo, p_lo, p_hi - p_lo, float(bed.d)])
-
-
-class _Pool:
-    """The subtrees of ``k`` root grains (roots ``g0 .. g0 + k - 1`` of the run), grown by vectorised
-    batches in time relative to each root.
-
-    Root j's impact events (times relative to its launch, and N_ej) are
-    appended to its stream in the engine's store, sorted, complete up to the
-    relative time ``rf[1, g0 + j]``: every grain of the subtree that impacts
-    before it has been flown and impacted.  :meth:`grow` extends them.  A
-    root's start time ``rf[0, g0 + j]`` is set when the event loop launches
-    it; before that, growth uses a lower bound of it (the next fluid event,
-    then one 1/f0 per root), and nothing is grown past T_final.
-    """
-
-    def __init__(self, pid, g0, e1, th1, ph1, d, t_final, slab):
-        k = e1.size
-        self.pid, self.g0, self.k = pid, g0, k
-        self.t_final = t_final
-        # grains launched but not flown: roots, rows (launch time, e1, theta1, phi1, d) relative to the root
-        self.u = (np.arange(k), np.stack([np.zeros(k), e1, th1, ph1, d]))
-        # grains flown, not yet impacted: roots, rows (impact time, e0, theta0, phi0, d)
-        self.p = (_EMPTY_I, _EMPTY_F5)
-        # impacts computed beyond their root's grown time (kept back so that the streams stay sorted)
-        self.staged = (_EMPTY_I, _EMPTY_F, _EMPTY_I)
-        self.done = k == 0
-        self.flights = 0
-        self.slab = slab
-
-    def grow(self, eng, need, t_next):
-        """Extend the started roots' streams a slab past the absolute time ``need`` [s].
-
-        ``t_next`` is the time of the pending fluid event (the earliest start
-        of the next root).  The new events go to the streams
-        (:func:`~trajdb.simulate.des_kernels.finish_growth`), which queues the
-        roots that were waiting for them.
-        """
-        k, s, g0 = self.k, int(eng.pi[1, self.pid]), self.g0
-        horizon, bound = K.growth_window(eng.rf, g0, k, s, float(t_next), eng.min_life, float(self.t_final),
-                                         float(need), float(self.slab))
-        count = eng.put_events(0, *self.staged)
-        ui, uf = self.u
-        pi_, pf = self.p
-        calls = 0
-        budget, fused = eng.budget, eng.fused
-        while True:
-            if ui.size:
-                if calls and calls + ui.size > budget:
-                    logger.debug("des: pool growth stopped at pool_budget = %d flights", budget)
-                    break
-                fl = eng.flights(uf)
-                calls += ui.size
-            else:
-                fl = _NO_FLIGHTS
-            if fused is not None:
-                eng.room_events(count, count + pi_.size + ui.size)
-                pi_, pf, hits, ui, uf = K.generation(*fl, ui, uf, horizon, bound, pi_, pf, fused, *eng.rng_ptr,
-                                                     eng.ev_r, eng.ev_t, eng.ev_n, count)
-                if not hits:
-                    break
-                count += hits
-                continue
-            (s_i, s_f), (pi_, pf) = K.land_select(*fl, ui, uf, horizon, bound, pi_, pf)
-            ui, uf = _EMPTY_I, _EMPTY_F5
-            if not s_i.size:
-                break
-            res = eng.impact.impact(s_f[1], s_f[2], s_f[3], eng.rng, d0=s_f[4])
-            count = eng.put_events(count, s_i, s_f[0], res.n_ejected)
-            ui = s_i[res.parent]
-            uf = np.stack([s_f[0][res.parent], res.e1, res.theta1, res.phi1, res.d])
-        self.staged, self.p = eng.finish(g0, k, count, bound, horizon, ui, uf[0], pi_, pf)
-        self.u = (ui, uf)
-        self.flights += calls
-        if not ui.size and not self.p[0].size and not self.staged[0].size:
-            self.done = True
-            eng.pi[0, self.pid] = 1
-        if calls < eng.target // 4:
-            self.slab = min(2.0 * self.slab, _MAX_SLAB)
-        elif calls > eng.target:
-            self.slab *= 0.5
+    """(kinds, parameters) of the impact model's compiled kernels (its ``kernel_spec()``, composed by
+    :func:`~trajdb.simulate.des_growth.launch_impacts`), else None (the impact model is then called as it
+    is)."""
+    spec = getattr(impact, "kernel_spec", None)
+    return spec() if callable(spec) else None
 
 
 # --------------------------------------------------------------------------
@@ -246,9 +132,6 @@ class _Pool:
 
 #: grain flights aimed at per growth of a pool (sets the adaptive time slab)
 _GROW_TARGET = 100_000
-#: first and largest time slab of a pool's growth [s]: how far ahead of the clock subtrees are grown
-_FIRST_SLAB = 1.0
-_MAX_SLAB = 1.0
 
 
 #: first room of the engine's arrays (they grow as needed): roots, pools, stream store, event log, one growth
@@ -289,7 +172,6 @@ class _Engine:
         self.min_life = 1.0 / float(self.f0)
         self.budget = p.pool_budget
         self.target = min(_GROW_TARGET, self.budget)
-        self.fields = {"fields": _FLIGHT_FIELDS} if _takes_fields(trajectory_model) else {}
         self.fixed = _fixed_lookup(trajectory_model, setup, ent)
         self.life = life
         self.si = np.zeros(K.N_I, np.int64)
@@ -314,7 +196,7 @@ class _Engine:
         self.ev_n = np.empty(n_growth, np.int64)
         self.n_roots = 0
         self.n_pools = 0
-        self.pools: list[_Pool] = []  # pools not yet fully grown
+        self.pools: list[Pool] = []  # pools not yet fully grown
         self.flights_done = 0
 
     # -- growth of the arrays
@@ -370,7 +252,7 @@ class _Engine:
         if self.fixed is not None:
             res = self.fixed.impact_arrays(e1, th1, ph1, fields=_FLIGHT_FIELDS)
         else:
-            res = self.model.impact_arrays(e1, th1, ph1, d, self.us, self.z0, **self.fields)
+            res = self.model.impact_arrays(e1, th1, ph1, d, self.us, self.z0, fields=_FLIGHT_FIELDS)
         return (np.asarray(res["e0"], float).ravel(), np.asarray(res["theta0"], float).ravel(),
                 np.asarray(res["phi0"], float).ravel(), np.asarray(res["t_impact"], float).ravel(),
                 np.asarray(res["status"]).ravel())
@@ -388,7 +270,7 @@ class _Engine:
         self.ri[4, g0:g0 + k] = pid
         self.n_roots += k
         self.n_pools += 1
-        pool = _Pool(pid, g0, lifted.e1, lifted.theta1, lifted.phi1, lifted.d, T, _FIRST_SLAB)
+        pool = Pool(pid, g0, lifted.e1, lifted.theta1, lifted.phi1, lifted.d, T, FIRST_SLAB)
         if pool.done:
             self.pi[0, pid] = 1
         self.si[K.I_POOL], self.si[K.I_NEXT] = pid, 0
