@@ -18,7 +18,8 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 from scipy import special
 
-from trajdb.checks import build_named, check_array, check_rng, check_scalar, check_size
+from trajdb.checks import build_named, check_array, check_rng, check_size
+from trajdb.params import Params, array, number
 
 __all__ = [
     "DiameterDistribution",
@@ -53,7 +54,7 @@ def bed_bound_items(bed, prefix: str = "impact.diameters") -> list[tuple[str, fl
 
 
 @dataclass(frozen=True)
-class DiracDiameter:
+class DiracDiameter(Params):
     """A single grain diameter (the *monodisperse* case, Fig. 3.2-a).
 
     Attributes
@@ -62,14 +63,12 @@ class DiracDiameter:
         The diameter, > 0.  Default 5e-4 m (Tables 5.1-5.3).
     """
 
-    d: float = 5.0e-4
+    PREFIX = "DiracDiameter"
+
+    d: float = number(5.0e-4, units="m", lo=0.0, lo_open=True, doc="the diameter")
 
     #: setup fields that hold the bounds (for messages)
     BOUND_FIELDS = ("d", "d")
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "d", check_scalar("DiracDiameter.d", self.d, 0.0, math.inf,
-                                                   lo_open=True, units="m"))
 
     @property
     def mean(self) -> float:
@@ -87,7 +86,7 @@ class DiracDiameter:
 
 
 @dataclass(frozen=True)
-class TruncatedNormalDiameter:
+class TruncatedNormalDiameter(Params):
     """A normal distribution truncated to [low, high] (the *polydisperse* case, Figs. 3.2-b, 5.14).
 
     Sampled by inversion of the normal CDF restricted to the bounds, so every
@@ -104,25 +103,18 @@ class TruncatedNormalDiameter:
         Bounds, 0 < low < high; Fig. 5.14 uses [2e-4, 1e-3] m.
     """
 
-    mean: float
-    std: float
-    low: float
-    high: float
+    PREFIX = "TruncatedNormalDiameter"
+
+    mean: float = number(units="m", lo=0.0, lo_open=True, doc="location of the parent normal")
+    std: float = number(units="m", lo=0.0, lo_open=True, doc="scale of the parent normal")
+    low: float = number(units="m", lo=0.0, lo_open=True, doc="smallest diameter")
+    high: float = number(units="m", lo="low", lo_open=True, doc="largest diameter, > low")
 
     BOUND_FIELDS = ("low", "high")
 
-    def __post_init__(self) -> None:
-        c = "TruncatedNormalDiameter"
-        object.__setattr__(self, "mean", check_scalar(f"{c}.mean", self.mean, 0.0, math.inf,
-                                                      lo_open=True, units="m"))
-        object.__setattr__(self, "std", check_scalar(f"{c}.std", self.std, 0.0, math.inf,
-                                                     lo_open=True, units="m"))
-        object.__setattr__(self, "low", check_scalar(f"{c}.low", self.low, 0.0, math.inf,
-                                                     lo_open=True, units="m"))
-        object.__setattr__(self, "high", check_scalar(f"{c}.high", self.high, self.low, math.inf,
-                                                      lo_open=True, units="m"))
+    def check(self) -> None:
         if not (self._cdf_high - self._cdf_low > 0.0):
-            raise ValueError(f"{c}: the bounds [{self.low:g}, {self.high:g}] m hold no probability for "
+            raise ValueError(f"{self.PREFIX}: the bounds [{self.low:g}, {self.high:g}] m hold no probability for "
                              f"mean = {self.mean:g} m, std = {self.std:g} m")
 
     @property
@@ -164,7 +156,7 @@ class TruncatedNormalDiameter:
 
 
 @dataclass(frozen=True)
-class HistogramDiameter:
+class HistogramDiameter(Params):
     """An empirical diameter distribution: a histogram, uniform within each bin.
 
     For a sieving curve (cumulative fraction finer than each sieve size, as in
@@ -179,26 +171,26 @@ class HistogramDiameter:
         the edges, not all zero; normalised on construction.
     """
 
-    edges: tuple[float, ...]
-    weights: tuple[float, ...]
+    PREFIX = "HistogramDiameter"
+
+    edges: tuple[float, ...] = array(units="m", lo=0.0, lo_open=True, doc="bin edges, strictly increasing")
+    weights: tuple[float, ...] = array(units="1", lo=0.0, doc="weight of each bin, normalised")
     _cdf: np.ndarray = field(init=False, repr=False, compare=False)
 
     BOUND_FIELDS = ("edges[0]", "edges[-1]")
 
-    def __post_init__(self) -> None:
-        c = "HistogramDiameter"
-        edges = np.asarray(self.edges, dtype=float).ravel()
-        weights = np.asarray(self.weights, dtype=float).ravel()
+    def check(self) -> None:
+        c = self.PREFIX
+        edges = self.edges.ravel()
+        weights = self.weights.ravel()
         if edges.size < 2:
             raise ValueError(f"{c}.edges must hold at least two bin edges [m], got {edges.size}")
-        check_array(f"{c}.edges", edges, 0.0, math.inf, lo_open=True, units="m")
         if np.any(np.diff(edges) <= 0):
             i = int(np.argmax(np.diff(edges) <= 0))
             raise ValueError(f"{c}.edges must be strictly increasing; edges[{i}] = {edges[i]!r} >= "
                              f"edges[{i + 1}] = {edges[i + 1]!r}")
         if weights.size != edges.size - 1:
             raise ValueError(f"{c}.weights must hold one value per bin ({edges.size - 1}), got {weights.size}")
-        check_array(f"{c}.weights", weights, 0.0, math.inf, units="1")
         total = weights.sum()
         if not total > 0:
             raise ValueError(f"{c}.weights: the distribution is empty (all weights are zero)")

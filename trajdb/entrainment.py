@@ -33,13 +33,14 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from trajdb.beds import DiracDiameter
-from trajdb.checks import check_array, check_interval, check_rng, check_scalar, check_size
+from trajdb.checks import check_array, check_rng, check_scalar, check_size
+from trajdb.params import Params, interval, number, part, text
 from trajdb.physics import DEFAULT_PHYSICS, Physics, threshold_bagnold, threshold_shao_lu
 
 __all__ = [
@@ -136,7 +137,7 @@ ONSET_RELATIONS = ("shao_lu", "bagnold")
 
 
 @dataclass(frozen=True)
-class FluidOnset:
+class FluidOnset(Params):
     """Whether the wind can lift resting grains: u* >= u*_th (§3.1.5).
 
     Attributes
@@ -150,16 +151,16 @@ class FluidOnset:
     physics : Physics
     """
 
-    relation: str = "shao_lu"
-    d: float | None = None
-    physics: Physics = DEFAULT_PHYSICS
+    PREFIX = "FluidOnset"
 
-    def __post_init__(self) -> None:
+    relation: str = text("shao_lu", doc=f"fluid-threshold relation, one of {list(ONSET_RELATIONS)}")
+    d: float | None = number(None, units="m", lo=0.0, lo_open=True, optional=True,
+                             doc="diameter of the threshold; None: the bed's mean")
+    physics: Physics = part(DEFAULT_PHYSICS, doc="air and sand properties")
+
+    def check(self) -> None:
         if self.relation not in ONSET_RELATIONS:
             raise ValueError(f"FluidOnset.relation = {self.relation!r}; allowed: {list(ONSET_RELATIONS)}")
-        if self.d is not None:
-            object.__setattr__(self, "d", check_scalar("FluidOnset.d", self.d, 0.0, math.inf, lo_open=True,
-                                                       units="m"))
 
     def threshold(self, d: float | None = None) -> float:
         """u*_th [m s-1] at ``d`` (or at :attr:`d`)."""
@@ -216,7 +217,7 @@ class FluidEjecta:
 
 
 @dataclass(frozen=True)
-class FluidEjection:
+class FluidEjection(Params):
     """Ejection state of a grain lifted by the wind, Eqs. (3.6) and (3.8) of the reference thesis.
 
     e1 ~ U(e1[0], e1[1]), theta1 ~ U(theta[0], theta[1]), phi1 ~ U(phi[0], phi[1]).
@@ -231,19 +232,18 @@ class FluidEjection:
         From the wind direction, within [-180, 180]; default (-80, 80).
     """
 
-    e1: tuple[float, float] = (5.0e-8, 5.0e-7)
-    theta: tuple[float, float] = (30.0, 80.0)
-    phi: tuple[float, float] = (-80.0, 80.0)
+    PREFIX = "FluidEjection"
 
-    def __post_init__(self) -> None:
-        e = check_interval("FluidEjection.e1", self.e1, 0.0, math.inf, units="J")
-        if not e[0] > 0:
+    e1: tuple[float, float] = interval((5.0e-8, 5.0e-7), units="J", lo=0.0, hi=math.inf,
+                                       doc="range of the ejection energy, lower bound > 0")
+    theta: tuple[float, float] = interval((30.0, 80.0), units="degree", lo=0.0, hi=90.0,
+                                          doc="range of theta1, from the vertical")
+    phi: tuple[float, float] = interval((-80.0, 80.0), units="degree", lo=-180.0, hi=180.0,
+                                        doc="range of phi1, from the wind direction")
+
+    def check(self) -> None:
+        if not self.e1[0] > 0:
             raise ValueError(f"FluidEjection.e1 = {self.e1!r}: the lower bound must be > 0 J")
-        object.__setattr__(self, "e1", e)
-        object.__setattr__(self, "theta", check_interval("FluidEjection.theta", self.theta, 0.0, 90.0,
-                                                         units="degree"))
-        object.__setattr__(self, "phi", check_interval("FluidEjection.phi", self.phi, -180.0, 180.0,
-                                                       units="degree"))
 
     def sample(self, n: int, rng: np.random.Generator, diameters) -> FluidEjecta:
         """``n`` lifted grains: e1, theta1, phi1, then d from ``diameters``, in this draw order."""
@@ -256,13 +256,19 @@ class FluidEjection:
         return FluidEjecta(e1, theta1, phi1, d)
 
 
-def _check_common(obj, cname):
-    if not isinstance(obj.ejection, FluidEjection):
-        raise TypeError(f"{cname}.ejection must be a FluidEjection, got {type(obj.ejection).__name__}")
-    if not callable(getattr(obj.diameters, "sample", None)):
-        raise TypeError(f"{cname}.diameters must have a sample(n, rng) method, got {type(obj.diameters).__name__}")
-    if obj.onset is not None and not isinstance(obj.onset, FluidOnset):
-        raise TypeError(f"{cname}.onset must be a FluidOnset or None, got {type(obj.onset).__name__}")
+def _ejection_part():
+    return part(doc="ejection state of a lifted grain", factory=FluidEjection, isa=FluidEjection,
+                must="be a FluidEjection")
+
+
+def _diameters_part():
+    return part(doc="the bed's diameter distribution", factory=DiracDiameter, method="sample",
+                must="have a sample(n, rng) method")
+
+
+def _onset_part():
+    return part(doc="the fluid threshold; None: no check", factory=FluidOnset, isa=FluidOnset, optional=True,
+                must="be a FluidOnset or None")
 
 
 def _active(obj, ustar, cname) -> bool:
@@ -284,7 +290,7 @@ def _active(obj, ustar, cname) -> bool:
 # --------------------------------------------------------------------------
 
 @dataclass(frozen=True)
-class FluxEntrainment:
+class FluxEntrainment(Params):
     """Fluid entrainment of Algorithm 1, Eqs. (3.4)-(3.6) of the reference thesis.
 
     Attributes
@@ -302,21 +308,14 @@ class FluxEntrainment:
         The fluid threshold; below it nothing is entrained.  None: no check.
     """
 
-    P: float = 1.0e6
-    phi0: float = 1.0e-3
-    dt_input: float = 5.0e-3
-    ejection: FluidEjection = field(default_factory=FluidEjection)
-    diameters: Any = field(default_factory=DiracDiameter)
-    onset: FluidOnset | None = field(default_factory=FluidOnset)
+    PREFIX = "FluxEntrainment"
 
-    def __post_init__(self) -> None:
-        c = "FluxEntrainment"
-        object.__setattr__(self, "P", check_scalar(f"{c}.P", self.P, 0.0, math.inf, units="m-2 s-1"))
-        object.__setattr__(self, "phi0", check_scalar(f"{c}.phi0", self.phi0, 0.0, math.inf, lo_open=True,
-                                                      units="1"))
-        object.__setattr__(self, "dt_input", check_scalar(f"{c}.dt_input", self.dt_input, 0.0, math.inf,
-                                                          lo_open=True, units="s"))
-        _check_common(self, c)
+    P: float = number(1.0e6, units="m-2 s-1", lo=0.0, doc="flux from an empty bed (Eq. 3.4)")
+    phi0: float = number(1.0e-3, units="1", lo=0.0, lo_open=True, doc="concentration scale of Eq. (3.4)")
+    dt_input: float = number(5.0e-3, units="s", lo=0.0, lo_open=True, doc="input time step of Eq. (3.5)")
+    ejection: FluidEjection = _ejection_part()
+    diameters: Any = _diameters_part()
+    onset: FluidOnset | None = _onset_part()
 
     def p_wind(self, phi_ground, ustar: float | None = None):
         """p_wind of Eq. (3.4) [m-2 s-1]; 0 below the fluid threshold."""
@@ -345,7 +344,7 @@ class FluxEntrainment:
 # --------------------------------------------------------------------------
 
 @dataclass(frozen=True)
-class FrequencyEntrainment:
+class FrequencyEntrainment(Params):
     """Fluid entrainment of Algorithm 3 (discrete events), Eqs. (3.7)-(3.8) of the reference thesis.
 
     Attributes
@@ -360,18 +359,13 @@ class FrequencyEntrainment:
         Below the fluid threshold f_wind = 0 and the lifetime is infinite.
     """
 
-    f0: float = 1.0e3
-    n_inf: float = 100.0
-    ejection: FluidEjection = field(default_factory=FluidEjection)
-    diameters: Any = field(default_factory=DiracDiameter)
-    onset: FluidOnset | None = field(default_factory=FluidOnset)
+    PREFIX = "FrequencyEntrainment"
 
-    def __post_init__(self) -> None:
-        c = "FrequencyEntrainment"
-        object.__setattr__(self, "f0", check_scalar(f"{c}.f0", self.f0, 0.0, math.inf, units="s-1"))
-        object.__setattr__(self, "n_inf", check_scalar(f"{c}.n_inf", self.n_inf, 0.0, math.inf, lo_open=True,
-                                                       units="1"))
-        _check_common(self, c)
+    f0: float = number(1.0e3, units="s-1", lo=0.0, doc="frequency for an empty system (Eq. 3.7)")
+    n_inf: float = number(100.0, units="1", lo=0.0, lo_open=True, doc="decay scale N_inf of Eq. (3.7)")
+    ejection: FluidEjection = _ejection_part()
+    diameters: Any = _diameters_part()
+    onset: FluidOnset | None = _onset_part()
 
     def frequency(self, n, ustar: float | None = None):
         """f_wind(N) of Eq. (3.7) [s-1]; 0 below the fluid threshold."""

@@ -19,13 +19,13 @@ from __future__ import annotations
 
 import json
 import logging
-import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from trajdb.checks import check_array, check_scalar
+from trajdb.checks import check_array
+from trajdb.params import Params, array, number, part, text
 from trajdb.physics import DEFAULT_PHYSICS, Physics
 from trajdb.wind import TabulatedWind, profile_from_stress
 
@@ -37,7 +37,7 @@ FAMILY_MANIFEST = "family.json"
 
 
 @dataclass(frozen=True, eq=False)
-class WindFamily:
+class WindFamily(Params):
     """The winds of one (d, u*, z0) labelled by u*_s (see the module docstring).
 
     Attributes
@@ -52,19 +52,19 @@ class WindFamily:
     physics : Physics
     """
 
-    d: float
-    ustar: float
-    z0: float
-    dl: float
-    shape: np.ndarray
-    states: np.ndarray
-    physics: Physics = DEFAULT_PHYSICS
-    source: str = field(default="", compare=False)
+    PREFIX = "family"
 
-    def __post_init__(self) -> None:
-        for k, lo in (("d", 0.0), ("ustar", 0.0), ("z0", 0.0), ("dl", 0.0)):
-            object.__setattr__(self, k, check_scalar(f"family.{k}", getattr(self, k), lo, math.inf, lo_open=True))
-        shape = np.clip(check_array("family.shape", self.shape, -10.0, 10.0), 0.0, 1.0)
+    d: float = number(units="m", lo=0.0, lo_open=True, doc="grain diameter")
+    ustar: float = number(units="m s-1", lo=0.0, lo_open=True, doc="shear velocity u* far from the bed")
+    z0: float = number(units="m", lo=0.0, lo_open=True, doc="aerodynamic roughness length")
+    dl: float = number(units="1", lo=0.0, lo_open=True, doc="spacing of the levels in ln(z + z0)")
+    shape: np.ndarray = array(units="1", lo=-10.0, hi=10.0, doc="s(z_k) = tau_p(z_k) / tau_p(0), clipped to [0, 1]")
+    states: np.ndarray = array(units="m s-1", lo=0.0, doc="the u*_s of the databases, strictly increasing, <= u*")
+    physics: Physics = part(DEFAULT_PHYSICS, doc="air and sand properties")
+    source: str = text("", compare=False, doc="where the family came from (a folder), for messages")
+
+    def check(self) -> None:
+        shape = np.clip(self.shape, 0.0, 1.0)
         shape[0] = 1.0
         st = check_array("family.states", self.states, 0.0, self.ustar * (1 + 1e-12), units="m s-1")
         if st.size < 2 or np.any(np.diff(st) <= 0):

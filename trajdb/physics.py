@@ -20,6 +20,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from trajdb._jit import jit
+from trajdb.params import Params, describe_fields, number
 
 __all__ = [
     "Physics",
@@ -51,18 +52,8 @@ __all__ = [
 # Parameters
 # --------------------------------------------------------------------------
 
-_FIELDS_DOC = {
-    # name: (units, (low, high), description)
-    "rho_air": ("kg m-3", (0.0, 1.0e3), "density of the carrying gas (rho_a); 0 gives the vacuum limit"),
-    "rho_sand": ("kg m-3", (1.0, 2.0e4), "density of the grains (rho_s)"),
-    "g": ("m s-2", (0.0, 100.0), "gravitational acceleration"),
-    "kappa": ("1", (0.05, 1.0), "von Karman constant (k of Eq. 1.13)"),
-    "nu_air": ("m2 s-1", (1.0e-8, 1.0e-2), "kinematic viscosity of the gas (nu_a of Eq. 1.5)"),
-}
-
-
 @dataclass(frozen=True)
-class Physics:
+class Physics(Params):
     """Air and sand properties used by every relation and integrator.
 
     The defaults are those of the reference thesis (Table 5.1 and §1.3.4);
@@ -85,28 +76,15 @@ class Physics:
         Kinematic viscosity of the gas, default 1.5e-5.
     """
 
-    rho_air: float = 1.225
-    rho_sand: float = 2700.0
-    g: float = 9.81
-    kappa: float = 0.40
-    nu_air: float = 1.5e-5
+    PREFIX = "Physics"
 
-    def __post_init__(self) -> None:
-        for f in dataclasses.fields(self):
-            value = getattr(self, f.name)
-            units, (lo, hi), _ = _FIELDS_DOC[f.name]
-            try:
-                value = float(value)
-            except (TypeError, ValueError):
-                raise ValueError(
-                    f"Physics.{f.name} must be a number in [{lo:g}, {hi:g}] {units}, got {value!r}"
-                ) from None
-            if not (math.isfinite(value) and lo <= value <= hi):
-                raise ValueError(
-                    f"Physics.{f.name} = {value!r} is outside the allowed range "
-                    f"[{lo:g}, {hi:g}] {units}"
-                )
-            object.__setattr__(self, f.name, value)
+    rho_air: float = number(1.225, units="kg m-3", lo=0.0, hi=1.0e3,
+                            doc="density of the carrying gas (rho_a); 0 gives the vacuum limit")
+    rho_sand: float = number(2700.0, units="kg m-3", lo=1.0, hi=2.0e4, doc="density of the grains (rho_s)")
+    g: float = number(9.81, units="m s-2", lo=0.0, hi=100.0, doc="gravitational acceleration")
+    kappa: float = number(0.40, units="1", lo=0.05, hi=1.0, doc="von Karman constant (k of Eq. 1.13)")
+    nu_air: float = number(1.5e-5, units="m2 s-1", lo=1.0e-8, hi=1.0e-2,
+                           doc="kinematic viscosity of the gas (nu_a of Eq. 1.5)")
 
     @classmethod
     def from_mapping(cls, values: Mapping[str, Any] | None) -> "Physics":
@@ -143,10 +121,10 @@ class Physics:
         p = cls.ATTR_PREFIX
         return cls.from_mapping({k[len(p):]: float(v) for k, v in attrs.items() if k.startswith(p)})
 
-    @staticmethod
-    def describe() -> dict[str, tuple[str, tuple[float, float], str]]:
-        """Units, allowed range and description of each field."""
-        return dict(_FIELDS_DOC)
+    @classmethod
+    def describe(cls) -> dict[str, tuple[str, tuple[float, float], str]]:
+        """Units, allowed range and description of each field (from the field declarations)."""
+        return {r["name"]: (r["units"], (r["lo"], r["hi"]), r["doc"]) for r in describe_fields(cls)}
 
 
 DEFAULT_PHYSICS = Physics()

@@ -27,7 +27,8 @@ from typing import Any
 
 import numpy as np
 
-from trajdb.checks import check_array, check_int, check_scalar
+from trajdb.checks import check_int, check_scalar
+from trajdb.params import Params, array, flag, number, validate_fields
 from trajdb.physics import DEFAULT_PHYSICS, WIND_HEADER, Physics, wind_speed_kernel
 
 __all__ = ["LOG_LAW", "LogLawWind", "TabulatedWind", "log_levels", "profile_from_stress", "surface_ustar",
@@ -38,17 +39,14 @@ LOG_LAW = np.empty(0)
 
 
 @dataclass(frozen=True)
-class LogLawWind:
+class LogLawWind(Params):
     """The law of the wall, Eq. (1.13): U(z) = u*/kappa ln((z + z0)/z0) [m s-1]."""
 
-    ustar: float
-    z0: float
-    kappa: float = DEFAULT_PHYSICS.kappa
+    PREFIX = "wind"
 
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "ustar", check_scalar("wind.ustar", self.ustar, 0.0, math.inf, units="m s-1"))
-        object.__setattr__(self, "z0", check_scalar("wind.z0", self.z0, 0.0, math.inf, lo_open=True, units="m"))
-        object.__setattr__(self, "kappa", check_scalar("wind.kappa", self.kappa, 0.05, 1.0))
+    ustar: float = number(units="m s-1", lo=0.0, doc="shear velocity u*")
+    z0: float = number(units="m", lo=0.0, lo_open=True, doc="aerodynamic roughness length")
+    kappa: float = number(DEFAULT_PHYSICS.kappa, units="1", lo=0.05, hi=1.0, doc="von Karman constant")
 
     def kernel_array(self) -> np.ndarray:
         """The kernel array (empty: the kernels evaluate Eq. 1.13 with their own u*, z0)."""
@@ -73,7 +71,7 @@ def log_levels(z0: float, z_top: float, n: int) -> tuple[np.ndarray, float]:
 
 
 @dataclass(frozen=True, eq=False)
-class TabulatedWind:
+class TabulatedWind(Params):
     """A mean wind profile u(z) tabulated at log-spaced heights (see the module docstring).
 
     Attributes
@@ -93,18 +91,20 @@ class TabulatedWind:
         transient negative air stress may give a local decrease).
     """
 
-    z0: float
-    dl: float
-    u: np.ndarray
-    ustar_top: float
-    kappa: float = DEFAULT_PHYSICS.kappa
-    check: bool = True
+    PREFIX = "wind"
+
+    z0: float = number(units="m", lo=0.0, lo_open=True, doc="roughness length; the nodes are z0 (exp(k dl) - 1)")
+    dl: float = number(units="1", lo=0.0, hi=10.0, lo_open=True, doc="node spacing in ln(z + z0)")
+    u: np.ndarray = array(units="m s-1", lo=-1e3, hi=1e3, doc="wind at the nodes, u[0] = 0")
+    ustar_top: float = number(units="m s-1", lo=0.0, doc="friction velocity of the log law above the top node")
+    kappa: float = number(DEFAULT_PHYSICS.kappa, units="1", lo=0.05, hi=1.0, doc="von Karman constant")
+    check: bool = flag(True, doc="require a non-decreasing profile")
     _kernel: np.ndarray = field(init=False, repr=False)
 
-    def __post_init__(self) -> None:
-        z0 = check_scalar("wind.z0", self.z0, 0.0, math.inf, lo_open=True, units="m")
-        dl = check_scalar("wind.dl", self.dl, 0.0, 10.0, lo_open=True, units="1")
-        u = check_array("wind.u", self.u, -1e3, 1e3, units="m s-1").astype(float).ravel()
+    def __post_init__(self) -> None:  # the field ``check`` hides the hook: the same steps, spelled out
+        validate_fields(self, self.PREFIX)
+        z0, dl, top, kappa = self.z0, self.dl, self.ustar_top, self.kappa
+        u = self.u.astype(float).ravel()
         if u.size < 2:
             raise ValueError(f"wind.u must hold at least two nodes, got {u.size}")
         if u[0] != 0.0:
@@ -113,10 +113,7 @@ class TabulatedWind:
             k = int(np.argmax(np.diff(u) < 0))
             raise ValueError(f"wind.u must be non-decreasing with height: u[{k + 1}] = {u[k + 1]!r} < "
                              f"u[{k}] = {u[k]!r} m s-1")
-        top = check_scalar("wind.ustar_top", self.ustar_top, 0.0, math.inf, units="m s-1")
-        kappa = check_scalar("wind.kappa", self.kappa, 0.05, 1.0)
-        for k, v in (("z0", z0), ("dl", dl), ("u", u), ("ustar_top", top), ("kappa", kappa)):
-            object.__setattr__(self, k, v)
+        object.__setattr__(self, "u", u)
         ker = np.concatenate([[1.0, z0, math.log(z0), dl, float(u.size), top / kappa], u])
         assert ker.size == WIND_HEADER + u.size
         object.__setattr__(self, "_kernel", ker)

@@ -2,7 +2,7 @@
 
 A *section* (one TOML table, ``[flow]``, ``[box]``, ...) is a frozen
 dataclass deriving from :class:`Section`; each field is declared with one of
-the helpers below, which record the field's kind, units and allowed range in
+the helpers of :mod:`trajdb.params` (re-exported here), which record the field's kind, units and allowed range in
 the field's metadata::
 
     @dataclass(frozen=True)
@@ -11,7 +11,7 @@ the field's metadata::
         dt: float = number(1e-3, units="s", lo=0.0, lo_open=True, doc="Newmark time step")
         t_final: float = number(3.0, units="s", lo="dt", doc="T_final")   # a bound may name an earlier field
 
-One generic validator (:func:`validate_section`, run by ``__post_init__``)
+One generic validator (:func:`trajdb.params.validate_fields`, run by ``__post_init__``)
 checks and normalises every field from its metadata, so a bad value always
 reads ``time.t_final = 0.0001 is outside the allowed range [time.dt = 0.001,
 inf) s``; rules that tie several fields together go in :meth:`Section.check`.
@@ -33,12 +33,23 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-import math
 import tomllib
 from dataclasses import dataclass, field
 from typing import Any, Callable, ClassVar, Mapping
 
-from trajdb.checks import check_int, check_interval, check_scalar
+from trajdb.params import (
+    REQUIRED,
+    Param,
+    Params,
+    choice,
+    describe_fields,
+    flag,
+    integer,
+    interval,
+    number,
+    text,
+    validate_fields,
+)
 
 __all__ = [
     "REQUIRED",
@@ -58,66 +69,6 @@ __all__ = [
     "build_setup",
     "describe_fields",
 ]
-
-REQUIRED = dataclasses.MISSING
-
-
-@dataclass(frozen=True)
-class Param:
-    """What a field accepts: its kind, units, range (or choices) and a one-line description.
-
-    ``lo``/``hi`` are numbers or the name of another (earlier) field of the
-    same section whose value is the bound.
-    """
-
-    kind: str  # "float", "int", "bool", "str", "choice", "interval"
-    units: str = ""
-    lo: float | str = -math.inf
-    hi: float | str = math.inf
-    lo_open: bool = False
-    hi_open: bool = False
-    choices: tuple = ()
-    optional: bool = False
-    doc: str = ""
-
-
-def _field(default, param: Param, **extra):
-    meta = {"param": param, **extra}
-    if isinstance(default, (list, tuple)):
-        value = tuple(default)
-        return field(default_factory=lambda: value, metadata=meta)
-    return field(default=default, metadata=meta)
-
-
-def number(default=REQUIRED, *, units: str, lo: float | str = -math.inf, hi: float | str = math.inf,
-           lo_open: bool = False, hi_open: bool = False, optional: bool = False, doc: str = ""):
-    """A finite float in [lo, hi] (open ends as asked) [units]; ``optional``: None allowed."""
-    return _field(default, Param("float", units, lo, hi, lo_open, hi_open, optional=optional, doc=doc))
-
-
-def integer(default=REQUIRED, *, lo: int | str = 0, hi: float | str = math.inf, doc: str = ""):
-    """An integer in [lo, hi] (an integral float such as 1e6 is accepted)."""
-    return _field(default, Param("int", "1", lo, hi, doc=doc))
-
-
-def flag(default=REQUIRED, *, doc: str = ""):
-    """true or false."""
-    return _field(default, Param("bool", doc=doc))
-
-
-def choice(default=REQUIRED, choices: tuple = (), *, doc: str = ""):
-    """One of ``choices``."""
-    return _field(default, Param("choice", choices=tuple(choices), doc=doc))
-
-
-def interval(default=REQUIRED, *, units: str, lo: float, hi: float, lo_open: bool = False, doc: str = ""):
-    """A pair (low, high) with lo <= low <= high <= hi (lo < low if ``lo_open``); a TOML list of two."""
-    return _field(default, Param("interval", units, lo, hi, lo_open, doc=doc))
-
-
-def text(default=REQUIRED, *, doc: str = ""):
-    """A string."""
-    return _field(default, Param("str", doc=doc))
 
 
 def section(cls, *, required: bool = False, doc: str = ""):
@@ -153,72 +104,18 @@ def check_keys(where: str, table: Any, allowed, required=()) -> None:
         raise ValueError(f"[{where}] is missing required key(s) {missing}")
 
 
-def _bound(obj, prefix, b):
-    """(value, text or None) of a bound that is a number or the name of another field."""
-    if isinstance(b, str):
-        v = getattr(obj, b)
-        return v, f"{prefix}.{b} = {v!r}"
-    return b, None
-
-
-def _check_value(obj, prefix: str, name: str, value, p: Param):
-    full = f"{prefix}.{name}" if prefix else name
-    if value is None and p.optional:
-        return None
-    if p.kind == "float":
-        lo, lo_t = _bound(obj, prefix, p.lo)
-        hi, hi_t = _bound(obj, prefix, p.hi)
-        return check_scalar(full, value, lo, hi, lo_open=p.lo_open, hi_open=p.hi_open, units=p.units,
-                            lo_text=lo_t, hi_text=hi_t)
-    if p.kind == "int":
-        lo, _ = _bound(obj, prefix, p.lo)
-        hi, _ = _bound(obj, prefix, p.hi)
-        return check_int(full, value, int(lo), hi)
-    if p.kind == "bool":
-        if not isinstance(value, bool):
-            raise ValueError(f"{full} = {value!r} must be true or false")
-        return value
-    if p.kind == "choice":
-        if value not in p.choices:
-            raise ValueError(f"{full} = {value!r} is not known; allowed: {list(p.choices)}")
-        return value
-    if p.kind == "interval":
-        return check_interval(full, value, p.lo, p.hi, units=p.units, lo_open=p.lo_open)
-    if p.kind == "str":
-        if not isinstance(value, str):
-            raise ValueError(f"{full} = {value!r} must be a string")
-        return value
-    raise AssertionError(f"unknown parameter kind {p.kind!r}")  # pragma: no cover
-
-
 def validate_section(obj, prefix: str) -> None:
-    """Check and normalise (in place, on a frozen dataclass) every field that has a :class:`Param`."""
-    for f in dataclasses.fields(obj):
-        p = f.metadata.get("param")
-        if p is not None:
-            object.__setattr__(obj, f.name, _check_value(obj, prefix, f.name, getattr(obj, f.name), p))
-
-
-def describe_fields(cls) -> list[dict[str, Any]]:
-    """Name, kind, units, range or choices, default and description of every field of a section."""
-    rows = []
-    for f in dataclasses.fields(cls):
-        p = f.metadata.get("param")
-        if p is None:
-            continue
-        default = f.default if f.default is not REQUIRED else (
-            f.default_factory() if f.default_factory is not REQUIRED else REQUIRED)
-        rows.append({"name": f.name, "kind": p.kind, "units": p.units, "lo": p.lo, "hi": p.hi,
-                     "choices": p.choices, "default": None if default is REQUIRED else default, "doc": p.doc})
-    return rows
+    """Check and normalise every declared field of a section (:func:`trajdb.params.validate_fields`)."""
+    validate_fields(obj, prefix)
 
 
 # --------------------------------------------------------------------------
 # Sections and setups
 # --------------------------------------------------------------------------
 
-class Section:
-    """Base of a setup section: validated on construction from its fields' metadata.
+class Section(Params):
+    """Base of a setup section: a :class:`~trajdb.params.Params` validated on construction from its
+    fields' metadata.
 
     Subclasses are ``@dataclass(frozen=True)`` with a class attribute
     ``SECTION`` (the TOML table's name, used in messages) and may add
@@ -227,12 +124,9 @@ class Section:
 
     SECTION: ClassVar[str] = ""
 
-    def __post_init__(self) -> None:
-        validate_section(self, self.SECTION)
-        self.check()
-
-    def check(self) -> None:
-        """Cross-field rules (raise ``ValueError`` naming the fields); none by default."""
+    @classmethod
+    def _prefix(cls) -> str:
+        return cls.SECTION
 
     @classmethod
     def from_mapping(cls, table: Mapping[str, Any] | None, where: str | None = None):

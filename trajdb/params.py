@@ -1,0 +1,242 @@
+"""Parameters as data: dataclass fields that declare their own kind, units, range and description.
+
+Every parameter object of the package (the physics, a bed, a wind, an
+impact or entrainment model, a setup section) is a frozen dataclass whose
+fields are declared with the helpers below; each records a :class:`Param`
+(kind, units, allowed range or choices, one-line description) in the
+field's metadata::
+
+    @dataclass(frozen=True)
+    class DiracDiameter(Params):
+        PREFIX = "DiracDiameter"
+        d: float = number(5e-4, units="m", lo=0.0, lo_open=True, doc="the diameter")
+
+One generic validator (:func:`validate_fields`, run by
+:meth:`Params.__post_init__`) checks and normalises every field from its
+metadata, so a bad value always reads ``DiracDiameter.d = -1 is outside the
+allowed range (0, inf) m``; rules that tie several fields together go in
+:meth:`Params.check`.  A bound may name an earlier field of the same object
+(``lo="dt"``), and the message then shows that field and its value.
+:func:`describe_fields` lists the declarations (for documentation and
+attributes).  The module imports only :mod:`trajdb.checks`, so every layer
+may use it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+import numpy as np
+
+from trajdb.checks import check_array, check_int, check_interval, check_scalar
+
+__all__ = [
+    "REQUIRED",
+    "Param",
+    "number",
+    "integer",
+    "flag",
+    "choice",
+    "interval",
+    "text",
+    "array",
+    "part",
+    "Params",
+    "check_value",
+    "validate_fields",
+    "describe_fields",
+]
+
+REQUIRED = dataclasses.MISSING
+
+
+@dataclass(frozen=True)
+class Param:
+    """What a field accepts: its kind, units, range (or choices) and a one-line description.
+
+    ``lo``/``hi`` are numbers or the name of another (earlier) field of the
+    same object whose value is the bound.  A ``"part"`` (a nested object)
+    is checked by ``isa`` (a type or tuple of types) and/or ``method`` (a
+    method it must have); ``must`` says what it must be in messages.
+    """
+
+    kind: str  # "float", "int", "bool", "str", "choice", "interval", "array", "part"
+    units: str = ""
+    lo: float | str = -math.inf
+    hi: float | str = math.inf
+    lo_open: bool = False
+    hi_open: bool = False
+    choices: tuple = ()
+    optional: bool = False
+    doc: str = ""
+    isa: Any = None
+    method: str = ""
+    must: str = ""
+    container: str = ""  # "array": "tuple" keeps a tuple of floats, else a float ndarray
+
+
+def _field(default, param: Param, factory=None, compare: bool = True):
+    meta = {"param": param}
+    if factory is not None:
+        return field(default_factory=factory, compare=compare, metadata=meta)
+    if isinstance(default, (list, tuple)):
+        value = tuple(default)
+        return field(default_factory=lambda: value, compare=compare, metadata=meta)
+    return field(default=default, compare=compare, metadata=meta)
+
+
+def number(default=REQUIRED, *, units: str, lo: float | str = -math.inf, hi: float | str = math.inf,
+           lo_open: bool = False, hi_open: bool = False, optional: bool = False, doc: str = ""):
+    """A finite float in [lo, hi] (open ends as asked) [units]; ``optional``: None allowed."""
+    return _field(default, Param("float", units, lo, hi, lo_open, hi_open, optional=optional, doc=doc))
+
+
+def integer(default=REQUIRED, *, lo: int | str = 0, hi: float | str = math.inf, doc: str = ""):
+    """An integer in [lo, hi] (an integral float such as 1e6 is accepted)."""
+    return _field(default, Param("int", "1", lo, hi, doc=doc))
+
+
+def flag(default=REQUIRED, *, doc: str = ""):
+    """true or false."""
+    return _field(default, Param("bool", doc=doc))
+
+
+def choice(default=REQUIRED, choices: tuple = (), *, doc: str = ""):
+    """One of ``choices``."""
+    return _field(default, Param("choice", choices=tuple(choices), doc=doc))
+
+
+def interval(default=REQUIRED, *, units: str, lo: float, hi: float, lo_open: bool = False, doc: str = ""):
+    """A pair (low, high) with lo <= low <= high <= hi (lo < low if ``lo_open``); a TOML list of two."""
+    return _field(default, Param("interval", units, lo, hi, lo_open, doc=doc))
+
+
+def text(default=REQUIRED, *, doc: str = "", compare: bool = True):
+    """A string (``compare=False``: left out of equality, e.g. where an object came from)."""
+    return _field(default, Param("str", doc=doc), compare=compare)
+
+
+def array(default=REQUIRED, *, units: str, lo: float = -math.inf, hi: float = math.inf, lo_open: bool = False,
+          hi_open: bool = False, container: str = "", doc: str = ""):
+    """Finite floats each in [lo, hi] (open ends as asked) [units]: a float ndarray, or a tuple of
+    floats with ``container="tuple"`` (a scalar becomes a tuple of one)."""
+    return _field(default, Param("array", units, lo, hi, lo_open, hi_open, container=container, doc=doc))
+
+
+def part(default=REQUIRED, *, doc: str, factory=None, isa=None, method: str = "", must: str = "",
+         optional: bool = False):
+    """A nested object (a model, a distribution, a :class:`~trajdb.physics.Physics`); ``factory()``
+    gives the default when set.  It must be an instance of ``isa`` and/or have ``method`` (None
+    allowed if ``optional``); a ``TypeError`` reads ``<field> must <must>, got <type>``."""
+    return _field(default, Param("part", optional=optional, doc=doc, isa=isa, method=method, must=must),
+                  factory=factory)
+
+
+# --------------------------------------------------------------------------
+# Checking
+# --------------------------------------------------------------------------
+
+def _bound(obj, prefix, b):
+    """(value, text or None) of a bound that is a number or the name of another field."""
+    if isinstance(b, str):
+        v = getattr(obj, b)
+        return v, f"{prefix}.{b} = {v!r}" if prefix else f"{b} = {v!r}"
+    return b, None
+
+
+def _check_array(full: str, value, p: Param):
+    if p.container == "tuple" and np.ndim(value) == 0:
+        value = (value,)
+    try:
+        a = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{full}: every value must be a number, got {value!r}") from None
+    a = check_array(full, a, p.lo, p.hi, lo_open=p.lo_open, hi_open=p.hi_open, units=p.units)
+    return tuple(float(v) for v in a.ravel()) if p.container == "tuple" else a
+
+
+def check_value(obj, prefix: str, name: str, value, p: Param):
+    """``value`` of field ``name`` of ``obj`` checked and normalised as ``p`` declares, or an error naming it."""
+    full = f"{prefix}.{name}" if prefix else name
+    if value is None and p.optional:
+        return None
+    if p.kind == "float":
+        lo, lo_t = _bound(obj, prefix, p.lo)
+        hi, hi_t = _bound(obj, prefix, p.hi)
+        return check_scalar(full, value, lo, hi, lo_open=p.lo_open, hi_open=p.hi_open, units=p.units,
+                            lo_text=lo_t, hi_text=hi_t)
+    if p.kind == "int":
+        lo, _ = _bound(obj, prefix, p.lo)
+        hi, _ = _bound(obj, prefix, p.hi)
+        return check_int(full, value, int(lo), hi)
+    if p.kind == "bool":
+        if not isinstance(value, bool):
+            raise ValueError(f"{full} = {value!r} must be true or false")
+        return value
+    if p.kind == "choice":
+        if value not in p.choices:
+            raise ValueError(f"{full} = {value!r} is not known; allowed: {list(p.choices)}")
+        return value
+    if p.kind == "interval":
+        return check_interval(full, value, p.lo, p.hi, units=p.units, lo_open=p.lo_open)
+    if p.kind == "str":
+        if not isinstance(value, str):
+            raise ValueError(f"{full} = {value!r} must be a string")
+        return value
+    if p.kind == "array":
+        return _check_array(full, value, p)
+    if p.kind == "part":
+        ok = (p.isa is None or isinstance(value, p.isa)) and (not p.method or callable(getattr(value, p.method,
+                                                                                                 None)))
+        if not ok:
+            raise TypeError(f"{full} must {p.must}, got {type(value).__name__}")
+        return value
+    raise AssertionError(f"unknown parameter kind {p.kind!r}")  # pragma: no cover
+
+
+def validate_fields(obj, prefix: str) -> None:
+    """Check and normalise (in place, on a frozen dataclass) every field that has a :class:`Param`, in order."""
+    for f in dataclasses.fields(obj):
+        p = f.metadata.get("param")
+        if p is not None:
+            object.__setattr__(obj, f.name, check_value(obj, prefix, f.name, getattr(obj, f.name), p))
+
+
+def describe_fields(cls) -> list[dict[str, Any]]:
+    """Name, kind, units, range or choices, default and description of every declared field of ``cls``."""
+    rows = []
+    for f in dataclasses.fields(cls):
+        p = f.metadata.get("param")
+        if p is None:
+            continue
+        default = f.default if f.default is not REQUIRED else (
+            f.default_factory() if f.default_factory is not REQUIRED else REQUIRED)
+        rows.append({"name": f.name, "kind": p.kind, "units": p.units, "lo": p.lo, "hi": p.hi,
+                     "choices": p.choices, "default": None if default is REQUIRED else default, "doc": p.doc})
+    return rows
+
+
+class Params:
+    """Base of a parameter dataclass: validated on construction from its fields' metadata.
+
+    Subclasses are ``@dataclass(frozen=True)`` with a class attribute
+    ``PREFIX`` (how messages name the object: ``"Physics"`` gives
+    ``Physics.g = ...``) and may add :meth:`check` for rules that tie fields
+    together (it runs after every field is checked and normalised).
+    """
+
+    PREFIX: ClassVar[str] = ""
+
+    def __post_init__(self) -> None:
+        validate_fields(self, self._prefix())
+        self.check()
+
+    @classmethod
+    def _prefix(cls) -> str:
+        return cls.PREFIX
+
+    def check(self) -> None:
+        """Cross-field rules (raise ``ValueError`` naming the fields); none by default."""
