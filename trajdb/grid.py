@@ -22,14 +22,15 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Mapping
 
 import numpy as np
 
 from trajdb.io import to_toml
+from trajdb.params import Params, array, text
 from trajdb.paths import resolve_preset
-from trajdb.trajectory import INPUT_RANGES, check_inputs
+from trajdb.trajectory import INPUT_RANGES
 
 __all__ = ["AXES", "GridSpec", "load_grid"]
 
@@ -75,8 +76,16 @@ def _axis_from_toml(name: str, value: Any) -> tuple[float, ...]:
     raise ValueError(f"grid.{name}: expected a list of numbers or a range table, got {value!r}")
 
 
+def _axis(name: str, doc: str, lo: float | None = None, hi: float | None = None):
+    """An axis field: a tuple of floats within the input range of ``name`` (or [lo, hi])."""
+    r_lo, r_hi, lo_open, hi_open, units = INPUT_RANGES[name]
+    if lo is not None:
+        r_lo, r_hi, lo_open, hi_open = lo, hi, False, False
+    return array(units=units, lo=r_lo, hi=r_hi, lo_open=lo_open, hi_open=hi_open, container="tuple", doc=doc)
+
+
 @dataclass(frozen=True)
-class GridSpec:
+class GridSpec(Params):
     """Axes of a trajectory database (see the module docstring for TOML).
 
     Attributes
@@ -91,34 +100,21 @@ class GridSpec:
         A short name used in titles.
     """
 
-    e1: tuple[float, ...]
-    theta1: tuple[float, ...]
-    phi1: tuple[float, ...]
-    d: tuple[float, ...]
-    ustar: tuple[float, ...]
-    z0: tuple[float, ...]
-    name: str = field(default="grid")
+    PREFIX = "grid"
 
-    def __post_init__(self):
+    e1: tuple[float, ...] = _axis("e1", "ejection kinetic energies")
+    theta1: tuple[float, ...] = _axis("theta1", "ejection angles from the vertical")
+    phi1: tuple[float, ...] = _axis("phi1", "ejection angles from the wind direction", *_PHI_RANGE)
+    d: tuple[float, ...] = _axis("d", "grain diameters")
+    ustar: tuple[float, ...] = _axis("ustar", "shear velocities")
+    z0: tuple[float, ...] = _axis("z0", "roughness lengths")
+    name: str = text("grid", doc="a short name used in titles")
+
+    def check(self) -> None:
         for ax in AXES:
-            vals = getattr(self, ax)
-            if np.ndim(vals) == 0:
-                vals = (vals,)
-            try:
-                vals = tuple(float(v) for v in vals)
-            except (TypeError, ValueError):
-                raise ValueError(f"grid.{ax}: every value must be a number, got {vals!r}") from None
-            object.__setattr__(self, ax, vals)
-            if len(vals) == 0:
+            a = np.asarray(getattr(self, ax))
+            if len(a) == 0:
                 raise ValueError(f"grid.{ax} is empty; it needs at least one value")
-            a = np.asarray(vals)
-            try:
-                check_inputs(**{ax: a})
-            except ValueError as exc:
-                raise ValueError(f"grid.{exc}") from None
-            if ax == "phi1" and (a.min() < _PHI_RANGE[0] or a.max() > _PHI_RANGE[1]):
-                bad = float(a[(a < _PHI_RANGE[0]) | (a > _PHI_RANGE[1])][0])
-                raise ValueError(f"grid.phi1 = {bad!r} is outside the allowed range [-180, 180] degree")
             if len(a) > 1 and not np.all(np.diff(a) > 0):
                 i = int(np.argmin(np.diff(a) > 0))
                 raise ValueError(

@@ -76,6 +76,7 @@ class Param:
     method: str = ""
     must: str = ""
     container: str = ""  # "array": "tuple" keeps a tuple of floats, else a float ndarray
+    units_by: tuple = ()  # (field, ((value, units), ...)): units that depend on another field
 
 
 def _field(default, param: Param, factory=None, compare: bool = True):
@@ -89,9 +90,14 @@ def _field(default, param: Param, factory=None, compare: bool = True):
 
 
 def number(default=REQUIRED, *, units: str, lo: float | str = -math.inf, hi: float | str = math.inf,
-           lo_open: bool = False, hi_open: bool = False, optional: bool = False, doc: str = ""):
-    """A finite float in [lo, hi] (open ends as asked) [units]; ``optional``: None allowed."""
-    return _field(default, Param("float", units, lo, hi, lo_open, hi_open, optional=optional, doc=doc))
+           lo_open: bool = False, hi_open: bool = False, optional: bool = False, doc: str = "",
+           units_by: tuple = ()):
+    """A finite float in [lo, hi] (open ends as asked) [units]; ``optional``: None allowed.
+
+    ``units_by = (field, {value: units})`` names other units for some values of another field
+    (``("e_min_units", {"mgd": "m g d"})``), used in messages."""
+    by = (units_by[0], tuple(dict(units_by[1]).items())) if units_by else ()
+    return _field(default, Param("float", units, lo, hi, lo_open, hi_open, optional=optional, doc=doc, units_by=by))
 
 
 def integer(default=REQUIRED, *, lo: int | str = 0, hi: float | str = math.inf, doc: str = ""):
@@ -153,7 +159,9 @@ def _check_array(full: str, value, p: Param):
     try:
         a = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
-        raise ValueError(f"{full}: every value must be a number, got {value!r}") from None
+        a = None
+    if a is None or (p.container == "tuple" and a.ndim != 1):
+        raise ValueError(f"{full}: every value must be a number, got {value!r}")
     a = check_array(full, a, p.lo, p.hi, lo_open=p.lo_open, hi_open=p.hi_open, units=p.units)
     return tuple(float(v) for v in a.ravel()) if p.container == "tuple" else a
 
@@ -166,7 +174,11 @@ def check_value(obj, prefix: str, name: str, value, p: Param):
     if p.kind == "float":
         lo, lo_t = _bound(obj, prefix, p.lo)
         hi, hi_t = _bound(obj, prefix, p.hi)
-        return check_scalar(full, value, lo, hi, lo_open=p.lo_open, hi_open=p.hi_open, units=p.units,
+        units = p.units
+        if p.units_by:
+            other = getattr(obj, p.units_by[0])
+            units = next((u for v, u in p.units_by[1] if isinstance(other, str) and v == other), p.units)
+        return check_scalar(full, value, lo, hi, lo_open=p.lo_open, hi_open=p.hi_open, units=units,
                             lo_text=lo_t, hi_text=hi_t)
     if p.kind == "int":
         lo, _ = _bound(obj, prefix, p.lo)

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from typing import Any, Protocol, runtime_checkable
 
 import numba
@@ -23,6 +23,7 @@ from trajdb.integrators import newmark as _nm
 from trajdb.integrators.newmark import THESIS_RULE, TimeStepRule
 from trajdb.kinematics import ejection_velocity, impact_state
 from trajdb.checks import check_array
+from trajdb.params import Params, choice, integer, number, part
 from trajdb.physics import DEFAULT_PHYSICS, Physics, drag_prefactor, particle_mass
 from trajdb.wind import LOG_LAW, LogLawWind, TabulatedWind
 
@@ -104,7 +105,7 @@ def check_inputs(**values) -> None:
 
 
 @dataclass(frozen=True)
-class Integrator:
+class Integrator(Params):
     """An integration method and all its parameters.
 
     Attributes
@@ -126,27 +127,18 @@ class Integrator:
         still airborne after them gets status 2.
     """
 
-    method: str = "newmark"
-    t_max: float = 20.0
-    dt: float | None = None
-    rule: TimeStepRule = field(default=THESIS_RULE)
-    rtol: float = _ad.DEFAULT_RTOL
-    atol: float = _ad.DEFAULT_ATOL
-    max_steps: int = 1_000_000
+    method: str = choice("newmark", METHODS, doc="integration method")
+    t_max: float = number(20.0, units="s", lo=0.0, lo_open=True, doc="longest flight integrated")
+    dt: float | None = number(None, units="s", lo=0.0, lo_open=True, hi="t_max", optional=True,
+                              doc="Newmark only: a fixed time step instead of the rule")
+    rule: TimeStepRule = part(THESIS_RULE, doc="Newmark only: the time-step rule of Table 2.2 (or its e_axis name)")
+    rtol: float = number(_ad.DEFAULT_RTOL, units="1", lo=0.0, hi=1.0, lo_open=True, hi_open=True,
+                         doc="adaptive only: relative error tolerance per step")
+    atol: float = number(_ad.DEFAULT_ATOL, units="m, m s-1", lo=0.0, lo_open=True,
+                         doc="adaptive only: absolute error tolerance per step")
+    max_steps: int = integer(1_000_000, lo=1, doc="steps allowed per trajectory")
 
-    def __post_init__(self):
-        if self.method not in METHODS:
-            raise ValueError(f"method = {self.method!r} is not known; allowed: {', '.join(METHODS)}")
-        if not (math.isfinite(self.t_max) and self.t_max > 0):
-            raise ValueError(f"t_max = {self.t_max!r} s is outside the allowed range (0, inf)")
-        if self.dt is not None and not (math.isfinite(self.dt) and 0 < self.dt <= self.t_max):
-            raise ValueError(f"dt = {self.dt!r} s is outside the allowed range (0, t_max]")
-        if not (0 < self.rtol < 1):
-            raise ValueError(f"rtol = {self.rtol!r} is outside the allowed range (0, 1)")
-        if not (self.atol > 0 and math.isfinite(self.atol)):
-            raise ValueError(f"atol = {self.atol!r} is outside the allowed range (0, inf)")
-        if not (int(self.max_steps) == self.max_steps and self.max_steps >= 1):
-            raise ValueError(f"max_steps = {self.max_steps!r} must be an integer >= 1")
+    def check(self) -> None:
         if isinstance(self.rule, str):
             object.__setattr__(self, "rule", TimeStepRule(e_axis=self.rule))
 

@@ -25,7 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from trajdb.checks import check_array, check_rng, check_scalar
+from trajdb.checks import check_array, check_rng
+from trajdb.params import Params, number
 
 __all__ = [
     "DissipationUniform",
@@ -55,15 +56,21 @@ def alpha_bound_energy_angle(e0, theta0, alpha0, e_k):
     return alpha0 * (-np.expm1(-e0 / e_k)) * np.sin(np.deg2rad(theta0))
 
 
+def _alpha0_field(which: str):
+    return number(units="1", lo=0.0, hi=1.0, lo_open=True, doc=f"asymptote of the {which} bound of alpha")
+
+
+def _scale_field(units: str, which: str):
+    return number(units=units, lo=0.0, lo_open=True, doc=f"{'energy' if units == 'J' else 'speed'} scale of the "
+                                                        f"{which} bound")
+
+
 def _check_model2_bounds(model, scale: str, units: str) -> None:
-    """Eq. (4.4) for a Model-2-like dissipation: 0 < alpha0_inf < alpha0_sup <= 1 and
-    <scale>_inf >= <scale>_sup > 0 (the energy scales e_k [J] or the speed scales v_k [1])."""
+    """Eq. (4.4) for a Model-2-like dissipation (each field already checked): alpha0_inf < alpha0_sup and
+    <scale>_inf >= <scale>_sup (the energy scales e_k [J] or the speed scales v_k [1])."""
     c = type(model).__name__
-    a_inf = check_scalar(f"{c}.alpha0_inf", model.alpha0_inf, 0.0, 1.0, lo_open=True, units="1")
-    a_sup = check_scalar(f"{c}.alpha0_sup", model.alpha0_sup, 0.0, 1.0, lo_open=True, units="1")
     k_inf, k_sup = f"{scale}_inf", f"{scale}_sup"
-    s_inf = check_scalar(f"{c}.{k_inf}", getattr(model, k_inf), 0.0, math.inf, lo_open=True, units=units)
-    s_sup = check_scalar(f"{c}.{k_sup}", getattr(model, k_sup), 0.0, math.inf, lo_open=True, units=units)
+    a_inf, a_sup, s_inf, s_sup = model.alpha0_inf, model.alpha0_sup, getattr(model, k_inf), getattr(model, k_sup)
     u = "" if units == "1" else f" {units}"
     if not a_inf < a_sup:
         raise ValueError(f"{c}: Eq. (4.4) needs alpha0_inf < alpha0_sup, got alpha0_inf = {a_inf!r} >= "
@@ -71,8 +78,6 @@ def _check_model2_bounds(model, scale: str, units: str) -> None:
     if not s_inf >= s_sup:
         raise ValueError(f"{c}: Eq. (4.4) needs {k_inf} >= {k_sup}, got {k_inf} = {s_inf!r}{u} < "
                          f"{k_sup} = {s_sup!r}{u}")
-    for name, v in (("alpha0_inf", a_inf), ("alpha0_sup", a_sup), (k_inf, s_inf), (k_sup, s_sup)):
-        object.__setattr__(model, name, v)
 
 
 def _alpha(lo, hi, rng):
@@ -116,7 +121,7 @@ class _UniformAlpha:
 
 
 @dataclass(frozen=True)
-class DissipationUniform(_UniformAlpha):
+class DissipationUniform(_UniformAlpha, Params):
     """Dissipation Model 1, Eq. (4.2) of the reference thesis: alpha ~ U(alpha_inf, alpha_sup).
 
     Attributes
@@ -131,17 +136,16 @@ class DissipationUniform(_UniformAlpha):
     Table 5.1 uses [0.2, 0.7], Table 5.2 [0.4, 0.6], Table 5.3 [0.2, 0.6].
     """
 
-    alpha_inf: float
-    alpha_sup: float
+    PREFIX = "DissipationUniform"
 
-    def __post_init__(self) -> None:
-        lo = check_scalar("DissipationUniform.alpha_inf", self.alpha_inf, 0.0, 1.0, hi_open=True, units="1")
-        hi = check_scalar("DissipationUniform.alpha_sup", self.alpha_sup, 0.0, 1.0, hi_open=True, units="1")
+    alpha_inf: float = number(units="1", lo=0.0, hi=1.0, hi_open=True, doc="lower bound of alpha")
+    alpha_sup: float = number(units="1", lo=0.0, hi=1.0, hi_open=True, doc="upper bound of alpha")
+
+    def check(self) -> None:
+        lo, hi = self.alpha_inf, self.alpha_sup
         if not lo < hi:
             raise ValueError(f"DissipationUniform: Eq. (4.2) needs 0 <= alpha_inf < alpha_sup < 1, got "
                              f"alpha_inf = {lo!r} >= alpha_sup = {hi!r}")
-        object.__setattr__(self, "alpha_inf", lo)
-        object.__setattr__(self, "alpha_sup", hi)
 
     def bounds(self, e0, theta0):
         """(alpha_inf, alpha_sup) for each impact [1] (constant here)."""
@@ -152,7 +156,7 @@ class DissipationUniform(_UniformAlpha):
 
 
 @dataclass(frozen=True)
-class DissipationEnergyAngle(_UniformAlpha):
+class DissipationEnergyAngle(_UniformAlpha, Params):
     """Dissipation Model 2, Eqs. (4.3)-(4.4) of the reference thesis.
 
     alpha ~ U(alpha_inf(e0, theta0), alpha_sup(e0, theta0)) with
@@ -182,12 +186,14 @@ class DissipationEnergyAngle(_UniformAlpha):
     §5.2 (Fig. 5.18) uses alpha0_inf = 0.4, alpha0_sup = 0.9.
     """
 
-    alpha0_inf: float
-    alpha0_sup: float
-    e_inf: float
-    e_sup: float
+    PREFIX = "DissipationEnergyAngle"
 
-    def __post_init__(self) -> None:
+    alpha0_inf: float = _alpha0_field("lower")
+    alpha0_sup: float = _alpha0_field("upper")
+    e_inf: float = _scale_field("J", "lower")
+    e_sup: float = _scale_field("J", "upper")
+
+    def check(self) -> None:
         _check_model2_bounds(self, "e", "J")
 
     def bounds(self, e0, theta0):
@@ -216,7 +222,7 @@ class DissipationEnergyAngle(_UniformAlpha):
 
 
 @dataclass(frozen=True)
-class DissipationSpeedAngle(_UniformAlpha):
+class DissipationSpeedAngle(_UniformAlpha, Params):
     """Dissipation Model 2 in grain units: alpha ~ U(alpha_inf, alpha_sup) with
     alpha_k = alpha0_k (1 - exp(-V / V_k)) sin(theta0), V = v_I / sqrt(g d), k in {inf, sup}.
 
@@ -244,14 +250,16 @@ class DissipationSpeedAngle(_UniformAlpha):
     hitting at 3 m/s has V = 62.
     """
 
-    alpha0_inf: float
-    alpha0_sup: float
-    v_inf: float
-    v_sup: float
+    PREFIX = "DissipationSpeedAngle"
+
+    alpha0_inf: float = _alpha0_field("lower")
+    alpha0_sup: float = _alpha0_field("upper")
+    v_inf: float = _scale_field("1", "lower")
+    v_sup: float = _scale_field("1", "upper")
 
     needs_speed = True
 
-    def __post_init__(self) -> None:
+    def check(self) -> None:
         _check_model2_bounds(self, "v", "1")
 
     def bounds(self, v_star, theta0):

@@ -32,6 +32,7 @@ from scipy import special
 
 from trajdb._jit import jit
 from trajdb.checks import check_array, check_rng, check_scalar
+from trajdb.params import Params, choice, number
 
 __all__ = [
     "EjectionEquipartition",
@@ -275,12 +276,13 @@ def _sequences_kernel(e_post, e_min, rng):
 E_MIN_UNITS = ("J", "mgd")
 
 
-def _check_e_min(model, name: str) -> None:
-    if model.e_min_units not in E_MIN_UNITS:
-        raise ValueError(f"{name}.e_min_units = {model.e_min_units!r} is not known; allowed: {list(E_MIN_UNITS)}")
-    units = "J" if model.e_min_units == "J" else "m g d"
-    object.__setattr__(model, "e_min", check_scalar(f"{name}.e_min", model.e_min, 0.0, math.inf, lo_open=True,
-                                                    units=units))
+def _e_min_field():
+    return number(units="J", lo=0.0, lo_open=True, units_by=("e_min_units", {"mgd": "m g d"}),
+                  doc="minimum energy of a leaving grain")
+
+
+def _e_min_units_field():
+    return choice("J", E_MIN_UNITS, doc="units of e_min: J, or m g d of the bed's mean grain")
 
 
 def _check_joules(model) -> None:
@@ -347,7 +349,7 @@ class ExtractionSequences:
 
 
 @dataclass(frozen=True)
-class EjectionSequential:
+class EjectionSequential(Params):
     """Ejection Model 2: consecutive extractions of energy, §4.2.2-4.2.3 of the reference thesis.
 
     From e_0^res = e0_post, each step draws the new residual uniformly on
@@ -371,11 +373,10 @@ class EjectionSequential:
         turns it into joules for its bed.
     """
 
-    e_min: float
-    e_min_units: str = "J"
+    PREFIX = "EjectionSequential"
 
-    def __post_init__(self) -> None:
-        _check_e_min(self, "EjectionSequential")
+    e_min: float = _e_min_field()
+    e_min_units: str = _e_min_units_field()
 
     def eject(self, e_post: float, rng: np.random.Generator) -> np.ndarray:
         """Ejected energies of one impact [J], rebound first (pure-Python reference).
@@ -441,7 +442,7 @@ class EjectionSequential:
 
 
 @dataclass(frozen=True)
-class EjectionEquipartition:
+class EjectionEquipartition(Params):
     """Ejection Model 1: energy equi-ripartition, Eqs. (4.8)-(4.10) of the reference thesis.
 
     N_ej is uniform on {0, 1, ..., N_ej^max}, N_ej^max = floor(e0_post / e_min)
@@ -462,11 +463,10 @@ class EjectionEquipartition:
     ejects too many grains).
     """
 
-    e_min: float
-    e_min_units: str = "J"
+    PREFIX = "EjectionEquipartition"
 
-    def __post_init__(self) -> None:
-        _check_e_min(self, "EjectionEquipartition")
+    e_min: float = _e_min_field()
+    e_min_units: str = _e_min_units_field()
 
     def n_max(self, e_post) -> np.ndarray:
         """N_ej^max = floor(e0_post / e_min), Eq. (4.8), made safe against rounding so that

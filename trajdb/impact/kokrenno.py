@@ -33,14 +33,14 @@ wind direction, degrees; energies in J.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from trajdb._jit import jit
 from trajdb.beds import DiracDiameter
-from trajdb.checks import check_interval, check_scalar
 from trajdb.impact.model import ImpactResult, empty_result, splash_inputs, to_thesis_angles
+from trajdb.params import Params, interval, number, part
 from trajdb.physics import DEFAULT_PHYSICS, Physics, particle_mass
 
 __all__ = ["SplashKokRenno2009", "KOK_RENNO_2009"]
@@ -62,7 +62,7 @@ def _clipped_exponential_mean(mean, lo, hi) -> float:
 
 
 @dataclass(frozen=True)
-class SplashKokRenno2009:
+class SplashKokRenno2009(Params):
     """The Kok & Renno (2009) splash function (see the module docstring); parameters default to theirs.
 
     Attributes
@@ -89,37 +89,28 @@ class SplashKokRenno2009:
         Grains with less energy are dropped (0: keep all).
     """
 
-    B: float = KOK_RENNO_2009["B"]
-    gamma: float = KOK_RENNO_2009["gamma"]
-    alpha_r2_mean: float = KOK_RENNO_2009["alpha_r2_mean"]
-    alpha_r2_std: float = KOK_RENNO_2009["alpha_r2_std"]
-    rebound_angle: float = KOK_RENNO_2009["rebound_angle"]
-    a: float = KOK_RENNO_2009["a"]
-    alpha_ej_divisor: float = KOK_RENNO_2009["alpha_ej_divisor"]
-    ejecta_angle: float = KOK_RENNO_2009["ejecta_angle"]
-    phi_spread: tuple[float, float] = (-30.0, 30.0)
-    diameters: object = field(default_factory=DiracDiameter)
-    physics: Physics = DEFAULT_PHYSICS
-    e_min: float = 0.0
+    PREFIX = "SplashKokRenno2009"
 
-    def __post_init__(self) -> None:
-        c = "SplashKokRenno2009"
-        for name, lo, hi, units, lo_open in (("B", 0.0, 1.0, "1", False), ("gamma", 0.0, math.inf, "s m-1", True),
-                                             ("alpha_r2_mean", 0.0, 1.0, "1", False),
-                                             ("alpha_r2_std", 0.0, math.inf, "1", False),
-                                             ("rebound_angle", 0.0, 180.0, "degree", True),
-                                             ("a", 0.0, math.inf, "1", False),
-                                             ("alpha_ej_divisor", 0.0, math.inf, "1", True),
-                                             ("ejecta_angle", 0.0, 180.0, "degree", True),
-                                             ("e_min", 0.0, math.inf, "J", False)):
-            object.__setattr__(self, name, check_scalar(f"{c}.{name}", getattr(self, name), lo, hi,
-                                                        lo_open=lo_open, units=units))
-        object.__setattr__(self, "phi_spread", check_interval(f"{c}.phi_spread", self.phi_spread, -90.0, 90.0,
-                                                              units="degree"))
-        if not callable(getattr(self.diameters, "sample", None)):
-            raise TypeError(f"{c}.diameters must have a sample(n, rng) method, got {type(self.diameters).__name__}")
-        if not isinstance(self.physics, Physics):
-            raise TypeError(f"{c}.physics must be a trajdb.physics.Physics, got {type(self.physics).__name__}")
+    B: float = number(KOK_RENNO_2009["B"], units="1", lo=0.0, hi=1.0, doc="rebound probability at high speed")
+    gamma: float = number(KOK_RENNO_2009["gamma"], units="s m-1", lo=0.0, lo_open=True,
+                          doc="speed scale of the rebound probability")
+    alpha_r2_mean: float = number(KOK_RENNO_2009["alpha_r2_mean"], units="1", lo=0.0, hi=1.0,
+                                  doc="mean of alpha_R^2")
+    alpha_r2_std: float = number(KOK_RENNO_2009["alpha_r2_std"], units="1", lo=0.0, doc="std of alpha_R^2")
+    rebound_angle: float = number(KOK_RENNO_2009["rebound_angle"], units="degree", lo=0.0, hi=180.0,
+                                  lo_open=True, doc="mean rebound angle from the horizontal")
+    a: float = number(KOK_RENNO_2009["a"], units="1", lo=0.0, doc="ejecta per impact coefficient")
+    alpha_ej_divisor: float = number(KOK_RENNO_2009["alpha_ej_divisor"], units="1", lo=0.0, lo_open=True,
+                                     doc="alpha_ej = (1 - alpha_R) / alpha_ej_divisor")
+    ejecta_angle: float = number(KOK_RENNO_2009["ejecta_angle"], units="degree", lo=0.0, hi=180.0,
+                                 lo_open=True, doc="mean ejecta angle from the horizontal")
+    phi_spread: tuple[float, float] = interval((-30.0, 30.0), units="degree", lo=-90.0, hi=90.0,
+                                               doc="azimuth of the ejecta's planes around the impact's")
+    diameters: object = part(doc="the bed; its mean is D", factory=DiracDiameter, method="sample",
+                             must="have a sample(n, rng) method")
+    physics: Physics = part(DEFAULT_PHYSICS, doc="grain density and g", isa=Physics,
+                            must="be a trajdb.physics.Physics")
+    e_min: float = number(0.0, units="J", lo=0.0, doc="grains with less energy are dropped")
 
     @property
     def bed_diameter(self) -> float:

@@ -22,13 +22,14 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from trajdb.beds import DiameterDistribution, DiracDiameter
-from trajdb.checks import check_array, check_interval, check_rng, check_size
+from trajdb.checks import check_array, check_rng, check_size
+from trajdb.params import Params, interval, part
 from trajdb.physics import DEFAULT_PHYSICS, Physics, particle_mass
 
 __all__ = [
@@ -49,7 +50,7 @@ logger = logging.getLogger(__name__)
 # --------------------------------------------------------------------------
 
 @dataclass(frozen=True)
-class EjectionAngles:
+class EjectionAngles(Params):
     """Uniform ejection angles of the rebound and the ejecta, Eq. (4.7) of the reference thesis.
 
     theta1 ~ U(theta[0], theta[1]) and phi1 ~ U(phi[0], phi[1]), independent of each
@@ -64,14 +65,12 @@ class EjectionAngles:
         motion, §4.2).  Default (-30, 30).
     """
 
-    theta: tuple[float, float] = (10.0, 80.0)
-    phi: tuple[float, float] = (-30.0, 30.0)
+    PREFIX = "EjectionAngles"
 
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "theta", check_interval("EjectionAngles.theta", self.theta, 0.0, 90.0,
-                                                         units="degree"))
-        object.__setattr__(self, "phi", check_interval("EjectionAngles.phi", self.phi, -90.0, 90.0,
-                                                       units="degree"))
+    theta: tuple[float, float] = interval((10.0, 80.0), units="degree", lo=0.0, hi=90.0,
+                                          doc="range of theta1, from the vertical")
+    phi: tuple[float, float] = interval((-30.0, 30.0), units="degree", lo=-90.0, hi=90.0,
+                                        doc="range of phi1, from the wind direction")
 
     def sample(self, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
         """Draw ``n`` pairs (theta1 [degree], phi1 [degree]) of Eq. (4.7)."""
@@ -220,7 +219,7 @@ def splash_inputs(model, e0, theta0, phi0, rng, d0=None):
 # --------------------------------------------------------------------------
 
 @dataclass(frozen=True)
-class ImpactModel:
+class ImpactModel(Params):
     """Dissipation then ejection, Fig. 4.1 of the reference thesis (Chapter 4).
 
     Attributes
@@ -246,26 +245,20 @@ class ImpactModel:
         (the defaults) use neither.
     """
 
-    dissipation: Any
-    ejection: Any
-    angles: EjectionAngles = field(default_factory=EjectionAngles)
-    diameters: Any = field(default_factory=DiracDiameter)
-    physics: Physics = DEFAULT_PHYSICS
+    PREFIX = "ImpactModel"
 
-    def __post_init__(self) -> None:
-        if not callable(getattr(self.dissipation, "dissipate", None)):
-            raise TypeError(f"ImpactModel.dissipation must have a dissipate(e0, theta0, rng) method, "
-                            f"got {type(self.dissipation).__name__}")
-        if not callable(getattr(self.ejection, "eject_many", None)):
-            raise TypeError(f"ImpactModel.ejection must have an eject_many(e_post, rng) method, "
-                            f"got {type(self.ejection).__name__}")
-        if not isinstance(self.angles, EjectionAngles):
-            raise TypeError(f"ImpactModel.angles must be an EjectionAngles, got {type(self.angles).__name__}")
-        if not isinstance(self.diameters, DiameterDistribution):
-            raise TypeError(f"ImpactModel.diameters must have a sample(n, rng) method, "
-                            f"got {type(self.diameters).__name__}")
-        if not isinstance(self.physics, Physics):
-            raise TypeError(f"ImpactModel.physics must be a trajdb.physics.Physics, got {type(self.physics).__name__}")
+    dissipation: Any = part(doc="gives e0_post = alpha e0", method="dissipate",
+                            must="have a dissipate(e0, theta0, rng) method")
+    ejection: Any = part(doc="shares e0_post among the leaving grains", method="eject_many",
+                         must="have an eject_many(e_post, rng) method")
+    angles: EjectionAngles = part(doc="angles of the rebound and the ejecta", factory=EjectionAngles,
+                                  isa=EjectionAngles, must="be an EjectionAngles")
+    diameters: Any = part(doc="the bed's diameter distribution", factory=DiracDiameter, isa=DiameterDistribution,
+                          must="have a sample(n, rng) method")
+    physics: Physics = part(DEFAULT_PHYSICS, doc="grain density and g", isa=Physics,
+                            must="be a trajdb.physics.Physics")
+
+    def check(self) -> None:
         ej = self.ejection
         if getattr(ej, "e_min_units", "J") == "mgd":
             d = self.bed_diameter

@@ -20,14 +20,13 @@ the leaving grains may carry more energy than the impactor brought.
 from __future__ import annotations
 
 import logging
-import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from trajdb.beds import DiracDiameter
-from trajdb.checks import check_interval, check_scalar
 from trajdb.impact.model import ImpactResult, empty_result, splash_inputs, to_thesis_angles
+from trajdb.params import Params, interval, number, part
 from trajdb.physics import DEFAULT_PHYSICS, Physics, particle_mass
 
 __all__ = [
@@ -116,7 +115,7 @@ def _lognormal_angle(mu, sigma, rng):
 
 
 @dataclass(frozen=True)
-class SplashYouXing2019:
+class SplashYouXing2019(Params):
     """The empirical splash function of You-Xing et al. (2019), Eqs. (1.8)-(1.12) of the reference thesis.
 
     For an impact of energy e0, angle theta0 from the vertical and diameter d0:
@@ -160,23 +159,16 @@ class SplashYouXing2019:
     rounded to the nearest integer here (so draws below 0.5 give no ejecta).
     """
 
-    diameters: object = field(default_factory=DiracDiameter)
-    physics: Physics = DEFAULT_PHYSICS
-    phi_spread: tuple[float, float] = (-30.0, 30.0)
-    e_min: float = 0.0
-    sigma_min: float = 0.01
+    PREFIX = "SplashYouXing2019"
 
-    def __post_init__(self) -> None:
-        c = "SplashYouXing2019"
-        if not callable(getattr(self.diameters, "sample", None)):
-            raise TypeError(f"{c}.diameters must have a sample(n, rng) method, got {type(self.diameters).__name__}")
-        if not isinstance(self.physics, Physics):
-            raise TypeError(f"{c}.physics must be a trajdb.physics.Physics, got {type(self.physics).__name__}")
-        object.__setattr__(self, "phi_spread", check_interval(f"{c}.phi_spread", self.phi_spread, -90.0, 90.0,
-                                                              units="degree"))
-        object.__setattr__(self, "e_min", check_scalar(f"{c}.e_min", self.e_min, 0.0, math.inf, units="J"))
-        object.__setattr__(self, "sigma_min", check_scalar(f"{c}.sigma_min", self.sigma_min, 0.0, math.inf,
-                                                           lo_open=True, units="1"))
+    diameters: object = part(doc="the bed's diameter distribution", factory=DiracDiameter, method="sample",
+                             must="have a sample(n, rng) method")
+    physics: Physics = part(DEFAULT_PHYSICS, doc="for the grain mass, Eq. (2.2)", isa=Physics,
+                            must="be a trajdb.physics.Physics")
+    phi_spread: tuple[float, float] = interval((-30.0, 30.0), units="degree", lo=-90.0, hi=90.0,
+                                               doc="spread of the ejecta's planes around phi0")
+    e_min: float = number(0.0, units="J", lo=0.0, doc="grains with less energy are dropped")
+    sigma_min: float = number(0.01, units="1", lo=0.0, lo_open=True, doc="floor of the fitted standard deviations")
 
     def _floor_sigma(self, name, sigma):
         low = sigma < self.sigma_min

@@ -34,6 +34,7 @@ from numba import prange
 
 from trajdb._jit import jit, jit_parallel
 from trajdb.integrators.newmark_step import hermite_apex, impact_in_step, newmark_step
+from trajdb.params import Params, choice, number
 from trajdb.physics import acceleration_kernel
 
 __all__ = ["TimeStepRule", "THESIS_RULE", "newmark_batch", "newmark_batch_serial", "newmark_path"]
@@ -49,7 +50,7 @@ STEP_FAILURE = 2  # still airborne after max_steps steps (before t_max)
 # --------------------------------------------------------------------------
 
 @dataclass(frozen=True)
-class TimeStepRule:
+class TimeStepRule(Params):
     """Bilinear time step over (d, e1): Table 2.2 and Fig. 2.4 of the thesis.
 
     The thesis builds dt(d, e1) as "a finite linear element on rectangle"
@@ -74,27 +75,17 @@ class TimeStepRule:
         magnitude cheaper for the same grid.
     """
 
-    d_min: float = 2.0e-4
-    d_max: float = 1.0e-3
-    e_min: float = 1.0e-9
-    e_max: float = 1.0e-5
-    dt_dmin_emin: float = 1.0e-5
-    dt_dmin_emax: float = 1.0e-4
-    dt_dmax_emin: float = 1.0e-6
-    dt_dmax_emax: float = 1.0e-5
-    e_axis: str = "linear"
+    PREFIX = "TimeStepRule"
 
-    def __post_init__(self):
-        if self.e_axis not in ("linear", "log10"):
-            raise ValueError(f"TimeStepRule.e_axis = {self.e_axis!r}; allowed: 'linear', 'log10'")
-        if not (0 < self.d_min < self.d_max):
-            raise ValueError(f"TimeStepRule: need 0 < d_min < d_max, got {self.d_min!r}, {self.d_max!r}")
-        if not (0 < self.e_min < self.e_max):
-            raise ValueError(f"TimeStepRule: need 0 < e_min < e_max, got {self.e_min!r}, {self.e_max!r}")
-        for k in ("dt_dmin_emin", "dt_dmin_emax", "dt_dmax_emin", "dt_dmax_emax"):
-            v = getattr(self, k)
-            if not (math.isfinite(v) and v > 0):
-                raise ValueError(f"TimeStepRule.{k} = {v!r}; must be a finite time step > 0 s")
+    d_min: float = number(2.0e-4, units="m", lo=0.0, lo_open=True, doc="smallest diameter of the rectangle")
+    d_max: float = number(1.0e-3, units="m", lo="d_min", lo_open=True, doc="largest diameter of the rectangle")
+    e_min: float = number(1.0e-9, units="J", lo=0.0, lo_open=True, doc="smallest energy of the rectangle")
+    e_max: float = number(1.0e-5, units="J", lo="e_min", lo_open=True, doc="largest energy of the rectangle")
+    dt_dmin_emin: float = number(1.0e-5, units="s", lo=0.0, lo_open=True, doc="time step at (d_min, e_min)")
+    dt_dmin_emax: float = number(1.0e-4, units="s", lo=0.0, lo_open=True, doc="time step at (d_min, e_max)")
+    dt_dmax_emin: float = number(1.0e-6, units="s", lo=0.0, lo_open=True, doc="time step at (d_max, e_min)")
+    dt_dmax_emax: float = number(1.0e-5, units="s", lo=0.0, lo_open=True, doc="time step at (d_max, e_max)")
+    e_axis: str = choice("linear", ("linear", "log10"), doc="coordinate of the element along e1")
 
     def __call__(self, d, e1):
         """Time step [s] for diameter ``d`` [m] and ejection energy ``e1`` [J]."""
