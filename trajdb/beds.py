@@ -18,7 +18,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 from scipy import special
 
-from trajdb.checks import build_named, check_array, check_rng, check_size
+from trajdb.checks import build_named, check_array, check_rng, check_scalar, check_size
 from trajdb.params import Params, array, number
 
 __all__ = [
@@ -108,11 +108,12 @@ class TruncatedNormalDiameter(Params):
     mean: float = number(units="m", lo=0.0, lo_open=True, doc="location of the parent normal")
     std: float = number(units="m", lo=0.0, lo_open=True, doc="scale of the parent normal")
     low: float = number(units="m", lo=0.0, lo_open=True, doc="smallest diameter")
-    high: float = number(units="m", lo="low", lo_open=True, doc="largest diameter, > low")
+    high: float = number(units="m", lo=0.0, lo_open=True, doc="largest diameter, > low")
 
     BOUND_FIELDS = ("low", "high")
 
     def check(self) -> None:
+        check_scalar(f"{self.PREFIX}.high", self.high, self.low, math.inf, lo_open=True, units="m")  # > low
         if not (self._cdf_high - self._cdf_low > 0.0):
             raise ValueError(f"{self.PREFIX}: the bounds [{self.low:g}, {self.high:g}] m hold no probability for "
                              f"mean = {self.mean:g} m, std = {self.std:g} m")
