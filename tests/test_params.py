@@ -110,3 +110,16 @@ def test_setup_schema_reexports_the_helpers():
     for name in ("number", "integer", "flag", "choice", "interval", "text", "Param", "REQUIRED", "describe_fields"):
         assert getattr(schema, name) is getattr(params, name)
     assert issubclass(schema.Section, Params)
+
+
+def test_params_sits_at_the_ground():
+    """trajdb.params imports nothing from trajdb but trajdb.checks, so every layer may build on it."""
+    import ast
+    from pathlib import Path
+
+    import trajdb.params
+
+    tree = ast.parse(Path(trajdb.params.__file__).read_text())
+    imported = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module} | \
+        {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
+    assert {m for m in imported if m.startswith("trajdb")} == {"trajdb.checks"}
