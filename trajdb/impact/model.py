@@ -22,14 +22,15 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from trajdb.beds import DiameterDistribution, DiracDiameter
-from trajdb.checks import check_array, check_interval, check_rng, check_size
+from trajdb.checks import check_array, check_rng, check_size
 from trajdb.impact.kernels import ANGLES_UNIFORM, angles, bed_kernel_spec, place_diameters, rng_pointers
+from trajdb.params import Params, interval, part
 from trajdb.physics import DEFAULT_PHYSICS, Physics, particle_mass
 
 __all__ = [
@@ -50,7 +51,7 @@ logger = logging.getLogger(__name__)
 # --------------------------------------------------------------------------
 
 @dataclass(frozen=True)
-class EjectionAngles:
+class EjectionAngles(Params):
     """Uniform ejection angles of the rebound and the ejecta, Eq. (4.7) of the reference thesis.
 
     theta1 ~ U(theta[0], theta[1]) and phi1 ~ U(phi[0], phi[1]), independent of each
@@ -65,14 +66,12 @@ class EjectionAngles:
         motion, §4.2).  Default (-30, 30).
     """
 
-    theta: tuple[float, float] = (10.0, 80.0)
-    phi: tuple[float, float] = (-30.0, 30.0)
+    PREFIX = "EjectionAngles"
 
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "theta", check_interval("EjectionAngles.theta", self.theta, 0.0, 90.0,
-                                                         units="degree"))
-        object.__setattr__(self, "phi", check_interval("EjectionAngles.phi", self.phi, -90.0, 90.0,
-                                                       units="degree"))
+    theta: tuple[float, float] = interval((10.0, 80.0), units="degree", lo=0.0, hi=90.0,
+                                          doc="range of theta1, from the vertical")
+    phi: tuple[float, float] = interval((-30.0, 30.0), units="degree", lo=-90.0, hi=90.0,
+                                        doc="range of phi1, from the wind direction")
 
     def kernel_spec(self):
         """(:data:`~trajdb.impact.kernels.ANGLES_UNIFORM`, (theta_lo, theta_span, phi_lo, phi_span)) of the
@@ -226,7 +225,7 @@ def splash_inputs(model, e0, theta0, phi0, rng, d0=None):
 # --------------------------------------------------------------------------
 
 @dataclass(frozen=True)
-class ImpactModel:
+class ImpactModel(Params):
     """Dissipation then ejection, Fig. 4.1 of the reference thesis (Chapter 4).
 
     Attributes
@@ -252,26 +251,20 @@ class ImpactModel:
         (the defaults) use neither.
     """
 
-    dissipation: Any
-    ejection: Any
-    angles: EjectionAngles = field(default_factory=EjectionAngles)
-    diameters: Any = field(default_factory=DiracDiameter)
-    physics: Physics = DEFAULT_PHYSICS
+    PREFIX = "ImpactModel"
 
-    def __post_init__(self) -> None:
-        if not callable(getattr(self.dissipation, "dissipate", None)):
-            raise TypeError(f"ImpactModel.dissipation must have a dissipate(e0, theta0, rng) method, "
-                            f"got {type(self.dissipation).__name__}")
-        if not callable(getattr(self.ejection, "eject_many", None)):
-            raise TypeError(f"ImpactModel.ejection must have an eject_many(e_post, rng) method, "
-                            f"got {type(self.ejection).__name__}")
-        if not isinstance(self.angles, EjectionAngles):
-            raise TypeError(f"ImpactModel.angles must be an EjectionAngles, got {type(self.angles).__name__}")
-        if not isinstance(self.diameters, DiameterDistribution):
-            raise TypeError(f"ImpactModel.diameters must have a sample(n, rng) method, "
-                            f"got {type(self.diameters).__name__}")
-        if not isinstance(self.physics, Physics):
-            raise TypeError(f"ImpactModel.physics must be a trajdb.physics.Physics, got {type(self.physics).__name__}")
+    dissipation: Any = part(doc="gives e0_post = alpha e0", method="dissipate",
+                            must="have a dissipate(e0, theta0, rng) method")
+    ejection: Any = part(doc="shares e0_post among the leaving grains", method="eject_many",
+                         must="have an eject_many(e_post, rng) method")
+    angles: EjectionAngles = part(doc="angles of the rebound and the ejecta", factory=EjectionAngles,
+                                  isa=EjectionAngles, must="be an EjectionAngles")
+    diameters: Any = part(doc="the bed's diameter distribution", factory=DiracDiameter, isa=DiameterDistribution,
+                          must="have a sample(n, rng) method")
+    physics: Physics = part(DEFAULT_PHYSICS, doc="grain density and g", isa=Physics,
+                            must="be a trajdb.physics.Physics")
+
+    def check(self) -> None:
         ej = self.ejection
         if getattr(ej, "e_min_units", "J") == "mgd":
             d = self.bed_diameter
@@ -295,8 +288,8 @@ class ImpactModel:
         and bed (:func:`trajdb.impact.kernels.impact_grains` composes them, in the draw order of
         :meth:`impact`), or None when one of them has none."""
         specs = []
-        for part in (self.dissipation, self.ejection_joules, self.angles):
-            spec = getattr(part, "kernel_spec", None)
+        for model in (self.dissipation, self.ejection_joules, self.angles):
+            spec = getattr(model, "kernel_spec", None)
             specs.append(spec() if callable(spec) else None)
         specs.append(bed_kernel_spec(self.diameters))
         if any(s is None for s in specs):
