@@ -153,3 +153,54 @@ def test_levels_below_counts_the_table_and_the_fast_path_agrees():
     np.testing.assert_array_equal(got_old, np.where(z_old < 0, 0, truth_old))
     got_new = np.array([levels_below_near(z, int(k), fb.lev) for z, k in zip(z_new, got_old)])
     np.testing.assert_array_equal(got_new, truth_new)
+
+
+# -- the rules Algorithm 1 and the discrete-event simulation share (trajdb.simulate.feedback) -----------------
+
+def test_grain_stress_averages_counts_and_sums_the_window():
+    from trajdb.simulate.feedback import GrainStress, relax_weight
+
+    st = GrainStress(2, area=0.5, relax_time=0.1)
+    dt = 0.01
+    w = relax_weight(dt, 0.1)
+    assert w == pytest.approx(1.0 - np.exp(-0.1)) and relax_weight(dt, 0.0) == 1.0
+    st.flux += [1.0, 2.0]
+    st.end_interval(dt, in_window=False)
+    np.testing.assert_allclose(st.tau_p, w * np.array([1.0, 2.0]) / (0.5 * dt), rtol=1e-15)
+    assert np.all(st.flux == 0) and np.all(np.isnan(st.window_mean()))  # the count is cleared; no window yet
+    first = st.tau_p.copy()
+    st.flux += [3.0, 0.0]
+    st.end_interval(dt, in_window=True)
+    np.testing.assert_allclose(st.tau_p, first + w * (np.array([3.0, 0.0]) / (0.5 * dt) - first), rtol=1e-15)
+    np.testing.assert_allclose(st.window_mean(), [3.0 / (0.5 * dt), 0.0])  # unbiased: the sums, not the average
+    again = GrainStress(2, 0.5, 0.1)
+    again.load(st.state())
+    assert np.array_equal(again.tau_p, st.tau_p) and np.array_equal(again.window_mean(), st.window_mean())
+
+
+def test_steady_by_halves_and_the_air_ustar():
+    from trajdb.simulate.feedback import air_ustar, steady_by_halves, surface_ustar
+
+    assert steady_by_halves([100, 100, 105, 104], 0.05)
+    assert not steady_by_halves([100, 100, 130, 130], 0.05)
+    assert not steady_by_halves([100, 100, 100], 0.5)  # too short to tell
+    assert not steady_by_halves([0, 0, 0, 0], 0.5)  # an empty flow is not a steady saltation
+    rho = DEFAULT_PHYSICS.rho_air
+    assert surface_ustar(0.0, 0.4) == pytest.approx(0.4, rel=1e-15)
+    assert surface_ustar(rho * 0.2, 0.4) == 0.0 == air_ustar(0.1, 0.2, rho)  # the grains carry it all (and more)
+    assert air_ustar(rho * 0.25, rho * 0.09, rho) == pytest.approx(0.4, rel=1e-15)
+
+
+def test_relax_time_is_declared_once_for_both_simulators():
+    from trajdb.setup.feedback import StressAveraging
+    from trajdb.setup.samplers import DESFeedbackConfig
+    from trajdb.setup.saltation import FeedbackConfig
+    from trajdb.studies.lookup_feedback import des_setup_from_saltation
+
+    assert issubclass(FeedbackConfig, StressAveraging) and issubclass(DESFeedbackConfig, StressAveraging)
+    for cls in (FeedbackConfig, DESFeedbackConfig):
+        assert "relax_time" not in cls.__dict__.get("__annotations__", {})  # inherited, not declared again
+    setup = des_setup_from_saltation(Q242, ustar=0.4, family_folder="unused", overrides={"feedback.relax_time": 0.03})
+    assert setup.feedback.relax_time == 0.03  # the DES matching a preset averages as it does
+    with pytest.raises(ValueError, match="relax_time"):
+        FeedbackConfig.from_mapping({"relax_time": -1.0}, "feedback")

@@ -31,7 +31,7 @@ from trajdb.checks import check_array, check_int, check_scalar
 from trajdb.physics import DEFAULT_PHYSICS, WIND_HEADER, Physics, wind_speed_kernel
 
 __all__ = ["LOG_LAW", "LogLawWind", "TabulatedWind", "log_levels", "profile_from_stress", "surface_ustar",
-           "wind_from_attrs"]
+           "air_ustar", "wind_from_attrs"]
 
 #: The kernel array of the log law (empty).
 LOG_LAW = np.empty(0)
@@ -199,7 +199,21 @@ def profile_from_stress(tau_p, ustar: float, z0: float, dl: float, physics: Phys
     return TabulatedWind(z0=z0, dl=dl, u=u, ustar_top=ustar, kappa=p.kappa, check=check)
 
 
+def air_ustar(tau: float, tau_p: float, rho_air: float) -> float:
+    """Friction velocity of the air's share of the stress, sqrt(max(tau - tau_p, 0) / rho_a) [m s-1].
+
+    Parameters
+    ----------
+    tau : float [Pa]
+        The whole shear stress, rho_a u*^2.
+    tau_p : float [Pa]
+        The grains' share of it.
+    rho_air : float [kg m-3]
+    """
+    return math.sqrt(max(tau - tau_p, 0.0) / rho_air)
+
+
 def surface_ustar(tau_p0: float, ustar: float, physics: Physics | None = None) -> float:
     """Surface friction velocity u*_s = sqrt(max(tau_a(0), 0) / rho_a) with tau_a(0) = rho_a u*^2 - tau_p(0)."""
     p = physics or DEFAULT_PHYSICS
-    return math.sqrt(max(p.rho_air * ustar * ustar - tau_p0, 0.0) / p.rho_air)
+    return air_ustar(p.rho_air * ustar * ustar, tau_p0, p.rho_air)

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from trajdb.impact.registry import impact_model_from_mapping
 from trajdb.physics import Physics
 from trajdb.setup.common import FlowConfig, LiftedGrains, ValidationConfig, bed_items, flow_items
+from trajdb.setup.feedback import StressAveraging
 from trajdb.setup.schema import Section, Setup, built, choice, flag, integer, number, section
 
 __all__ = ["BoxConfig", "TimeConfig", "InitialConfig", "FluxEntrainmentConfig", "SamplingConfig", "RunParams",
@@ -100,22 +101,19 @@ class RunParams(Section):
 
 
 @dataclass(frozen=True)
-class FeedbackConfig(Section):
+class FeedbackConfig(StressAveraging):
     """The wind feedback of ``flow.feedback = "kok2009"`` (Kok & Renno 2009): the grid and the averaging.
 
     The grain-borne stress tau_p is counted at ``n_levels`` heights z_k =
     z0 (exp(k dl) - 1) from the bed to ``z_top`` (the nodes of the wind
     profile, :mod:`trajdb.wind`), averaged exponentially over ``relax_time``
-    (the box is small and one step's count is noisy), and the wind is
+    (the box is small and one step's count is noisy; the field is
+    :class:`~trajdb.setup.feedback.StressAveraging`'s), and the wind is
     recomputed from it every step.
     """
-
-    SECTION = "feedback"
     n_levels: int = integer(96, lo=8, hi=10_000, doc="heights of the stress and wind grid, log-spaced in z + z0")
     z_top: float = number(0.5, units="m", lo=0.0, lo_open=True,
                           doc="top of the grid; above it the grains' stress is taken as 0 (log law of u*)")
-    relax_time: float = number(0.1, units="s", lo=0.0,
-                               doc="time constant of the exponential average of tau_p (0: no averaging)")
     record_dt: float = number(0.01, units="s", lo=0.0, lo_open=True,
                               doc="spacing of the recorded tau_p(z) and u(z) over time")
 

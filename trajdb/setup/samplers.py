@@ -25,6 +25,7 @@ from dataclasses import dataclass
 
 from trajdb.impact.registry import impact_model_from_mapping
 from trajdb.setup.common import FlowConfig, LiftedGrains, TrajectoryConfig, bed_items, flow_items
+from trajdb.setup.feedback import StressAveraging
 from trajdb.setup.schema import Section, Setup, built, integer, number, section
 
 __all__ = ["AncestorConfig", "GenealogyParams", "EntrainmentConfig", "DESParams", "DESFeedbackConfig", "GenealogyConfig",
@@ -107,15 +108,13 @@ class DESParams(Section):
 
 
 @dataclass(frozen=True)
-class DESFeedbackConfig(Section):
+class DESFeedbackConfig(StressAveraging):
     """Wind feedback of Algorithm 3 (``flow.feedback = "kok2009"``): the batched event loop of
-    :mod:`trajdb.simulate.des_feedback` on a trajectory model with wind states (a wind family)."""
-
-    SECTION = "feedback"
+    :mod:`trajdb.simulate.des_feedback` on a trajectory model with wind states (a wind family);
+    ``relax_time`` is :class:`~trajdb.setup.feedback.StressAveraging`'s."""
     lx: float = number(0.05, units="m", lo=0.0, lo_open=True,
                        doc="bed length the stress and the flux are counted over (Algorithm 1's box)")
     ly: float = number(0.05, units="m", lo=0.0, lo_open=True, doc="bed width")
-    relax_time: float = number(0.1, units="s", lo=0.0, doc="exponential average of the grain-borne stress")
     slab_dt: float = number(0.005, units="s", lo=0.0, lo_open=True,
                             doc="events are handled in slabs of this length; the wind state moves between slabs")
     steady_tolerance: float = number(0.15, units="1", lo=0.0, lo_open=True,

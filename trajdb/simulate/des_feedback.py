@@ -1,6 +1,6 @@
 """Algorithm 3 with wind feedback: discrete events on a trajectory lookup whose wind follows the grains.
 
-The fast path of saltation with two-way coupling (issue 12, item 4).  As in
+The fast path of saltation with two-way coupling.  As in
 Algorithm 3 the state is the set of airborne grains, each known only by its
 next impact (time, impact state, hop length) from the trajectory model; no
 trajectory is integrated.  What the wind feedback adds:
@@ -10,7 +10,8 @@ trajectory is integrated.  What the wind feedback adds:
   area A = lx ly and time -- the same count Algorithm 1 makes at its lowest
   level (:mod:`trajdb.simulate.saltation.feedback`);
 * its exponential average over ``feedback.relax_time`` sets the surface
-  friction velocity u*_s = sqrt(max(rho u*^2 - tau_p(0), 0) / rho), and the
+  friction velocity u*_s = sqrt(max(rho u*^2 - tau_p(0), 0) / rho) (both rules
+  are :mod:`trajdb.simulate.feedback`'s, shared with Algorithm 1), and the
   trajectory model flies every new grain in the wind of that state
   (:meth:`trajdb.family.FamilyLookup.set_wind_state`);
 * fluid entrainment (Eq. 3.7, f_wind(N) = f0 exp(-N / N_inf)) only while u*_s
@@ -35,12 +36,20 @@ import numpy as np
 import xarray as xr
 
 from trajdb.checks import check_rng
-from trajdb.physics import particle_mass
+from trajdb.physics import DEFAULT_PHYSICS, particle_mass
 from trajdb.setup import DESConfig, check_coverage
+from trajdb.simulate.feedback import GrainStress, air_ustar, steady_by_halves
 
-__all__ = ["simulate_des_feedback"]
+__all__ = ["simulate_des_feedback", "FeedbackEventLoop", "combine_des_feedback", "SUMMARY_UNITS"]
 
 logger = logging.getLogger(__name__)
+
+#: Summary numbers of a run (global attributes) that runs over seeds average: units, long name.
+SUMMARY_UNITS = {"Q": ("kg m-1 s-1", "total horizontal mass flux Q over the sampling window"),
+                 "mean_N": ("1", "time-averaged number of airborne grains after the transient"),
+                 "tau_p_surface": ("Pa", "grain-borne shear stress at the bed over the sampling window"),
+                 "ustar_surface": ("m s-1", "surface friction velocity u*_s over the sampling window"),
+                 "steady_state": ("1", "1 if the run reached a steady state")}
 
 
 def _horizontal_speed(e, theta, phi, m):
@@ -74,8 +83,201 @@ class _Airborne:
         return out
 
 
+class FeedbackEventLoop:
+    """The state of one discrete-event run with wind feedback; :meth:`run` it, then take its :meth:`dataset`.
+
+    Parameters
+    ----------
+    setup : DESConfig
+        With ``flow.feedback = "kok2009"`` and its ``[feedback]`` section.
+    trajectory_model : TrajectoryModel with ``set_wind_state``
+        E.g. :class:`trajdb.family.FamilyLookup` of the setup's (d, u*, z0).
+    rng : numpy.random.Generator
+        The only source of randomness.
+    """
+
+    def __init__(self, setup: DESConfig, trajectory_model, rng: np.random.Generator):
+        check_rng(rng)
+        if setup.flow.feedback == "none":
+            raise ValueError("simulate_des_feedback needs flow.feedback = 'kok2009'")
+        if not callable(getattr(trajectory_model, "set_wind_state", None)):
+            raise TypeError(f"the trajectory model must follow a wind state (set_wind_state), e.g. a "
+                            f"trajdb.family.FamilyLookup; got {type(trajectory_model).__name__}")
+        check_coverage(setup, trajectory_model)
+        self.t_wall = time.perf_counter()
+        self.setup, self.model, self.rng = setup, trajectory_model, rng
+        fb, flow = setup.feedback, setup.flow
+        phys = getattr(trajectory_model, "family", None)
+        phys = phys.physics if phys is not None else getattr(setup.impact, "physics", None)
+        self.phys = phys or DEFAULT_PHYSICS
+        self.rho = self.phys.rho_air
+        self.tau = self.rho * flow.ustar ** 2  # the whole shear stress [Pa]
+        self.dt = fb.slab_dt
+        self.n_slabs = int(math.ceil(setup.des.t_final / self.dt - 1e-9))
+        self.stress = GrainStress(1, fb.lx * fb.ly, fb.relax_time)  # at the bed only
+        self.ent = setup.entrainment_model()
+        onset = self.ent.onset
+        if onset is not None:
+            lo, hi = setup.impact.diameters.bounds()
+            self.u_ft = onset.threshold(onset.d if onset.d is not None else 0.5 * (lo + hi))
+        else:
+            self.u_ft = 0.0
+        r = trajectory_model.ranges()
+        self.e1_floor = r.get("e1", (0.0, math.inf))[0]
+        self.theta_floor = r.get("theta1", (0.0, 90.0))[0]
+        self.air = _Airborne()
+        self.u_s = flow.ustar  # no grains yet: the air carries all the stress
+        self.t_fluid = 0.0  # time of the next fluid entrainment
+        self.settled = 0  # grains below the model's energy range, not flown
+        self.win_q = 0.0  # m x_hop of the hops landing in the window [kg m]
+        self.n_impacts = self.n_fluid = 0
+        self.times = np.arange(1, self.n_slabs + 1) * self.dt
+        self.rec_N = np.full(self.n_slabs, np.nan)
+        self.rec_us = np.full(self.n_slabs, np.nan)
+        self.rec_tau = np.full(self.n_slabs, np.nan)
+        self.stop_reason, self.t_end = "t_final", setup.des.t_final
+
+    # -- events --------------------------------------------------------------
+    def launch(self, t0, e1, th1, ph1, d) -> None:
+        """New grains leave the bed at t0: their momentum leaves the count, the model gives their next impact."""
+        if e1.size == 0:
+            return
+        m = particle_mass(d, self.phys)
+        self.stress.flux[0] -= float(np.sum(m * _horizontal_speed(e1, th1, ph1, m)))
+        # a grain below the model's energy range (for a 0.25 mm grain: under 1 mm/s) hops less than
+        # its own size and settles: it is not flown
+        fly = e1 >= self.e1_floor
+        if not fly.all():
+            self.settled += int((~fly).sum())
+            t0, e1, th1, ph1, d, m = (np.broadcast_to(t0, e1.shape)[fly], e1[fly], th1[fly], ph1[fly], d[fly],
+                                      m[fly])
+        # a grain launched closer to the vertical than the model's grid is flown at its edge (for a grid
+        # edge of 0.25 degree: its horizontal launch speed changes by under 0.5 % of its speed)
+        th1 = np.maximum(th1, self.theta_floor)
+        flow = self.setup.flow
+        res = self.model.impact_arrays(e1, th1, ph1, d, flow.ustar, flow.z0)
+        ok = (np.asarray(res["status"]) == 0) & np.isfinite(res["e0"]) & np.isfinite(res["t_impact"])
+        e0 = np.asarray(res["e0"])[ok]
+        th0 = np.clip(np.asarray(res["theta0"])[ok], 0.0, 90.0)
+        ph0 = np.asarray(res["phi0"])[ok]
+        mm = m[ok]
+        self.air.add(np.asarray(t0)[ok] + np.asarray(res["t_impact"])[ok], e0, th0, ph0, d[ok],
+                     mm * np.asarray(res["x_impact"])[ok], mm * _horizontal_speed(e0, th0, ph0, mm))
+
+    def _fluid(self, t0: float, t1: float) -> None:
+        """Fluid entrainment in [t0, t1), Eq. (3.7), while the surface stress is at or above the threshold."""
+        if self.u_s < self.u_ft:
+            self.t_fluid = max(self.t_fluid, t1)
+            return
+        ent = self.ent
+        while self.t_fluid < t1:
+            f = ent.f0 * math.exp(-len(self.air) / ent.n_inf)
+            if f <= 0:
+                self.t_fluid = math.inf
+                break
+            g = ent.entrain(self.rng, 1)
+            self.launch(np.array([max(self.t_fluid, t0)]), g.e1, g.theta1, g.phi1, g.d)
+            self.n_fluid += 1
+            self.t_fluid += 1.0 / f
+
+    def _impacts(self, t1: float, in_window: bool) -> None:
+        """The impacts before t1, and those of the grains they launch that land before it too."""
+        while True:
+            ti, e0, th0, ph0, d0, mx, pimp = self.air.pop_before(t1)
+            if ti.size == 0:
+                break
+            self.n_impacts += ti.size
+            self.stress.flux[0] += float(pimp.sum())
+            if in_window:
+                self.win_q += float(mx.sum())
+            res = self.setup.impact.impact(e0, th0, ph0, self.rng, d0=d0)
+            if len(res):
+                self.launch(ti[res.parent], res.e1, res.theta1, res.phi1, res.d)
+
+    def _end_slab(self, k: int, in_window: bool) -> None:
+        """The wind follows the stress: fold the slab's count into the average, set the new wind state."""
+        self.stress.end_interval(self.dt, in_window)
+        self.u_s = air_ustar(self.tau, float(self.stress.tau_p[0]), self.rho)
+        self.model.set_wind_state(self.u_s)
+        self.rec_N[k], self.rec_us[k], self.rec_tau[k] = len(self.air), self.u_s, self.stress.tau_p[0]
+
+    def run(self) -> None:
+        """Slab after slab to t_final, or to the particle or event cap."""
+        p = self.setup.des
+        self.model.set_wind_state(self.u_s)
+        if p.n0:
+            g = self.ent.entrain(self.rng, p.n0)
+            self.launch(np.zeros(p.n0), g.e1, g.theta1, g.phi1, g.d)
+        for k in range(self.n_slabs):
+            t0, t1 = k * self.dt, (k + 1) * self.dt
+            in_window = t0 >= p.t_transient - 1e-12
+            self._fluid(t0, t1)
+            self._impacts(t1, in_window)
+            self._end_slab(k, in_window)
+            if len(self.air) > p.max_particles:
+                self.stop_reason, self.t_end = "particle_cap", t1
+                logger.warning("des feedback %s: %d grains at t = %.4g s exceed des.max_particles",
+                               self.setup.name, len(self.air), t1)
+                break
+            if self.n_impacts > p.max_events:
+                self.stop_reason, self.t_end = "event_cap", t1
+                break
+
+    # -- output --------------------------------------------------------------
+    def window_N(self) -> np.ndarray:
+        """N at the slab ends of the sampling window."""
+        win = (self.times >= self.setup.des.t_transient - 1e-12) & np.isfinite(self.rec_N)
+        return self.rec_N[win]
+
+    def is_steady(self) -> bool:
+        """Reached t_final, and the mean N of the window's halves within ``feedback.steady_tolerance``."""
+        tol = self.setup.feedback.steady_tolerance
+        return self.stop_reason == "t_final" and steady_by_halves(self.window_N(), tol)
+
+    def summary(self) -> dict[str, tuple]:
+        """Attribute name -> (value, 0-d variable name, units, long_name) over the sampling window."""
+        st = self.stress
+        Nw = self.window_N()
+        area, win_t = st.area, st.window_time
+        tau_win = float(st.window_mean()[0]) if win_t > 0 else float("nan")
+        return {
+            "Q": (self.win_q / (area * win_t) if win_t > 0 else float("nan"), "Q", "kg m-1 s-1",
+                  "total horizontal mass flux Q over the sampling window"),
+            "mean_N": (float(Nw.mean()) if Nw.size else float("nan"), "mean_N", "1",
+                       "time-averaged number of airborne grains after the transient"),
+            "tau_p_surface": (tau_win, "tau_p_surface_mean", "Pa", "grain-borne shear stress at the bed over the "
+                              "sampling window"),
+            "ustar_surface": (air_ustar(self.tau, tau_win, self.rho) if np.isfinite(tau_win) else float("nan"),
+                              "ustar_surface_mean", "m s-1", "surface friction velocity u*_s over the sampling "
+                              "window"),
+        }
+
+    def dataset(self) -> xr.Dataset:
+        """The run as a Dataset (see :func:`simulate_des_feedback`)."""
+        summary = self.summary()
+        p, st = self.setup.des, self.stress
+        ds = xr.Dataset(
+            {"N": ("time", self.rec_N, {"units": "1", "long_name": "airborne grains at the slab end"}),
+             "ustar_surface": ("time", self.rec_us, {"units": "m s-1", "long_name": "surface friction velocity "
+                                                     "u*_s (running average)"}),
+             "tau_p_surface": ("time", self.rec_tau, {"units": "Pa", "long_name": "grain-borne stress at the bed "
+                                                      "(running average)"}),
+             # the summary as 0-d variables with units (CF); the same numbers are global attributes below
+             **{name: ((), np.float64(v), {"units": u, "long_name": ln}) for v, name, u, ln in summary.values()}},
+            coords={"time": ("time", self.times, {"units": "s", "long_name": "time of the slab end"})})
+        ds.attrs.update({
+            "algorithm": "discrete-event simulation with wind feedback (Algorithm 3 + Kok & Renno 2009)",
+            **{k: v[0] for k, v in summary.items()},
+            "steady_state": int(self.is_steady()), "stop_reason": self.stop_reason, "t_end": self.t_end,
+            "t_transient": p.t_transient, "n_impacts": int(self.n_impacts), "n_fluid": int(self.n_fluid),
+            "n_settled_below_energy_range": int(self.settled),
+            "bed_area_m2": st.area, "slab_dt_s": self.dt, "relax_time_s": st.relax_time,
+            "wall_time_s": time.perf_counter() - self.t_wall})
+        return ds
+
+
 def simulate_des_feedback(setup: DESConfig, trajectory_model, rng: np.random.Generator) -> xr.Dataset:
-    """One discrete-event simulation with wind feedback (see the module docstring).
+    """One discrete-event simulation with wind feedback (see the module docstring and :class:`FeedbackEventLoop`).
 
     Parameters
     ----------
@@ -93,162 +295,38 @@ def simulate_des_feedback(setup: DESConfig, trajectory_model, rng: np.random.Gen
         ``ustar_surface`` and ``tau_p_surface`` over [t_transient, t_end],
         ``steady_state``, ``stop_reason``, ``n_impacts``, ``wall_time_s``.
     """
-    check_rng(rng)
-    if setup.flow.feedback == "none":
-        raise ValueError("simulate_des_feedback needs flow.feedback = 'kok2009'")
-    if not callable(getattr(trajectory_model, "set_wind_state", None)):
-        raise TypeError(f"the trajectory model must follow a wind state (set_wind_state), e.g. a "
-                        f"trajdb.family.FamilyLookup; got {type(trajectory_model).__name__}")
-    check_coverage(setup, trajectory_model)
-    t_wall = time.perf_counter()
-    fb, p, flow = setup.feedback, setup.des, setup.flow
-    phys = getattr(trajectory_model, "family", None)
-    phys = phys.physics if phys is not None else getattr(setup.impact, "physics", None)
-    from trajdb.physics import DEFAULT_PHYSICS
+    loop = FeedbackEventLoop(setup, trajectory_model, rng)
+    loop.run()
+    return loop.dataset()
 
-    phys = phys or DEFAULT_PHYSICS
-    rho = phys.rho_air
-    tau = rho * flow.ustar ** 2
-    area = fb.lx * fb.ly
-    dt = fb.slab_dt
-    n_slabs = int(math.ceil(p.t_final / dt - 1e-9))
-    w_relax = 1.0 if fb.relax_time == 0.0 else -math.expm1(-dt / fb.relax_time)
-    ent = setup.entrainment_model()
-    onset = ent.onset
-    d_onset = None
-    if onset is not None:
-        lo, hi = setup.impact.diameters.bounds()
-        d_onset = onset.d if onset.d is not None else 0.5 * (lo + hi)
-        u_ft = onset.threshold(d_onset)
-    else:
-        u_ft = 0.0
-    us, z0 = flow.ustar, flow.z0
-    air = _Airborne()
-    state = {"flux": 0.0, "settled": 0}
 
-    r = trajectory_model.ranges()
-    e1_floor = r.get("e1", (0.0, math.inf))[0]
-    theta_floor = r.get("theta1", (0.0, 90.0))[0]
-
-    def launch(t0, e1, th1, ph1, d):
-        if e1.size == 0:
-            return
-        m = particle_mass(d, phys)
-        state["flux"] -= float(np.sum(m * _horizontal_speed(e1, th1, ph1, m)))
-        # a grain below the model's energy range (for a 0.25 mm grain: under 1 mm/s) hops less than
-        # its own size and settles: it is not flown
-        fly = e1 >= e1_floor
-        if not fly.all():
-            state["settled"] += int((~fly).sum())
-            t0, e1, th1, ph1, d, m = (np.broadcast_to(t0, e1.shape)[fly], e1[fly], th1[fly], ph1[fly], d[fly],
-                                      m[fly])
-        # a grain launched closer to the vertical than the model's grid is flown at its edge (for a grid
-        # edge of 0.25 degree: its horizontal launch speed changes by under 0.5 % of its speed)
-        th1 = np.maximum(th1, theta_floor)
-        res = trajectory_model.impact_arrays(e1, th1, ph1, d, us, z0)
-        ok = (np.asarray(res["status"]) == 0) & np.isfinite(res["e0"]) & np.isfinite(res["t_impact"])
-        e0 = np.asarray(res["e0"])[ok]
-        th0 = np.clip(np.asarray(res["theta0"])[ok], 0.0, 90.0)
-        ph0 = np.asarray(res["phi0"])[ok]
-        mm = m[ok]
-        air.add(np.asarray(t0)[ok] + np.asarray(res["t_impact"])[ok], e0, th0, ph0, d[ok],
-                mm * np.asarray(res["x_impact"])[ok], mm * _horizontal_speed(e0, th0, ph0, mm))
-
-    u_s = flow.ustar  # no grains yet: the air carries all the stress
-    tau_p0 = 0.0
-    trajectory_model.set_wind_state(u_s)
-    if p.n0:
-        g = ent.entrain(rng, p.n0)
-        launch(np.zeros(p.n0), g.e1, g.theta1, g.phi1, g.d)
-    t_fluid = 0.0
-    times = np.arange(1, n_slabs + 1) * dt
-    rec_N = np.full(n_slabs, np.nan)
-    rec_us = np.full(n_slabs, np.nan)
-    rec_tau = np.full(n_slabs, np.nan)
-    win_flux = win_q = win_t = 0.0
-    n_impacts = n_fluid = 0
-    stop_reason, t_end = "t_final", p.t_final
-    for k in range(n_slabs):
-        t0, t1 = k * dt, (k + 1) * dt
-        in_window = t0 >= p.t_transient - 1e-12
-        # fluid entrainment, Eq. (3.7), gated by the surface stress
-        if u_s >= u_ft:
-            f0 = ent.f0
-            while t_fluid < t1:
-                f = f0 * math.exp(-len(air) / ent.n_inf)
-                if f <= 0:
-                    t_fluid = math.inf
-                    break
-                g = ent.entrain(rng, 1)
-                launch(np.array([max(t_fluid, t0)]), g.e1, g.theta1, g.phi1, g.d)
-                n_fluid += 1
-                t_fluid += 1.0 / f
-        else:
-            t_fluid = max(t_fluid, t1)
-        # impacts of the slab, and of the grains they launch that land within it
-        while True:
-            ti, e0, th0, ph0, d0, mx, pimp = air.pop_before(t1)
-            if ti.size == 0:
-                break
-            n_impacts += ti.size
-            state["flux"] += float(pimp.sum())
-            if in_window:
-                win_q += float(mx.sum())
-            res = setup.impact.impact(e0, th0, ph0, rng, d0=d0)
-            if len(res):
-                launch(ti[res.parent], res.e1, res.theta1, res.phi1, res.d)
-        # the wind follows the stress
-        inst = state["flux"] / (area * dt)
-        if in_window:
-            win_flux += state["flux"]
-            win_t += dt
-        state["flux"] = 0.0
-        tau_p0 += w_relax * (inst - tau_p0)
-        u_s = math.sqrt(max(tau - tau_p0, 0.0) / rho)
-        trajectory_model.set_wind_state(u_s)
-        rec_N[k], rec_us[k], rec_tau[k] = len(air), u_s, tau_p0
-        if len(air) > p.max_particles:
-            stop_reason, t_end = "particle_cap", t1
-            logger.warning("des feedback %s: %d grains at t = %.4g s exceed des.max_particles", setup.name,
-                           len(air), t1)
-            break
-        if n_impacts > p.max_events:
-            stop_reason, t_end = "event_cap", t1
-            break
-    win = times >= p.t_transient - 1e-12
-    win &= np.isfinite(rec_N)
-    Nw = rec_N[win]
-    steady = 0
-    if stop_reason == "t_final" and Nw.size >= 4:
-        a, b = np.array_split(Nw, 2)
-        ref = max(0.5 * (a.mean() + b.mean()), 1.0)
-        steady = int(abs(a.mean() - b.mean()) / ref <= fb.steady_tolerance and b.mean() > 0)
-    tau_win = win_flux / (area * win_t) if win_t > 0 else float("nan")
-    summary = {  # attribute name -> (value, 0-d variable name, units, long_name)
-        "Q": (win_q / (area * win_t) if win_t > 0 else float("nan"), "Q", "kg m-1 s-1",
-              "total horizontal mass flux Q over the sampling window"),
-        "mean_N": (float(Nw.mean()) if Nw.size else float("nan"), "mean_N", "1",
-                   "time-averaged number of airborne grains after the transient"),
-        "tau_p_surface": (tau_win, "tau_p_surface_mean", "Pa", "grain-borne shear stress at the bed over the "
-                          "sampling window"),
-        "ustar_surface": (math.sqrt(max(tau - tau_win, 0.0) / rho) if np.isfinite(tau_win) else float("nan"),
-                          "ustar_surface_mean", "m s-1", "surface friction velocity u*_s over the sampling window"),
-    }
-    ds = xr.Dataset(
-        {"N": ("time", rec_N, {"units": "1", "long_name": "airborne grains at the slab end"}),
-         "ustar_surface": ("time", rec_us, {"units": "m s-1", "long_name": "surface friction velocity u*_s "
-                                            "(running average)"}),
-         "tau_p_surface": ("time", rec_tau, {"units": "Pa", "long_name": "grain-borne stress at the bed "
-                                             "(running average)"}),
-         # the summary as 0-d variables with units (CF); the same numbers are global attributes below
-         **{name: ((), np.float64(v), {"units": u, "long_name": ln}) for v, name, u, ln in summary.values()}},
-        coords={"time": ("time", times, {"units": "s", "long_name": "time of the slab end"})})
-    ds.attrs.update({
-        "algorithm": "discrete-event simulation with wind feedback (Algorithm 3 + Kok & Renno 2009)",
-        **{k: v[0] for k, v in summary.items()},
-        "steady_state": steady, "stop_reason": stop_reason, "t_end": t_end,
-        "t_transient": p.t_transient, "n_impacts": int(n_impacts), "n_fluid": int(n_fluid),
-        "n_settled_below_energy_range": int(state["settled"]),
-        "bed_area_m2": area, "slab_dt_s": dt, "relax_time_s": fb.relax_time,
-        "wall_time_s": time.perf_counter() - t_wall})
+def combine_des_feedback(runs) -> xr.Dataset:
+    """Stack single-seed runs (same setup) along ``seed``: the time series over (seed, time), the summary
+    numbers per seed as variables; global attributes are their means over seeds with standard errors
+    (``Q_se``, ...), ``steady_state`` = 1 only if every seed is steady, ``n_steady`` and ``n_seeds``."""
+    runs = list(runs)
+    if len(runs) == 1:
+        return runs[0]
+    data = {k: (("seed", "time"), np.stack([r[k].values for r in runs]), dict(runs[0][k].attrs))
+            for k in ("N", "ustar_surface", "tau_p_surface")}
+    per_seed = {}
+    for k, (u, ln) in SUMMARY_UNITS.items():
+        name = "steady_state" if k == "steady_state" else f"{k}_per_seed"
+        per_seed[k] = np.array([r.attrs[k] for r in runs], float)
+        data[name] = ("seed", per_seed[k], {"units": u, "long_name": f"{ln}, per seed"})
+    data["stop_reason"] = ("seed", np.array([r.attrs["stop_reason"] for r in runs]),
+                           {"long_name": "why the run stopped"})
+    ds = xr.Dataset(data, coords={"time": runs[0].time,
+                                  "seed": ("seed", np.arange(len(runs)), {"units": "1", "long_name": "seed index"})})
+    ds.attrs.update({k: runs[0].attrs[k] for k in ("algorithm", "t_transient", "bed_area_m2", "slab_dt_s",
+                                                    "relax_time_s")})
+    for k in ("Q", "mean_N", "tau_p_surface", "ustar_surface"):
+        v = per_seed[k]
+        n = int(np.isfinite(v).sum())
+        ds.attrs[k] = float(np.nanmean(v)) if n else float("nan")
+        ds.attrs[f"{k}_se"] = float(np.nanstd(v, ddof=1) / math.sqrt(n)) if n > 1 else float("nan")
+    ds.attrs["steady_state"] = int(all(r.attrs["steady_state"] == 1 for r in runs))
+    ds.attrs["n_steady"] = int(sum(r.attrs["steady_state"] == 1 for r in runs))
+    ds.attrs["n_seeds"] = len(runs)
+    ds.attrs["n_impacts"] = int(sum(r.attrs["n_impacts"] for r in runs))
     return ds

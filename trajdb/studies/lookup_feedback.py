@@ -7,7 +7,8 @@ For each u* of a sweep of an Algorithm 1 feedback preset
    (:func:`family_from_saltation`), and :func:`trajdb.family.build_family`
    builds its databases (one per u*_s state);
 2. :func:`des_setup_from_saltation` writes the discrete-event setup with the
-   same impact model, bed, lifted grains and bed area;
+   same impact model, bed, lifted grains, bed area and stress averaging
+   (:class:`trajdb.setup.feedback.StressAveraging`);
 3. :func:`trajdb.simulate.des_feedback.simulate_des_feedback` runs it;
 
 and :func:`compare_des_with_saltation` tabulates Q, mean N and u*_s of both,
@@ -84,7 +85,7 @@ def des_setup_from_saltation(config, *, ustar: float, family_folder, t_final: fl
                 "t_transient": t_transient or cfg.sampling.t_start, "max_particles": cfg.run.max_particles,
                 "max_events": 200_000_000},
         "trajectory": {"model": "family", "database": str(family_folder), "outside": "integrate"},
-        "feedback": {"lx": cfg.box.lx, "ly": cfg.box.ly, "relax_time": cfg.feedback.relax_time,
+        "feedback": {"lx": cfg.box.lx, "ly": cfg.box.ly, **cfg.feedback.averaging_items(),
                      "steady_tolerance": cfg.sampling.steady_tolerance},
     }
     return load_setup(des_doc, algorithm="des")
@@ -126,8 +127,8 @@ def compare_des_with_saltation(config, sweep: xr.Dataset, family_root, *, seed: 
         setup = des_setup_from_saltation(config, ustar=u, family_folder=folder)
         model = FamilyLookup(folder)
         ds = simulate_des_feedback(setup, model, np.random.default_rng(seed))
-        rows.append({"Q_des": ds.attrs["Q"], "N_des": ds.attrs["mean_N"], "ustar_surface_des": ds.attrs["ustar_surface"],
-                     "steady_des": ds.attrs["steady_state"], "wall_des": ds.attrs["wall_time_s"],
+        rows.append({"Q_des": ds.attrs["Q"], "N_des": ds.attrs["mean_N"],
+                     "ustar_surface_des": ds.attrs["ustar_surface"], "steady_des": ds.attrs["steady_state"], "wall_des": ds.attrs["wall_time_s"],
                      "wall_family": t_family})
     out = xr.Dataset(coords={"ustar": sweep.ustar})
     meta = {"Q_des": ("kg m-1 s-1", "Q of the DES with feedback"), "N_des": ("1", "mean airborne grains, DES"),

@@ -12,7 +12,8 @@ wind follows from the mixing-length closure (:func:`trajdb.wind.profile_from_str
 
 Averaging.  One step of a 5 cm box holds a few hundred crossings, so the
 per-step count is noisy.  :class:`WindFeedback` keeps an exponential moving
-average of tau_p with time constant ``feedback.relax_time`` (default 0.1 s,
+average of tau_p (:class:`trajdb.simulate.feedback.GrainStress`, shared with
+the event loop) with time constant ``feedback.relax_time`` (default 0.1 s,
 about 5-20 hops of a saltating grain, much shorter than the 1-3 s a run
 takes to settle), and recomputes the wind from it after every step.  The
 choice was tested on ``pipelines/feedback/quartz242.toml`` at u* = 0.5 m/s,
@@ -44,8 +45,9 @@ import math
 
 import numpy as np
 
+from trajdb.simulate.feedback import GrainStress, surface_ustar
 from trajdb.simulate.saltation.kernels import LEV_HEADER, LEV_N
-from trajdb.wind import log_levels, profile_from_stress, surface_ustar
+from trajdb.wind import log_levels, profile_from_stress
 
 __all__ = ["WindFeedback", "NO_LEVELS", "level_array"]
 
@@ -62,7 +64,10 @@ def level_array(z0: float, z: np.ndarray, dl: float) -> np.ndarray:
 
 
 class WindFeedback:
-    """The grain-borne stress, its running average and the wind it leaves (one Algorithm 1 run).
+    """The grain-borne stress at the levels of the wind grid and the wind it leaves (one Algorithm 1 run).
+
+    The counting, averaging and window sums are :class:`trajdb.simulate.feedback.GrainStress`'s;
+    this class adds the levels, the wind profile and the recorded history.
 
     Parameters
     ----------
@@ -75,40 +80,46 @@ class WindFeedback:
         self.physics = cfg.physics
         self.ustar = float(cfg.flow.ustar)
         self.z0 = float(cfg.flow.z0)
-        self.area = cfg.box.lx * cfg.box.ly
         self.z, self.dl = log_levels(self.z0, fb.z_top, fb.n_levels)
         self.lev = level_array(self.z0, self.z, self.dl)
-        self.relax_time = fb.relax_time
         self.t_start = cfg.sampling.t_start
-        n = self.z.size
-        self.flux = np.zeros(n)  # m vx summed over the crossings of the current step [kg m s-1]
-        self.tau_p = np.zeros(n)  # running average [Pa]
-        self.window_sum = np.zeros(n)  # crossings summed over the sampling window [kg m s-1]
-        self.window_time = 0.0
+        self.stress = GrainStress(self.z.size, cfg.box.lx * cfg.box.ly, fb.relax_time)
         self.record_every = max(1, int(round(fb.record_dt / cfg.time.dt)))
         self.rec_t: list[float] = []
         self.rec_tau: list[np.ndarray] = []
         self.rec_u: list[np.ndarray] = []
-        self.profile = profile_from_stress(self.tau_p, self.ustar, self.z0, self.dl, self.physics)
+        self._update_profile()
+
+    @property
+    def flux(self) -> np.ndarray:
+        """m vx summed over the crossings of the current step [kg m s-1] (the kernels add to it in place)."""
+        return self.stress.flux
+
+    @property
+    def relax_time(self) -> float:
+        """Time constant of the running average [s]."""
+        return self.stress.relax_time
+
+    @property
+    def tau_p(self) -> np.ndarray:
+        """The running average of tau_p(z_k) [Pa]."""
+        return self.stress.tau_p
 
     @property
     def ustar_surface(self) -> float:
         """u*_s of the running average [m s-1]."""
         return surface_ustar(float(self.tau_p[0]), self.ustar, self.physics)
 
+    def _update_profile(self) -> None:
+        self.profile = profile_from_stress(self.tau_p, self.ustar, self.z0, self.dl, self.physics)
+
     def kernel_array(self) -> np.ndarray:
         return self.profile.kernel_array()
 
     def end_step(self, dt: float, t: float, step_index: int) -> np.ndarray:
         """Fold this step's crossings into the averages; returns the new wind kernel array."""
-        inst = self.flux / (self.area * dt)
-        if t > self.t_start - 1e-12:
-            self.window_sum += self.flux
-            self.window_time += dt
-        w = 1.0 if self.relax_time == 0.0 else -math.expm1(-dt / self.relax_time)
-        self.tau_p += w * (inst - self.tau_p)
-        self.flux[:] = 0.0
-        self.profile = profile_from_stress(self.tau_p, self.ustar, self.z0, self.dl, self.physics)
+        self.stress.end_interval(dt, t > self.t_start - 1e-12)
+        self._update_profile()
         if step_index % self.record_every == 0:
             self.rec_t.append(t)
             self.rec_tau.append(self.tau_p.copy())
@@ -117,22 +128,17 @@ class WindFeedback:
 
     def window_mean(self) -> np.ndarray:
         """tau_p(z_k) averaged over the sampling window [Pa] (NaN before it starts)."""
-        if self.window_time <= 0:
-            return np.full(self.z.size, np.nan)
-        return self.window_sum / (self.area * self.window_time)
+        return self.stress.window_mean()
 
     # -- checkpoints ---------------------------------------------------------
     def state(self) -> dict[str, np.ndarray]:
-        return {"tau_p": self.tau_p.copy(), "window_sum": self.window_sum.copy(),
-                "window_time": np.array(self.window_time), "rec_t": np.array(self.rec_t),
+        return {**self.stress.state(), "rec_t": np.array(self.rec_t),
                 "rec_tau": np.array(self.rec_tau).reshape(-1, self.z.size),
                 "rec_u": np.array(self.rec_u).reshape(-1, self.z.size)}
 
     def load(self, st: dict) -> None:
-        self.tau_p = np.array(st["tau_p"], float)
-        self.window_sum = np.array(st["window_sum"], float)
-        self.window_time = float(np.asarray(st["window_time"]))
+        self.stress.load(st)
         self.rec_t = [float(v) for v in np.atleast_1d(st["rec_t"])]
         self.rec_tau = [np.array(r) for r in np.atleast_2d(st["rec_tau"])] if len(self.rec_t) else []
         self.rec_u = [np.array(r) for r in np.atleast_2d(st["rec_u"])] if len(self.rec_t) else []
-        self.profile = profile_from_stress(self.tau_p, self.ustar, self.z0, self.dl, self.physics)
+        self._update_profile()

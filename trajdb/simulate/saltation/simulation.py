@@ -20,6 +20,7 @@ from trajdb.kinematics import ejection_velocity, impact_state
 from trajdb.physics import drag_prefactor, particle_mass
 from trajdb.setup import SaltationConfig
 from trajdb.wind import LOG_LAW
+from trajdb.simulate.feedback import steady_by_halves
 from trajdb.simulate.saltation.feedback import NO_LEVELS, WindFeedback
 from trajdb.simulate.saltation.kernels import (D, EID, FRAC, I_D, I_EID, I_FRAC, I_T, I_TEJ, I_VX, I_VY, I_VZ, I_X0,
                                                I_XI, I_Y0, I_YI, I_Z0, KD, NACC, NCOL, NIMP, TEJ, VX, VY, VZ, X, Y,
@@ -364,9 +365,4 @@ class SaltationSimulation:
         if self.stop_reason != "completed":
             return False
         k0 = int(round(s.t_start / self.dt))
-        n = self.records["n_airborne"][k0: self.step_index + 1].astype(float)
-        if n.size < 4:
-            return False
-        a, b = np.array_split(n, 2)
-        ref = max(0.5 * (a.mean() + b.mean()), 1.0)
-        return bool(abs(a.mean() - b.mean()) / ref <= s.steady_tolerance and b.mean() > 0)
+        return steady_by_halves(self.records["n_airborne"][k0: self.step_index + 1], s.steady_tolerance)
