@@ -141,3 +141,33 @@ def test_cli_refuses_a_file_for_a_folder_in_one_line(tmp_path, capsys, option):
     err = capsys.readouterr().err.strip()
     assert err == f"trajdb: error: {option} {f}: is a file, not a folder"
     assert not (tmp_path / "out").exists()  # nothing made before the check
+
+
+def test_the_des_with_feedback_sweeps_through_the_registry_like_single_runs(small_map, tmp_path):
+    """A sweep of the feedback DES: run i of a case is the single run of the i-th spawned seed."""
+    from trajdb.family import FamilyLookup
+    from trajdb.simulate.common import seed_sequences
+    from trajdb.simulate.des_feedback import simulate_des_feedback
+    from trajdb.studies.flux import preset_for_diameter
+    from trajdb.studies.lookup_feedback import des_setup_from_saltation
+    from trajdb.studies.sweep import run_sweep
+
+    m, root = small_map
+    folder = root / json.loads(m.attrs["family_folders"])[f"{3e-4:g},{0.6:g}"]
+    over = {**preset_for_diameter(PRESET, 3.0e-4), **SMALL["overrides"]}
+    base = des_setup_from_saltation(PRESET, ustar=0.6, family_folder=folder, overrides=over, t_final=0.4,
+                                    t_transient=0.2)
+    (tmp_path / "base.toml").write_text(base.toml)
+    (tmp_path / "sweep.toml").write_text('[sweep]\nname = "fb"\nbase = "base.toml"\n[[case]]\nlabel = "0.1 s"\n'
+                                         '[[case]]\nlabel = "0.05 s"\nset = { "feedback.relax_time" = 0.05 }\n')
+    res = run_sweep(tmp_path / "sweep.toml", seeds=2, root_seed=11, progress=False)
+    ds = res.dataset
+    assert ds.sizes["case"] == 2 and ds.attrs["algorithm"] == "des" and "Q_mean" in ds
+    for c, (_, _, setup) in enumerate(res.sweep.setups()):
+        alone = [simulate_des_feedback(setup, FamilyLookup(folder), np.random.default_rng(s))
+                 for s in seed_sequences(11, 2)]
+        combined = res.cases[c][1]
+        for i, one in enumerate(alone):
+            np.testing.assert_array_equal(combined.N.values[i], one.N.values)
+            assert combined.Q_per_seed.values[i] == one.attrs["Q"]
+        assert float(ds.Q_mean[c]) == combined.attrs["Q"] == pytest.approx(np.mean([a.attrs["Q"] for a in alone]))

@@ -125,3 +125,53 @@ def test_cli_sweep_writes_the_gathered_file_and_refuses_to_overwrite(sim_databas
     assert len(list(tmp_path.glob("fig5_22_case*.nc"))) == 20
     assert main(argv) == 2
     assert "already exists; pass --overwrite" in capsys.readouterr().err
+
+
+# -- the registry the sweep runs through ---------------------------------------------------------------------
+
+def test_every_setup_finds_its_simulator_in_the_registry():
+    from trajdb.setup import load_setup
+    from trajdb.simulate.registry import SIMULATORS, get_simulator, simulator_for, simulator_names
+
+    assert simulator_for(load_setup("table52")).name == "genealogy"
+    assert simulator_for(load_setup("table53")).name == "des"
+    assert simulator_for(load_setup("table53", {"flow.feedback": "kok2009"})).name == "des_feedback"
+    assert simulator_for(load_setup("table51")).name == "saltation"
+    assert set(SIMULATORS) == {"genealogy", "des", "des_feedback", "saltation"}
+    assert simulator_names(validating=True) == ["genealogy", "des", "saltation"]
+    assert not get_simulator("saltation").needs_model and get_simulator("des").needs_model
+    with pytest.raises(ValueError, match="not known; allowed"):
+        get_simulator("algorithm4")
+    with pytest.raises(ValueError, match="no validation path"):
+        get_simulator("des_feedback").validate()
+
+
+def test_one_function_gives_every_simulator_its_seeds():
+    from trajdb.simulate.common import DEFAULT_ROOT_SEED, per_run_seeds, seed_sequences
+    from trajdb.simulate.registry import get_simulator
+
+    spawned = get_simulator("des").seeds(7, 3)
+    assert [s.spawn_key for s in spawned] == [(0,), (1,), (2,)] and {s.entropy for s in spawned} == {7}
+    assert [s.spawn_key for s in seed_sequences(7, 3)] == [s.spawn_key for s in spawned]
+    assert get_simulator("genealogy").seeds(None, 1)[0].entropy == DEFAULT_ROOT_SEED
+    assert get_simulator("saltation").seeds(5, 3) == [5, 6, 7] == per_run_seeds(5, 3, "offset")
+    assert get_simulator("saltation").seeds(None, 2) == [0, 1]
+    with pytest.raises(ValueError, match="seed policy"):
+        per_run_seeds(0, 2, "shuffle")
+    with pytest.raises(ValueError, match="must be >= 1"):
+        per_run_seeds(0, 0, "offset")
+
+
+def test_an_algorithm_1_case_equals_the_same_runs_outside_a_sweep():
+    from trajdb.simulate.saltation import run_saltation
+
+    quick = {"time.t_final": 0.1, "sampling.t_start": 0.05, "sampling.n_samples": 3, "initial.n0": 10,
+             "initial.z_max": 0.05}
+    res = run_sweep("sweeps_saltation/fig5_05", seeds=2, root_seed=4, overrides=quick, progress=False)
+    assert res.dataset.attrs["seed_streams"] == "run i of a case uses numpy.random.default_rng(root_seed + i)"
+    label, case = res.cases[1]
+    setup = list(res.sweep.setups())[1][2]
+    alone = run_saltation(setup, seed=4, seeds=2, progress=False)
+    assert list(case.seed.values) == [4, 5] == list(alone.seed.values)
+    np.testing.assert_array_equal(case.Q.values, alone.Q.values)
+    np.testing.assert_array_equal(case.n_airborne.values, alone.n_airborne.values)

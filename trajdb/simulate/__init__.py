@@ -8,8 +8,16 @@
   (:mod:`~trajdb.simulate.des_reference`);
 * :mod:`trajdb.simulate.saltation`: the Lagrangian saltation simulation in a
   periodic box (Algorithm 1, §3.1, §5.1-5.2), :func:`run_saltation`;
+* :mod:`trajdb.simulate.des_feedback`: Algorithm 3 with wind feedback on a
+  wind family, :func:`~trajdb.simulate.des_feedback.simulate_des_feedback`;
+* :mod:`trajdb.simulate.feedback`: the wind-feedback rules Algorithm 1 and the
+  feedback DES share (the counted stress, its average, u*_s, the steady test);
 * :mod:`trajdb.simulate.common`: what they share (flights from a trajectory
-  model, seed streams, runs over seeds, provenance);
+  model, the one seed rule :func:`~trajdb.simulate.common.per_run_seeds`, runs
+  over seeds, provenance);
+* :mod:`trajdb.simulate.registry`: every simulator as one entry (setup, runs
+  over seeds, combination, summary, validation) for the sweep, the studies and
+  the command line;
 * :mod:`trajdb.simulate.validation`: the validation path of Algorithms 2-3,
   the lookup against direct integration (:func:`validate_sim`).
 

@@ -3,7 +3,9 @@
 * :func:`trajectory_flights`: the impact state of many ejections from any
   :class:`~trajdb.trajectory.TrajectoryModel` (its ``impact_arrays``), with a
   ``landed`` mask;
-* :func:`seed_sequences`: run i of n uses ``SeedSequence(root_seed).spawn(n)[i]``;
+* :func:`per_run_seeds`: the one rule for the seed of run i of n, by seed
+  policy: ``"spawn"`` (``SeedSequence(root_seed).spawn(n)[i]``, what
+  :func:`seed_sequences` gives) or ``"offset"`` (the integer ``root_seed + i``);
 * :func:`run_seeds`: one run per seed, in this process or in spawned worker
   processes (each builds the trajectory model once, from its setup section);
   results do not depend on the number of workers;
@@ -29,6 +31,9 @@ __all__ = [
     "DEFAULT_ROOT_SEED",
     "trajectory_flights",
     "seed_sequences",
+    "per_run_seeds",
+    "seed_streams_text",
+    "SEED_POLICIES",
     "root_entropy",
     "run_seeds",
     "prepare_run",
@@ -85,6 +90,49 @@ def seed_sequences(root_seed, n: int) -> list[np.random.SeedSequence]:
         raise ValueError(f"seeds = {n} must be >= 1")
     root = root_seed if isinstance(root_seed, np.random.SeedSequence) else np.random.SeedSequence(root_seed)
     return root.spawn(n)
+
+
+#: The seed policies of :func:`per_run_seeds`: what run i uses, in words (for the provenance).
+SEED_POLICIES = {
+    "spawn": "numpy.random.default_rng(numpy.random.SeedSequence(root_seed).spawn(n_seeds)[i])",
+    "offset": "numpy.random.default_rng(root_seed + i)",
+}
+
+
+def per_run_seeds(root_seed, n: int, policy: str = "spawn") -> list:
+    """The seed of each of ``n`` runs, whatever runs them (here, worker processes, a cluster).
+
+    Parameters
+    ----------
+    root_seed : int or numpy.random.SeedSequence
+        Root of the runs' seeds (an int for ``"offset"``).
+    n : int
+        Runs, >= 1.
+    policy : {"spawn", "offset"}
+        ``"spawn"``: run i uses ``SeedSequence(root_seed).spawn(n)[i]`` (independent streams;
+        Algorithms 2 and 3).  ``"offset"``: run i uses the integer ``root_seed + i``, so run i of
+        n is the single run of seed ``root_seed + i`` (Algorithm 1, whose checkpoints and command
+        line name a run by its integer seed).
+
+    Returns
+    -------
+    list
+        ``n`` seeds for :func:`numpy.random.default_rng`, in run order.
+    """
+    if policy == "spawn":
+        return seed_sequences(root_seed, n)
+    if policy != "offset":
+        raise ValueError(f"seed policy {policy!r} is not known; allowed: {sorted(SEED_POLICIES)}")
+    n = int(n)
+    if n < 1:
+        raise ValueError(f"seeds = {n} must be >= 1")
+    root = int(root_seed)
+    return [root + i for i in range(n)]
+
+
+def seed_streams_text(policy: str = "spawn") -> str:
+    """What run i of a policy uses, in words: ``"numpy.random.default_rng(root_seed + i)"``, ..."""
+    return SEED_POLICIES[policy]
 
 
 def root_entropy(root_seed) -> str:
@@ -177,8 +225,7 @@ def run_provenance(setup, model, root_seed, seeds: int) -> dict[str, Any]:
     """Global attributes naming the setup (as TOML), the seeds and the trajectory model."""
     attrs = {"setup_name": setup.name, "setup_description": setup.description, "setup_source": setup.source,
              "setup_toml": setup.toml, "root_seed": root_entropy(root_seed), "n_seeds": int(seeds),
-             "seed_streams": "seed i uses numpy.random.default_rng(numpy.random.SeedSequence(root_seed).spawn("
-                             "n_seeds)[i])"}
+             "seed_streams": f"seed i uses {seed_streams_text('spawn')}"}
     if model is not None:
         attrs.update(model.describe())
     return attrs

@@ -36,9 +36,7 @@ import xarray as xr
 from trajdb.setup import check_coverage, load_des_config, load_genealogy_config, trajectory_model
 from trajdb.paths import preset_path
 from trajdb.simulate.common import DEFAULT_ROOT_SEED, root_entropy, run_seeds
-from trajdb.simulate.des import simulate_des
-from trajdb.simulate.des_events import combine_des
-from trajdb.simulate.genealogy import combine_genealogies, simulate_genealogy
+from trajdb.simulate.registry import get_simulator
 
 __all__ = ["compare_means", "comparison_rows", "validate_sim", "run_validate_sim", "validation_markdown",
            "write_sim_validation"]
@@ -132,6 +130,27 @@ def _comparison_variables(kind: str, q: str, stats: list[dict], attrs: Mapping, 
     return out
 
 
+def _compare_genealogy(a: xr.Dataset, b: xr.Dataset, data: dict, coords: dict, attrs: dict) -> None:
+    """The genealogy tree's comparison: N(g) of every generation."""
+    Na, Nb = a.N.values, b.N.values
+    stats = [compare_means(Na[:, g], Nb[:, g]) for g in range(Na.shape[1])]
+    coords["generation"] = a.generation
+    data.update(_comparison_variables("genealogy", "N", stats, a.N.attrs, dims=("generation",)))
+
+
+def _compare_des(a: xr.Dataset, b: xr.Dataset, data: dict, coords: dict, attrs: dict) -> None:
+    """The discrete-event simulation's comparison: mean N and f_out, and the steady runs of each path."""
+    for q in ("mean_N", "f_out"):
+        stats = compare_means(a[q].values, b[q].values)
+        data.update(_comparison_variables("des", q, [stats], a[q].attrs, dims=()))
+    attrs["des_lookup_steady_runs"] = int(a.attrs["n_steady"])
+    attrs["des_direct_steady_runs"] = int(b.attrs["n_steady"])
+
+
+#: What each validated simulator compares between the two paths.
+_COMPARE = {"genealogy": _compare_genealogy, "des": _compare_des}
+
+
 def comparison_rows(ds: xr.Dataset) -> list[dict[str, Any]]:
     """The comparison of :func:`validate_sim` as table rows, in table order: ``quantity`` (its label,
     ``"genealogy N(g=0)"``, ..., ``"des mean_N"``, ``"des f_out"``), ``setup``, ``units`` and the
@@ -222,31 +241,19 @@ def validate_sim(genealogy_config="standard", des_config="standard", *,
         direct = trajectory_model(dataclasses.replace(base, method="adaptive", parallel=False), model="direct")
     for _, s in setups:
         check_coverage(s, lookup)
+    n_seeds = {"genealogy": seeds_genealogy, "des": seeds_des}
     for kind, setup in setups:
-        if kind == "genealogy":
-            n = int(seeds_genealogy)
-            fn, combine, kw = simulate_genealogy, combine_genealogies, {"record_grains": False}
-        else:
-            n = int(seeds_des)
-            fn, combine, kw = simulate_des, combine_des, {"record_events": False}
+        sim = get_simulator(kind)
+        n = int(n_seeds[kind])
         if n < 2:
             raise ValueError(f"seeds_{kind} = {n} must be >= 2 (standard errors need two runs)")
-        a, ta = _run(fn, combine, setup, lookup, streams["lookup"][kind].spawn(n), workers, kw)
-        b, tb = _run(fn, combine, setup, direct, streams["direct"][kind].spawn(n), workers, kw)
+        kw = {"record": False}
+        a, ta = _run(sim.simulate, sim.combine, setup, lookup, streams["lookup"][kind].spawn(n), workers, kw)
+        b, tb = _run(sim.simulate, sim.combine, setup, direct, streams["direct"][kind].spawn(n), workers, kw)
         logger.info("validate-sim %s: lookup %.2f s, direct %.2f s (%d seeds each)", setup.name, ta, tb, n)
         attrs.update({f"{kind}_setup": setup.name, f"{kind}_setup_toml": setup.toml, f"{kind}_seeds": n,
                       f"{kind}_lookup_wall_s": ta, f"{kind}_direct_wall_s": tb})
-        if kind == "genealogy":
-            Na, Nb = a.N.values, b.N.values
-            stats = [compare_means(Na[:, g], Nb[:, g]) for g in range(Na.shape[1])]
-            coords["generation"] = a.generation
-            data.update(_comparison_variables("genealogy", "N", stats, a.N.attrs, dims=("generation",)))
-        else:
-            for q in ("mean_N", "f_out"):
-                stats = compare_means(a[q].values, b[q].values)
-                data.update(_comparison_variables("des", q, [stats], a[q].attrs, dims=()))
-            attrs["des_lookup_steady_runs"] = int(a.attrs["n_steady"])
-            attrs["des_direct_steady_runs"] = int(b.attrs["n_steady"])
+        _COMPARE[kind](a, b, data, coords, attrs)
     ds = xr.Dataset(data, coords=coords)
     ds.attrs.update(attrs)
     rows = comparison_rows(ds)
@@ -292,10 +299,8 @@ def run_validate_sim(algorithm: str, config=None, out=None, seeds: int | None = 
     cfg = config if config is not None else _standard(algorithm)
     if progress:
         logger.info("validate-sim %s: %s, %d seeds per model", algorithm, cfg, n)
-    if algorithm == "genealogy":
-        ds = validate_sim(cfg, None, seeds_genealogy=n, database=database, root_seed=root_seed, workers=workers)
-    else:
-        ds = validate_sim(None, cfg, seeds_des=n, database=database, root_seed=root_seed, workers=workers)
+    which = {"genealogy_config": None, "des_config": None, f"{algorithm}_config": cfg, f"seeds_{algorithm}": n}
+    ds = validate_sim(**which, database=database, root_seed=root_seed, workers=workers)
     if out is not None:
         from trajdb.io import atomic_path, write_netcdf
 

@@ -1,17 +1,17 @@
 """Sweeps as tasks: every (case, seed) of a sweep file is one task, on a dask scheduler or here.
 
 :func:`run_sweep` takes a sweep (``pipelines/sweeps*/``: cases as overrides of
-a base setup, :mod:`trajdb.setup.sweeps`) of any simulator — genealogy
-(Algorithm 2), discrete-event (Algorithm 3) or Algorithm 1 — and runs each
-(case, seed) as one task through :func:`trajdb.cluster.make_runner`:
+a base setup, :mod:`trajdb.setup.sweeps`) of any simulator of
+:data:`trajdb.simulate.registry.SIMULATORS` — genealogy (Algorithm 2),
+discrete-event (Algorithm 3, with or without wind feedback) or Algorithm 1 —
+and runs each (case, seed) as one task through :func:`trajdb.cluster.make_runner`:
 ``"synchronous"`` (here, one after another), ``"threads"``, ``"processes"``
 (a local cluster) or a ``tcp://`` address.  Results are the same whatever
-the scheduler and the number of workers: run i of a case uses
-``SeedSequence(root_seed).spawn(seeds)[i]`` (genealogy, DES; the seeds of
-``trajdb genealogy``/``des``) or the integer seed ``root_seed + i``
-(Algorithm 1, as ``trajdb saltation --seeds``), and the runs of a case are
-combined in seed order (the data of a run read back from its part file on a
-rerun are those of the run, to the bit).
+the scheduler and the number of workers: run i of a case uses seed i of
+the simulator's :meth:`~trajdb.simulate.registry.Simulator.seeds` (the seeds
+of ``trajdb genealogy``/``des``/``saltation --seeds``), and the runs of a
+case are combined in seed order (the data of a run read back from its part
+file on a rerun are those of the run, to the bit).
 
 With ``out`` the finished runs are kept in ``<out>.parts/``: a killed or
 interrupted sweep run again recomputes only the missing (case, seed) runs.
@@ -41,26 +41,9 @@ import xarray as xr
 from trajdb.cluster import interrupt_flag, make_runner
 from trajdb.io import check_output_path, prepare_parts_folder, write_netcdf
 
-__all__ = ["run_sweep", "SweepResult", "SUMMARY_UNITS"]
+__all__ = ["run_sweep", "SweepResult"]
 
 log = logging.getLogger(__name__)
-
-#: Summary numbers of each algorithm's runs (global attributes of a run), with units and long names.
-SUMMARY_UNITS: dict[str, dict[str, tuple[str, str]]] = {}
-
-
-def _summary_units(algorithm: str) -> dict[str, tuple[str, str]]:
-    if not SUMMARY_UNITS:
-        from trajdb.simulate.des_events import _SUMMARY_ATTRS
-
-        SUMMARY_UNITS["des"] = dict(_SUMMARY_ATTRS)
-        SUMMARY_UNITS["saltation"] = {"Q": ("kg m-1 s-1", "total horizontal mass flux Q"),
-                                      "saltation_height": ("m", "height below which half of Q flows"),
-                                      "steady_state": ("1", "1 if the run reached a steady state"),
-                                      "particle_steps": ("1", "grain-steps computed")}
-        SUMMARY_UNITS["genealogy"] = {}
-    return SUMMARY_UNITS[algorithm]
-
 
 # --------------------------------------------------------------------------
 # The task (runs on a worker)
@@ -83,38 +66,21 @@ def _worker_model(model_spec):
     return model
 
 
-def _run_task(algorithm: str, setup, seed, model, model_spec, record: bool):
+def _run_task(simulator: str, setup, seed, model, model_spec, record: bool):
     """One run of one case: the Dataset of a single seed."""
-    if algorithm == "saltation":
-        from trajdb.simulate.saltation.runner import simulate_saltation
+    from trajdb.simulate.registry import get_simulator
 
-        return simulate_saltation(setup, None, np.random.default_rng(int(seed)), seed=int(seed))
-    model = model if model is not None else _worker_model(model_spec)
-    rng = np.random.default_rng(seed)
-    if algorithm == "des":
-        from trajdb.simulate.des import simulate_des
-
-        return simulate_des(setup, model, rng, record_events=record)
-    from trajdb.simulate.genealogy import simulate_genealogy
-
-    return simulate_genealogy(setup, model, rng, record_grains=record)
+    sim = get_simulator(simulator)
+    if sim.needs_model and model is None:
+        model = _worker_model(model_spec)
+    return sim.run(setup, model, seed, record=record)
 
 
 # --------------------------------------------------------------------------
 # Gathering
 # --------------------------------------------------------------------------
 
-def _combine(algorithm: str, runs: list[xr.Dataset]) -> xr.Dataset:
-    if algorithm == "des":
-        from trajdb.simulate.des_events import combine_des as combine
-    elif algorithm == "genealogy":
-        from trajdb.simulate.genealogy import combine_genealogies as combine
-    else:
-        from trajdb.simulate.saltation.runner import combine_saltation as combine
-    return combine(runs)
-
-
-def _gather(algorithm: str, sweep, cases: list[xr.Dataset]) -> xr.Dataset:
+def _gather(summary_units: dict, sweep, cases: list[xr.Dataset]) -> xr.Dataset:
     """The cases stacked along ``case``: shared variables (ragged logs dropped) and the summaries."""
     # dimensions without a coordinate whose length differs between cases (event, grain, flight logs)
     ragged = set()
@@ -129,7 +95,7 @@ def _gather(algorithm: str, sweep, cases: list[xr.Dataset]) -> xr.Dataset:
     for c in cases:
         drop = [k for k, v in c.variables.items() if ragged & set(v.dims) or k in bounds]
         t = c.drop_vars(drop)
-        drop0 = [k for k, v in t.data_vars.items() if v.dims == () and k in _summary_units(algorithm)]
+        drop0 = [k for k, v in t.data_vars.items() if v.dims == () and k in summary_units]
         trimmed.append(t.drop_vars(drop0))
     ds = xr.concat(trimmed, dim="case", join="outer", data_vars="all", coords="different", compat="equals",
                    combine_attrs="override")  # variables keep their units; the run's global attributes go below
@@ -148,7 +114,7 @@ def _gather(algorithm: str, sweep, cases: list[xr.Dataset]) -> xr.Dataset:
     ds["case_panel"] = ("case", np.array(panels, dtype=object), {"long_name": "panel of the case"})
     ds["case_overrides"] = ("case", np.array(sets, dtype=object),
                             {"long_name": "overrides of the base setup (JSON)"})
-    for k, (units, long_name) in _summary_units(algorithm).items():
+    for k, (units, long_name) in summary_units.items():
         if all(k in c.attrs for c in cases):
             ds[f"{k}_mean"] = ("case", np.array([float(c.attrs[k]) for c in cases]),
                                {"units": units, "long_name": f"{long_name} (mean over seeds)"})
@@ -186,6 +152,29 @@ def _read_part(path: Path) -> xr.Dataset | None:
 # Run
 # --------------------------------------------------------------------------
 
+def _sweep_model(sw, cases, sim, model, database, scheduler):
+    """(model, model_spec) of a sweep: the model used here, or what each worker builds its own from."""
+    from trajdb.setup import check_coverage
+    from trajdb.setup import trajectory_model as build_model
+
+    if not sim.needs_model:
+        return None, None
+    if model is not None:
+        for s in cases:
+            check_coverage(s, model)
+        return model, None
+    cfgs = {repr((s.trajectory, getattr(s, "physics", None))) for s in cases}
+    if len(cfgs) != 1:
+        raise ValueError(f"sweep {sw.name}: its cases use different trajectory models; sweep them apart")
+    model_spec = (cases[0].trajectory, database, getattr(cases[0], "physics", None))
+    here = build_model(model_spec[0], database=database, physics=model_spec[2])  # checked before work
+    for s in cases:
+        check_coverage(s, here)
+    if scheduler == "synchronous":
+        return here, None
+    return None, model_spec
+
+
 def run_sweep(sweep, *, seeds: int = 1, root_seed=None, out=None, per_run: bool = False, scheduler="synchronous",
               workers: int | None = None, database=None, trajectory_model=None,
               overrides: Mapping[str, Any] | None = None, keep_first: int = 0, progress: bool = True,
@@ -199,7 +188,8 @@ def run_sweep(sweep, *, seeds: int = 1, root_seed=None, out=None, per_run: bool 
     seeds : int
         Runs per case.
     root_seed : int, optional
-        Default :data:`trajdb.simulate.DEFAULT_ROOT_SEED` (genealogy, DES) or 0 (Algorithm 1).
+        Default: the simulator's (:data:`trajdb.simulate.DEFAULT_ROOT_SEED` for genealogy and DES,
+        0 for Algorithm 1).
     out : path, optional
         The gathered NetCDF file (``.nc``); its ``<out>.parts/`` keeps finished runs until the end,
         so a rerun resumes.  Refused if it exists, unless ``overwrite``.
@@ -224,48 +214,28 @@ def run_sweep(sweep, *, seeds: int = 1, root_seed=None, out=None, per_run: bool 
     """
     from tqdm.auto import tqdm
 
-    from trajdb.setup import check_coverage, load_sweep
-    from trajdb.simulate.common import DEFAULT_ROOT_SEED, seed_sequences
+    from trajdb.setup import load_sweep
+    from trajdb.simulate.registry import simulator_for
 
     t0 = time.perf_counter()
     sw = sweep if not isinstance(sweep, (str, Path)) else load_sweep(sweep, overrides)
     if overrides and not isinstance(sweep, (str, Path)):
         sw = load_sweep(sw.source, {**sw.overrides, **dict(overrides)})
+    cases = [s for _, _, s in sw.setups()]
+    sims = {simulator_for(s).name for s in cases}
+    if len(sims) != 1:
+        raise ValueError(f"sweep {sw.name}: its cases run different simulators {sorted(sims)}; sweep them apart")
+    sim = simulator_for(cases[0])
     algorithm = sw.base.algorithm
-    if algorithm not in ("des", "genealogy", "saltation"):
-        raise ValueError(f"sweep {sw.name}: algorithm {algorithm!r} of its base setup cannot be swept; "
-                         "allowed: des, genealogy, saltation")
     seeds = int(seeds)
     if seeds < 1:
         raise ValueError(f"seeds = {seeds} must be >= 1")
     notify = notify or (lambda msg: print(f"trajdb: {msg}", file=sys.stderr, flush=True))
     if out is not None:
         out = check_output_path(out, "out", (".nc",), overwrite=overwrite)
-    cases = [s for _, _, s in sw.setups()]
-    if algorithm == "saltation":
-        root = 0 if root_seed is None else int(root_seed)
-        seed_list = [root + i for i in range(seeds)]
-    else:
-        root = DEFAULT_ROOT_SEED if root_seed is None else root_seed
-        seed_list = seed_sequences(root, seeds)
-    model_spec, model = None, trajectory_model
-    if algorithm != "saltation":
-        if model is None:
-            from trajdb.setup import trajectory_model as build_model
-
-            cfgs = {repr((s.trajectory, getattr(s, "physics", None))) for s in cases}
-            if len(cfgs) != 1:
-                raise ValueError(f"sweep {sw.name}: its cases use different trajectory models; sweep them apart")
-            model_spec = (cases[0].trajectory, database, getattr(cases[0], "physics", None))
-            here = build_model(model_spec[0], database=database, physics=model_spec[2])  # checked before work
-            for s in cases:
-                check_coverage(s, here)
-            if scheduler == "synchronous":
-                model = here
-                model_spec = None
-        else:
-            for s in cases:
-                check_coverage(s, model)
+    root = sim.root(root_seed)
+    seed_list = sim.seeds(root, seeds)
+    model, model_spec = _sweep_model(sw, cases, sim, trajectory_model, database, scheduler)
 
     parts = None
     if out is not None:
@@ -301,7 +271,7 @@ def run_sweep(sweep, *, seeds: int = 1, root_seed=None, out=None, per_run: bool 
         if all((c, j) in results for j in range(seeds)):
             bar.update(1)
 
-    tasks = [(("run", c, i), _run_task, (algorithm, cases[c], seed_list[i], model, model_spec, i < keep_first))
+    tasks = [(("run", c, i), _run_task, (sim.name, cases[c], seed_list[i], model, model_spec, i < keep_first))
              for c, i in todo]
     try:
         with interrupt_flag() as stop:
@@ -320,17 +290,14 @@ def run_sweep(sweep, *, seeds: int = 1, root_seed=None, out=None, per_run: bool 
     finally:
         bar.close()
 
-    combined = [_combine(algorithm, [results[(c, i)] for i in range(seeds)]) for c in range(n_cases)]
+    combined = [sim.combine([results[(c, i)] for i in range(seeds)]) for c in range(n_cases)]
     labels = [case.label for _, case, _ in sw.setups()]
-    ds = _gather(algorithm, sw, combined)
+    ds = _gather(sim.summary_units, sw, combined)
     wall = time.perf_counter() - t0
     ds.attrs.update({"sweep_name": sw.name, "sweep_source": str(sw.source), "sweep_figure": sw.figure,
                      "sweep_description": sw.description, "algorithm": algorithm, "n_cases": n_cases,
                      "n_seeds": seeds, "root_seed": str(root), "base_setup_toml": sw.base.toml,
-                     "seed_streams": ("run i of a case uses numpy.random.default_rng(root_seed + i)"
-                                      if algorithm == "saltation" else
-                                      "run i of a case uses numpy.random.default_rng(numpy.random.SeedSequence("
-                                      "root_seed).spawn(n_seeds)[i])"),
+                     "seed_streams": f"run i of a case uses {sim.seed_streams}",
                      "sweep_scheduler": str(getattr(scheduler, "address", scheduler)),
                      "sweep_wall_seconds": round(wall, 3), "sweep_tasks_run": len(todo)})
     if model is not None and hasattr(model, "describe"):

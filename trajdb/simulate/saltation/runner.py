@@ -23,7 +23,7 @@ import xarray as xr
 
 from trajdb.checks import check_int, check_scalar
 from trajdb.setup import check_coverage, load_saltation_config, load_sweep, trajectory_model
-from trajdb.simulate.common import run_seeds
+from trajdb.simulate.common import per_run_seeds, run_seeds
 from trajdb.simulate.saltation.checkpoint import load_checkpoint
 from trajdb.simulate.saltation.output import saltation_dataset
 from trajdb.simulate.saltation.simulation import ParticleCapExceeded, SaltationSimulation
@@ -176,7 +176,7 @@ def run_saltation(config, seed: int = 0, out=None, checkpoint=None, checkpoint_e
         raise ValueError(f"seeds = {seeds}: checkpoints and stop_after_steps are for single runs (seeds = 1)")
     _check_validation_model(cfg)
     if seeds > 1:
-        seed_list = list(range(seed, seed + seeds))
+        seed_list = per_run_seeds(seed, seeds, "offset")
         logger.info("Algorithm 1 run %s: seeds %d..%d, %d worker(s)", cfg.name, seed_list[0], seed_list[-1],
                     workers)
         runs = run_seeds(_seeded_run, cfg, None, seed_list, workers=workers,

@@ -33,7 +33,8 @@ from trajdb.checks import check_rng
 from trajdb.setup import SaltationConfig, check_coverage, load_saltation_config, trajectory_model
 from trajdb.simulate.saltation.runner import run_saltation
 
-__all__ = ["flight_pairs", "compare_flights", "validate_saltation", "run_validate_sim", "error_summary"]
+__all__ = ["flight_pairs", "compare_flights", "validate_saltation", "run_validate_sim", "error_summary",
+           "validation_table"]
 
 logger = logging.getLogger(__name__)
 
@@ -224,3 +225,26 @@ def run_validate_sim(config, seed: int = 0, out=None, model=None, reference=None
                         res.attrs[f"{cname}_e0_rel_median_abs"], res.attrs[f"{cname}_theta0_abs_median_abs"],
                         res.attrs[f"{cname}_t_flight_rel_median_abs"])
     return res
+
+
+#: The comparisons of a validation Dataset, in table order, with their row labels.
+_COMPARISONS = {"sim_model": "Algorithm 1 vs trajectory model", "sim_ref": "Algorithm 1 vs adaptive",
+                "model_ref": "trajectory model vs adaptive"}
+
+
+def validation_table(ds: xr.Dataset) -> str:
+    """The errors of :func:`run_validate_sim`'s Dataset as the Markdown table ``trajdb validate-sim saltation``
+    prints: median |error| / 5th / 95th percentile of e0 (relative), theta0 [degree] and the flight time
+    (relative), per comparison."""
+    a = ds.attrs
+    lines = [f"{a['n_pairs_compared']} of {a['n_pairs_recorded']} ejection -> impact pairs of Algorithm 1 "
+             f"(dt = {a['algorithm1_dt_s']} s); errors: median |.| / p05 / p95",
+             "| comparison | e0 (relative) | theta0 [degree] | flight time (relative) |",
+             "|---|---|---|---|"]
+    for c, label in _COMPARISONS.items():
+        if f"{c}_e0_rel_median_abs" not in a:
+            continue
+        cells = [f"{a[f'{c}_{q}_median_abs']:.2e} / {a[f'{c}_{q}_p05']:.2e} / {a[f'{c}_{q}_p95']:.2e}"
+                 for q in ("e0_rel", "theta0_abs", "t_flight_rel")]
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
