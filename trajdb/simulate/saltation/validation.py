@@ -228,7 +228,7 @@ def run_validate_sim(config, seed: int = 0, out=None, model=None, reference=None
 
 
 #: The comparisons of a validation Dataset, in table order, with their row labels.
-_COMPARISONS = {"sim_model": "Algorithm 1 vs trajectory model", "sim_ref": "Algorithm 1 vs adaptive",
+_TABLE_ROWS = {"sim_model": "Algorithm 1 vs trajectory model", "sim_ref": "Algorithm 1 vs adaptive",
                 "model_ref": "trajectory model vs adaptive"}
 
 
@@ -241,7 +241,7 @@ def validation_table(ds: xr.Dataset) -> str:
              f"(dt = {a['algorithm1_dt_s']} s); errors: median |.| / p05 / p95",
              "| comparison | e0 (relative) | theta0 [degree] | flight time (relative) |",
              "|---|---|---|---|"]
-    for c, label in _COMPARISONS.items():
+    for c, label in _TABLE_ROWS.items():
         if f"{c}_e0_rel_median_abs" not in a:
             continue
         cells = [f"{a[f'{c}_{q}_median_abs']:.2e} / {a[f'{c}_{q}_p05']:.2e} / {a[f'{c}_{q}_p95']:.2e}"
