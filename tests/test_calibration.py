@@ -280,13 +280,15 @@ def test_the_shared_impact_experiments():
 
 def test_the_impact_figure(tmp_path):
     from trajdb.plots.impacts import fig_impact_calibration
+    from trajdb.reports.impact import impact_curves
 
     obs = load_impact_observations(_write_impacts(tmp_path / "m.json"))
     models = {"published": build_model("kok_renno_2009", {}, BED),
               "thesis": build_model("thesis", {}, {"dissipation": {"model": "uniform", "alpha_inf": 0.4, "alpha_sup": 0.6},
                                               "ejection": {"model": "sequential", "e_min": 1.0, "e_min_units": "mgd"},
                                               **BED})}
-    fig = fig_impact_calibration(obs, models, {"thesis": [o for o in obs if o.quantity == "restitution"]})
+    fitted = {"thesis": [o for o in obs if o.quantity == "restitution"]}
+    fig = fig_impact_calibration(obs, *impact_curves(models, fitted))
     axes = fig.get_axes()
     assert len(axes) == 6
     # every measured observation is drawn once, in the panel of its quantity and material

@@ -104,7 +104,7 @@ def test_bad_axes_are_refused_before_work(tmp_path, field, value):
 
 
 def test_make_flux_map_writes_figure_table_and_file(tmp_path):
-    from trajdb.plots.study_maps import make_flux_map
+    from trajdb.reports.maps import make_flux_map
 
     files = make_flux_map(tmp_path / "m", workers=1, quick=True, progress=False)
     assert sorted(f.name for f in files) == ["des_flux_map.csv", "des_flux_map.md", "des_flux_map.nc",

@@ -103,7 +103,8 @@ def test_comparison_tables_and_figures(tmp_path):
 
 
 def test_sweep_figure_and_table():
-    from trajdb.plots.fluxes import fig_sweep, sweep_markdown
+    from trajdb.plots.fluxes import fig_sweep
+    from trajdb.reports.feedback import sweep_markdown
 
     u = np.array([0.3, 0.4, 0.5])
     ds = xr.Dataset({"Q": ("ustar", 0.02 * (u ** 2 - 0.04)), "zq": ("ustar", [0.04, 0.045, 0.05]),
@@ -121,7 +122,7 @@ def test_sweep_figure_and_table():
 
 @pytest.mark.slow
 def test_make_validation_quick(tmp_path):
-    from trajdb.plots.fluxes import make_validation
+    from trajdb.reports.validation import make_validation
 
     p = tmp_path / "m.json"
     _write_measurements(p)

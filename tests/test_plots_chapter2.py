@@ -13,6 +13,7 @@ from PIL import Image
 from trajdb.database import build_database, open_database
 from trajdb.grid import GridSpec
 from trajdb.plots import chapter2 as c2
+from trajdb.reports import chapter2 as r2
 
 TINY = GridSpec(e1=(1e-8, 1e-7, 1e-6), theta1=(20.0, 50.0, 80.0), phi1=(0.0, 90.0, 180.0),
                 d=(3e-4, 6e-4), ustar=(0.3, 0.6), z0=(1e-3,), name="tiny")
@@ -66,8 +67,9 @@ def test_timestep_rule():
 
 @pytest.mark.parametrize("scale", ["symlog", "linear"])
 def test_trajectories(scale):
-    fig = c2.fig_trajectories(5e-4, (0.3, 0.6), e1=(1e-8, 1e-7), theta1=(30.0, 60.0),
-                              phi1=(0.0, 90.0), method="adaptive", scale=scale)
+    paths = r2.trajectory_gallery(5e-4, (0.3, 0.6), e1=(1e-8, 1e-7), theta1=(30.0, 60.0),
+                                  phi1=(0.0, 90.0), method="adaptive")
+    fig = c2.fig_trajectories(paths, scale=scale)
     assert_image(fig)
     axes = data_axes(fig)
     assert len(axes) == 4
@@ -157,7 +159,7 @@ def test_too_small_database_raises(tiny):
 
 def test_make_chapter2(tiny_path, tmp_path):
     out = tmp_path / "figs"
-    paths = c2.make_chapter2(tiny_path, out, dpi=40)
+    paths = r2.make_chapter2(tiny_path, out, dpi=40)
     stems = {p.stem for p in paths}
     assert len(stems) == 29 and len(paths) == 29
     for n in ("04", "05", "06", "07", "08a", "09b", "10a", "11b", "12a", "13b", "14a", "15b",
@@ -190,8 +192,8 @@ def test_chapter2_reexports_the_figure_functions():
 def test_make_chapter2_skips_what_a_small_database_cannot_draw(tmp_path, caplog):
     path = tmp_path / "thin.nc"
     build_database(THIN, path, method="adaptive", scheduler="synchronous", progress=False)
-    with caplog.at_level(logging.WARNING, logger="trajdb.plots"):
-        paths = c2.make_chapter2(path, tmp_path / "figs", formats=("pdf",), dpi=30)
+    with caplog.at_level(logging.WARNING, logger="trajdb.reports"):
+        paths = r2.make_chapter2(path, tmp_path / "figs", formats=("pdf",), dpi=30)
     stems = {p.stem for p in paths}
     assert "fig2_04_timestep_rule" in stems and "fig2_18_inputs" in stems
     assert not any(s.startswith("fig2_08") for s in stems)
@@ -202,7 +204,7 @@ def test_make_chapter2_skips_what_a_small_database_cannot_draw(tmp_path, caplog)
 
 def test_make_chapter2_rejects_unknown_format(tiny_path, tmp_path):
     with pytest.raises(ValueError, match="formats"):
-        c2.make_chapter2(tiny_path, tmp_path, formats=("gif",))
+        r2.make_chapter2(tiny_path, tmp_path, formats=("gif",))
 
 
 def test_nearest_value_and_levels(tiny, caplog):
@@ -249,8 +251,8 @@ def test_symlog_axes_label_every_decade():
     """Fig. 2.6: 0 and every decade from 10 linthresh up, on both signs, labelled, no two labels touching
     (0.1 was missing: every other decade was labelled)."""
     linthresh = 1e-3
-    fig = c2.fig_trajectories(5e-4, (0.3,), e1=(1e-9, 5e-7), theta1=(10.0, 80.0), phi1=(0.0, 175.0),
-                              method="adaptive", linthresh=linthresh)
+    fig = c2.fig_trajectories(r2.trajectory_gallery(5e-4, (0.3,), e1=(1e-9, 5e-7), theta1=(10.0, 80.0),
+                                                    phi1=(0.0, 175.0), method="adaptive"), linthresh=linthresh)
     renderer = drawn(fig)
     ax_xy = data_axes(fig)[1]  # the lower panel carries the x labels
     for axis, smallest in ((ax_xy.xaxis, 10 * linthresh), (ax_xy.yaxis, linthresh)):
@@ -352,9 +354,10 @@ def test_bad_database_leaves_no_output_folder(tmp_path):
                                   "validation measurements junk", "validation config missing",
                                   "impact measurements missing", "impact measurements junk", "feedback preset missing"])
 def test_other_figure_makers_check_their_inputs_before_making_the_folder(tmp_path, case):
-    from trajdb.plots.chapter5_sim import make_chapter5_sim
-    from trajdb.plots.fluxes import make_feedback, make_validation
-    from trajdb.plots.impacts import make_impact
+    from trajdb.reports.chapter5 import make_chapter5_sim
+    from trajdb.reports.feedback import make_feedback
+    from trajdb.reports.impact import make_impact
+    from trajdb.reports.validation import make_validation
 
     (tmp_path / "junk.nc").write_text("not a NetCDF file")
     (tmp_path / "junk.json").write_text("{not json")

@@ -10,6 +10,7 @@ import pytest
 
 from trajdb.impact import mean_n_ejected
 from trajdb.plots import chapter4 as c4
+from trajdb.reports import chapter4 as r4
 
 EXPECTED = ["fig4_2.png", "fig4_5.png", "fig4_6.png", "fig4_7.png", "fig4_8.png", "fig4_9.png",
             "fig4_10.png", "table4_1.md", "table4_1.csv"]
@@ -19,7 +20,7 @@ def test_make_chapter4_writes_everything(tmp_path):
     from matplotlib import image
     from PIL import Image
 
-    paths = c4.make_chapter4(tmp_path / "chapter4", rng=np.random.default_rng(1), n=1000)
+    paths = r4.make_chapter4(tmp_path / "chapter4", rng=np.random.default_rng(1), n=1000)
     assert [p.name for p in paths] == EXPECTED
     for p in paths:
         assert p.is_file() and p.stat().st_size > 0
@@ -38,11 +39,11 @@ def test_make_chapter4_writes_everything(tmp_path):
 
 
 def test_compute_chapter4_reproducible_and_table_matches_theory():
-    a = c4.compute_chapter4(np.random.default_rng(2), n=3000, S_grid=[0.05])
-    b = c4.compute_chapter4(np.random.default_rng(2), n=3000, S_grid=[0.05])
+    a = r4.compute_chapter4(np.random.default_rng(2), n=3000, S_grid=[0.05])
+    b = r4.compute_chapter4(np.random.default_rng(2), n=3000, S_grid=[0.05])
     for S in a.n_ejected:
         np.testing.assert_array_equal(a.n_ejected[S], b.n_ejected[S])
-    rows = c4.table_4_1(a.n_ejected)
+    rows = r4.table_4_1(a.n_ejected)
     for r in rows:
         assert r["numerical_max"] <= r["theoretical_max"] == math.floor(1 / r["S"])
         assert abs(r["mean"] - r["closed_form_mean"]) < 4 * r["mean_se"] + 1e-12
@@ -53,7 +54,7 @@ def test_compute_chapter4_reproducible_and_table_matches_theory():
 
 @pytest.fixture(scope="module")
 def data():
-    return c4.compute_chapter4(np.random.default_rng(3), n=300, S_grid=[0.3])
+    return r4.compute_chapter4(np.random.default_rng(3), n=300, S_grid=[0.3])
 
 
 def xy(line):

@@ -11,6 +11,7 @@ import pytest
 from matplotlib.container import ErrorbarContainer
 
 from trajdb.plots import chapter5_salt as c5
+from trajdb.reports import chapter5 as r5
 from trajdb.simulate.saltation import run_saltation
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -113,7 +114,7 @@ def test_velocity_components(runs):
 
 def test_diameter_distribution(runs):
     mono, poly = runs
-    fig = c5.fig_diameter_distribution(poly)
+    fig = c5.fig_diameter_distribution(r5.run_bed(poly))
     (ax,) = fig.axes
     (line,) = ax.lines
     d_mm, density = xy(line)
@@ -123,7 +124,7 @@ def test_diameter_distribution(runs):
     assert d_mm[np.argmax(density)] == pytest.approx(0.5, abs=0.01)
     assert (ax.get_xlabel(), ax.get_ylabel()) == ("d [mm]", "probability density [mm-1]")
 
-    fig = c5.fig_diameter_distribution(mono)
+    fig = c5.fig_diameter_distribution(r5.run_bed(mono))
     (ax,) = fig.axes
     bed = tomllib.loads(mono.attrs["setup_toml"])["impact"]["diameters"]  # the run's own setup
     assert bed["model"] == "dirac"
@@ -198,7 +199,7 @@ def test_mono_poly_profiles(runs):
 def test_make_chapter5_salt_quick(tmp_path):
     from PIL import Image
 
-    paths = c5.make_chapter5_salt(tmp_path, quick=True)
+    paths = r5.make_chapter5_salt(tmp_path, quick=True)
     names = {p.stem for p in paths}
     assert {f"fig5_{i:02d}" for i in range(1, 18)} <= names
     assert all(p.stat().st_size > 0 for p in paths)

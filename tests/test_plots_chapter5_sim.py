@@ -9,6 +9,7 @@ import xarray as xr
 from matplotlib.figure import Figure
 
 from trajdb.plots import chapter5_sim as c5
+from trajdb.reports import chapter5 as r5
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -56,11 +57,11 @@ def test_fig_5_22_and_table_5_4_from_datasets():
     assert isinstance(fig, Figure)
     visible = [ax for ax in fig.axes if ax.get_visible()]
     assert len(visible) == 2 and "no steady state" in visible[0].get_legend().get_texts()[1].get_text()
-    rows = c5.table_5_4([("b", "x", _des(150), (1.838, 775.2, 1424.9, 1424.2, "yes")),
+    rows = r5.table_5_4([("b", "x", _des(150), (1.838, 775.2, 1424.9, 1424.2, "yes")),
                          ("b", "y", _des(5000, 0), None)])
     assert rows[0]["N_in"] == pytest.approx(1.8) and rows[0]["f_out_thesis"] == pytest.approx(1424.2)
     assert rows[0]["steady"] == "yes (1/1)" and rows[1]["steady"] == "no (0/1)"
-    md = c5.table_5_4_markdown(rows)
+    md = r5.table_5_4_markdown(rows)
     assert md.count("\n") == 4 and "| (b) | x | 1.8 | 1.838 |" in md
 
 
@@ -68,7 +69,7 @@ def test_make_chapter5_sim_writes_everything(tmp_path, sim_database):
     from matplotlib import image
     from PIL import Image
 
-    paths = c5.make_chapter5_sim(tmp_path / "chapter5", database=sim_database, quick=True, genealogy_seeds=6)
+    paths = r5.make_chapter5_sim(tmp_path / "chapter5", database=sim_database, quick=True, genealogy_seeds=6)
     assert [p.name for p in paths] == EXPECTED
     for p in paths[:5]:
         img = image.imread(p)

@@ -1,4 +1,4 @@
-"""The figure writer (trajdb.plots.writer.save_figure): formats, provenance, atomic writes, PNG budget."""
+"""The figure writer (trajdb.reports.writer.save_figure): formats, provenance, atomic writes, PNG budget."""
 
 import io
 import json
@@ -9,7 +9,7 @@ import pytest
 from matplotlib.figure import Figure
 
 from trajdb.io import provenance_attrs
-from trajdb.plots import writer
+from trajdb.reports import writer
 
 PROV = provenance_attrs("writer test", {"seed": 7, "database": "tiny.nc"})
 
@@ -157,7 +157,7 @@ def test_validation_report_is_written_atomically_with_provenance(tmp_path):
     import xarray as xr
     from PIL import Image
 
-    from trajdb.plots.validation import write_report
+    from trajdb.reports.validation import write_report
     from trajdb.validation import errors_csv, errors_markdown, summarize_errors
 
     rng = np.random.default_rng(1)

@@ -41,7 +41,7 @@ def test_regime_sweep_covers_the_grid_alpha_slowest():
 
 def test_make_map_writes_figure_table_and_file(sim_database, tmp_path, monkeypatch):
     import trajdb.studies.maps as maps
-    from trajdb.plots.study_maps import make_map
+    from trajdb.reports.maps import make_map
 
     monkeypatch.setattr(maps, "DEFAULT_ALPHA_SUP", (0.4, 0.6, 0.8, 0.9, 0.95))
     monkeypatch.setattr(maps, "DEFAULT_E_MIN", (1e-9, 5e-9, 2e-8, 5e-8, 1e-7))

@@ -149,7 +149,7 @@ def test_cli_query_single_and_batch(local_db, tmp_path):
 
 
 def test_validate_reports(lookup, tmp_path):
-    from trajdb.plots.validation import write_report
+    from trajdb.reports.validation import write_report
     from trajdb.validation import summarize_errors, validate_lookup
 
     ds = validate_lookup(lookup, 200, np.random.default_rng(3))

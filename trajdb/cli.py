@@ -248,7 +248,7 @@ def _cmd_validate(args):
     import numpy as np
 
     from trajdb.surrogate import TrajectoryLookup
-    from trajdb.plots.validation import write_report
+    from trajdb.reports.validation import write_report
     from trajdb.validation import errors_markdown, summarize_errors, validate_lookup
 
     from trajdb.checks import check_memory
@@ -275,18 +275,17 @@ def _cmd_figures(args):
         if folder is not None and Path(folder).exists() and not Path(folder).is_dir():
             raise UsageError(f"{option} {folder}: is a file, not a folder")
     if args.chapter == "chapter2":
-        from trajdb.plots.chapter2 import make_chapter2
+        from trajdb.reports.chapter2 import make_chapter2
 
         files = make_chapter2(args.database or TABLE21_DATABASE, out, formats=tuple(args.format or ["png"]))
     elif args.chapter == "chapter4":
         import numpy as np
 
-        from trajdb.plots.chapter4 import make_chapter4
+        from trajdb.reports.chapter4 import make_chapter4
 
         files = make_chapter4(out, rng=None if args.seed is None else np.random.default_rng(args.seed))
     elif args.chapter == "chapter5":  # Algorithm 1 (Figs. 5.1-5.17), then Algorithms 2-3 (Figs. 5.18-5.22)
-        from trajdb.plots.chapter5_salt import make_chapter5_salt
-        from trajdb.plots.chapter5_sim import make_chapter5_sim
+        from trajdb.reports.chapter5 import make_chapter5_salt, make_chapter5_sim
 
         from trajdb.database import open_database
         from trajdb.paths import resolve_database
@@ -296,26 +295,26 @@ def _cmd_figures(args):
         files = make_chapter5_salt(out, quick=args.quick, progress=not args.quiet)
         files += make_chapter5_sim(out, database=database, quick=args.quick)
     elif args.chapter == "feedback":  # wind feedback: steady states over u*
-        from trajdb.plots.fluxes import make_feedback
+        from trajdb.reports.feedback import make_feedback
 
         files = make_feedback(out, workers=args.workers, quick=args.quick, progress=not args.quiet,
                               family_root=args.families)
     elif args.chapter == "map":  # Algorithm 3 over (alpha_sup, e_min), on a local cluster
-        from trajdb.plots.study_maps import make_map
+        from trajdb.reports.maps import make_map
 
         files = make_map(out, database=args.database, workers=args.workers, quick=args.quick,
                          progress=not args.quiet)
     elif args.chapter == "fluxmap":  # Q over (u*, d) on the DES path with feedback, on a local cluster
-        from trajdb.plots.study_maps import make_flux_map
+        from trajdb.reports.maps import make_flux_map
 
         files = make_flux_map(out, workers=args.workers, quick=args.quick, progress=not args.quiet,
                               family_root=args.families, seed=0 if args.seed is None else args.seed)
     elif args.chapter == "impact":  # impact models against measured impacts (the calibration)
-        from trajdb.plots.impacts import make_impact
+        from trajdb.reports.impact import make_impact
 
         files = make_impact(out, args.measurements)
     else:  # validation: Q(u*) and zq against measurements
-        from trajdb.plots.fluxes import make_validation
+        from trajdb.reports.validation import make_validation
 
         files = make_validation(out, args.measurements, args.config, workers=args.workers, quick=args.quick,
                                 progress=not args.quiet)

@@ -1,31 +1,26 @@
 """Figures 5.1-5.17 of the reference thesis (Algorithm 1, §5.1-5.2): take Datasets, return Figures.
 
 Every function takes the Dataset(s) of :func:`trajdb.simulate.saltation.run_saltation`
-and returns a :class:`matplotlib.figure.Figure` (no pyplot, no global state).
-:func:`make_chapter5_salt` runs the Table 5.1 setup and the sweeps of
-``pipelines/sweeps_saltation/`` and writes the figures.
+(Fig. 5.14: the bed's diameter distribution) and returns a
+:class:`matplotlib.figure.Figure` (no pyplot, no global state, no I/O).
+:func:`trajdb.reports.chapter5.make_chapter5_salt` runs the Table 5.1 setup
+and the sweeps of ``pipelines/sweeps_saltation/`` and writes the figures.
 """
 
 from __future__ import annotations
 
-import logging
-import tomllib
-from pathlib import Path
 from typing import Sequence
 
 import numpy as np
 import xarray as xr
 from matplotlib.figure import Figure
 
-from trajdb.paths import REPO_ROOT as _ROOT
-
 __all__ = [
     "fig_time_series", "fig_profiles", "fig_speed_ratio", "fig_velocity_components",
     "fig_sweep", "fig_sweep_profiles", "fig_speed_ratio_compare", "fig_diameter_distribution",
-    "fig_diameter_profile", "fig_mono_poly_profiles", "make_chapter5_salt",
+    "fig_diameter_profile", "fig_mono_poly_profiles",
 ]
 
-logger = logging.getLogger(__name__)
 Runs = Sequence[tuple[str, xr.Dataset]]
 
 
@@ -152,15 +147,17 @@ def fig_speed_ratio_compare(runs: Runs, title: str = "") -> Figure:
     return fig
 
 
-def _bed(ds: xr.Dataset):
-    from trajdb.setup import load_saltation_config
+def fig_diameter_distribution(bed) -> Figure:
+    """Fig. 5.14: the bed's diameter distribution.
 
-    return load_saltation_config(tomllib.loads(ds.attrs["setup_toml"])).bed
-
-
-def fig_diameter_distribution(ds: xr.Dataset) -> Figure:
-    """Fig. 5.14: the bed's diameter distribution (rebuilt from the run's setup)."""
-    bed = _bed(ds)
+    Parameters
+    ----------
+    bed : diameter distribution
+        With ``bounds()`` -> (lo, hi) [m] and ``pdf(d)`` [m-1], as in
+        :mod:`trajdb.beds`; a run's own is rebuilt from its setup by
+        :func:`trajdb.reports.chapter5.run_bed`.  ``lo == hi`` is drawn as a
+        Dirac delta.
+    """
     fig = Figure(figsize=(5, 3.5), layout="constrained")
     ax = fig.subplots()
     lo, hi = bed.bounds()
@@ -206,84 +203,3 @@ def fig_mono_poly_profiles(mono: xr.Dataset, poly: xr.Dataset) -> Figure:
     axes[0, 1].set_title("(b) polydisperse", fontsize=9)
     axes[0, 1].legend(fontsize=6)
     return fig
-
-
-# --------------------------------------------------------------------------
-
-_QUICK = {"time.t_final": 0.4, "sampling.t_start": 0.2, "sampling.n_samples": 20, "initial.n0": 30,
-          "initial.z_max": 0.05}
-
-
-def _rel(path) -> str:
-    """``path`` relative to the repository root where it lies inside it."""
-    path = Path(path).resolve()
-    return str(path.relative_to(_ROOT)) if path.is_relative_to(_ROOT) else str(path)
-
-
-def _fig_title(name: str, what: str) -> str:
-    """'Reference thesis Fig. 5.6 (Algorithm 1): ...' for the file stem ``fig5_06``."""
-    return f"Reference thesis Fig. 5.{int(name.split('_')[1])} (Algorithm 1): {what}"
-
-
-def make_chapter5_salt(outdir="figures/chapter5", quick: bool = False, seed: int = 0,
-                       progress: bool = False) -> list[Path]:
-    """Run Table 5.1 and the sweeps, and write Figs. 5.1-5.17 as PNG files into ``outdir``.
-
-    ``quick`` shortens every run (T_final = 0.4 s) for smoke tests.  Each PNG
-    carries its provenance (seed, quick flag, setup or sweep) in its metadata
-    (:func:`trajdb.plots.writer.save_figure`).  Returns the paths written.
-    """
-    from trajdb.io import provenance_attrs
-    from trajdb.plots.writer import save_figure
-    from trajdb.setup import load_sweep
-    from trajdb.paths import preset_path
-    from trajdb.simulate.saltation import run_saltation
-    from trajdb.studies.sweep import run_sweep
-
-    outdir = Path(outdir)
-    outdir.mkdir(parents=True, exist_ok=True)
-    over = dict(_QUICK) if quick else {}
-    sweeps = preset_path("sweeps_saltation")
-    setup_path = preset_path("table51.toml")
-    common = {"seed": seed, "quick": int(quick), "overrides": ", ".join(f"{k} = {v}" for k, v in over.items())}
-    written: list[Path] = []
-
-    def save(fig: Figure, name: str, what: str, source: dict):
-        prov = provenance_attrs("Chapter 5 of the reference thesis: Algorithm 1", {**common, **source})
-        written.append(save_figure(fig, outdir / f"{name}.png", title=_fig_title(name, what), provenance=prov,
-                                   dpi=110))
-
-    base = run_saltation(setup_path, seed=seed, progress=progress, overrides=over or None)
-    src = {"setup": base.attrs.get("setup_name", ""), "setup_file": _rel(setup_path)}
-    save(fig_time_series(base), "fig5_01", "time series", src)
-    save(fig_profiles(base), "fig5_02", "concentration and mass-flux profiles", src)
-    save(fig_speed_ratio(base), "fig5_03", "grain speed, wind speed and their ratio", src)
-    save(fig_velocity_components(base), "fig5_04", "velocity components", src)
-
-    def sweep(name):
-        sw = load_sweep(sweeps / f"{name}.toml", over or None)
-        return sw, run_sweep(sw, seeds=1, root_seed=seed, progress=progress).cases  # `trajdb sweep`'s engine
-
-    def sweep_source(sw, runs) -> dict:
-        return {"sweep": sw.name, "sweep_file": _rel(sw.source),
-                "setup": runs[0][1].attrs.get("setup_name", ""), "cases": "; ".join(label for label, _ in runs)}
-
-    sw, runs = sweep("fig5_05")
-    save(fig_sweep_profiles(runs, sw.description), "fig5_05", sw.description or sw.name, sweep_source(sw, runs))
-    for name, speed in (("fig5_06", None), ("fig5_07", None), ("fig5_08", None), ("fig5_09", None),
-                        ("fig5_10", "fig5_11"), ("fig5_12", "fig5_13")):
-        sw, runs = sweep(name)
-        save(fig_sweep(runs, sw.description), name, sw.description or sw.name, sweep_source(sw, runs))
-        if speed:
-            save(fig_speed_ratio_compare(runs, sw.description), speed,
-                 f"speed ratio, {sw.description or sw.name}", sweep_source(sw, runs))
-    sw, runs = sweep("fig5_14")
-    (_, mono), (_, poly) = runs
-    src = sweep_source(sw, runs)
-    save(fig_diameter_distribution(poly), "fig5_14", "diameter distribution of the bed", src)
-    save(fig_diameter_profile(poly), "fig5_15", "grain diameter against height", src)
-    save(fig_mono_poly_profiles(mono, poly), "fig5_16", "monodisperse and polydisperse profiles", src)
-    save(fig_speed_ratio_compare(runs, sw.description), "fig5_17",
-         f"speed ratio, {sw.description or sw.name}", src)
-    logger.info("wrote %d chapter-5 (Algorithm 1) figures to %s", len(written), outdir)
-    return written

@@ -1,11 +1,11 @@
-"""Figures 5.18-5.22 and Table 5.4 of the reference thesis (Algorithms 2 and 3).
+"""Figures 5.18-5.22 of the reference thesis (Algorithms 2 and 3).
 
 The ``fig_*`` functions take Datasets from :func:`trajdb.simulate.run_genealogy`
 and :func:`trajdb.simulate.run_des` and return a
 :class:`matplotlib.figure.Figure` (built without pyplot); they do no I/O.
-:func:`make_chapter5_sim` runs the sweeps of ``pipelines/sweeps/fig5_*.toml``
-on the trajectory lookup and writes the figures (PNG, provenance in their
-metadata) and Table 5.4 (Markdown and CSV, the thesis's values beside ours).
+:func:`trajdb.reports.chapter5.make_chapter5_sim` runs the sweeps of
+``pipelines/sweeps/fig5_*.toml`` on the trajectory lookup and writes the
+figures and Table 5.4 (Markdown and CSV, the thesis's values beside ours).
 
 The thesis shows a single genealogy per panel; a single tree is mostly luck
 (the standard setup's trees die out after 3 to 8 generations), so the top
@@ -15,16 +15,12 @@ first few trees, and the bottom row pools the grains of the first trees.
 
 from __future__ import annotations
 
-import logging
 import math
-from pathlib import Path
 from typing import Mapping, Sequence
 
 import numpy as np
 import xarray as xr
 from matplotlib.figure import Figure
-
-from trajdb.paths import DEFAULT_DATABASE, preset_path
 
 __all__ = [
     "FATHER_COLOUR",
@@ -35,20 +31,14 @@ __all__ = [
     "fig_5_20",
     "fig_5_21",
     "fig_5_22",
-    "table_5_4",
-    "table_5_4_markdown",
-    "compute_chapter5_sim",
-    "make_chapter5_sim",
+    "FIGURE_TITLES",
 ]
-
-logger = logging.getLogger(__name__)
 
 FATHER_COLOUR = "#e6a700"  # yellow dots of Figs. 5.18-5.21
 CHILDLESS_COLOUR = "#8c8c8c"  # grey dots
 _MAX_POINTS = 20_000  # grains drawn per panel (a deterministic subsample beyond)
-_SWEEPS_DIR = preset_path("sweeps")
-_GENEALOGY_FIGS = ("fig5_18", "fig5_19", "fig5_20", "fig5_21")
-_TITLES = {
+#: Titles of Figs. 5.18-5.21 by file stem.
+FIGURE_TITLES = {
     "fig5_18": "Fig. 5.18 (Algorithm 2): energy dissipation",
     "fig5_19": "Fig. 5.19 (Algorithm 2): ejection model and e_min",
     "fig5_20": "Fig. 5.20 (Algorithm 2): shear velocity u*",
@@ -152,22 +142,22 @@ def fig_genealogy(runs: Sequence[tuple[str, xr.Dataset]], title: str = "", n_tre
 
 def fig_5_18(runs):
     """Fig. 5.18: dissipation models (see :func:`fig_genealogy`)."""
-    return fig_genealogy(runs, _TITLES["fig5_18"])
+    return fig_genealogy(runs, FIGURE_TITLES["fig5_18"])
 
 
 def fig_5_19(runs):
     """Fig. 5.19: ejection models and e_min (see :func:`fig_genealogy`)."""
-    return fig_genealogy(runs, _TITLES["fig5_19"])
+    return fig_genealogy(runs, FIGURE_TITLES["fig5_19"])
 
 
 def fig_5_20(runs):
     """Fig. 5.20: shear velocity (see :func:`fig_genealogy`)."""
-    return fig_genealogy(runs, _TITLES["fig5_20"])
+    return fig_genealogy(runs, FIGURE_TITLES["fig5_20"])
 
 
 def fig_5_21(runs):
     """Fig. 5.21: grain diameter (see :func:`fig_genealogy`)."""
-    return fig_genealogy(runs, _TITLES["fig5_21"])
+    return fig_genealogy(runs, FIGURE_TITLES["fig5_21"])
 
 
 def fig_5_22(panels: Mapping[str, tuple[str, Sequence[tuple[str, xr.Dataset]]]]) -> Figure:
@@ -210,208 +200,3 @@ def fig_5_22(panels: Mapping[str, tuple[str, Sequence[tuple[str, xr.Dataset]]]])
     fig.suptitle("Fig. 5.22 (Algorithm 3): number of grains N(t); dotted line: start of the statistics",
                  fontsize=11)
     return fig
-
-
-# --------------------------------------------------------------------------
-# Table 5.4
-# --------------------------------------------------------------------------
-
-def _mean_se(ds, key):
-    if key in ds.data_vars:
-        v = np.asarray(ds[key].values, float)
-        v = v[np.isfinite(v)]
-        if v.size == 0:
-            return float("nan"), float("nan")
-        return float(v.mean()), (float(v.std(ddof=1) / math.sqrt(v.size)) if v.size > 1 else float("nan"))
-    return float(ds.attrs[key]), float("nan")
-
-
-def table_5_4(results: Sequence[tuple[str, str, xr.Dataset, tuple | None]]) -> list[dict]:
-    """Rows of Table 5.4: our statistics (mean and standard error over seeds) beside the thesis's.
-
-    Parameters
-    ----------
-    results : sequence of (panel id, case label, Dataset, thesis row or None)
-        DES outputs; the thesis row is (N_in, f_in, N_in f_in, f_out, steady).
-
-    Returns
-    -------
-    list of dict
-        Keys: test, case, N_in, N_in_se, N_in_thesis, f_in, f_in_se, f_in_thesis,
-        balance, balance_se, balance_thesis, f_out, f_out_se, f_out_thesis,
-        mean_N, mean_N_se, steady (steady seeds / seeds), steady_thesis, seeds.
-    """
-    rows = []
-    for pid, label, ds, thesis in results:
-        r = {"test": f"({pid})", "case": label}
-        for key, tkey in (("N_in", 0), ("f_in", 1), ("balance", 2), ("f_out", 3)):
-            m, se = _mean_se(ds, key)
-            r[key], r[f"{key}_se"] = m, se
-            r[f"{key}_thesis"] = float(thesis[tkey]) if thesis else float("nan")
-        r["mean_N"], r["mean_N_se"] = _mean_se(ds, "mean_N")
-        st = np.atleast_1d(ds["steady_state"].values) if "steady_state" in ds.data_vars else \
-            np.array([ds.attrs["steady_state"]])
-        r["seeds"] = int(st.size)
-        r["steady"] = f"{'yes' if st.all() else ('no' if not st.any() else 'mixed')} ({int(st.sum())}/{st.size})"
-        r["steady_thesis"] = str(thesis[4]) if thesis else ""
-        rows.append(r)
-    return rows
-
-
-def _fmt(m, se, digits=4):
-    if not math.isfinite(m):
-        return "-"
-    s = f"{m:.{digits}g}"
-    return s + (f" ± {se:.2g}" if math.isfinite(se) else "")
-
-
-def table_5_4_markdown(rows: Sequence[Mapping], header_lines: Sequence[str] = ()) -> str:
-    """Table 5.4 as Markdown: each statistic as ours (mean ± standard error) / thesis."""
-    L = list(header_lines)
-    L.append("| test | case | N_in | N_in thesis | f_in [Hz] | f_in thesis | N_in f_in [Hz] | thesis | "
-             "f_out [Hz] | f_out thesis | mean N | steady (seeds) | steady thesis |")
-    L.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
-    for r in rows:
-        L.append(f"| {r['test']} | {r['case']} | {_fmt(r['N_in'], r['N_in_se'])} | {r['N_in_thesis']:.4g} | "
-                 f"{_fmt(r['f_in'], r['f_in_se'])} | {r['f_in_thesis']:.6g} | "
-                 f"{_fmt(r['balance'], r['balance_se'])} | {r['balance_thesis']:.6g} | "
-                 f"{_fmt(r['f_out'], r['f_out_se'])} | {r['f_out_thesis']:.6g} | "
-                 f"{_fmt(r['mean_N'], r['mean_N_se'])} | {r['steady']} | {r['steady_thesis']} |")
-    return "\n".join(L) + "\n"
-
-
-# --------------------------------------------------------------------------
-# Running the sweeps
-# --------------------------------------------------------------------------
-
-def compute_chapter5_sim(model, *, genealogy_seeds: int = 200, des_seeds: int = 5, root_seed=None,
-                         workers: int = 1, sweeps_dir=None, des_overrides: Mapping | None = None,
-                         n_grain_trees: int = 20) -> dict:
-    """Run the sweeps of Figs. 5.18-5.22 on a trajectory model.
-
-    Parameters
-    ----------
-    model : TrajectoryModel
-    genealogy_seeds : int
-        Trees per case of Figs. 5.18-5.21.
-    des_seeds : int
-        DES runs per case of Fig. 5.22 / Table 5.4 (the thesis: one).
-    root_seed : int, optional
-        Every case uses the same seeds (common random numbers); default
-        :data:`trajdb.simulate.DEFAULT_ROOT_SEED`.
-    workers : int
-    sweeps_dir : path, optional
-        Folder of ``fig5_18.toml`` ... ``fig5_22.toml`` (default ``pipelines/sweeps``).
-    des_overrides : mapping, optional
-        Applied to every DES case (e.g. a lower particle cap for a quick look).
-    n_grain_trees : int
-        Trees whose grains are kept for the bottom rows.
-
-    Returns
-    -------
-    dict
-        ``genealogy``: {fig: [(label, Dataset)]}; ``des``: {panel id: (title,
-        [(label, Dataset, thesis row)])}; ``sweeps``: the loaded sweeps.
-    """
-    from trajdb.setup import load_sweep
-    from trajdb.simulate.common import DEFAULT_ROOT_SEED
-    from trajdb.studies.sweep import run_sweep
-
-    root_seed = DEFAULT_ROOT_SEED if root_seed is None else root_seed
-    sweeps_dir = Path(sweeps_dir) if sweeps_dir is not None else _SWEEPS_DIR
-    sweeps = {name: load_sweep(sweeps_dir / f"{name}.toml") for name in _GENEALOGY_FIGS}
-    sweeps["fig5_22"] = load_sweep(sweeps_dir / "fig5_22.toml", des_overrides or None)
-    # every sweep through `trajdb sweep`'s engine: one task per (case, seed), here or on local processes
-    run = dict(root_seed=root_seed, trajectory_model=model, progress=False,
-               scheduler="synchronous" if workers <= 1 else "processes", workers=workers)
-    out = {"genealogy": {}, "des": {}, "sweeps": sweeps}
-    for name in _GENEALOGY_FIGS:
-        logger.info("%s: %d cases x %d trees", name, len(sweeps[name].cases), genealogy_seeds)
-        res = run_sweep(sweeps[name], seeds=genealogy_seeds, keep_first=n_grain_trees, **run)
-        out["genealogy"][name] = res.cases
-    logger.info("fig5_22: %d cases x %d runs", len(sweeps["fig5_22"].cases), des_seeds)
-    res = iter(run_sweep(sweeps["fig5_22"], seeds=des_seeds, **run).cases)
-    for panel in sweeps["fig5_22"].panels:
-        cases = []
-        for case in panel.cases:
-            label, ds = next(res)
-            cases.append((label, ds, case.thesis))
-        out["des"][panel.id] = (panel.title, cases, panel.table)
-    return out
-
-
-def make_chapter5_sim(outdir, database=DEFAULT_DATABASE, seeds: int | None = None, quick: bool = False, *,
-                      genealogy_seeds: int | None = None, workers: int = 1, root_seed=None,
-                      trajectory_model=None) -> list[Path]:
-    """Run the Chapter 5 sweeps and write Figs. 5.18-5.22 (PNG) and Table 5.4 (Markdown, CSV).
-
-    Parameters
-    ----------
-    outdir : path
-        Created if missing (e.g. ``figures/chapter5``).
-    database : path
-        Trajectory database of the lookup (default :data:`trajdb.setup.DEFAULT_DATABASE`).
-    seeds : int, optional
-        DES runs per case of Fig. 5.22 / Table 5.4 (default 5; quick: 1).
-    quick : bool
-        A quick look: fewer trees (20) and runs (1), particle cap 2e4.
-    genealogy_seeds : int, optional
-        Trees per case of Figs. 5.18-5.21 (default 200; quick: 20).
-    workers : int
-        Processes over seeds.
-    root_seed : int, optional
-        Default :data:`trajdb.simulate.DEFAULT_ROOT_SEED`; recorded in every file.
-    trajectory_model : TrajectoryModel, optional
-        Instead of the lookup on ``database``.
-
-    Returns
-    -------
-    list of Path
-        fig5_18.png ... fig5_22.png, table5_4.md, table5_4.csv.
-    """
-    from trajdb.io import provenance_attrs
-    from trajdb.plots.writer import save_figure
-    from trajdb.setup import TrajectoryConfig, trajectory_model as build_model
-    from trajdb.simulate.common import DEFAULT_ROOT_SEED
-
-    des_seeds = int(seeds) if seeds is not None else (1 if quick else 5)
-    gen_seeds = int(genealogy_seeds) if genealogy_seeds is not None else (20 if quick else 200)
-    root_seed = DEFAULT_ROOT_SEED if root_seed is None else root_seed
-    # the lookup (its database opened and checked) before any folder is made: a bad path leaves nothing
-    model = trajectory_model if trajectory_model is not None else build_model(TrajectoryConfig(database=str(database)))
-    outdir = Path(outdir)
-    outdir.mkdir(parents=True, exist_ok=True)
-    data = compute_chapter5_sim(model, genealogy_seeds=gen_seeds, des_seeds=des_seeds, root_seed=root_seed,
-                                workers=workers, des_overrides={"des.max_particles": 20_000} if quick else None)
-    prov = provenance_attrs("Chapter 5 of the reference thesis: Algorithms 2 and 3",
-                            {"root_seed": root_seed, "genealogy_seeds": gen_seeds, "des_seeds": des_seeds,
-                             "quick": int(quick), **model.describe(),
-                             "sweeps": ", ".join(str(s.source) for s in data["sweeps"].values())})
-    written: list[Path] = []
-    figs = {"fig5_18": fig_5_18, "fig5_19": fig_5_19, "fig5_20": fig_5_20, "fig5_21": fig_5_21}
-    for name, fn in figs.items():
-        path = outdir / f"{name}.png"
-        save_figure(fn(data["genealogy"][name]), path, title=_TITLES[name], provenance=prov, dpi=100)
-        written.append(path)
-        logger.info("wrote %s", path)
-    panels = {pid: (title, [(lab, ds) for lab, ds, _ in cases]) for pid, (title, cases, _) in data["des"].items()}
-    path = outdir / "fig5_22.png"
-    save_figure(fig_5_22(panels), path, title="Fig. 5.22 (Algorithm 3): N(t)", provenance=prov, dpi=100)
-    written.append(path)
-    results = [(pid, lab, ds, th) for pid, (_, cases, table) in data["des"].items() if table
-               for lab, ds, th in cases]
-    rows = table_5_4(results)
-    header = [f"<!-- {k}: {v} -->" for k, v in prov.items()]
-    header += ["", "Table 5.4 of the reference thesis, regenerated with Algorithm 3 on the trajectory lookup: "
-               f"statistics from t = 1.5 s to T_final = 3 s, mean ± standard error over {des_seeds} run(s) per "
-               "case (the thesis: one run, Newmark integration of every flight); the thesis's values beside.", ""]
-    notes = ["", "Notes: the thesis does not print the parameter values of Table 5.4's rows; the values in "
-             "the case column are inferred (see pipelines/sweeps/fig5_22.toml). Steady: the run reached "
-             "T_final and |N_in f_in - f_out| <= 0.05 f_out; a run stopped at the particle cap is not steady "
-             "and its statistics cover [1.5 s, stop]."]
-    from trajdb.io import write_table
-
-    md, cs = write_table(outdir, "table5_4", table_5_4_markdown(rows, header) + "\n".join(notes) + "\n", rows, prov)
-    written += [md, cs]
-    logger.info("wrote %s and %s", md, cs)
-    return written

@@ -1,4 +1,4 @@
-"""Figures and tables of saltation with wind feedback: Q(u*), zq(u*), u*_s, the wind, against measurements.
+"""Figures of saltation with wind feedback: Q(u*), zq(u*), u*_s, the wind, against measurements.
 
 * :func:`fig_q_measured`: Q(u*) of the model beside each measured data set
   and the published flux laws (:mod:`trajdb.fluxlaws`) for its grain size;
@@ -6,14 +6,16 @@
 * :func:`fig_sweep`: a u* sweep of the feedback model (Q with the
   u*^2 - u*_it^2 and u*^3 forms, zq, u*_s / u*_it, the near-bed grain speed);
 * :func:`fig_profiles`: wind u(z) and grain-borne stress tau_p(z) of a sweep;
-* :func:`make_validation`, :func:`make_feedback`: run the studies and write
-  the figures, tables (Markdown, CSV) and NetCDF (``trajdb figures validation|feedback``).
+* :func:`fig_des_vs_saltation`: the discrete-event simulation with feedback
+  against Algorithm 1.
+
+:func:`trajdb.reports.validation.make_validation` and
+:func:`trajdb.reports.feedback.make_feedback` run the studies and write the
+figures, tables (Markdown, CSV) and NetCDF (``trajdb figures validation|feedback``).
 """
 
 from __future__ import annotations
 
-import logging
-from pathlib import Path
 from typing import Mapping, Sequence
 
 import numpy as np
@@ -23,10 +25,7 @@ from matplotlib.figure import Figure
 from trajdb.fluxlaws import IMPACT_FLUID_RATIO, flux_law_table
 from trajdb.physics import threshold_bagnold
 
-__all__ = ["fig_q_measured", "fig_zq_measured", "fig_sweep", "fig_profiles", "fig_des_vs_saltation",
-           "make_validation", "make_feedback", "sweep_markdown", "des_markdown"]
-
-logger = logging.getLogger(__name__)
+__all__ = ["fig_q_measured", "fig_zq_measured", "fig_sweep", "fig_profiles", "fig_des_vs_saltation"]
 _LAW_STYLES = {"Bagnold 1941": ":", "Kawamura 1951": "--", "Lettau & Lettau 1978": "-.", "White 1979": (0, (5, 1)),
                "Kok et al. 2012": (0, (3, 1, 1, 1))}
 
@@ -180,138 +179,3 @@ def fig_des_vs_saltation(comps: Mapping[str, xr.Dataset]) -> Figure:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=6)
     return fig
-
-
-def des_markdown(comps: Mapping[str, xr.Dataset]) -> str:
-    """Per u*: Q, mean N, u*_s of both paths, their ratios, wall times and speed-up."""
-    L = ["| sand | u* | Q Alg. 1 | Q DES | ratio | N Alg. 1 | N DES | ratio | u*_s Alg. 1 | u*_s DES | ratio | "
-         "wall Alg. 1 [s] | wall DES [s] | speed-up |", "|---|" * 14]
-    for label, c in comps.items():
-        for i in range(c.sizes["ustar"]):
-            r = c.isel(ustar=i)
-            L.append(f"| {label} | {float(r.ustar):.2f} | {float(r.Q_alg1):.4g} | {float(r.Q_des):.4g} | "
-                     f"{float(r.Q_ratio):.3f} | {float(r.N_alg1):.0f} | {float(r.N_des):.0f} | {float(r.N_ratio):.3f} | "
-                     f"{float(r.ustar_surface_alg1):.3f} | {float(r.ustar_surface_des):.3f} | "
-                     f"{float(r.ustar_surface_ratio):.3f} | {float(r.wall_alg1):.2f} | {float(r.wall_des):.2f} | "
-                     f"{float(r.speedup):.1f} |")
-    L[1] = "|" + "---|" * 14
-    return "\n".join(L) + "\n"
-
-
-def sweep_markdown(sweeps: Mapping[str, xr.Dataset], ustar_it: Mapping[str, float],
-                   ustar_ft: Mapping[str, float]) -> str:
-    """Per run: Q, zq, u*_s / u*_it, near-bed grain speed, steady state, wall time."""
-    L = ["| sand | u* [m/s] | Q [kg/m/s] | zq [mm] | u*_s [m/s] | u*_s / u*_it | grain speed near bed [m/s] | "
-         "steady | stop | wall [s] |", "|---|---|---|---|---|---|---|---|---|---|"]
-    for label, ds in sweeps.items():
-        it = ustar_it[label]
-        for i in range(ds.sizes["ustar"]):
-            r = ds.isel(ustar=i)
-            L.append(f"| {label} | {float(r.ustar):.2f} | {float(r.Q):.4g} | {float(r.zq) * 1e3:.1f} | "
-                     f"{float(r.ustar_surface):.3f} | {float(r.ustar_surface) / it:.2f} | "
-                     f"{float(r.grain_speed_near_bed):.2f} | {'yes' if int(r.steady_state) else 'NO'} | "
-                     f"{r.stop_reason.item()} | {float(r.wall_time):.1f} |")
-    L += ["", "| sand | model impact threshold u*_it [m/s] | fluid threshold u*_ft, Eq. (1.3) [m/s] | ratio |",
-          "|---|---|---|---|"]
-    for label in sweeps:
-        L.append(f"| {label} | {ustar_it[label]:.3f} | {ustar_ft[label]:.3f} | "
-                 f"{ustar_it[label] / ustar_ft[label]:.2f} |")
-    return "\n".join(L) + "\n"
-
-
-def _rows(ds: xr.Dataset, dim: str) -> list[dict]:
-    keys = [k for k in ds.data_vars if ds[k].dims == (dim,)]
-    return [{dim: i, **{k: ds[k].values[i].item() for k in keys}} for i in range(ds.sizes[dim])]
-
-
-def make_validation(outdir, measurements=None, config=None, *, workers: int = 1, quick: bool = False,
-                    progress: bool = True) -> list[Path]:
-    """Run the preset at every measured point and write fig_q_measured, fig_zq_measured, the table and NetCDF."""
-    from trajdb.io import provenance_attrs, write_netcdf, write_table
-    from trajdb.measurements import load_flux_datasets, measurements_path
-    from trajdb.paths import preset_path
-    from trajdb.plots.writer import save_figure
-    from trajdb.setup import load_saltation_config
-    from trajdb.studies.measured import comparison_markdown, compare_with_measurements, ratio_summary
-
-    config = config or preset_path("feedback/quartz242.toml")
-    # the inputs read before any folder is made: a bad path or file leaves nothing behind
-    mpath = measurements_path(measurements)
-    sets = load_flux_datasets(mpath)
-    load_saltation_config(config)
-    outdir = Path(outdir)
-    outdir.mkdir(parents=True, exist_ok=True)
-    over = {"time.t_final": 3.0, "sampling.t_start": 1.5, "sampling.n_samples": 40} if quick else None
-    comp = compare_with_measurements(config, mpath, workers=workers, overrides=over,
-                                     max_points=2 if quick else None, progress=progress)
-    prov = provenance_attrs("Algorithm 1 with wind feedback against measured Q(u*) and zq",
-                            {"preset": str(config), "measurements": str(mpath), "quick": int(quick),
-                             "rule": "wind-tunnel sets: calibration data; field sets: validation only, never fitted"})
-    written = [save_figure(fig_q_measured(comp, sets), outdir / "fig_q_measured.png",
-                           title="Q(u*): model, measurements, flux laws", provenance=prov),
-               save_figure(fig_zq_measured(comp), outdir / "fig_zq_measured.png",
-                           title="zq: model against measurements", provenance=prov)]
-    header = [f"<!-- {k}: {v} -->" for k, v in prov.items()]
-    md = "\n".join(header) + "\n\n" + comparison_markdown(comp)
-    written += write_table(outdir, "q_measured", md, _rows(comp, "point"), prov)
-    written += write_table(outdir, "q_measured_summary", "\n".join(header) + "\n\n" + comparison_markdown(comp)
-                           .split("\n\n")[-1], ratio_summary(comp), prov)
-    written.append(write_netcdf(comp, outdir / "q_measured.nc", title="trajdb: model against measured Q(u*)",
-                                extra_attrs={"measurements": str(mpath)}))
-    return written
-
-
-def make_feedback(outdir, *, workers: int = 1, quick: bool = False, progress: bool = True,
-                  presets: Mapping[str, str] | None = None, des: bool = True, family_root=None) -> list[Path]:
-    """The u* sweeps (quartz 242 and 500 um, from the model's threshold to 0.8 m/s in steps of 0.05), their
-    figures and tables, and (``des``) the discrete-event simulation with feedback on wind families against them."""
-    from trajdb.io import provenance_attrs, write_netcdf, write_table
-    from trajdb.paths import preset_path
-    from trajdb.physics import threshold_shao_lu
-    from trajdb.plots.writer import save_figure
-    from trajdb.setup import load_saltation_config
-    from trajdb.studies.flux import impact_threshold, ustar_sweep
-
-    presets = presets or {"quartz 242 um": str(preset_path("feedback/quartz242.toml")),
-                          "quartz 500 um": str(preset_path("feedback/quartz500.toml"))}
-    over = {"time.t_final": 3.0, "sampling.t_start": 1.5, "sampling.n_samples": 40} if quick else {}
-    # every preset loaded before any folder is made: a bad path leaves nothing behind
-    configs = {label: load_saltation_config(cfg_path, over or None) for label, cfg_path in presets.items()}
-    outdir = Path(outdir)
-    outdir.mkdir(parents=True, exist_ok=True)
-    sweeps, u_it, u_ft, written = {}, {}, {}, []
-    for label, cfg_path in presets.items():
-        cfg = configs[label]
-        u_ft[label] = float(threshold_shao_lu(cfg.bed.bounds()[0], physics=cfg.physics))
-        u_it[label], _ = impact_threshold(cfg_path, 0.08, 0.45, tol=0.04 if quick else 0.01, overrides=over,
-                                          workers=workers)
-        start = np.ceil(u_it[label] / 0.05 - 1e-9) * 0.05
-        ustars = np.round(np.arange(start, 0.8 + 1e-9, 0.2 if quick else 0.05), 3)
-        sweeps[label] = ustar_sweep(cfg_path, ustars, workers=workers, overrides=over, progress=progress)
-        sweeps[label].attrs["ustar_it"] = u_it[label]
-        logger.info("%s: u*_it = %.3f m/s; %d runs", label, u_it[label], ustars.size)
-    prov = provenance_attrs("Algorithm 1 with wind feedback: steady states over u*",
-                            {"presets": ", ".join(presets.values()), "quick": int(quick),
-                             **{f"ustar_it {k}": v for k, v in u_it.items()}})
-    written.append(save_figure(fig_sweep(sweeps, u_it), outdir / "fig_feedback_sweep.png",
-                               title="Q, zq, u*_s, grain speed over u*", provenance=prov))
-    for k, (label, ds) in enumerate(sweeps.items()):
-        written.append(save_figure(fig_profiles(ds, label), outdir / f"fig_feedback_profiles_{k}.png",
-                                   title=f"wind and grain stress profiles, {label}", provenance=prov))
-        written.append(write_netcdf(ds, outdir / f"feedback_sweep_{k}.nc", title=f"trajdb u* sweep: {label}"))
-    header = [f"<!-- {k}: {v} -->" for k, v in prov.items()]
-    rows = [{"sand": label, **r} for label, ds in sweeps.items() for r in _rows(ds, "ustar")]
-    written += write_table(outdir, "feedback_sweep", "\n".join(header) + "\n\n" + sweep_markdown(sweeps, u_it, u_ft),
-                           rows, prov)
-    if des:  # the lookup path with feedback against Algorithm 1 (the validation path of item 4)
-        from trajdb.studies.lookup_feedback import compare_des_with_saltation
-
-        families = Path(family_root) if family_root is not None else outdir / "families"
-        comps = {label: compare_des_with_saltation(presets[label], ds, families, progress=progress, workers=workers)
-                 for label, ds in sweeps.items()}
-        written.append(save_figure(fig_des_vs_saltation(comps), outdir / "fig_des_vs_saltation.png",
-                                   title="DES with feedback against Algorithm 1", provenance=prov))
-        drows = [{"sand": label, **r} for label, c in comps.items() for r in _rows(c, "ustar")]
-        written += write_table(outdir, "des_vs_saltation", "\n".join(header) + "\n\n" + des_markdown(comps), drows,
-                               prov)
-    return written

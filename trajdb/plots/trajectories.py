@@ -1,9 +1,9 @@
 """Figs. 2.4-2.7 of the reference thesis: the time-step rule and trajectories by direct integration.
 
-These figures integrate trajectories (or evaluate the time-step rule)
-directly rather than reading a database; each function returns a
-:class:`matplotlib.figure.Figure` built without pyplot.  Shared style:
-:mod:`trajdb.plots.style`.
+Fig. 2.4 evaluates the time-step rule; Figs. 2.5-2.7 draw paths integrated
+beforehand (:func:`trajdb.reports.chapter2.trajectory_gallery`), not read
+from a database.  Each function returns a :class:`matplotlib.figure.Figure`
+built without pyplot.  Shared style: :mod:`trajdb.plots.style`.
 """
 
 from __future__ import annotations
@@ -12,6 +12,7 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
+import xarray as xr
 from matplotlib import colormaps
 from matplotlib import colors as mcolors
 from matplotlib.collections import LineCollection
@@ -19,21 +20,18 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import FuncFormatter, Locator, NullFormatter
 
 from trajdb.integrators.newmark import THESIS_RULE, TimeStepRule
-from trajdb.physics import Physics
 from trajdb.plots.style import (
     CMAP,
     FONT,
     LABELS,
     PAGE_WIDTH,
     SMALL,
-    THESIS_Z0,
     InsufficientData,
     format_coord,
     label_contours_inside,
     log_levels,
     style_axes,
 )
-from trajdb.trajectory import Integrator, trajectory_path
 
 __all__ = ["FIG_2_5_7_E1", "FIG_2_5_7_THETA1", "FIG_2_5_7_PHI1", "fig_timestep_rule", "fig_trajectories"]
 
@@ -152,61 +150,29 @@ def symlog_ticks(axis, linthresh: float, label_from: float) -> None:
     axis.set_minor_formatter(NullFormatter())
 
 
-def _decimate(n: int, max_points: int) -> np.ndarray:
-    if n <= max_points:
-        return np.arange(n)
-    return np.unique(np.linspace(0, n - 1, max_points).round().astype(int))
-
-
-def fig_trajectories(d: float, ustars: Sequence[float] = (0.3, 0.5, 0.7), *,
-                     e1: Sequence[float] = FIG_2_5_7_E1,
-                     theta1: Sequence[float] = FIG_2_5_7_THETA1,
-                     phi1: Sequence[float] = FIG_2_5_7_PHI1,
-                     z0: float = THESIS_Z0, method: str | Integrator = "newmark",
-                     physics: Physics | None = None, max_points: int = 300,
-                     scale: str = "symlog", linthresh: float = 1e-3,
-                     **method_params) -> Figure:
+def fig_trajectories(paths: xr.Dataset, *, scale: str = "symlog", linthresh: float = 1e-3) -> Figure:
     """Figs. 2.5-2.7: trajectories of one grain size for several shear velocities.
 
     One column per ``u*``: the upper panel shows the paths projected on the
-    x-z plane, the lower one the impact points on the x-y plane.  Every
-    combination of ``e1``, ``theta1`` and ``phi1`` is integrated with
-    :func:`trajdb.trajectory_path` (a direct integration, not the database),
-    coloured by e1.  The hops span several decades of length over the
-    captions' energies, so by default the axes are symmetric-logarithmic
-    (linear within ``linthresh`` of zero, logarithmic beyond), which keeps
-    the short low-energy hops visible next to the long ones at the cost of
-    distorting the path shapes; ``scale="linear"`` draws them true to shape
-    (as in the thesis), with the short hops collapsed near the origin.
+    x-z plane, the lower one the impact points on the x-y plane, coloured by
+    e1.  The hops span several decades of length over the captions'
+    energies, so by default the axes are symmetric-logarithmic (linear within
+    ``linthresh`` of zero, logarithmic beyond), which keeps the short
+    low-energy hops visible next to the long ones at the cost of distorting
+    the path shapes; ``scale="linear"`` draws them true to shape (as in the
+    thesis), with the short hops collapsed near the origin.
 
     Parameters
     ----------
-    d : float [m]
-        Grain diameter (thesis: 3e-4, 5e-4, 8e-4 for Figs. 2.5, 2.6, 2.7).
-    ustars : sequence of float [m s-1]
-        Shear velocities, one column each.
-    e1 : sequence of float [J]
-        Ejection energies (default: the captions' six).
-    theta1, phi1 : sequence of float [degree]
-        Ejection angles (default: five equally spaced in [10, 80] and [0, 175]).
-    z0 : float [m]
-        Roughness length.
-    method : {"newmark", "adaptive"} or Integrator
-        Integration method.  The default, "newmark" with the Table 2.2
-        time-step rule, follows the thesis; "adaptive" is faster and as
-        accurate (its paths are drawn through its accepted steps, so they
-        look coarser).
-    physics : Physics, optional
-        Air and sand properties (thesis defaults).
-    max_points : int
-        Points kept per drawn path (paths are decimated for drawing; the
-        impact point is always kept).
+    paths : xarray.Dataset
+        The integrated paths (:func:`trajdb.reports.chapter2.trajectory_gallery`):
+        ``x``, ``z`` [m] over (ustar, e1, theta1, phi1, point), NaN past each
+        path's end, ``x_impact``, ``y_impact`` [m] over (ustar, e1, theta1,
+        phi1); attributes ``d`` [m], ``z0`` [m] and ``method``.
     scale : {"symlog", "linear"}
         Scale of the x, y and z axes.
     linthresh : float [m]
         Half-width of the linear zone around zero of the "symlog" scale.
-    **method_params
-        Parameters of :class:`~trajdb.trajectory.Integrator` (``t_max``, ``rule`` ...).
 
     Returns
     -------
@@ -214,12 +180,17 @@ def fig_trajectories(d: float, ustars: Sequence[float] = (0.3, 0.5, 0.7), *,
     """
     if scale not in ("symlog", "linear"):
         raise ValueError(f"scale = {scale!r}; allowed: 'symlog', 'linear'")
-    ustars = [float(u) for u in ustars]
-    e1 = np.asarray(e1, dtype=float)
-    if not ustars or e1.size == 0 or len(theta1) == 0 or len(phi1) == 0:
+    if any(paths.sizes.get(k, 0) == 0 for k in ("ustar", "e1", "theta1", "phi1")):
         raise InsufficientData("fig_trajectories needs at least one u*, e1, theta1 and phi1")
+    ustars = [float(u) for u in paths["ustar"].values]
+    e1 = np.asarray(paths["e1"].values, dtype=float)
+    d, z0 = float(paths.attrs["d"]), float(paths.attrs["z0"])
     norm = mcolors.LogNorm(vmin=float(e1.min()), vmax=float(e1.max()) * (1.0001 if e1.size == 1 else 1))
     cmap = colormaps[CMAP]
+    px = paths["x"].transpose("ustar", "e1", "theta1", "phi1", "point").values
+    pz = paths["z"].transpose("ustar", "e1", "theta1", "phi1", "point").values
+    ix = paths["x_impact"].transpose("ustar", "e1", "theta1", "phi1").values
+    iy = paths["y_impact"].transpose("ustar", "e1", "theta1", "phi1").values
 
     ncols = len(ustars)
     fig = Figure(figsize=(min(PAGE_WIDTH, 2.4 * ncols + 0.4), 5.0), layout="constrained")
@@ -227,16 +198,14 @@ def fig_trajectories(d: float, ustars: Sequence[float] = (0.3, 0.5, 0.7), *,
     for j, u in enumerate(ustars):
         ax_xz, ax_xy = axes[0, j], axes[1, j]
         segments, seg_colors, impacts = [], [], []
-        for e in e1:
-            for th in theta1:
-                for ph in phi1:
-                    p = trajectory_path(float(e), float(th), float(ph), float(d), u, float(z0),
-                                        method=method, physics=physics, **method_params)
-                    x, y, z = p["x"].values, p["y"].values, p["z"].values
-                    keep = _decimate(x.size, max_points)
+        for a, e in enumerate(e1):
+            for b in range(paths.sizes["theta1"]):
+                for c in range(paths.sizes["phi1"]):
+                    x, z = px[j, a, b, c], pz[j, a, b, c]
+                    keep = np.isfinite(x)
                     segments.append(np.column_stack([x[keep], z[keep]]))
                     seg_colors.append(cmap(norm(e)))
-                    impacts.append((x[-1], y[-1], e))
+                    impacts.append((ix[j, a, b, c], iy[j, a, b, c], e))
         # Draw the high energies first so the short low-energy paths stay on top.
         order = np.argsort([-imp[2] for imp in impacts], kind="stable")
         lc = LineCollection([segments[i] for i in order], colors=[seg_colors[i] for i in order],
@@ -268,8 +237,7 @@ def fig_trajectories(d: float, ustars: Sequence[float] = (0.3, 0.5, 0.7), *,
     cb = fig.colorbar(sc, ax=list(axes.ravel()), location="bottom", aspect=50, shrink=0.6)
     cb.set_label(LABELS["e1"], fontsize=FONT)
     cb.ax.tick_params(labelsize=SMALL)
-    name = method.method if isinstance(method, Integrator) else method
     axes_text = f"; symlog axes, linear for |x| < {linthresh:g} m" if scale == "symlog" else ""
-    fig.suptitle(f"Paths (top) and impact points (bottom), {format_coord('z0', float(z0))}, {name}{axes_text}",
-                 fontsize=FONT)
+    fig.suptitle(f"Paths (top) and impact points (bottom), {format_coord('z0', z0)}, "
+                 f"{paths.attrs['method']}{axes_text}", fontsize=FONT)
     return fig

@@ -1,24 +1,17 @@
-"""Figures and report of the lookup validation (:mod:`trajdb.validation`).
+"""Figure of the lookup validation (:mod:`trajdb.validation`).
 
 :func:`fig_error_distributions` takes the Dataset of
 :func:`trajdb.validation.validate_lookup` and returns a Figure;
-:func:`write_report` writes the Markdown and CSV tables and the PNG.
+:func:`trajdb.reports.validation.write_report` writes it with the Markdown and
+CSV tables.
 """
 
 from __future__ import annotations
 
-import os
-from pathlib import Path
-
 import numpy as np
-import xarray as xr
 from matplotlib.figure import Figure
 
-from trajdb.io import atomic_path, provenance_attrs
-from trajdb.plots.writer import save_figure
-from trajdb.validation import errors_csv, errors_markdown, summarize_errors
-
-__all__ = ["fig_error_distributions", "write_report"]
+__all__ = ["fig_error_distributions"]
 
 
 def fig_error_distributions(ds) -> Figure:
@@ -53,39 +46,3 @@ def fig_error_distributions(ds) -> Figure:
     ax.set_ylabel("e0 relative error [1]")
     fig.suptitle(f"Lookup vs direct integration, {ds.attrs.get('n', ds.sizes['sample'])} random ejections")
     return fig
-
-
-def _write_text(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary sibling (nothing left behind on failure)."""
-    tmp = atomic_path(path)
-    try:
-        tmp.write_text(text)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-
-
-def write_report(ds: xr.Dataset, out_dir, stem: str = "lookup_validation") -> list[Path]:
-    """Markdown and CSV tables and a PNG of the error distributions into ``out_dir``.
-
-    ``ds`` is the Dataset of :func:`trajdb.validation.validate_lookup`.  Every
-    file is written atomically; the PNG carries the provenance (database,
-    number of ejections) in its metadata.  Returns the paths
-    ``[<stem>.md, <stem>.csv, <stem>.png]``.
-    """
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    rows = summarize_errors(ds)
-    md = out_dir / f"{stem}.md"
-    _write_text(md, f"# Lookup accuracy: {ds.attrs.get('database', '')}\n\n{ds.attrs['n']} random ejections "
-                "over theta1 in [10, 80], |phi1| <= 80 degrees, against direct adaptive integration "
-                "(rtol 1e-10).\n\n" + errors_markdown(rows))
-    csv = out_dir / f"{stem}.csv"
-    _write_text(csv, errors_csv(rows))
-    png = out_dir / f"{stem}.png"
-    prov = provenance_attrs("Lookup accuracy against direct integration",
-                            {"database": str(ds.attrs.get("database", "")), "n": int(ds.attrs["n"])})
-    save_figure(fig_error_distributions(ds), png, title=f"Lookup accuracy: {ds.attrs.get('database', '')}",
-                provenance=prov, dpi=110)
-    return [md, csv, png]

@@ -1,4 +1,4 @@
-"""The one figure writer of every chapter: atomic files with provenance in their metadata.
+"""The one figure writer of every report: atomic files with provenance in their metadata.
 
 :func:`save_figure` writes a :class:`matplotlib.figure.Figure` as PNG, PDF or
 SVG.  The file is first written to a temporary sibling
