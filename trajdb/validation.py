@@ -10,7 +10,7 @@ to ~1e-9; see ``benchmarks/results.md``), and compares.
 Errors: e0, t_impact and hop length relative; theta0 and phi0 absolute in
 degrees.  Summaries: median, p95, p99 and max, overall and broken down by e1
 decade and by d.  The report files (Markdown and CSV tables, a PNG of the
-error distributions) are written by :func:`trajdb.plots.validation.write_report`.
+error distributions) are written by :func:`trajdb.reports.validation.write_report`.
 """
 
 from __future__ import annotations
