@@ -1,3 +1,4 @@
+import math
 import os
 import shutil
 import tempfile
@@ -100,7 +101,8 @@ class StandInModel:
     """Base of the tests' stand-in trajectory models: the whole ``TrajectoryModel`` face.
 
     Subclasses define ``impact_arrays``; ``impact`` wraps it in a Dataset,
-    ``ranges`` is unbounded and ``describe`` names the class.
+    ``ranges`` is unbounded and ``describe`` names the class.  The stand-ins
+    of every test file are defined below, once.
     """
 
     def impact_arrays(self, e1, theta1, phi1, d, ustar, z0):  # pragma: no cover - abstract
@@ -117,3 +119,116 @@ class StandInModel:
 
     def describe(self):
         return {"trajectory_model": type(self).__name__, "trajectory_model_repr": repr(self)}
+
+
+class FixedFlight(StandInModel):
+    """Every flight lasts ``tau`` seconds and keeps its energy times ``gain``."""
+
+    def __init__(self, tau=0.1, gain=1.0):
+        self.tau = tau
+        self.gain = gain
+
+    def impact_arrays(self, e1, theta1, phi1, d, ustar, z0):
+        n = np.size(e1)
+        return {"e0": self.gain * np.asarray(e1, float), "theta0": np.full(n, 60.0), "phi0": np.zeros(n),
+                "t_impact": np.full(n, self.tau), "x_impact": np.zeros(n), "y_impact": np.zeros(n),
+                "z_max": np.zeros(n), "status": np.zeros(n, np.int8)}
+
+
+class ChaoticFlight(StandInModel):
+    """Flights that differ (t_impact ~ sqrt(e1)) and sometimes do not land (theta1 > 79): streams that
+    interleave.  Only +, *, %, sqrt: the same bits on every machine."""
+
+    def __init__(self, tau=0.03, gain=1.3):
+        self.tau = tau
+        self.gain = gain
+
+    def impact_arrays(self, e1, theta1, phi1, d, ustar, z0):
+        e1, theta1 = np.asarray(e1, float), np.asarray(theta1, float)
+        n = e1.size
+        return {"e0": self.gain * e1, "theta0": 20.0 + theta1 % 60.0, "phi0": 0.5 * np.asarray(phi1, float),
+                "t_impact": self.tau * np.sqrt(e1 / 1e-7), "x_impact": np.zeros(n), "y_impact": np.zeros(n),
+                "z_max": np.zeros(n), "status": np.where(theta1 > 79.0, 1, 0).astype(np.int8)}
+
+
+class VacuumModel(StandInModel):
+    """No gain, a fixed impact angle, the vacuum flight time; counts its calls."""
+
+    def __init__(self, gain=1.0, theta0=60.0):
+        self.gain = gain
+        self.theta0 = theta0
+        self.calls = 0
+
+    def impact_arrays(self, e1, theta1, phi1, d, ustar, z0):
+        self.calls += 1
+        e1 = np.asarray(e1, float)
+        m = 2650.0 * math.pi / 6 * np.asarray(d, float) ** 3
+        v = np.sqrt(2 * e1 / m)
+        t = 2 * v * np.cos(np.deg2rad(theta1)) / 9.81
+        n = e1.size
+        return {"e0": self.gain * e1, "theta0": np.full(n, self.theta0), "phi0": np.zeros(n),
+                "t_impact": t, "x_impact": np.zeros(n), "y_impact": np.zeros(n), "z_max": np.zeros(n),
+                "status": np.zeros(n, np.int8)}
+
+    def impact(self, *args):  # pragma: no cover - the fast path is used
+        raise AssertionError("impact_arrays should be used")
+
+    def describe(self):
+        return {"trajectory_model": "VacuumModel", "trajectory_model_repr": repr(self)}
+
+
+class SpyModel(VacuumModel):
+    """Reports narrow database ranges and fails if asked for any flight."""
+
+    def ranges(self):
+        return {"e1": (1e-9, 1e-5), "theta1": (10.0, 80.0), "phi1": (-90.0, 90.0), "d": (2e-4, 1e-3),
+                "ustar": (0.2, 0.7), "z0": (1e-3, 1e-3)}
+
+    def impact_arrays(self, *args):
+        raise AssertionError("a flight was asked for before the setup was checked")
+
+
+class BiasedModel(StandInModel):
+    """Every grain gets ``factor`` (15 %) more impact energy than from the model it wraps."""
+
+    def __init__(self, model, factor=1.15):
+        self.model = model
+        self.factor = factor
+
+    def ranges(self):
+        return self.model.ranges()
+
+    def impact_arrays(self, *args):
+        out = dict(self.model.impact_arrays(*args))
+        out["e0"] = out["e0"] * self.factor
+        return out
+
+
+class RangesOnlyModel(StandInModel):
+    """Answers only ``ranges()``: the coverage of a small lookup (d, u*, z0), for the setup checks."""
+
+    def ranges(self):
+        return {"d": (2e-4, 1e-3), "ustar": (0.2, 0.7), "z0": (1e-3, 1e-3)}
+
+
+#: The methods of the ``TrajectoryModel`` protocol (trajdb.trajectory) the simulators call.
+MODEL_METHODS = ("impact", "impact_arrays", "ranges", "describe")
+
+
+def assert_trajectory_model(model):
+    """Assert that ``model`` has the ``TrajectoryModel`` face by behaviour: the four methods exist and are
+    callable, ``ranges()`` gives (low, high) pairs of known axes and ``describe()`` flat strings naming
+    the model.  The message names the model's class and what it lacks."""
+    name = type(model).__name__
+    missing = [m for m in MODEL_METHODS if not callable(getattr(model, m, None))]
+    assert not missing, f"{name} lacks the TrajectoryModel method(s) {missing}"
+    ranges = model.ranges()
+    axes = {"e1", "theta1", "phi1", "d", "ustar", "z0"}
+    assert isinstance(ranges, dict) and set(ranges) <= axes, f"{name}.ranges() = {ranges!r}: not a dict of axes"
+    for axis, pair in ranges.items():
+        lo, hi = pair
+        assert float(lo) <= float(hi), f"{name}.ranges()[{axis!r}] = {pair!r}: low > high"
+    info = model.describe()
+    assert isinstance(info, dict) and all(isinstance(k, str) and isinstance(v, str) for k, v in info.items()), \
+        f"{name}.describe() = {info!r}: not flat string attributes"
+    assert info.get("trajectory_model"), f"{name}.describe() does not name the model: {info!r}"

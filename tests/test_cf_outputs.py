@@ -25,7 +25,7 @@ import pytest
 
 from trajdb.cli import main
 
-from .conftest import StandInModel
+from .conftest import FixedFlight
 
 TINY_GRID = """\
 [grid]
@@ -47,16 +47,6 @@ KINDS = ["database", "path", "query", "saltation", "saltation_seeds", "saltation
 
 def _sets(overrides):
     return [a for k, v in overrides.items() for a in ("--set", f"{k}={v}")]
-
-
-class FixedFlight(StandInModel):
-    """Every flight lasts 0.05 s and keeps its energy: a cheap trajectory model for validate-sim."""
-
-    def impact_arrays(self, e1, theta1, phi1, d, ustar, z0):
-        n = np.size(e1)
-        return {"e0": np.asarray(e1, float), "theta0": np.full(n, 60.0), "phi0": np.zeros(n),
-                "t_impact": np.full(n, 0.05), "x_impact": np.zeros(n), "y_impact": np.zeros(n),
-                "z_max": np.zeros(n), "status": np.zeros(n, np.int8)}
 
 
 def _cli(*args):
@@ -88,7 +78,7 @@ def outputs(tmp_path_factory):
     _cli("des", "--direct", *_sets(QUICK_DES), "--seeds", "2", "--out", str(out["des_seeds"]), "--quiet")
     _cli("genealogy", "--direct", "--set", "genealogy.g_max=3", "--out", str(out["genealogy"]), "--quiet")
     # validate-sim: the library calls behind the command, with cheap trajectory models
-    ds = validate_sim(None, "standard", seeds_des=2, lookup=FixedFlight(), direct=FixedFlight(),
+    ds = validate_sim(None, "standard", seeds_des=2, lookup=FixedFlight(tau=0.05), direct=FixedFlight(tau=0.05),
                       des_overrides=QUICK_DES)
     write_netcdf(ds, out["validate_sim_des"], title="trajdb validation path (des)")
     validate_saltation_run("pipelines/table51.toml", model=DirectTrajectories(), overrides=QUICK_SALTATION,

@@ -16,40 +16,10 @@ from trajdb.simulate.des_events import EVENT_FLUID, EVENT_IMPACT, des_summary
 from trajdb.simulate.des_reference import simulate_des_reference
 from trajdb.simulate.validation import compare_means
 
-from .conftest import StandInModel
+from .conftest import ChaoticFlight, FixedFlight
 
 ROOT = Path(__file__).resolve().parents[1]
 TABLE53 = ROOT / "pipelines" / "table53.toml"
-
-
-class FixedFlight(StandInModel):
-    """A stand-in trajectory model: every flight lasts ``tau`` seconds and keeps its energy times ``gain``."""
-
-    def __init__(self, tau=0.1, gain=1.0):
-        self.tau = tau
-        self.gain = gain
-
-    def impact_arrays(self, e1, theta1, phi1, d, ustar, z0):
-        n = np.size(e1)
-        return {"e0": self.gain * np.asarray(e1, float), "theta0": np.full(n, 60.0), "phi0": np.zeros(n),
-                "t_impact": np.full(n, self.tau), "x_impact": np.zeros(n), "y_impact": np.zeros(n),
-                "z_max": np.zeros(n), "status": np.zeros(n, np.int8)}
-
-
-class ChaoticFlight(StandInModel):
-    """A stand-in trajectory model whose flights differ (t_impact ~ sqrt(e1)) and sometimes do not land
-    (theta1 > 79): streams that interleave.  Only +, *, %, sqrt: the same bits on every machine."""
-
-    def __init__(self, tau=0.03, gain=1.3):
-        self.tau = tau
-        self.gain = gain
-
-    def impact_arrays(self, e1, theta1, phi1, d, ustar, z0):
-        e1, theta1 = np.asarray(e1, float), np.asarray(theta1, float)
-        n = e1.size
-        return {"e0": self.gain * e1, "theta0": 20.0 + theta1 % 60.0, "phi0": 0.5 * np.asarray(phi1, float),
-                "t_impact": self.tau * np.sqrt(e1 / 1e-7), "x_impact": np.zeros(n), "y_impact": np.zeros(n),
-                "z_max": np.zeros(n), "status": np.where(theta1 > 79.0, 1, 0).astype(np.int8)}
 
 
 def _digest(ds):

@@ -11,47 +11,10 @@ from trajdb.impact import mean_n_ejected
 from trajdb import setup as C
 from trajdb.simulate.genealogy import run_genealogy, simulate_genealogy
 
-from .conftest import StandInModel
+from .conftest import SpyModel, VacuumModel
 
 ROOT = Path(__file__).resolve().parents[1]
 TABLE52 = ROOT / "pipelines" / "table52.toml"
-
-
-class VacuumModel(StandInModel):
-    """A cheap stand-in trajectory model: no gain, a fixed impact angle, the vacuum flight time."""
-
-    def __init__(self, gain=1.0, theta0=60.0):
-        self.gain = gain
-        self.theta0 = theta0
-        self.calls = 0
-
-    def impact_arrays(self, e1, theta1, phi1, d, ustar, z0):
-        self.calls += 1
-        e1 = np.asarray(e1, float)
-        m = 2650.0 * math.pi / 6 * np.asarray(d, float) ** 3
-        v = np.sqrt(2 * e1 / m)
-        t = 2 * v * np.cos(np.deg2rad(theta1)) / 9.81
-        n = e1.size
-        return {"e0": self.gain * e1, "theta0": np.full(n, self.theta0), "phi0": np.zeros(n),
-                "t_impact": t, "x_impact": np.zeros(n), "y_impact": np.zeros(n), "z_max": np.zeros(n),
-                "status": np.zeros(n, np.int8)}
-
-    def impact(self, *args):  # pragma: no cover - the fast path is used
-        raise AssertionError("impact_arrays should be used")
-
-    def describe(self):
-        return {"trajectory_model": "VacuumModel", "trajectory_model_repr": repr(self)}
-
-
-class SpyModel(VacuumModel):
-    """Reports narrow database ranges and fails if asked for any flight."""
-
-    def ranges(self):
-        return {"e1": (1e-9, 1e-5), "theta1": (10.0, 80.0), "phi1": (-90.0, 90.0), "d": (2e-4, 1e-3),
-                "ustar": (0.2, 0.7), "z0": (1e-3, 1e-3)}
-
-    def impact_arrays(self, *args):
-        raise AssertionError("a flight was asked for before the setup was checked")
 
 
 @pytest.fixture(scope="module")
@@ -231,12 +194,12 @@ def test_simulators_do_not_import_the_models_by_name():
 
 
 def test_every_model_has_the_declared_face(lookup):
-    from trajdb.trajectory import DirectTrajectories, TrajectoryModel
+    from trajdb.trajectory import DirectTrajectories
 
-    from .conftest import StandInModel
+    from .conftest import StandInModel, assert_trajectory_model
 
     for model in (lookup, DirectTrajectories(), VacuumModel(), SpyModel(), StandInModel()):
-        assert isinstance(model, TrajectoryModel), type(model).__name__
+        assert_trajectory_model(model)
     d = lookup.describe()
     assert d["trajectory_model"] == "TrajectoryLookup" and d["database"].endswith("test_surrogate.nc")
     assert DirectTrajectories().ranges() == {} and "integrator_method" in DirectTrajectories().describe()

@@ -12,7 +12,7 @@ import xarray as xr
 from trajdb.setup import check_coverage, load_saltation_config
 from trajdb.simulate.saltation import SaltationSimulation, run_saltation, saltation_height
 
-from .conftest import StandInModel
+from .conftest import RangesOnlyModel as _FakeLookup
 
 ROOT = Path(__file__).resolve().parents[1]
 TABLE51 = ROOT / "pipelines" / "table51.toml"
@@ -224,12 +224,6 @@ def test_unknown_section_and_wrong_algorithm():
         load_saltation_config({**doc, "genealogy": {}})
     with pytest.raises(ValueError, match="saltation"):
         load_saltation_config({**doc, "setup": {"algorithm": "des"}})
-
-
-class _FakeLookup(StandInModel):
-
-    def ranges(self):
-        return {"d": (2e-4, 1e-3), "ustar": (0.2, 0.7), "z0": (1e-3, 1e-3)}
 
 
 def test_bed_outside_lookup_range_is_an_error():

@@ -11,27 +11,11 @@ from trajdb.simulate.validation import (compare_means, comparison_rows, validate
                                         write_sim_validation)
 
 ROOT = Path(__file__).resolve().parents[1]
-from .conftest import StandInModel
+from .conftest import BiasedModel
 
 # A small version of the standard setups: four generations, DES to 1 s (statistics from 0.5 s).
 SMALL_GENEALOGY = {"genealogy.g_max": 4}
 SMALL_DES = {"des.t_final": 1.0, "des.t_transient": 0.5}
-
-
-class BiasedModel(StandInModel):
-    """A trajectory model that gives every grain 15 % more impact energy than the one it wraps."""
-
-    def __init__(self, model, factor=1.15):
-        self.model = model
-        self.factor = factor
-
-    def ranges(self):
-        return self.model.ranges()
-
-    def impact_arrays(self, *args):
-        out = dict(self.model.impact_arrays(*args))
-        out["e0"] = out["e0"] * self.factor
-        return out
 
 
 def test_compare_means():

@@ -11,7 +11,9 @@ import trajdb
 from trajdb.database import build_database, open_database
 from trajdb.grid import GridSpec
 from trajdb.surrogate import STATUS_OUTSIDE, TrajectoryLookup
-from trajdb.trajectory import DirectTrajectories, TrajectoryModel
+from trajdb.trajectory import DirectTrajectories
+
+from .conftest import assert_trajectory_model
 
 OUT = ("e0", "theta0", "phi0", "t_impact", "x_impact", "y_impact", "z_max")
 
@@ -35,8 +37,8 @@ def lookup(local_db):
 
 
 def test_is_a_trajectory_model(lookup):
-    assert isinstance(lookup, TrajectoryModel)
-    assert isinstance(DirectTrajectories(), TrajectoryModel)
+    assert_trajectory_model(lookup)
+    assert_trajectory_model(DirectTrajectories())
 
 
 def test_exact_at_grid_nodes(lookup, local_db, rng):
@@ -264,7 +266,7 @@ def test_fixed_equals_general_path(lookup, rng):
 
 def test_fixed_lookup_face(lookup, local_db, rng):
     fx = lookup.fixed(5e-4, 0.5, 1e-3)
-    assert isinstance(fx, TrajectoryModel)
+    assert_trajectory_model(fx)
     assert fx.ranges()["d"] == (5e-4, 5e-4) and fx.ranges()["phi1"] == (-40.0, 40.0)
     assert fx.describe()["trajectory_model"] == "FixedLookup" and "d = 0.0005 m" in fx.describe()["lookup_fixed"]
     assert 0 < fx.nbytes < lookup.nbytes
