@@ -22,11 +22,15 @@ def pytest_unconfigure(config):
         os.environ.pop("TRAJDB_CACHE_DIR", None)
 
 
-def interrupt_after(cmd, delay: float, timeout: float, cwd=None):
+def interrupt_after(cmd, delay: float, timeout: float, cwd=None, must_be_running: bool = False):
     """Start ``cmd``, send it SIGINT after ``delay`` s and wait up to ``timeout`` s: (return code, stderr,
     seconds from the signal to the exit), or None when it hung (then killed).  In the child SIGINT has its
     default action, as a terminal delivers it, even if this test run was started with SIGINT ignored (a
-    background job of a non-interactive shell), so Python installs its handler."""
+    background job of a non-interactive shell), so Python installs its handler.
+
+    With ``must_be_running`` a command that has already exited when the signal is due fails the test
+    (it would test nothing): the command is too short for the delay.
+    """
     import signal
     import subprocess
     import time
@@ -34,6 +38,10 @@ def interrupt_after(cmd, delay: float, timeout: float, cwd=None):
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=cwd,
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     time.sleep(delay)
+    if must_be_running and proc.poll() is not None:
+        _, err = proc.communicate()
+        pytest.fail(f"{' '.join(map(str, cmd))} exited (code {proc.returncode}) within "
+                    f"{delay} s, before the SIGINT it should handle: make the command longer. {err[-500:]}")
     proc.send_signal(signal.SIGINT)
     t0 = time.monotonic()
     try:

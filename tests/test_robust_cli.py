@@ -273,17 +273,15 @@ def test_multi_seed_des_prints_how_many_seeds_are_steady(sim_database, capsys):
 
 @pytest.mark.slow  # timing-sensitive real signals: `make test-all` (see the closing note of issue 14)
 @pytest.mark.parametrize("argv,delay", [
-    (["des", "--direct", "--seeds", "40", "--workers", "2", "--quiet"], 5.0),
-    (["saltation", "--set", "time.t_final=30", "--quiet"], 3.0),
-    (["genealogy", "--direct", "--seeds", "5000", "--quiet"], 3.0),  # one process
+    (["des", "--direct", "--seeds", "400", "--workers", "2", "--quiet"], 5.0),  # long runs: the signal comes
+    (["saltation", "--set", "time.t_final=300", "--quiet"], 3.0),                 # while they work
+    (["genealogy", "--direct", "--seeds", "50000", "--quiet"], 3.0),  # one process
 ])
 def test_every_command_interrupted_exits_130_without_traceback(argv, delay, tmp_path):
-    res = interrupt_after([sys.executable, "-m", "trajdb.cli", *argv], delay, 20, cwd=tmp_path)
+    res = interrupt_after([sys.executable, "-m", "trajdb.cli", *argv], delay, 20, cwd=tmp_path, must_be_running=True)
     if res is None:
         pytest.fail(f"{argv[0]} hung after SIGINT")
     returncode, err, took = res
-    if returncode == 0:
-        pytest.skip(f"{argv[0]} finished within {delay} s, before the signal")
     assert returncode != -signal.SIGINT, f"{argv[0]} was killed by SIGINT instead of handling it: {err}"
     assert returncode == 130, err
     assert "Traceback" not in err and err.strip().splitlines()[-1].startswith("trajdb: interrupted"), err
