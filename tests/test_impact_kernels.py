@@ -126,7 +126,8 @@ def test_impact_grains_is_the_impact_model(with_d0):
     e0 = rng.uniform(0.0, 1.0, n) ** 3 * 2e-6
     d0 = rng.uniform(2e-4, 4e-4, n) if with_d0 else np.full(n, 3e-4)
     a, b = np.random.default_rng(8), np.random.default_rng(8)
-    e1, th, ph, d, parent, n_ej = IK.impact_grains(*model.kernel_spec(), e0, d0, *IK.rng_pointers(a))
+    rows, parent, n_ej = IK.impact_grains(*model.kernel_spec(), e0, d0, *IK.rng_pointers(a))
+    e1, th, ph, d = rows[1:]
     res = model.impact(e0, 30.0, 0.0, b, d0=d0 if with_d0 else None)
     for got, want in ((e1, res.e1), (th, res.theta1), (ph, res.phi1), (d, res.d), (parent, res.parent),
                       (n_ej, res.n_ejected)):

@@ -21,7 +21,7 @@ Roles and kinds:
 
 * dissipation (:func:`dissipate`): :data:`DISSIPATION_UNIFORM` (Dissipation
   Model 1, Eq. 4.2), parameters (alpha_inf, alpha_sup); the draw of alpha
-  between two bounds (:func:`alpha_between`) serves every dissipation model;
+  between two bounds (:func:`alpha_of`) serves every dissipation model;
 * ejection (:func:`eject`, :func:`extract`): :data:`EJECTION_SEQUENTIAL`
   (Ejection Model 2, §4.2.2), parameters (e_min [J],);
 * angles (:func:`angles`): :data:`ANGLES_UNIFORM` (Eq. 4.7), parameters
@@ -39,8 +39,8 @@ import numpy as np
 from trajdb._jit import jit
 
 __all__ = ["CompiledModel", "rng_pointers", "bed_kernel_spec", "DISSIPATION_UNIFORM", "EJECTION_SEQUENTIAL",
-           "ANGLES_UNIFORM", "DIAMETERS_DIRAC", "alpha_between", "dissipate", "extract", "eject", "angles", "bed_diameters",
-           "place_diameters", "impact_grains"]
+           "ANGLES_UNIFORM", "DIAMETERS_DIRAC", "alpha_of", "alpha_between", "dissipate", "extract", "eject",
+           "angles", "bed_diameters", "place_diameters", "impact_grains"]
 
 DISSIPATION_UNIFORM = 1
 EJECTION_SEQUENTIAL = 1
@@ -86,24 +86,34 @@ def bed_kernel_spec(bed):
 # --------------------------------------------------------------------------
 
 @jit
+def alpha_of(lo, hi, u):
+    """alpha ~ U(lo, hi) as lo + (hi - lo) u, u ~ U[0, 1) (so alpha < hi): the dissipation models' draw
+    (Eqs. 4.2, 4.3) [1]."""
+    return lo + (hi - lo) * u
+
+
+@jit
 def alpha_between(lo, hi, nd, st):
-    """alpha ~ U(lo, hi) of every impact [1], as lo + (hi - lo) u with u ~ U[0, 1) drawn in order (so
-    alpha < hi): the dissipation models' draw (Eqs. 4.2, 4.3)."""
+    """alpha of every impact between its bounds (:func:`alpha_of`), one draw per impact in order [1]."""
     n = lo.size
     out = np.empty(n)
     for i in range(n):
-        out[i] = lo[i] + (hi[i] - lo[i]) * nd(st)
+        out[i] = alpha_of(lo[i], hi[i], nd(st))
     return out
 
 
 @jit
 def dissipate(kind, par, e0, nd, st):
-    """e0_post = alpha e0 of every impact [J] (Eq. 4.1).  :data:`DISSIPATION_UNIFORM`: alpha between the
-    fixed bounds (alpha_inf, alpha_sup) = par (Dissipation Model 1, Eq. 4.2; :func:`alpha_between`)."""
+    """e0_post = alpha e0 of every impact [J] (Eq. 4.1), one alpha drawn per impact in order.
+    :data:`DISSIPATION_UNIFORM`: alpha between the fixed bounds (alpha_inf, alpha_sup) = par (Dissipation
+    Model 1, Eq. 4.2)."""
     if kind != DISSIPATION_UNIFORM:
         raise ValueError("dissipate: unknown kind")
     n = e0.size
-    return alpha_between(np.full(n, par[0]), np.full(n, par[1]), nd, st) * e0
+    out = np.empty(n)
+    for i in range(n):
+        out[i] = alpha_of(par[0], par[1], nd(st)) * e0[i]
+    return out
 
 
 # --------------------------------------------------------------------------
@@ -208,18 +218,16 @@ def eject(kind, par, e_post, nd, st):
 # --------------------------------------------------------------------------
 
 @jit
-def angles(kind, par, m, nd, st):
-    """(theta1, phi1) [degree] of m leaving grains.  :data:`ANGLES_UNIFORM` (Eq. 4.7): theta1 =
-    theta_lo + (theta_hi - theta_lo) u of every grain, then phi1 likewise (numpy's ``uniform``)."""
-    theta = np.empty(m)
-    phi = np.empty(m)
+def angles(kind, par, theta, phi, nd, st):
+    """Fill ``theta`` and ``phi`` [degree] (theta1, phi1 of as many leaving grains).  :data:`ANGLES_UNIFORM`
+    (Eq. 4.7): theta1 = theta_lo + (theta_hi - theta_lo) u of every grain, then phi1 likewise (numpy's
+    ``uniform``)."""
     if kind != ANGLES_UNIFORM:
         raise ValueError("angles: unknown kind")
-    for k in range(m):
+    for k in range(theta.size):
         theta[k] = par[0] + par[1] * nd(st)
-    for k in range(m):
+    for k in range(phi.size):
         phi[k] = par[2] + par[3] * nd(st)
-    return theta, phi
 
 
 @jit
@@ -231,14 +239,13 @@ def bed_diameters(kind, par, n):
 
 
 @jit
-def place_diameters(parent, d0, d_bed):
-    """The diameters of the leaving grains (``parent``: impact of each, grouped): the rebound (the first of
-    its impact) keeps its impactor's diameter ``d0``, the ejecta take the bed's ``d_bed`` in order."""
-    m = parent.size
-    d = np.empty(m)
+def place_diameters(parent, d0, d_bed, d):
+    """Fill ``d`` with the diameters of the leaving grains (``parent``: impact of each, grouped): the
+    rebound (the first of its impact) keeps its impactor's diameter ``d0``, the ejecta take the bed's
+    ``d_bed`` in order."""
     prev = -1
     j = 0
-    for k in range(m):
+    for k in range(parent.size):
         i = parent[k]
         if i != prev:
             d[k] = d0[i]
@@ -246,19 +253,6 @@ def place_diameters(parent, d0, d_bed):
             d[k] = d_bed[j]
             j += 1
         prev = i
-    return d
-
-
-@jit
-def n_rebounds(parent):
-    """Number of impacts with a grain leaving (``parent`` grouped by impact)."""
-    c = 0
-    prev = -1
-    for k in range(parent.size):
-        if parent[k] != prev:
-            c += 1
-        prev = parent[k]
-    return c
 
 
 @jit
@@ -267,10 +261,19 @@ def impact_grains(kinds, pars, e0, d0, nd, st):
     dissipation of every impact, the ejections impact after impact, theta1 then phi1 of every grain, the
     bed's diameters of the ejecta (the rebound keeps ``d0``).  ``kinds``/``pars``: the roles' kinds and
     parameters (dissipation, ejection, angles, bed; :meth:`~trajdb.impact.ImpactModel.kernel_spec`).
-    Returns (e1, theta1, phi1, d, parent, N_ej per impact)."""
+
+    Returns (rows, parent, N_ej per impact): ``rows`` (5, M) holds e1 [J], theta1, phi1 [degree] and d [m]
+    of the M leaving grains in rows 1-4; row 0 is left to the caller (the DES's launch times).
+    """
     e_post = dissipate(kinds[0], pars[0], e0, nd, st)
     energies, parent, n_ej = eject(kinds[1], pars[1], e_post, nd, st)
     m = energies.size
-    theta, phi = angles(kinds[2], pars[2], m, nd, st)
-    d = place_diameters(parent, d0, bed_diameters(kinds[3], pars[3], m - n_rebounds(parent)))
-    return energies, theta, phi, d, parent, n_ej
+    rows = np.empty((5, m))
+    rows[1] = energies
+    angles(kinds[2], pars[2], rows[2], rows[3], nd, st)
+    n_reb = 0
+    for i in range(n_ej.size):
+        if n_ej[i] > 0:
+            n_reb += 1
+    place_diameters(parent, d0, bed_diameters(kinds[3], pars[3], m - n_reb), rows[4])
+    return rows, parent, n_ej

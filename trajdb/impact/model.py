@@ -85,7 +85,9 @@ class EjectionAngles:
         (the draws of ``rng.uniform(lo, hi, n)`` twice)."""
         n = check_size(n)
         check_rng(rng)
-        return angles(*self.kernel_spec(), n, *rng_pointers(rng))
+        theta, phi = np.empty(n), np.empty(n)
+        angles(*self.kernel_spec(), theta, phi, *rng_pointers(rng))
+        return theta, phi
 
 
 # --------------------------------------------------------------------------
@@ -354,5 +356,6 @@ class ImpactModel:
         if d0 is None:
             d = self.diameters.sample(m, rng)
         else:  # the rebound keeps its diameter
-            d = place_diameters(parent, d0, np.asarray(self.diameters.sample(int(m - is_rebound.sum()), rng), float))
+            d = np.empty(m)
+            place_diameters(parent, d0, np.asarray(self.diameters.sample(int(m - is_rebound.sum()), rng), float), d)
         return ImpactResult(energies, theta1, phi1, d, parent, is_rebound, n, e_post)

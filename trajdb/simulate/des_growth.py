@@ -124,18 +124,13 @@ def launch_impacts(s_i, s_f, kinds, pars, nd, st):
     arithmetic of :meth:`trajdb.impact.ImpactModel.impact` (:func:`trajdb.impact.kernels.impact_grains`).
     Returns the grains launched (roots, rows: launch time, e1, theta1, phi1, d) and N_ej of each impact;
     ``nd(st)`` is the Generator's next double (:func:`trajdb.impact.kernels.rng_pointers`)."""
-    e1, theta, phi, d, parent, n_ej = impact_grains(kinds, pars, s_f[1], s_f[4], nd, st)
-    m = e1.size
+    uf, parent, n_ej = impact_grains(kinds, pars, s_f[1], s_f[4], nd, st)
+    m = parent.size
     ui = np.empty(m, np.int64)
-    uf = np.empty((5, m))
     for k in range(m):
         i = parent[k]
         ui[k] = s_i[i]
         uf[0, k] = s_f[0, i]
-        uf[1, k] = e1[k]
-        uf[2, k] = theta[k]
-        uf[3, k] = phi[k]
-        uf[4, k] = d[k]
     return ui, uf, n_ej
 
 
