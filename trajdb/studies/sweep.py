@@ -148,6 +148,22 @@ def _read_part(path: Path) -> xr.Dataset | None:
         return None
 
 
+def _read_parts(parts: Path, n_cases: int, seeds: int, notify) -> dict[tuple[int, int], xr.Dataset]:
+    """The finished runs kept in ``parts``, by (case, seed index); a damaged one is removed (recomputed)."""
+    results = {}
+    for c in range(n_cases):
+        for i in range(seeds):
+            f = _part(parts, c, i)
+            if f.exists():
+                ds = _read_part(f)
+                if ds is None:
+                    notify(f"run {f.name} of {parts} is corrupt: recomputing it")
+                    f.unlink()
+                else:
+                    results[(c, i)] = ds
+    return results
+
+
 # --------------------------------------------------------------------------
 # Run
 # --------------------------------------------------------------------------
@@ -204,7 +220,8 @@ def run_sweep(sweep, *, seeds: int = 1, root_seed=None, out=None, per_run: bool 
     overrides : mapping, optional
         Dotted-key overrides of every case.
     keep_first : int
-        Keep the event log (DES) or the grains (genealogy) of the first ``keep_first`` seeds of each case.
+        Keep what a run can record (:attr:`~trajdb.simulate.registry.Simulator.record_what`: the event log
+        of a DES, the grains of a genealogy) for the first ``keep_first`` seeds of each case.
     progress : bool
         A progress bar over cases.
 
@@ -246,18 +263,7 @@ def run_sweep(sweep, *, seeds: int = 1, root_seed=None, out=None, per_run: bool 
         prepare_parts_folder(parts, manifest, made="runs", setup="sweep")
 
     n_cases = len(cases)
-    results: dict[tuple[int, int], xr.Dataset] = {}
-    if parts is not None:
-        for c in range(n_cases):
-            for i in range(seeds):
-                f = _part(parts, c, i)
-                if f.exists():
-                    ds = _read_part(f)
-                    if ds is None:
-                        notify(f"run {f.name} of {parts} is corrupt: recomputing it")
-                        f.unlink()
-                    else:
-                        results[(c, i)] = ds
+    results = _read_parts(parts, n_cases, seeds, notify) if parts is not None else {}
     todo = [(c, i) for c in range(n_cases) for i in range(seeds) if (c, i) not in results]
     done_cases = sum(all((c, i) in results for i in range(seeds)) for c in range(n_cases))
     bar = tqdm(total=n_cases, initial=done_cases, unit="case", desc=f"trajdb sweep {sw.name}",
