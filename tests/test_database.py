@@ -140,6 +140,7 @@ KILL_SCRIPT = textwrap.dedent("""
 """)
 
 
+@pytest.mark.slow  # three build processes, one killed; quick: the resume tests of test_robust_build.py
 def test_kill_and_resume_equals_clean_build(tmp_path):
     out = tmp_path / "k.nc"
     parts = tmp_path / "k.nc.parts"

@@ -172,6 +172,7 @@ def test_runaway_stops_at_the_particle_cap(table53, lookup):
     assert ev.attrs["stop_reason"] == "event_cap" and ev.attrs["n_events"] == 2000
 
 
+@pytest.mark.slow  # 24 runs for a statistic; quick: test_engine_reproduces_the_pure_python_engine_bit_for_bit
 def test_batched_engine_agrees_with_the_one_event_at_a_time_reference(table53, lookup):
     s = table53.replace({"des.t_final": 1.0, "des.t_transient": 0.5})
     n = 12

@@ -74,6 +74,7 @@ def test_family_records_the_interpolated_shape_and_states(small_map):
     assert "interpolated from Algorithm 1 at u* = [0.6]" in fam.source
 
 
+@pytest.mark.slow  # starts a 2-process tcp cluster; quick: test_cluster.py (tcp runner), the reuse tests here
 def test_a_two_worker_tcp_cluster_gives_the_same_map_and_reuses_the_families(small_map):
     from trajdb.cluster import local_cluster
 
@@ -103,6 +104,7 @@ def test_bad_axes_are_refused_before_work(tmp_path, field, value):
     assert not (tmp_path / "f").exists()
 
 
+@pytest.mark.slow  # the 6-cell quick map end to end; quick: test_flux_map_quick.py (4 cells, same writer)
 def test_make_flux_map_writes_figure_table_and_file(tmp_path):
     from trajdb.plots.study_maps import make_flux_map
 

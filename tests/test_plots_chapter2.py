@@ -155,6 +155,7 @@ def test_too_small_database_raises(tiny):
         c2.fig_contours(tiny.isel(theta1=[0]), "hop_length")
 
 
+@pytest.mark.slow  # all 29 figures; quick: test_make_chapter2_skips_..., the per-figure tests, test_plots_writer
 def test_make_chapter2(tiny_path, tmp_path):
     out = tmp_path / "figs"
     paths = c2.make_chapter2(tiny_path, out, dpi=40)

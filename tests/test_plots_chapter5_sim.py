@@ -64,6 +64,7 @@ def test_fig_5_22_and_table_5_4_from_datasets():
     assert md.count("\n") == 4 and "| (b) | x | 1.8 | 1.838 |" in md
 
 
+@pytest.mark.slow  # runs the Chapter 5 simulations; quick: the figure-from-dataset tests here
 def test_make_chapter5_sim_writes_everything(tmp_path, sim_database):
     from matplotlib import image
     from PIL import Image

@@ -137,6 +137,7 @@ def wheel_install(tmp_path_factory):
     return str(python), env, site
 
 
+@pytest.mark.slow  # builds a wheel, installs it and compiles its kernels afresh; quick: the preset and pyproject tests
 def test_wheel_install_works_outside_the_repository(wheel_install, tmp_path):
     python, env, site = wheel_install
     elsewhere = tmp_path / "elsewhere"

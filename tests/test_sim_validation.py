@@ -31,6 +31,7 @@ def test_compare_means():
     assert c["z"] == pytest.approx((3.0 - 11.0) / se) and c["within"] == 0
 
 
+@pytest.mark.slow  # 224 runs with direct integration; quick: test_the_comparison_detects_a_biased_model
 def test_lookup_and_direct_integration_are_indistinguishable(lookup, tmp_path):
     ds = validate_sim(seeds_genealogy=200, seeds_des=24, lookup=lookup, genealogy_overrides=SMALL_GENEALOGY,
                       des_overrides=SMALL_DES, root_seed=2026)

@@ -125,6 +125,7 @@ def test_clear_errors(local_db, tmp_path):
         TrajectoryLookup(ds, outside="clip")
 
 
+@pytest.mark.slow  # four interpreter starts; quick: the in-process query tests of test_robust_cli.py
 def test_cli_query_single_and_batch(local_db, tmp_path):
     base = [sys.executable, "-m", "trajdb.cli", "query", "--database", str(local_db)]
     r = subprocess.run(base + ["--e1", "5e-8", "--theta1", "45", "--phi1", "-10", "--d", "5e-4", "--ustar",

@@ -19,6 +19,7 @@ def _data(ds: xr.Dataset) -> xr.Dataset:
     return ds.drop_attrs(deep=False)
 
 
+@pytest.mark.slow  # starts a 2-process tcp cluster; quick: test_cluster.py (tcp runner), seeds-vs-workers tests
 def test_serial_and_a_two_worker_tcp_cluster_give_the_same_sweep_bit_for_bit(sim_database):
     from trajdb.cluster import local_cluster
 
