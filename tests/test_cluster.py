@@ -100,8 +100,15 @@ def test_threads_stop_while_a_task_runs():
         release.set()
 
 
-def test_interrupt_flag_turns_the_first_sigint_into_a_flag_and_restores_the_handler():
-    before = signal.getsignal(signal.SIGINT)
+@pytest.fixture
+def sigint_default():
+    """SIGINT with Python's own handler during the test (a test run started in the background has it ignored)."""
+    old = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, old)
+
+
+def test_interrupt_flag_turns_the_first_sigint_into_a_flag_and_restores_the_handler(sigint_default):
     with interrupt_flag() as flag:
         assert not flag.is_set()
         os.kill(os.getpid(), signal.SIGINT)
@@ -112,7 +119,19 @@ def test_interrupt_flag_turns_the_first_sigint_into_a_flag_and_restores_the_hand
         with pytest.raises(KeyboardInterrupt):  # a second Ctrl-C interrupts at once
             os.kill(os.getpid(), signal.SIGINT)
             time.sleep(5)
-    assert signal.getsignal(signal.SIGINT) is before
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_interrupt_flag_leaves_an_ignored_sigint_ignored():
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        with interrupt_flag() as flag:
+            assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.1)
+            assert not flag.is_set()
+    finally:
+        signal.signal(signal.SIGINT, old)
 
 
 def test_interrupt_flag_outside_the_main_thread_installs_nothing():
