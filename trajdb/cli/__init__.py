@@ -1,0 +1,215 @@
+"""The ``trajdb`` command line: thin wrappers that parse, call the library, print.
+
+One module per command or group of commands; this one builds the parser and runs ``main``.
+
+Bad input prints one line ``trajdb: error: ...`` and exits with code 2,
+without a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+
+from trajdb.cli._common import (COUNT, SEED, UsageError, _add_ejection_args, _add_overwrite, _add_run_args,
+                                _one_line, _Parser)
+from trajdb.cli.calibrate import _cmd_calibrate_impact
+from trajdb.cli.database import _cmd_build, _cmd_integrate, _cmd_query, _cmd_validate
+from trajdb.cli.figures import _cmd_figures
+from trajdb.cli.presets import _cmd_presets
+from trajdb.cli.simulate import _cmd_sampler, _cmd_saltation, _cmd_validate_sim, _steady_text  # noqa: F401 (tests)
+from trajdb.cli.sweep import _cmd_sweep
+
+__all__ = ["main", "build_parser", "UsageError"]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="trajdb", description="Trajectories of windblown sand grains.")
+    p.add_argument("-v", "--verbose", action="store_true", help="log progress at INFO level")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    pi = sub.add_parser("integrate", help="integrate one grain from ejection to impact")
+    _add_ejection_args(pi)
+    pi.add_argument("--method", choices=["newmark", "adaptive"], default="newmark")
+    pi.add_argument("--rule", choices=["linear", "log10"], default=None,
+                    help="e-axis of the Table 2.2 time-step rule (newmark; default linear)")
+    pi.add_argument("--dt", type=float, default=None, help="fixed time step [s] instead of the rule (newmark)")
+    pi.add_argument("--rtol", type=float, default=None, help="relative tolerance (adaptive)")
+    pi.add_argument("--t-max", type=float, default=20.0, help="give up after this flight time [s]")
+    pi.add_argument("--path-out", metavar="FILE.nc", help="write the full path to this NetCDF file")
+    _add_overwrite(pi)
+    pi.set_defaults(func=_cmd_integrate)
+
+    pb = sub.add_parser("build", help="build a trajectory database over a grid (NetCDF)")
+    pb.add_argument("--grid", required=True, help="grid TOML or preset name, e.g. table21")
+    pb.add_argument("--out", required=True, help="output NetCDF file, e.g. data/table21.nc")
+    pb.add_argument("--method", choices=["newmark", "adaptive"], default="newmark")
+    pb.add_argument("--rule", choices=["linear", "log10"], default="linear",
+                    help="e-axis of the Table 2.2 time-step rule (newmark)")
+    pb.add_argument("--t-max", type=float, default=None, help="give up after this flight time [s]")
+    pb.add_argument("--scheduler", default=None,
+                    help="threads (default), processes, synchronous, or a dask.distributed "
+                         "address such as tcp://host:8786")
+    pb.add_argument("--workers", type=COUNT, default=None, help="local threads/processes (default: all cores)")
+    pb.add_argument("--worker-timeout", type=float, default=None, metavar="SECONDS",
+                    help="tcp:// cluster: stop (finished parts kept) after this long without a worker "
+                         "(default: wait, saying so)")
+    pb.add_argument("--dashboard", action="store_true",
+                    help="start dask's dashboard on 127.0.0.1:8787 (local clusters; off by default)")
+    pb.add_argument("--overwrite", action="store_true", help="replace an existing output file")
+    pb.add_argument("--quiet", action="store_true", help="no progress bar (and no dask log lines)")
+    pb.set_defaults(func=_cmd_build)
+
+    pq = sub.add_parser("query", help="impact states from a database by interpolation (the lookup)")
+    pq.add_argument("--database", required=True, help="trajectory database (NetCDF)")
+    for k, h in (("e1", "ejection energy [J]"), ("theta1", "ejection angle from the vertical [degree]"),
+                 ("phi1", "ejection angle from the wind [degree]"), ("d", "grain diameter [m]"),
+                 ("ustar", "shear velocity [m/s]"), ("z0", "roughness length [m]")):
+        pq.add_argument(f"--{k}", type=float, default=None, help=h)
+    pq.add_argument("--in", dest="infile", help="CSV of points with header e1,theta1,phi1,d,ustar,z0")
+    pq.add_argument("--out", help="result file for --in: .csv or .nc")
+    pq.add_argument("--outside", choices=["raise", "nan", "integrate"], default="raise",
+                    help="what to do outside the database grid")
+    pq.add_argument("--json", action="store_true", help="print JSON (single point)")
+    _add_overwrite(pq)
+    pq.set_defaults(func=_cmd_query)
+
+    pv = sub.add_parser("validate", help="measure the lookup's accuracy against direct integration")
+    pv.add_argument("--database", required=True, help="trajectory database (NetCDF)")
+    pv.add_argument("--n", type=COUNT, default=5000, help="random ejections (default 5000)")
+    pv.add_argument("--seed", type=SEED, default=0, help="seed of the random ejections")
+    pv.add_argument("--out-dir", default="figures/validation", help="where the table and figure go")
+    pv.set_defaults(func=_cmd_validate)
+
+    ps = sub.add_parser("saltation", help="Algorithm 1: the full Lagrangian saltation simulation")
+    _add_run_args(ps, "table51.toml", seed_help="seed of the run (several: seed, seed+1, ...)")
+    ps.add_argument("--checkpoint", help="checkpoint file (restarts from it when it exists)")
+    ps.add_argument("--checkpoint-every", type=float, default=None, help="wall-clock seconds between checkpoints")
+    ps.add_argument("--max-particles", type=COUNT, default=None, help="stop a runaway growth at this many grains")
+    ps.set_defaults(func=_cmd_saltation)
+
+    for name, helptext, default in (
+            ("genealogy", "Algorithm 2: genealogy trees of saltating grains", "table52.toml"),
+            ("des", "Algorithm 3: discrete-event simulation of the number of grains", "table53.toml")):
+        pg = sub.add_parser(name, help=helptext)
+        _add_run_args(pg, default, seed_help="root seed (run i uses SeedSequence(seed).spawn(seeds)[i])")
+        pg.add_argument("--database", default=None, help="trajectory database of the lookup")
+        pg.add_argument("--direct", action="store_true", help="integrate directly instead of the lookup")
+        pg.set_defaults(func=_cmd_sampler)
+
+    pvs = sub.add_parser("validate-sim", help="the validation path: surrogate vs direct integration in a simulation")
+    pvs.add_argument("algorithm", choices=["saltation", "genealogy", "des"])
+    pvs.add_argument("--config", default=None, help="setup TOML (default: the standard setup)")
+    pvs.add_argument("--database", default=None, help="trajectory database of the lookup")
+    pvs.add_argument("--seed", type=SEED, default=None, help="seed (saltation) or root seed (genealogy/des)")
+    pvs.add_argument("--seeds", type=COUNT, default=None, help="genealogy/des: runs per trajectory model (200)")
+    pvs.add_argument("--workers", type=COUNT, default=1, help="genealogy/des: processes")
+    pvs.add_argument("--max-pairs", type=COUNT, default=5000, help="saltation: flights compared")
+    pvs.add_argument("--out", default=None, help="output NetCDF file")
+    _add_overwrite(pvs)
+    pvs.add_argument("--quiet", action="store_true")
+    pvs.set_defaults(func=_cmd_validate_sim)
+
+    pc = sub.add_parser("calibrate-impact", help="fit an impact model's free parameters to measured impacts "
+                                                 "and write it as an [impact] preset")
+    pc.add_argument("--model", choices=["kok_renno_2009", "thesis"], default="kok_renno_2009")
+    pc.add_argument("--free", default=None,
+                    help="comma-separated parameters to fit (default: kok_renno_2009 alpha_r2_mean,rebound_angle; "
+                         "thesis dissipation.alpha0_inf,dissipation.alpha0_sup,dissipation.v_sup,ejection.e_min)")
+    pc.add_argument("--start", default=None,
+                    help="TOML with the [impact] table to start from (its other values stay fixed); default: the "
+                         "model's defaults on a 242 um bed")
+    pc.add_argument("--sources", default=None, help="comma-separated experiments to use (default: all)")
+    pc.add_argument("--quantities", default=None,
+                    help="comma-separated: restitution, restitution_std, rebound_angle, n_ejecta, ejecta_speed")
+    pc.add_argument("--max-angle", type=float, default=None,
+                    help="use impacts at most this steep [degree from the horizontal]; saltation hits at 10-15")
+    pc.add_argument("--measurements", default=None,
+                    help="experiments.json (default ../shared/reference/experiments.json beside the checkout)")
+    pc.add_argument("--n", type=COUNT, default=4000, help="Monte Carlo impacts per observation (thesis model)")
+    pc.add_argument("--out", required=True, help="preset TOML to write")
+    pc.add_argument("--report", default=None, help="Markdown report (default: beside --out, .md)")
+    _add_overwrite(pc)
+    pc.set_defaults(func=_cmd_calibrate_impact)
+
+    pf = sub.add_parser("figures", help="regenerate the figures of a thesis chapter, or of the wind-feedback "
+                                        "studies (feedback: steady states over u*; validation: against measurements; "
+                                        "impact: impact models against measured impacts; map: Algorithm 3 over "
+                                        "(alpha_sup, e_min) on a local cluster; fluxmap: Q over (u*, d) on the "
+                                        "DES path with feedback, on a local cluster)")
+    pf.add_argument("chapter", choices=["chapter2", "chapter4", "chapter5", "feedback", "validation", "impact", "map",
+                                            "fluxmap"])
+    pf.add_argument("--database", default=None,
+                    help="trajectory database (chapter2: the Table 2.1 database of `make database`; chapter5: "
+                         "the surrogate database of `make database`)")
+    pf.add_argument("--out", default=None, help="output folder (default figures/<chapter>)")
+    pf.add_argument("--format", action="append", choices=["png", "pdf"], default=None,
+                    help="chapter2: image format(s), png by default")
+    pf.add_argument("--seed", type=SEED, default=None, help="chapter4: seed of the Monte Carlo runs; fluxmap: seed of the runs (0)")
+    pf.add_argument("--quick", action="store_true",
+                    help="chapter5, feedback, validation, map, fluxmap: fewer seeds, points and shorter runs "
+                         "(a quick look)")
+    pf.add_argument("--measurements", default=None,
+                    help="validation, impact: experiments.json (default ../shared/reference/experiments.json beside the "
+                         "checkout)")
+    pf.add_argument("--config", default=None,
+                    help="validation: the Algorithm 1 preset (default pipelines/feedback/quartz242.toml)")
+    pf.add_argument("--workers", type=COUNT, default=1,
+                    help="feedback, validation: processes over runs; map, fluxmap: worker processes of their local "
+                         "cluster (1: no cluster)")
+    pf.add_argument("--families", default=None,
+                    help="feedback, fluxmap: folder of the wind families of the DES path (kept and reused; default "
+                         "OUT/families)")
+    pf.add_argument("--quiet", action="store_true", help="no progress bars")
+    pf.set_defaults(func=_cmd_figures)
+
+    pw = sub.add_parser("sweep", help="run every case of a sweep file (genealogy, des or saltation) as tasks on a "
+                                      "dask scheduler, gathered into one NetCDF file with a case dimension")
+    pw.add_argument("--config", required=True, help="sweep TOML or preset name, e.g. sweeps/fig5_22")
+    pw.add_argument("--set", action="append", metavar="KEY=VALUE", help="override every case, e.g. des.t_final=1")
+    pw.add_argument("--seeds", type=COUNT, default=1, help="runs per case (default 1)")
+    pw.add_argument("--seed", type=SEED, default=None,
+                    help="root seed (genealogy/des: SeedSequence(seed).spawn(seeds); saltation: seed, seed+1, ...)")
+    pw.add_argument("--scheduler", default="synchronous",
+                    help="synchronous (default: here), threads, processes, or a dask.distributed address such as "
+                         "tcp://host:8786")
+    pw.add_argument("--workers", type=COUNT, default=None, help="local threads/processes (default: all cores)")
+    pw.add_argument("--worker-timeout", type=float, default=None, metavar="SECONDS",
+                    help="tcp:// cluster: stop (finished runs kept) after this long without a worker")
+    pw.add_argument("--database", default=None, help="trajectory database of the lookup (genealogy, des)")
+    pw.add_argument("--out", default=None, metavar="DIR",
+                    help="folder of the gathered file DIR/<sweep name>.nc (finished runs kept for a rerun)")
+    pw.add_argument("--per-run", action="store_true", help="also write each case's runs to DIR/<name>_case<i>.nc")
+    _add_overwrite(pw)
+    pw.add_argument("--quiet", action="store_true", help="no progress bar")
+    pw.set_defaults(func=_cmd_sweep)
+
+    pp = sub.add_parser("presets", help="list the shipped setups, grids and sweeps: names for --config and --grid")
+    pp.set_defaults(func=_cmd_presets)
+    return p
+
+
+def main(argv=None) -> int:
+    from trajdb.cluster import ClusterError
+
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+        logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
+                            format="%(levelname)s %(name)s: %(message)s")
+        if not args.verbose:  # dask.distributed logs cluster start-up at INFO by default
+            for name in ("distributed", "distributed.scheduler", "distributed.worker", "distributed.core",
+                         "distributed.http.proxy", "distributed.nanny"):
+                logging.getLogger(name).setLevel(logging.WARNING)
+        args.func(args)
+    except (UsageError, ValueError, OSError, MemoryError) as exc:  # bad input, and OS errors on the paths given
+        print(f"trajdb: error: {_one_line(exc)}", file=sys.stderr)
+        return 2
+    except ClusterError as exc:  # the cluster went away: not bad input, but no traceback either
+        print(f"trajdb: error: {_one_line(exc)}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt as exc:
+        print("trajdb: interrupted" + (f" ({_one_line(exc)})" if str(exc) else ""), file=sys.stderr)
+        return 130
+    return 0

@@ -1,0 +1,108 @@
+"""What the ``trajdb`` commands share: the one-line usage error, the parser class, argument types and
+helpers, the output policy and the printing of one impact state."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import re
+
+
+class UsageError(Exception):
+    """A bad argument: reported in one line, exit code 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        # let "--e1 -1e-7" reach the range check instead of looking like an option
+        self._negative_number_matcher = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$|^-(inf|nan)$")
+
+    def error(self, message):  # one line, exit 2 (argparse prints usage + error otherwise)
+        raise UsageError(message)
+
+
+def _int_at_least(lo: int):
+    """An argparse type: an integer >= lo (argparse names the option in its message)."""
+    def parse(text):
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be an integer >= {lo}, got {text!r}") from None
+        if v < lo:
+            raise argparse.ArgumentTypeError(f"must be an integer >= {lo}, got {v}")
+        return v
+    parse.__name__ = f"integer >= {lo}"
+    return parse
+
+
+SEED = _int_at_least(0)
+COUNT = _int_at_least(1)
+
+
+def _check_out(args, attr: str = "out", option: str = "--out", suffixes=(".nc",)):
+    """The one output policy: a file with the right suffix, refused if it exists unless --overwrite."""
+    from trajdb.io import check_output_path
+
+    path = getattr(args, attr)
+    if path is not None:
+        check_output_path(path, option, suffixes, overwrite=getattr(args, "overwrite", False))
+    return path
+
+
+def _add_overwrite(p):
+    p.add_argument("--overwrite", action="store_true", help="replace an existing output file")
+
+
+def _add_ejection_args(p):
+    p.add_argument("--e1", type=float, required=True, help="ejection energy [J]")
+    p.add_argument("--theta1", type=float, required=True, help="ejection angle from the vertical [degree]")
+    p.add_argument("--phi1", type=float, required=True, help="ejection angle from the wind [degree]")
+    p.add_argument("--d", type=float, required=True, help="grain diameter [m]")
+    p.add_argument("--ustar", type=float, required=True, help="shear velocity [m/s]")
+    p.add_argument("--z0", type=float, required=True, help="roughness length [m]")
+    p.add_argument("--json", action="store_true", help="print JSON instead of a table")
+
+
+def _print_result(ds, as_json):
+    names = [k for k in ("e0", "theta0", "phi0", "t_impact", "x_impact", "y_impact", "z_max", "status")
+             if k in ds]
+    values = {}
+    for k in names:
+        v = ds[k].values.item()
+        values[k] = int(v) if k == "status" else (None if isinstance(v, float) and math.isnan(v) else float(v))
+    if as_json:
+        print(json.dumps(values))
+    else:
+        for k in names:
+            units = ds[k].attrs.get("units", "")
+            if k == "status":  # say what it means
+                a = ds[k].attrs
+                meanings = dict(zip((int(v) for v in a.get("flag_values", [])), a.get("flag_meanings", "").split()))
+                units = meanings.get(values[k], "")
+            print(f"{k:9s} {values[k]!s:>24s} {units}")
+
+
+
+def _add_run_args(p, preset: str, seed_help: str):
+    """The options every simulator command takes: setup, overrides, seeds, workers, output, quiet."""
+    from trajdb.paths import preset_path
+
+    p.add_argument("--config", default=str(preset_path(preset)),
+                   help=f"setup TOML or preset name (default {preset.removesuffix('.toml')}; "
+                        "`trajdb presets` lists them)")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="override a setup value, e.g. --set flow.ustar=0.6 (repeatable)")
+    p.add_argument("--seeds", type=COUNT, default=1, help="independent runs (default 1)")
+    p.add_argument("--seed", type=SEED, default=None, help=seed_help)
+    p.add_argument("--workers", type=COUNT, default=1, help="processes for several seeds (results do not change)")
+    p.add_argument("--out", default=None, help="output NetCDF file")
+    _add_overwrite(p)
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split()) or type(exc).__name__
+

@@ -1,0 +1,113 @@
+"""The simulator commands: ``trajdb saltation``, ``genealogy``, ``des`` and ``validate-sim``."""
+
+from __future__ import annotations
+
+from trajdb.cli._common import UsageError, _check_out
+
+
+def _check_runs(args):
+    _check_out(args)
+
+
+def _steady_text(ds) -> str:
+    """"yes (t_final)" for one run; "2 of 3 seeds (stop: t_final x2, particle_cap x1)" for several."""
+    a = ds.attrs
+    n = int(a.get("n_seeds", 1))
+    if n > 1:
+        k = int(a.get("n_steady", n * int(a["steady_state"])))
+        reasons = ""
+        if "stop_reason" in ds:
+            import collections
+
+            counts = collections.Counter(str(r) for r in ds["stop_reason"].values.ravel())
+            reasons = " (stop: " + ", ".join(f"{r} x{c}" for r, c in counts.items()) + ")"
+        return f"{k} of {n} seeds{reasons}"
+    reason = a.get("stop_reason", "")
+    return ("yes" if int(a["steady_state"]) else "no") + (f" ({reason})" if reason else "")
+
+
+def _cmd_saltation(args):
+    from trajdb.setup import parse_assignments
+    from trajdb.simulate.saltation import run_saltation
+
+    _check_runs(args)
+    if args.checkpoint_every is not None and args.checkpoint is None:
+        raise UsageError("--checkpoint-every needs --checkpoint FILE")
+    if args.checkpoint_every is not None and not args.checkpoint_every > 0:
+        raise UsageError(f"--checkpoint-every = {args.checkpoint_every} must be > 0 seconds")
+    if args.seeds > 1 and args.checkpoint is not None:
+        raise UsageError(f"--checkpoint is for a single run; got --seeds {args.seeds}")
+    ds = run_saltation(args.config, seed=args.seed or 0, out=args.out, checkpoint=args.checkpoint,
+                       checkpoint_every=args.checkpoint_every, progress=not args.quiet,
+                       max_particles=args.max_particles, overrides=parse_assignments(args.set) or None,
+                       seeds=args.seeds, workers=args.workers)
+    if ds is None:
+        return
+    a = ds.attrs
+    what = f"mean over {a['n_seeds']} seeds: " if a.get("n_seeds", 1) > 1 else ""
+    print(f"{what}Q = {a['Q']:.4g} kg m-1 s-1, saltation height = {a['saltation_height']:.4g} m, "
+          f"steady state: {_steady_text(ds)}")
+    if args.out:
+        print(f"wrote {args.out}")
+
+
+def _cmd_validate_sim(args):
+    _check_out(args)
+    if args.algorithm == "saltation":
+        from trajdb.simulate.saltation.validation import run_validate_sim
+
+        from trajdb.paths import preset_path
+
+        ds = run_validate_sim(args.config or preset_path("table51.toml"), seed=args.seed or 0, out=args.out,
+                              max_pairs=args.max_pairs, progress=not args.quiet)
+        a = ds.attrs
+        print(f"{a['n_pairs_compared']} of {a['n_pairs_recorded']} ejection -> impact pairs of Algorithm 1 "
+              f"(dt = {a['algorithm1_dt_s']} s); errors: median |.| / p05 / p95")
+        print("| comparison | e0 (relative) | theta0 [degree] | flight time (relative) |")
+        print("|---|---|---|---|")
+        labels = {"sim_model": "Algorithm 1 vs trajectory model", "sim_ref": "Algorithm 1 vs adaptive",
+                  "model_ref": "trajectory model vs adaptive"}
+        for c, label in labels.items():
+            if f"{c}_e0_rel_median_abs" not in a:
+                continue
+            cells = [f"{a[f'{c}_{q}_median_abs']:.2e} / {a[f'{c}_{q}_p05']:.2e} / {a[f'{c}_{q}_p95']:.2e}"
+                     for q in ("e0_rel", "theta0_abs", "t_flight_rel")]
+            print(f"| {label} | " + " | ".join(cells) + " |")
+        if args.out:
+            print(f"wrote {args.out}")
+    else:
+        from trajdb.simulate.validation import run_validate_sim as run_validate_samplers
+        from trajdb.simulate.validation import validation_markdown
+
+        kw = {} if args.seed is None else {"root_seed": args.seed}
+        ds = run_validate_samplers(args.algorithm, config=args.config, out=args.out, seeds=args.seeds,
+                                   database=args.database, progress=not args.quiet, workers=args.workers, **kw)
+        print(validation_markdown(ds), end="")
+        if args.out:
+            print(f"wrote {args.out}")
+
+
+def _cmd_sampler(args):
+    from trajdb.setup import parse_assignments
+    from trajdb.simulate import DEFAULT_ROOT_SEED, run_des, run_genealogy
+
+    _check_runs(args)
+    overrides = parse_assignments(args.set)
+    if args.direct:
+        overrides["trajectory.model"] = "direct"
+    fn = run_genealogy if args.command == "genealogy" else run_des
+    ds = fn(args.config, seeds=args.seeds, out=args.out, database=args.database, workers=args.workers,
+            root_seed=DEFAULT_ROOT_SEED if args.seed is None else args.seed, overrides=overrides or None)
+    if args.command == "genealogy":
+        import numpy as np
+
+        n = ds["N"].values
+        mean = n.mean(axis=0) if n.ndim > 1 else n
+        print("mean N(g) over seeds: " + " ".join(f"{v:.4g}" for v in np.atleast_1d(mean)))
+    else:
+        a = ds.attrs
+        print(f"mean N = {a['mean_N']:.4g}, N_in = {a['N_in']:.4g}, f_in = {a['f_in']:.4g} Hz, "
+              f"f_out = {a['f_out']:.4g} Hz, N_in*f_in = {a['N_in'] * a['f_in']:.4g} Hz, steady state: "
+              f"{_steady_text(ds)}")
+    if args.out:
+        print(f"wrote {args.out}")
