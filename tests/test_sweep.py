@@ -133,18 +133,26 @@ def test_cli_sweep_writes_the_gathered_file_and_refuses_to_overwrite(sim_databas
 def test_every_setup_finds_its_simulator_in_the_registry():
     from trajdb.setup import load_setup
     from trajdb.simulate.registry import SIMULATORS, get_simulator, simulator_for, simulator_names
+    from trajdb.simulate.validation import VALIDATION_PATHS, validation_path
 
     assert simulator_for(load_setup("table52")).name == "genealogy"
     assert simulator_for(load_setup("table53")).name == "des"
     assert simulator_for(load_setup("table53", {"flow.feedback": "kok2009"})).name == "des_feedback"
     assert simulator_for(load_setup("table51")).name == "saltation"
     assert set(SIMULATORS) == {"genealogy", "des", "des_feedback", "saltation"}
-    assert simulator_names(validating=True) == ["genealogy", "des", "saltation"]
+    assert simulator_names() == ["genealogy", "des", "des_feedback", "saltation"]
+    assert list(VALIDATION_PATHS) == ["genealogy", "des", "saltation"]
+    assert set(VALIDATION_PATHS) <= set(SIMULATORS)
+    from trajdb.cli import build_parser  # the command line offers exactly the simulators with a validation path
+
+    sub = next(a for a in build_parser()._actions if getattr(a, "choices", None) and "validate-sim" in a.choices)
+    algo = next(a for a in sub.choices["validate-sim"]._actions if a.dest == "algorithm")
+    assert set(algo.choices) == set(VALIDATION_PATHS)
     assert not get_simulator("saltation").needs_model and get_simulator("des").needs_model
     with pytest.raises(ValueError, match="not known; allowed"):
         get_simulator("algorithm4")
     with pytest.raises(ValueError, match="no validation path"):
-        get_simulator("des_feedback").validate()
+        validation_path("des_feedback")
 
 
 def test_one_function_gives_every_simulator_its_seeds():

@@ -52,39 +52,15 @@ def _cmd_saltation(args):
 
 
 def _cmd_validate_sim(args):
+    from trajdb.simulate.validation import validation_path
+
     _check_out(args)
-    if args.algorithm == "saltation":
-        from trajdb.simulate.saltation.validation import run_validate_sim
-
-        from trajdb.paths import preset_path
-
-        ds = run_validate_sim(args.config or preset_path("table51.toml"), seed=args.seed or 0, out=args.out,
-                              max_pairs=args.max_pairs, progress=not args.quiet)
-        a = ds.attrs
-        print(f"{a['n_pairs_compared']} of {a['n_pairs_recorded']} ejection -> impact pairs of Algorithm 1 "
-              f"(dt = {a['algorithm1_dt_s']} s); errors: median |.| / p05 / p95")
-        print("| comparison | e0 (relative) | theta0 [degree] | flight time (relative) |")
-        print("|---|---|---|---|")
-        labels = {"sim_model": "Algorithm 1 vs trajectory model", "sim_ref": "Algorithm 1 vs adaptive",
-                  "model_ref": "trajectory model vs adaptive"}
-        for c, label in labels.items():
-            if f"{c}_e0_rel_median_abs" not in a:
-                continue
-            cells = [f"{a[f'{c}_{q}_median_abs']:.2e} / {a[f'{c}_{q}_p05']:.2e} / {a[f'{c}_{q}_p95']:.2e}"
-                     for q in ("e0_rel", "theta0_abs", "t_flight_rel")]
-            print(f"| {label} | " + " | ".join(cells) + " |")
-        if args.out:
-            print(f"wrote {args.out}")
-    else:
-        from trajdb.simulate.validation import run_validate_sim as run_validate_samplers
-        from trajdb.simulate.validation import validation_markdown
-
-        kw = {} if args.seed is None else {"root_seed": args.seed}
-        ds = run_validate_samplers(args.algorithm, config=args.config, out=args.out, seeds=args.seeds,
-                                   database=args.database, progress=not args.quiet, workers=args.workers, **kw)
-        print(validation_markdown(ds), end="")
-        if args.out:
-            print(f"wrote {args.out}")
+    validate, text = validation_path(args.algorithm)
+    ds = validate(args.config, out=args.out, seeds=args.seeds, seed=args.seed, database=args.database,
+                  progress=not args.quiet, workers=args.workers, max_pairs=args.max_pairs)
+    print(text(ds), end="")
+    if args.out:
+        print(f"wrote {args.out}")
 
 
 def _cmd_sampler(args):

@@ -1,4 +1,4 @@
-"""The simulators behind one table: how each is set up, run over seeds, summarised and validated.
+"""The simulators behind one table: how each is set up, run over seeds and summarised.
 
 Every simulator is a :class:`Simulator` in :data:`SIMULATORS`, keyed by its
 name: ``"genealogy"`` (Algorithm 2), ``"des"`` (Algorithm 3),
@@ -19,8 +19,10 @@ with the simulator's ``seed_policy``: ``"spawn"``
 (the integer ``root_seed + i``, Algorithm 1, whose runs are addressed by an
 integer seed in checkpoints and on the command line).
 
-The simulators are imported when an entry is used, so this table sits
-beside them without an import cycle.
+The simulators are imported when an entry is used, so importing this table
+costs nothing.  The validation paths (``trajdb validate-sim``) build on the
+simulators and live a layer above, in :mod:`trajdb.simulate.validation`
+(:data:`~trajdb.simulate.validation.VALIDATION_PATHS`).
 """
 
 from __future__ import annotations
@@ -107,45 +109,13 @@ def _units_saltation():
             "particle_steps": ("1", "grain-steps computed")}
 
 
-def _validate_samplers(name):
-    def validate(config=None, *, out=None, seeds=None, seed=None, database=None, progress=True, workers=1,
-                 max_pairs=None):
-        from trajdb.simulate.validation import run_validate_sim
-
-        kw = {} if seed is None else {"root_seed": seed}
-        return run_validate_sim(name, config=config, out=out, seeds=seeds, database=database, progress=progress,
-                                workers=workers, **kw)
-    return validate
-
-
-def _validate_saltation(config=None, *, out=None, seeds=None, seed=None, database=None, progress=True, workers=1,
-                        max_pairs=5000):
-    from trajdb.paths import preset_path
-    from trajdb.simulate.saltation.validation import run_validate_sim
-
-    return run_validate_sim(config or preset_path("table51.toml"), seed=seed or 0, out=out, max_pairs=max_pairs,
-                            progress=progress)
-
-
-def _text_samplers(ds):
-    from trajdb.simulate.validation import validation_markdown
-
-    return validation_markdown(ds)
-
-
-def _text_saltation(ds):
-    from trajdb.simulate.saltation.validation import validation_table
-
-    return validation_table(ds)
-
-
 # --------------------------------------------------------------------------
 # The table
 # --------------------------------------------------------------------------
 
 @dataclass(frozen=True)
 class Simulator:
-    """One simulator: what it runs, how its runs are seeded, combined, summarised and validated.
+    """One simulator: what it runs, how its runs are seeded, combined and summarised.
 
     Attributes
     ----------
@@ -177,8 +147,6 @@ class Simulator:
     simulate: Callable
     _combine: Callable
     _units: Callable[[], dict]
-    _validate: Callable | None = None
-    _validation_text: Callable | None = None
 
     # -- seeds ---------------------------------------------------------------
     def root(self, root_seed=None):
@@ -211,40 +179,23 @@ class Simulator:
         """Summary numbers of a run (its global attributes): name -> (units, long name)."""
         return self._units()
 
-    # -- validation ----------------------------------------------------------
-    @property
-    def can_validate(self) -> bool:
-        return self._validate is not None
-
-    def validate(self, config=None, **kwargs) -> xr.Dataset:
-        """Its validation path (``trajdb validate-sim NAME``); keywords: out, seeds, seed, database, progress,
-        workers, max_pairs (each simulator uses those it knows)."""
-        if self._validate is None:
-            raise ValueError(f"simulator {self.name!r} has no validation path; those with one: "
-                             f"{[n for n, s in SIMULATORS.items() if s.can_validate]}")
-        return self._validate(config, **kwargs)
-
-    def validation_text(self, ds: xr.Dataset) -> str:
-        """The validation Dataset as the table ``trajdb validate-sim`` prints."""
-        return self._validation_text(ds)
-
 
 SIMULATORS: dict[str, Simulator] = {s.name: s for s in (
     Simulator("genealogy", "genealogy", "genealogy tree (Algorithm 2)", True, "spawn", DEFAULT_ROOT_SEED,
-              "grains", _run_genealogy, _combine_genealogy, dict, _validate_samplers("genealogy"), _text_samplers),
+              "grains", _run_genealogy, _combine_genealogy, dict),
     Simulator("des", "des", "discrete-event simulation (Algorithm 3)", True, "spawn", DEFAULT_ROOT_SEED,
-              "events", _run_des, _combine_des, _units_des, _validate_samplers("des"), _text_samplers),
+              "events", _run_des, _combine_des, _units_des),
     Simulator("des_feedback", "des", "discrete-event simulation with wind feedback (Algorithm 3 + Kok & Renno "
               "2009)", True, "spawn", DEFAULT_ROOT_SEED, "", _run_des_feedback, _combine_des_feedback,
               _units_des_feedback),
     Simulator("saltation", "saltation", "Lagrangian saltation in a periodic box (Algorithm 1)", False, "offset", 0,
-              "", _run_saltation, _combine_saltation, _units_saltation, _validate_saltation, _text_saltation),
+              "", _run_saltation, _combine_saltation, _units_saltation),
 )}
 
 
-def simulator_names(*, validating: bool = False) -> list[str]:
-    """Names in :data:`SIMULATORS` (only those with a validation path if ``validating``)."""
-    return [n for n, s in SIMULATORS.items() if s.can_validate or not validating]
+def simulator_names() -> list[str]:
+    """Names in :data:`SIMULATORS`."""
+    return list(SIMULATORS)
 
 
 def get_simulator(name: str) -> Simulator:

@@ -39,7 +39,7 @@ from trajdb.simulate.common import DEFAULT_ROOT_SEED, root_entropy, run_seeds
 from trajdb.simulate.registry import get_simulator
 
 __all__ = ["compare_means", "comparison_rows", "validate_sim", "run_validate_sim", "validation_markdown",
-           "write_sim_validation"]
+           "write_sim_validation", "VALIDATION_PATHS", "validation_path"]
 
 logger = logging.getLogger(__name__)
 
@@ -372,3 +372,49 @@ def _write_csv(ds: xr.Dataset, path) -> Path:
             w.writerow([r["quantity"]] + [r[c] for c in cols])
     tmp.replace(path)
     return path
+
+
+# --------------------------------------------------------------------------
+# The validation path of each simulator that has one (``trajdb validate-sim NAME``)
+# --------------------------------------------------------------------------
+
+def _validate_samplers(name):
+    def validate(config=None, *, out=None, seeds=None, seed=None, database=None, progress=True, workers=1,
+                 max_pairs=None):
+        kw = {} if seed is None else {"root_seed": seed}
+        return run_validate_sim(name, config=config, out=out, seeds=seeds, database=database, progress=progress,
+                                workers=workers, **kw)
+    return validate
+
+
+def _validate_saltation(config=None, *, out=None, seeds=None, seed=None, database=None, progress=True, workers=1,
+                        max_pairs=5000):
+    from trajdb.simulate.saltation.validation import run_validate_sim as run_validate_saltation
+
+    return run_validate_saltation(config or preset_path("table51.toml"), seed=seed or 0, out=out,
+                                  max_pairs=max_pairs, progress=progress)
+
+
+def _text_saltation(ds):
+    from trajdb.simulate.saltation.validation import validation_table
+
+    return validation_table(ds)
+
+
+#: simulator name (:data:`trajdb.simulate.registry.SIMULATORS`) -> (validate, text): ``validate(config, *, out,
+#: seeds, seed, database, progress, workers, max_pairs)`` runs the path (each uses the keywords it knows) and
+#: ``text(ds)`` is the table ``trajdb validate-sim`` prints.
+VALIDATION_PATHS = {
+    "genealogy": (_validate_samplers("genealogy"), validation_markdown),
+    "des": (_validate_samplers("des"), validation_markdown),
+    "saltation": (_validate_saltation, _text_saltation),
+}
+
+
+def validation_path(name: str):
+    """(validate, text) of simulator ``name``'s validation path; a ValueError naming those with one otherwise."""
+    try:
+        return VALIDATION_PATHS[name]
+    except KeyError:
+        raise ValueError(f"simulator {name!r} has no validation path; those with one: "
+                         f"{list(VALIDATION_PATHS)}") from None
