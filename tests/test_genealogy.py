@@ -50,7 +50,7 @@ class SpyModel(VacuumModel):
         return {"e1": (1e-9, 1e-5), "theta1": (10.0, 80.0), "phi1": (-90.0, 90.0), "d": (2e-4, 1e-3),
                 "ustar": (0.2, 0.7), "z0": (1e-3, 1e-3)}
 
-    def impact_arrays(self, *args):
+    def impact_arrays(self, *args, fields=None):
         raise AssertionError("a flight was asked for before the setup was checked")
 
 

@@ -28,8 +28,8 @@ class BiasedModel(StandInModel):
     def ranges(self):
         return self.model.ranges()
 
-    def impact_arrays(self, *args):
-        out = dict(self.model.impact_arrays(*args))
+    def impact_arrays(self, *args, fields=None):
+        out = dict(self.model.impact_arrays(*args, fields=fields))
         out["e0"] = out["e0"] * self.factor
         return out
 
