@@ -192,7 +192,7 @@ class SpyModel(VacuumModel):
         return {"e1": (1e-9, 1e-5), "theta1": (10.0, 80.0), "phi1": (-90.0, 90.0), "d": (2e-4, 1e-3),
                 "ustar": (0.2, 0.7), "z0": (1e-3, 1e-3)}
 
-    def impact_arrays(self, *args, **kwargs):
+    def impact_arrays(self, *args, fields=None):
         raise AssertionError("a flight was asked for before the setup was checked")
 
 
@@ -206,8 +206,8 @@ class BiasedModel(StandInModel):
     def ranges(self):
         return self.model.ranges()
 
-    def impact_arrays(self, *args, **kwargs):
-        out = dict(self.model.impact_arrays(*args))
+    def impact_arrays(self, *args, fields=None):
+        out = dict(self.model.impact_arrays(*args, fields=fields))
         out["e0"] = out["e0"] * self.factor
         return out
 
