@@ -1,10 +1,7 @@
-"""The lookup's hand-written pieces pinned to numba's own over their whole input domain.
-
-The branch-free vector maths (:mod:`trajdb.lookup_vmath`) against glibc's
-(through :mod:`math`) on dense sweeps of their valid ranges, within 2 ulp;
-the vector corner sum (:mod:`trajdb.lookup_ir`) against the plain loop of
-eight scalar sums, bit for bit; the prefetch hint changes no value.
-"""
+"""The lookup's hand-written pieces pinned to the plain versions over their whole input domain: the
+branch-free atan2 (:mod:`trajdb.lookup_vmath`) to glibc's (through :mod:`math`) within 2 ulp; the vector
+corner sum (:mod:`trajdb.lookup_ir`) to the plain loop of eight scalar sums, bit for bit; the prefetch hint
+changes no value."""
 
 import math
 
@@ -15,7 +12,7 @@ from numba import njit
 from trajdb import lookup_ir as IR
 from trajdb import lookup_vmath as VM
 
-#: the tolerance of the vector maths against glibc, in units in the last place of glibc's result
+#: the tolerance of vatan2 against glibc, in units in the last place of glibc's result
 MAX_ULP = 2.0
 
 
@@ -31,53 +28,11 @@ def _libm(f, *args):
 
 
 @njit
-def _apply_exp(x):
-    out = np.empty_like(x)
-    for i in range(x.shape[0]):
-        out[i] = VM.vexp(x[i])
-    return out
-
-
-@njit
-def _apply_log(x):
-    out = np.empty_like(x)
-    for i in range(x.shape[0]):
-        out[i] = VM.vlog(x[i])
-    return out
-
-
-@njit
 def _apply_atan2(y, x):
     out = np.empty_like(x)
     for i in range(x.shape[0]):
         out[i] = VM.vatan2(y[i], x[i])
     return out
-
-
-def test_vexp_over_its_whole_range():
-    """|x| <= 700 (the kernel calls libm beyond): a dense sweep, the ends and the neighbours of 0."""
-    x = np.concatenate([np.linspace(-700.0, 700.0, 1_400_001), np.linspace(-1.0, 1.0, 200_001),
-                        [-700.0, 700.0, np.nextafter(-700.0, 0), np.nextafter(700.0, 0), 0.0, -0.0, 5e-324,
-                         -5e-324, 1e-300, -1e-300]])
-    ulp = _ulp_error(_apply_exp(x), _libm(math.exp, x))
-    assert ulp.max() <= MAX_ULP, ulp.max()
-    assert np.isnan(_apply_exp(np.array([np.nan])))[0]
-
-
-def test_vlog_over_every_positive_normal():
-    """Every binade of the positive normal numbers (2^-1022 .. 2^1024), dense near 1 (log -> 0) and at the
-    powers of two."""
-    rng = np.random.default_rng(3)
-    x = np.concatenate([np.exp2(rng.uniform(-1022.0, 1024.0, 1_000_000)),
-                        1.0 + np.linspace(-0.5, 1.0, 300_001), 1.0 + np.linspace(-1e-6, 1e-6, 20_001),
-                        np.exp2(np.arange(-1022.0, 1024.0)), [np.finfo(float).tiny, np.finfo(float).max]])
-    x = x[np.isfinite(x) & (x >= np.finfo(float).tiny)]
-    got = _apply_log(x)
-    ref = _libm(math.log, x)
-    exact_zero = ref == 0.0
-    assert np.all(got[exact_zero] == 0.0)
-    ulp = _ulp_error(got[~exact_zero], ref[~exact_zero])
-    assert ulp.max() <= MAX_ULP, ulp.max()
 
 
 def test_vatan2_over_the_whole_plane():

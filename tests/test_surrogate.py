@@ -351,8 +351,8 @@ def test_cell_index_equals_binary_search(rng):
                 assert i == j and w == (xv - t[j]) / (t[j + 1] - t[j])
 
 
-def test_vector_math_within_two_ulp_of_libm(rng):
-    """The branch-free exp, log, atan2 and sin/cos of the kernels against glibc's (through math)."""
+def test_vector_atan2_within_two_ulp_of_libm(rng):
+    """The branch-free atan2 of the kernels against glibc's (through math); exp, log, sin and cos are libm's."""
     import math
 
     from numba import njit
@@ -361,31 +361,21 @@ def test_vector_math_within_two_ulp_of_libm(rng):
 
     @njit
     def apply(x, y):
-        out = np.empty((6, x.shape[0]))
+        out = np.empty(x.shape[0])
         for i in range(x.shape[0]):
-            out[0, i] = K.vexp(x[i])
-            out[1, i] = K.vlog(abs(y[i]) * 1e-6 + 1e-300)
-            out[2, i] = K.vatan2(y[i], x[i])
-            s, c = K.vsincos(abs(x[i]) * (math.pi / 180.0) % (math.pi / 2.0))
-            out[3, i] = s
-            out[4, i] = c
+            out[i] = K.vatan2(y[i], x[i])
         return out
 
     x = np.concatenate([rng.uniform(-30, 10, 20000), rng.uniform(-700, 700, 2000), rng.standard_normal(5000),
                         [0.0, -0.0, 0.0, -0.0, 1.0, -1.0, 0.0, np.nan]])
     y = np.concatenate([rng.standard_normal(27000), [0.0, 0.0, -0.0, -0.0, 0.0, 0.0, 1.0, 1.0]])
-    got = apply(x, y)
-    t = np.abs(x) * (math.pi / 180.0) % (math.pi / 2.0)
-    ref = [np.array([f(*a) for a in zip(*args)]) for f, args in (
-        (math.exp, (x,)), (math.log, (np.abs(y) * 1e-6 + 1e-300,)), (math.atan2, (y, x)), (math.sin, (t,)),
-        (math.cos, (t,)))]
-    for k, r in enumerate(ref):
-        g = got[k]
-        np.testing.assert_array_equal(np.isnan(g), np.isnan(r))
-        ok = ~np.isnan(r)
-        ulp = np.abs(g[ok] - r[ok]) / np.spacing(np.abs(r[ok]))
-        assert ulp.max() <= 2.0, (k, ulp.max())
-        np.testing.assert_array_equal(np.signbit(g[ok][r[ok] == 0]), np.signbit(r[ok][r[ok] == 0]))
+    g = apply(x, y)
+    r = np.array([math.atan2(b, a) for a, b in zip(x, y)])
+    np.testing.assert_array_equal(np.isnan(g), np.isnan(r))
+    ok = ~np.isnan(r)
+    ulp = np.abs(g[ok] - r[ok]) / np.spacing(np.abs(r[ok]))
+    assert ulp.max() <= 2.0, ulp.max()
+    np.testing.assert_array_equal(np.signbit(g[ok][r[ok] == 0]), np.signbit(r[ok][r[ok] == 0]))
 
 
 def test_nan_inputs_give_nan_outputs(local_db):

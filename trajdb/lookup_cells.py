@@ -3,13 +3,14 @@ of a batch by cell (and back), the table at a fixed (d, u*, z0), the log transfo
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from trajdb._jit import jit
 from trajdb.lookup_ir import prefetch
 from trajdb.lookup_layout import (AX_D, AX_E1, AX_PHI1, AX_THETA1, AX_USTAR, AX_Z0, FP_INV, FP_T0, IP_AOFF,
                                   IP_BOFF, IP_LEN, IP_NB, N_CHANNELS)
-from trajdb.lookup_vmath import vlog
 
 
 @jit
@@ -84,7 +85,7 @@ def sort_queries(e1, th, ph, d, us, z0, steps, mirror, ip, fp, bins, sorted_q, w
     n_keys = max(ip[IP_LEN + AX_E1] - 1, 1) * n_c1 * n_c2
     cnt = np.zeros(n_keys + 1, dtype=np.int64)
     for i in range(n):
-        u0 = (vlog(e1[i]) - t0) * inv0
+        u0 = (math.log(e1[i]) - t0) * inv0
         u1 = (th[i] - t1) * inv1
         j0 = 0
         if u0 >= nb0:
@@ -164,11 +165,11 @@ def reduce_fixed(table, strides, n_keep, bases, weights, out):
 
 @jit
 def log_array(x):
-    """:func:`vlog` of a 1-D array (the transform of the log axes: the kernels' own log, so that a query at
+    """``math.log`` of a 1-D array (the transform of the log axes: the kernels' own log, so that a query at
     a node has weight 0 there exactly)."""
     out = np.empty(x.shape[0])
     for i in range(x.shape[0]):
-        out[i] = vlog(x[i])
+        out[i] = math.log(x[i])
     return out
 
 

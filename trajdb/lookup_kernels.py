@@ -8,7 +8,9 @@ corners, a table that stays in cache).  Per query, in two stages a few
 queries apart: locate the cell and prefetch its corners; then sum the
 corners (:func:`~trajdb.lookup_ir.corner_sum`: a node's eight channels as
 one vector).  The outputs of a block of 64 queries are then computed in
-vectorised loops (:func:`block_outputs`), only those asked for.  Large
+loops over the block (:func:`block_outputs`), only those asked
+for; atan2 there is the branch-free :func:`~trajdb.lookup_vmath.vatan2`,
+which LLVM vectorises (exp, log, sin and cos are libm's).  Large
 batches on a table larger than the caches are first sorted by cell
 (:func:`~trajdb.lookup_cells.sort_queries`).
 
@@ -32,7 +34,7 @@ from trajdb.lookup_layout import (AX_D, AX_E1, AX_PHI1, AX_THETA1, AX_USTAR, AX_
                                   FP_INV, FP_LO, FP_RHO, FP_SIZE, FP_T0, IP_AOFF, IP_BOFF, IP_LEN, IP_NB,
                                   IP_SIZE, IP_STRIDE, N_AXES, N_CHANNELS, STATUS_OUTSIDE, active_axes,
                                   aligned_empty, axis_bins, pack_grid)
-from trajdb.lookup_vmath import vatan2, vexp, vlog, vsincos  # noqa: F401
+from trajdb.lookup_vmath import vatan2
 from trajdb.physics import particle_mass_kernel
 
 # --------------------------------------------------------------------------
@@ -52,21 +54,14 @@ N_BUF = N_CHANNELS + 3
 
 
 @jit
-def block_outputs(e1, th, buf, mass, s, m, g, rows, vtrig, out):
+def block_outputs(e1, th, buf, mass, s, m, g, rows, out):
     """Outputs of queries s <= i < s + m from their interpolated channels ``buf[:, i - s]`` (flipped already),
-    grain masses ``mass[i - s]``: one vectorised loop per output asked for (``rows[c] >= 0``)."""
+    grain masses ``mass[i - s]``: one loop per output asked for (``rows[c] >= 0``)."""
     r0, r1, r2, r3, r4, r5, r6 = rows[0], rows[1], rows[2], rows[3], rows[4], rows[5], rows[6]
     if r0 >= 0:
         o = out[r0]
-        n_big = 0
         for j in range(m):
-            a = buf[0, j]
-            o[s + j] = e1[s + j] * vexp(a)
-            n_big += abs(a) > 700.0
-        if n_big:  # beyond vexp's range (never on a trajectory table): libm
-            for j in range(m):
-                if abs(buf[0, j]) > 700.0:
-                    o[s + j] = e1[s + j] * math.exp(buf[0, j])
+            o[s + j] = e1[s + j] * math.exp(buf[0, j])
     if r1 >= 0:
         o = out[r1]
         for j in range(m):
@@ -80,22 +75,13 @@ def block_outputs(e1, th, buf, mass, s, m, g, rows, vtrig, out):
             o[s + j] = p0 + 360.0 if p0 <= -180.0 else p0
     if r3 >= 0 or r4 >= 0 or r5 >= 0 or r6 >= 0:
         # the vacuum flight of the ejection: speed v, flight time tvac, apex hvac (rows B_TVAC, B_VSIN, B_HVAC of buf)
-        if vtrig:
-            for j in range(m):
-                v = math.sqrt(2.0 * e1[s + j] / mass[j])
-                sn, cs = vsincos(math.radians(th[s + j]))
-                vz = v * cs
-                buf[B_TVAC, j] = 2.0 * vz / g
-                buf[B_VSIN, j] = v * sn
-                buf[B_HVAC, j] = vz * vz / (2.0 * g)
-        else:  # theta1 beyond [-45, 135] degrees (no trajdb grid): libm
-            for j in range(m):
-                v = math.sqrt(2.0 * e1[s + j] / mass[j])
-                t = math.radians(th[s + j])
-                vz = v * math.cos(t)
-                buf[B_TVAC, j] = 2.0 * vz / g
-                buf[B_VSIN, j] = v * math.sin(t)
-                buf[B_HVAC, j] = vz * vz / (2.0 * g)
+        for j in range(m):
+            v = math.sqrt(2.0 * e1[s + j] / mass[j])
+            t = math.radians(th[s + j])
+            vz = v * math.cos(t)
+            buf[B_TVAC, j] = 2.0 * vz / g
+            buf[B_VSIN, j] = v * math.sin(t)
+            buf[B_HVAC, j] = vz * vz / (2.0 * g)
         if r3 >= 0:
             o = out[r3]
             for j in range(m):
@@ -122,11 +108,10 @@ def lookup(e1, th, ph, d, us, z0, steps, mirror, ip, fp, axis, bins, table, rows
     ``steps[k]`` is 0 where input k (3, 4, 5: d, u*, z0) is a single value (a length-1 array), 1 otherwise.
     ``act_t``: :func:`active_axes` of the grid; axes of one node are not interpolated (2^n_active corners).
     A query with a NaN input gets NaN outputs and status 1 (as at a node that did not land).  A query is
-    located and its corners
-    prefetched ``_AHEAD`` queries before it is interpolated, so that the memory latency of a table larger
-    than the caches overlaps the arithmetic; its channels go to a block buffer, and the outputs of a block
-    are computed in vectorised loops (:func:`block_outputs`).  Returns the number of queries outside the
-    grid (status 3, NaN outputs).
+    located and its corners prefetched ``_AHEAD`` queries before it is interpolated, so that the memory
+    latency of a table larger than the caches overlaps the arithmetic; its channels go to a block buffer,
+    and the outputs of a block are computed in loops over the block (:func:`block_outputs`).  Returns the
+    number of queries outside the grid (status 3, NaN outputs).
     """
     rho_s = fp[FP_RHO]
     g = fp[FP_G]
@@ -166,7 +151,6 @@ def lookup(e1, th, ph, d, us, z0, steps, mirror, ip, fp, axis, bins, table, rows
     log_z0 = ip[IP_LEN + AX_Z0] > 1
     lo_bound = fp[FP_LO:FP_LO + N_AXES].copy()
     hi_bound = fp[FP_HI:FP_HI + N_AXES].copy()
-    vtrig = fp[FP_LO + AX_THETA1] >= -45.0 and fp[FP_HI + AX_THETA1] <= 135.0
     s3, s4, s5 = steps[AX_D], steps[AX_USTAR], steps[AX_Z0]
     flat = table.reshape(-1)
     n_ch = table.shape[1]
@@ -192,19 +176,19 @@ def lookup(e1, th, ph, d, us, z0, steps, mirror, ip, fp, axis, bins, table, rows
             if jq == 0:
                 m = min(BLOCK, count - q)
                 for j in range(m):
-                    logs[0, j] = vlog(e1[i + j])
+                    logs[0, j] = math.log(e1[i + j])
                 if log_d:
                     if s3:
                         for j in range(m):
-                            logs[1, j] = vlog(d[i + j])
+                            logs[1, j] = math.log(d[i + j])
                     else:
-                        logs[1, :m] = vlog(d[0])
+                        logs[1, :m] = math.log(d[0])
                 if log_z0:
                     if s5:
                         for j in range(m):
-                            logs[2, j] = vlog(z0[i + j])
+                            logs[2, j] = math.log(z0[i + j])
                     else:
-                        logs[2, :m] = vlog(z0[0])
+                        logs[2, :m] = math.log(z0[0])
             q_p, flip = wrap_phi(ph[i], mirror)
             ring_flip[slot] = flip
             xs[AX_E1] = e1[i]
@@ -304,7 +288,7 @@ def lookup(e1, th, ph, d, us, z0, steps, mirror, ip, fp, axis, bins, table, rows
             buf[7, jb] = a7
             status[i] = 1 if math.isnan(a0) else 0
         if jb == BLOCK - 1 or p == count - 1:
-            block_outputs(e1, th, buf, mass, i - jb, jb + 1, g, rows, vtrig, out)
+            block_outputs(e1, th, buf, mass, i - jb, jb + 1, g, rows, out)
     return n_out
 
 

@@ -44,6 +44,7 @@ multilinear interpolation with glibc's exp, log, atan2, sin and cos).
 from __future__ import annotations
 
 import logging
+import math
 import threading
 from pathlib import Path
 
@@ -369,7 +370,7 @@ class TrajectoryLookup:
         raw = (d, ustar, z0)
         if any(not (self._lo[3 + k] <= raw[k] <= self._hi[3 + k]) for k in range(3)):
             return None
-        x = (K.vlog(d), ustar, K.vlog(z0) if self._lengths[5] > 1 else 0.0)
+        x = (math.log(d), ustar, math.log(z0) if self._lengths[5] > 1 else 0.0)
         base = 0
         weights = [1.0]
         bases = [0]
