@@ -11,7 +11,7 @@ _EXPORTS = {
     "Physics": "trajdb.physics", "DEFAULT_PHYSICS": "trajdb.physics",
     "TimeStepRule": "trajdb.integrators.newmark", "THESIS_RULE": "trajdb.integrators.newmark",
     "DirectTrajectories": "trajdb.trajectory", "Integrator": "trajdb.trajectory",
-    "TrajectoryModel": "trajdb.trajectory", "integrate": "trajdb.trajectory", "trajectory_path": "trajdb.trajectory",
+    "TrajectoryModel": "trajdb.trajectory", "integrate": "trajdb.trajectory", "trajectory_path": "trajdb.flight_path",
     "GridSpec": "trajdb.grid", "load_grid": "trajdb.grid",
     "build_database": "trajdb.database", "open_database": "trajdb.database",
     "TrajectoryLookup": "trajdb.surrogate",

@@ -28,7 +28,7 @@ Both this lookup and :class:`trajdb.trajectory.DirectTrajectories` offer
 ``.impact(e1, theta1, phi1, d, ustar, z0) -> Dataset``, the
 :class:`~trajdb.trajectory.TrajectoryModel` face the simulators take.
 
-Speed (issue 15; the kernels are :mod:`trajdb.lookup_kernels`): a run that
+Speed (the kernels are :mod:`trajdb.lookup_kernels`): a run that
 holds d, u* and z0 fixed (every monodisperse study) is answered from the
 database pre-interpolated there, a table of (e1, theta1, phi1) that stays in
 cache: :meth:`TrajectoryLookup.fixed`, or automatically for a batch at one
@@ -45,7 +45,6 @@ from __future__ import annotations
 
 import logging
 import math
-import threading
 from pathlib import Path
 
 import numpy as np
@@ -53,6 +52,9 @@ import xarray as xr
 
 from trajdb import lookup_kernels as K
 from trajdb.grid import AXES
+from trajdb.lookup_args import (LOOKUP_FIELDS, _STEPS, _column, _columns, _field_rows, _single_value,
+                               _sort_scratch, release_scratch)
+from trajdb.lookup_fixed import FixedLookup, _FixedSpec
 from trajdb.physics import Physics, particle_mass
 from trajdb.trajectory import (OUTPUT_VARIABLES, STATUS_ATTRS, VARIABLE_ATTRS, DirectTrajectories,
                                check_inputs, result_dims)
@@ -74,8 +76,6 @@ LOOKUP_STATUS_ATTRS.update(
 _LOG_AXES = {"e1": True, "theta1": False, "phi1": False, "d": True, "ustar": False, "z0": True}
 _CHANNELS = ("log_gain", "ux", "uy", "uz", "t_over_tvac", "x_over_vac", "y_over_vac", "zmax_over_hvac")
 _EXACT_RTOL = 1e-9
-#: the outputs ``impact_arrays(..., fields=...)`` may select (``status`` is always returned)
-LOOKUP_FIELDS = tuple(v for v in OUTPUT_VARIABLES if v != "status")
 #: queries at one (d, u*, z0) are answered from a table pre-interpolated there (``TrajectoryLookup.fixed``)
 #: when one batch holds this many of them per node of the table
 _AUTO_FIXED_PER_NODE = 1.0
@@ -84,33 +84,6 @@ _FIXED_CACHE = 8
 #: taken in the order of its cells (:func:`trajdb.lookup_kernels.sort_queries`), so the table is read from cache
 _SORT_MIN = 150_000
 _SORT_TABLE_BYTES = 8 << 20
-
-_scratch = threading.local()
-
-
-def _sort_scratch(n: int):
-    """The sorted path's work arrays for n queries, reused between calls of this thread (fresh arrays of
-    this size cost the kernel's zeroing of ~120 bytes a query, 17 % of a 1e6-query call): sorted inputs
-    (6, n), positions (n), rows (n, 8) on 64-byte lines, status (n).  :func:`release_scratch` frees them."""
-    have = getattr(_scratch, "n", 0)
-    if have < n:
-        cap = max(n, int(have * 1.25))
-        _scratch.q = np.empty(6 * cap)
-        _scratch.where = np.empty(cap, dtype=np.int64)
-        _scratch.rows = K.aligned_empty((cap * K.N_CHANNELS,))
-        _scratch.status = np.empty(cap, dtype=np.int8)
-        _scratch.n = cap
-    return (_scratch.q[:6 * n].reshape(6, n), _scratch.where[:n], _scratch.rows[:n * K.N_CHANNELS].reshape(n, -1),
-            _scratch.status[:n])
-
-
-def release_scratch() -> None:
-    """Free this thread's work arrays of large lookups (kept between calls; ~120 bytes per query of the largest
-    batch since the last release)."""
-    for k in ("q", "where", "rows", "status"):
-        if hasattr(_scratch, k):
-            delattr(_scratch, k)
-    _scratch.n = 0
 
 
 # --------------------------------------------------------------------------
@@ -442,152 +415,3 @@ class TrajectoryLookup:
         r = self.ranges()
         return (f"TrajectoryLookup({self.path!r}, method={self.method!r}, outside={self.outside!r}; "
                 + ", ".join(f"{ax} [{lo:g}, {hi:g}]" for ax, (lo, hi) in r.items()) + ")")
-
-
-# --------------------------------------------------------------------------
-# Fixed (d, u*, z0)
-# --------------------------------------------------------------------------
-
-class _FixedSpec:
-    """The kernel's arrays for a table pre-interpolated at one (d, u*, z0): a grid whose d, u*, z0 axes hold
-    one node each (so the kernel interpolates in e1, theta1, phi1 alone: 8 corners)."""
-
-    __slots__ = ("_table", "_ip", "_fp", "_axis", "_bins", "_act")
-
-    def __init__(self, table, ip, fp, axis, bins):
-        self._table, self._ip, self._fp, self._axis, self._bins = table, ip, fp, axis, bins
-        self._act = K.active_axes(ip)
-
-    @property
-    def nbytes(self) -> int:
-        return int(self._table.nbytes + self._axis.nbytes + self._bins.nbytes)
-
-
-class FixedLookup:
-    """A :class:`TrajectoryLookup` at one (d, u*, z0): what a run that holds them fixed queries.
-
-    Made by :meth:`TrajectoryLookup.fixed`.  The database is interpolated
-    once at (d, u*, z0) into a table of (e1, theta1, phi1) (for
-    ``data/surrogate.nc`` 7,030 nodes, 0.4 MiB: it stays in cache), and every
-    query is a trilinear interpolation in it: 8 corners.  Results equal the
-    full lookup's to rounding (~1e-15 relative; bit for bit where d, u* and
-    z0 are grid nodes).  A :class:`~trajdb.trajectory.TrajectoryModel`:
-    ``impact_arrays`` and ``impact`` take the same arguments as the full
-    lookup's, and d, u*, z0 there must be the fixed values (or None).
-    """
-
-    def __init__(self, lookup: TrajectoryLookup, d, ustar, z0):
-        check_inputs(d=d, ustar=ustar, z0=z0)
-        self.lookup = lookup
-        self.d, self.ustar, self.z0 = float(d), float(ustar), float(z0)
-        self._spec = lookup._fixed_spec(self.d, self.ustar, self.z0)  # None: outside the grid
-
-    @property
-    def nbytes(self) -> int:
-        return self._spec.nbytes if self._spec is not None else 0
-
-    def _check(self, name, value, fixed):
-        if value is None:
-            return
-        v = _single_value(value, None)
-        if v is None or not (abs(v - fixed) <= 1e-12 * abs(fixed)):
-            got = float(np.ravel(np.asarray(value, float))[0]) if v is None else v
-            raise ValueError(f"{name} = {got!r} is not this FixedLookup's {name} = {fixed!r}")
-
-    def impact_arrays(self, e1, theta1, phi1, d=None, ustar=None, z0=None, fields=None) -> dict[str, np.ndarray]:
-        """Like :meth:`TrajectoryLookup.impact_arrays` at the fixed (d, u*, z0)."""
-        for name, v, f in (("d", d, self.d), ("ustar", ustar, self.ustar), ("z0", z0, self.z0)):
-            self._check(name, v, f)
-        rows, names = _field_rows(fields)
-        e1, theta1, phi1 = _columns(e1, theta1, phi1)
-        consts = (self.d, self.ustar, self.z0)
-        if self._spec is None:
-            return self.lookup._run(self.lookup, e1, theta1, phi1, consts, consts, rows, names)
-        return self.lookup._run(self._spec, e1, theta1, phi1, consts, consts, rows, names)
-
-    def impact(self, e1, theta1, phi1, d=None, ustar=None, z0=None) -> xr.Dataset:
-        """Like :meth:`TrajectoryLookup.impact` at the fixed (d, u*, z0)."""
-        d = self.d if d is None else d
-        ustar = self.ustar if ustar is None else ustar
-        z0 = self.z0 if z0 is None else z0
-        check_inputs(e1=e1, theta1=theta1, phi1=phi1, d=d, ustar=ustar, z0=z0)
-        return self.lookup._dataset(e1, theta1, phi1, d, ustar, z0, self.impact_arrays,
-                                    lookup_fixed=self._label())
-
-    def ranges(self) -> dict[str, tuple[float, float]]:
-        r = self.lookup.ranges()
-        r.update(d=(self.d, self.d), ustar=(self.ustar, self.ustar), z0=(self.z0, self.z0))
-        return r
-
-    def _label(self):
-        return f"d = {self.d!r} m, ustar = {self.ustar!r} m s-1, z0 = {self.z0!r} m"
-
-    def describe(self) -> dict[str, str]:
-        desc = self.lookup.describe()
-        desc.update(trajectory_model=type(self).__name__, trajectory_model_repr=repr(self),
-                    lookup_fixed=self._label())
-        return desc
-
-    def __repr__(self):
-        return f"FixedLookup({self.lookup.path!r}, {self._label()}, outside={self.lookup.outside!r})"
-
-
-# --------------------------------------------------------------------------
-# Arguments
-# --------------------------------------------------------------------------
-
-#: the kernel's steps (0 where d, u* or z0 is one value), by which of them are arrays
-_STEPS = {(a, b, c): np.array([1, 1, 1, a, b, c], dtype=np.int64)
-          for a in (False, True) for b in (False, True) for c in (False, True)}
-
-
-def _field_rows(fields):
-    """(rows, names): rows[c] the output row of output c of LOOKUP_FIELDS, -1 where not asked for."""
-    if fields is None:
-        return _ALL_ROWS, _ALL_NAMES
-    else:
-        if isinstance(fields, str):
-            fields = (fields,)
-        wanted = set(fields) - {"status"}
-        unknown = wanted - set(LOOKUP_FIELDS)
-        if unknown:
-            raise ValueError(f"fields {sorted(unknown)} are not known; allowed: {', '.join(LOOKUP_FIELDS)}")
-        names = [k for k in LOOKUP_FIELDS if k in wanted]
-    rows = np.full(len(LOOKUP_FIELDS), -1, dtype=np.int64)
-    for r, k in enumerate(names):
-        rows[LOOKUP_FIELDS.index(k)] = r
-    return rows, names
-
-
-_ALL_NAMES = list(LOOKUP_FIELDS)
-_ALL_ROWS = np.arange(len(LOOKUP_FIELDS), dtype=np.int64)
-
-
-def _column(a, n):
-    if isinstance(a, np.ndarray) and a.dtype == np.float64 and a.ndim == 1 and a.shape[0] == n \
-            and a.flags.c_contiguous:
-        return a
-    a = np.asarray(a, dtype=float)
-    if a.size == n and a.ndim:
-        return np.ascontiguousarray(a).ravel()
-    return np.ascontiguousarray(np.broadcast_to(a.ravel() if a.size == 1 else a, (n,)))
-
-
-def _columns(e1, theta1, phi1):
-    """e1, theta1, phi1 as contiguous float64 1-D arrays of e1's size (theta1, phi1 broadcast)."""
-    e1 = _column(e1, np.size(e1))
-    n = e1.shape[0]
-    return e1, _column(theta1, n), _column(phi1, n)
-
-
-def _single_value(a, n):
-    """The one value of a scalar, a length-1 array or an array of equal values; else None."""
-    if isinstance(a, (float, int)) and not isinstance(a, bool):
-        return float(a)
-    a = np.asarray(a, dtype=float)
-    if a.size == 1:
-        return float(a.ravel()[0])
-    if a.size == 0 or (n is not None and a.size != n):
-        return None
-    a = np.ascontiguousarray(a).ravel()
-    return float(a[0]) if K.all_equal(a) else None
