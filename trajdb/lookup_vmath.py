@@ -4,8 +4,9 @@ Pure arithmetic (the cephes algorithm, within 2 ulp of glibc; deterministic
 IEEE arithmetic, no fastmath), so that LLVM vectorises the loops of the
 impact angles theta0 and phi0: a libm call cannot be vectorised.  On the
 lookup benchmark's workloads it makes the queries at a fixed (d, u*, z0)
-1.3-1.9x faster than ``math.atan2``; tests/test_lookup_vmath.py pins it to
-glibc over the whole plane.
+1.2-1.9x faster than ``math.atan2`` (1.3x or more on at least one of those
+rows in every measurement); tests/test_lookup_vmath.py pins it to glibc over
+the whole plane.
 """
 
 from __future__ import annotations
