@@ -104,7 +104,6 @@ def test_bad_axes_are_refused_before_work(tmp_path, field, value):
     assert not (tmp_path / "f").exists()
 
 
-@pytest.mark.slow  # the 6-cell quick map end to end; quick: test_flux_map_quick.py (4 cells, same writer)
 def test_make_flux_map_writes_figure_table_and_file(tmp_path):
     from trajdb.plots.study_maps import make_flux_map
 
