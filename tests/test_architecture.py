@@ -1,7 +1,8 @@
 """The house rules that hold the package together, checked on the source tree (AST, nothing imported):
 
 * no import cycles between trajdb's modules, counting imports inside functions too (a lazy import does
-  not make a cycle harmless, it only hides it from the interpreter);
+  not make a cycle harmless, it only hides it from the interpreter); only imports under
+  ``if TYPE_CHECKING:`` are left out, since they never run;
 * layers point one way: every module belongs to one layer of :data:`LAYERS`, and imports only modules of
   its own layer or of layers below it;
 * modules stay at most :data:`MAX_LINES` lines.
@@ -27,12 +28,14 @@ LAYERS: list[tuple[str, ...]] = [
     # 1: constants and relations, files, measured data
     ("trajdb.physics", "trajdb.beds", "trajdb.io", "trajdb.fluxlaws", "trajdb.measurements"),
     # 2: compiled kernels and wind profiles
-    ("trajdb.integrators", "trajdb.wind", "trajdb.lookup_kernels", "trajdb.lookup_kernels_math",
-     "trajdb.lookup"),
+    ("trajdb.integrators", "trajdb.wind", "trajdb.lookup_layout", "trajdb.lookup_ir", "trajdb.lookup_vmath",
+     "trajdb.lookup_cells", "trajdb.lookup_kernels"),
     # 3: trajectories, grids and impact models
-    ("trajdb.trajectory", "trajdb.reference", "trajdb.grid", "trajdb.impact", "trajdb.entrainment"),
-    # 4: databases and what is made from them
-    ("trajdb.database", "trajdb.surrogate", "trajdb.validation", "trajdb.family", "trajdb.calibration"),
+    ("trajdb.trajectory", "trajdb.flight_path", "trajdb.reference", "trajdb.grid", "trajdb.impact",
+     "trajdb.entrainment"),
+    # 4: databases, the lookup in them, and what is made from them
+    ("trajdb.database_files", "trajdb.database", "trajdb.lookup_args", "trajdb.lookup_fixed", "trajdb.surrogate",
+     "trajdb.validation", "trajdb.family", "trajdb.calibration"),
     # 5: the one setup layer
     ("trajdb.setup",),
     # 6: the simulators
@@ -71,7 +74,12 @@ def _imports(mods: dict[str, Path]) -> dict[str, set[str]]:
             if target and target != name:
                 found.add(target)
 
-        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        tree = ast.parse(path.read_text(), str(path))
+        typing_only = {id(n) for node in ast.walk(tree) if isinstance(node, ast.If) and _is_type_checking(node.test)
+                       for stmt in node.body for n in ast.walk(stmt)}
+        for node in ast.walk(tree):
+            if id(node) in typing_only:
+                continue
             if isinstance(node, ast.Import):
                 for a in node.names:
                     if a.name.split(".")[0] == "trajdb":
@@ -89,6 +97,11 @@ def _imports(mods: dict[str, Path]) -> dict[str, set[str]]:
                     add(sub if sub in mods else base)
         out[name] = found
     return out
+
+
+def _is_type_checking(test: ast.expr) -> bool:
+    return (isinstance(test, ast.Name) and test.id == "TYPE_CHECKING") or (
+        isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING")
 
 
 def _layer(name: str) -> int | None:

@@ -29,7 +29,6 @@ from trajdb.wind import LOG_LAW, LogLawWind, TabulatedWind
 
 __all__ = [
     "integrate",
-    "trajectory_path",
     "integrate_state",
     "Integrator",
     "METHODS",
@@ -446,11 +445,3 @@ class DirectTrajectories:
     def __repr__(self):
         return f"DirectTrajectories(method={self.integrator.method!r})"
 
-
-def __getattr__(name):
-    # trajectory_path lives in trajdb.flight_path (it imports this module); still importable from here
-    if name == "trajectory_path":
-        from trajdb.flight_path import trajectory_path
-
-        return trajectory_path
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

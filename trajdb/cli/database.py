@@ -8,7 +8,8 @@ from trajdb.cli._common import UsageError, _check_out, _print_result
 
 
 def _cmd_integrate(args):
-    from trajdb.trajectory import integrate, trajectory_path
+    from trajdb.flight_path import trajectory_path
+    from trajdb.trajectory import integrate
 
     _check_out(args, "path_out", "--path-out")
     kw = {"method": args.method, "t_max": args.t_max}

@@ -35,7 +35,8 @@ from trajdb.plots.trajectories import (
     fig_trajectories,
 )
 from trajdb.reports.writer import FORMATS, save_figure
-from trajdb.trajectory import Integrator, trajectory_path
+from trajdb.flight_path import trajectory_path
+from trajdb.trajectory import Integrator
 
 __all__ = ["trajectory_gallery", "make_chapter2"]
 
