@@ -100,11 +100,7 @@ def test_histogram_from_sieving_curve():
         HistogramDiameter.from_sieving([1e-4, 2e-4, 5e-4], [10.0, 40.0, 30.0])
 
 
-# numpy >= 2 prints a numpy scalar's repr as np.float64(...): beds.py formats these values with !r
-NUMPY_REPR = pytest.mark.xfail(strict=True, reason="beds.py writes the value as np.float64(...), not the number")
-
-
-@NUMPY_REPR
+# numpy >= 2 prints a numpy scalar's repr as np.float64(...): the messages must show the number
 def test_sieving_error_writes_the_values_as_numbers():
     with pytest.raises(ValueError, match=re.escape("passing must be non-decreasing; passing[1] = 40.0 > "
                                                    "passing[2] = 30.0")):
@@ -113,8 +109,7 @@ def test_sieving_error_writes_the_values_as_numbers():
 
 @pytest.mark.parametrize("edges,weights,fragment", [
     ((1e-4,), (), "HistogramDiameter.edges must hold at least two bin edges [m], got 1"),
-    pytest.param((1e-4, 3e-4, 2e-4), (1, 1), "edges must be strictly increasing; edges[1] = 0.0003 >= "
-                 "edges[2] = 0.0002", marks=NUMPY_REPR),
+    ((1e-4, 3e-4, 2e-4), (1, 1), "edges must be strictly increasing; edges[1] = 0.0003 >= edges[2] = 0.0002"),
     ((1e-4, 3e-4, 2e-4), (1, 1), "HistogramDiameter.edges must be strictly increasing; edges[1] = "),
     ((0.0, 1e-4), (1,), "HistogramDiameter.edges = 0.0 is outside the allowed range (0, inf) m"),
     ((1e-4, 2e-4), (1, 1), "HistogramDiameter.weights must hold one value per bin (1), got 2"),

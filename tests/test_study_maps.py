@@ -53,3 +53,27 @@ def test_make_map_writes_figure_table_and_file(sim_database, tmp_path, monkeypat
     with xr.open_dataset(tmp_path / "m" / "des_regime_map.nc") as ds:
         assert ds["regime"].attrs["flag_meanings"].split() == ["steady", "runaway", "not_steady_decaying_or_fluctuating"]
         assert ds.sizes["alpha_sup"] >= 2 and ds["imbalance"].attrs["units"] == "1"
+
+
+def test_flux_map_figure_draws_one_grain_size_or_one_ustar():
+    """The figure takes any grid of the study, a single row or column included (Datasets in, Figure out)."""
+    import numpy as np
+
+    from trajdb.plots.study_maps import fig_des_flux_map
+
+    def dataset(ustar, d):
+        rng = np.random.default_rng(3)
+        nd, nu, na = len(d), len(ustar), 2
+        q = rng.uniform(0.01, 0.2, (nd, nu))
+        qa = rng.uniform(0.01, 0.2, (nd, na))
+        return xr.Dataset({"Q": (("d", "ustar"), q), "steady": (("d", "ustar"), np.ones((nd, nu), int)),
+                           "ustar_ft": ("d", np.full(nd, 0.25)), "Q_alg1": (("d", "alg1"), qa),
+                           "Q_ratio": (("d", "alg1"), rng.uniform(0.9, 1.1, (nd, na))),
+                           "ustar_alg1": ("alg1", [0.4, 0.5]), "role_alg1": ("alg1", [0, 1])},
+                          coords={"d": d, "ustar": ustar})
+
+    for ustar, d in (([0.3, 0.5, 0.7], [2.5e-4]), ([0.5], [2e-4, 4e-4]), ([0.5], [3e-4]),
+                     ([0.3, 0.5], [2e-4, 4e-4])):
+        fig = fig_des_flux_map(dataset(ustar, d))
+        assert len(fig.axes) >= 3
+        assert fig.axes[0].get_title().startswith("(a)")

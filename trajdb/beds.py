@@ -188,8 +188,8 @@ class HistogramDiameter(Params):
             raise ValueError(f"{c}.edges must hold at least two bin edges [m], got {edges.size}")
         if np.any(np.diff(edges) <= 0):
             i = int(np.argmax(np.diff(edges) <= 0))
-            raise ValueError(f"{c}.edges must be strictly increasing; edges[{i}] = {edges[i]!r} >= "
-                             f"edges[{i + 1}] = {edges[i + 1]!r}")
+            raise ValueError(f"{c}.edges must be strictly increasing; edges[{i}] = {float(edges[i])!r} >= "
+                             f"edges[{i + 1}] = {float(edges[i + 1])!r}")
         if weights.size != edges.size - 1:
             raise ValueError(f"{c}.weights must hold one value per bin ({edges.size - 1}), got {weights.size}")
         total = weights.sum()
@@ -225,7 +225,7 @@ class HistogramDiameter(Params):
         if np.any(w < 0):
             i = int(np.argmax(w < 0))
             raise ValueError(f"HistogramDiameter.from_sieving: passing must be non-decreasing; "
-                             f"passing[{i}] = {passing[i]!r} > passing[{i + 1}] = {passing[i + 1]!r}")
+                             f"passing[{i}] = {float(passing[i])!r} > passing[{i + 1}] = {float(passing[i + 1])!r}")
         return cls(edges=tuple(sizes), weights=tuple(w))
 
     @property

@@ -24,7 +24,13 @@ _REGIME_LABELS = ("steady", "runaway", "not steady")
 
 
 def _edges(v, log=False):
+    """Cell edges around the centres ``v`` (half-way between them; one centre: a cell of 10 % around it, or
+    0.05 decades on a log axis)."""
     v = np.log10(v) if log else np.asarray(v, float)
+    if v.size == 1:
+        h = 0.05 if log else 0.1 * max(abs(float(v[0])), 1e-12)
+        e = np.array([v[0] - h, v[0] + h])
+        return 10 ** e if log else e
     mid = 0.5 * (v[1:] + v[:-1])
     e = np.concatenate([[v[0] - (mid[0] - v[0])], mid, [v[-1] + (v[-1] - mid[-1])]])
     return 10 ** e if log else e
