@@ -249,17 +249,41 @@ def write_table(outdir, stem: str, markdown: str, rows: list[dict], provenance: 
 # TOML: the one reader and writer of setups and grids
 # --------------------------------------------------------------------------
 
+#: Deepest nesting of tables and lists a TOML file may have (a setup needs about four levels).
+MAX_TOML_DEPTH = 64
+
+
+def _toml_depth(doc) -> int:
+    """How deeply tables and lists nest in ``doc`` (1 for a flat table), counted without recursion."""
+    deepest, stack = 0, [(doc, 1)]
+    while stack:
+        node, depth = stack.pop()
+        deepest = max(deepest, depth)
+        if depth > MAX_TOML_DEPTH:
+            break
+        children = node.values() if isinstance(node, dict) else node
+        stack.extend((c, depth + 1) for c in children if isinstance(c, (dict, list)))
+    return deepest
+
+
 def read_toml(path, what: str = "setup file") -> dict:
-    """The TOML file at ``path`` as a dict; ``FileNotFoundError``/``ValueError`` naming it otherwise."""
+    """The TOML file at ``path`` as a dict; ``FileNotFoundError``/``ValueError`` naming it otherwise
+    (also for tables and lists nested deeper than :data:`MAX_TOML_DEPTH`)."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{what} {str(path)!r} does not exist")
+    too_deep = f"{path}: nested too deeply (tables and lists more than {MAX_TOML_DEPTH} levels deep)"
     try:
-        return tomllib.loads(path.read_text())
+        doc = tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as exc:
         raise ValueError(f"{path}: {exc}") from None
     except UnicodeDecodeError:
         raise ValueError(f"{path}: not a text (TOML) file") from None
+    except RecursionError:
+        raise ValueError(too_deep) from None
+    if _toml_depth(doc) > MAX_TOML_DEPTH:
+        raise ValueError(too_deep)
+    return doc
 
 
 def _plain(v):
