@@ -31,7 +31,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from trajdb.checks import check_array, check_int, check_interval, check_scalar
+from trajdb.checks import check_array, check_int, check_interval, check_scalar, range_text
 
 __all__ = [
     "REQUIRED",
@@ -92,7 +92,8 @@ def _field(default, param: Param, factory=None, compare: bool = True):
 def number(default=REQUIRED, *, units: str, lo: float | str = -math.inf, hi: float | str = math.inf,
            lo_open: bool = False, hi_open: bool = False, optional: bool = False, doc: str = "",
            units_by: tuple = ()):
-    """A finite float in [lo, hi] (open ends as asked) [units]; ``optional``: None allowed.
+    """A finite float in [lo, hi] (open ends as asked) [units]; ``optional``: None allowed; a string
+    (even ``"0.5"``) is refused.
 
     ``units_by = (field, {value: units})`` names other units for some values of another field
     (``("e_min_units", {"mgd": "m g d"})``), used in messages."""
@@ -178,6 +179,10 @@ def check_value(obj, prefix: str, name: str, value, p: Param):
         if p.units_by:
             other = getattr(obj, p.units_by[0])
             units = next((u for v, u in p.units_by[1] if isinstance(other, str) and v == other), p.units)
+        if isinstance(value, (str, bytes)):  # a TOML string "0.5" is not a number (--set parses its text)
+            allowed = range_text(lo if lo_t is None else lo_t, hi if hi_t is None else hi_t, p.lo_open, p.hi_open,
+                                 units)
+            raise ValueError(f"{full} must be a number in {allowed}, got {value!r}")
         return check_scalar(full, value, lo, hi, lo_open=p.lo_open, hi_open=p.hi_open, units=units,
                             lo_text=lo_t, hi_text=hi_t)
     if p.kind == "int":
