@@ -85,14 +85,15 @@ VARIABLE_ATTRS: dict[str, dict[str, Any]] = {
 }
 OUTPUT_VARIABLES = ("e0", "theta0", "phi0", "t_impact", "x_impact", "y_impact", "z_max", "status")
 
-# Allowed ranges of the inputs: (low, high, low_open, high_open, units).
+# Allowed ranges of the inputs: (low, high, low_open, high_open, units).  The grain and the flow are
+# kept to plausible windblown sand: a grain of 1 um to 1 cm, u* up to 10 m s-1, z0 up to 10 cm.
 INPUT_RANGES = {
     "e1": (0.0, math.inf, True, True, "J"),
     "theta1": (0.0, 90.0, True, True, "degree"),
     "phi1": (-math.inf, math.inf, True, True, "degree"),
-    "d": (0.0, math.inf, True, True, "m"),
-    "ustar": (0.0, math.inf, False, True, "m s-1"),
-    "z0": (0.0, math.inf, True, True, "m"),
+    "d": (1e-6, 1e-2, False, False, "m"),
+    "ustar": (0.0, 10.0, False, False, "m s-1"),
+    "z0": (0.0, 0.1, True, False, "m"),
 }
 
 
@@ -273,11 +274,11 @@ def integrate(e1, theta1, phi1, d, ustar, z0, *, method: str | Integrator = "new
     phi1 : float or array [degree]
         Ejection angle from the wind direction (any finite value).
     d : float or array [m]
-        Grain diameter, > 0.
+        Grain diameter, in [1e-6, 1e-2].
     ustar : float or array [m s-1]
-        Shear velocity, >= 0.
+        Shear velocity, in [0, 10].
     z0 : float or array [m]
-        Roughness length, > 0.
+        Roughness length, in (0, 0.1].
     method : {"newmark", "adaptive"} or Integrator
         Integration method (see :class:`Integrator`).
     physics : Physics, optional
