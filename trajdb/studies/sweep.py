@@ -136,6 +136,11 @@ class SweepResult:
 # Parts
 # --------------------------------------------------------------------------
 
+def _per_run_path(out: Path, case: int) -> Path:
+    """The per-run file of a case next to the gathered file ``out``: ``<name>_case<i>.nc``."""
+    return out.with_name(f"{out.stem}_case{case:03d}.nc")
+
+
 def _part(parts: Path, case: int, seed: int) -> Path:
     return parts / f"case{case:04d}_seed{seed:04d}.nc"
 
@@ -210,7 +215,8 @@ def run_sweep(sweep, *, seeds: int = 1, root_seed=None, out=None, per_run: bool 
         The gathered NetCDF file (``.nc``); its ``<out>.parts/`` keeps finished runs until the end,
         so a rerun resumes.  Refused if it exists, unless ``overwrite``.
     per_run : bool
-        Also write each case's combined runs to ``<out stem>_case<i>.nc`` beside ``out``.
+        Also write each case's combined runs to ``<out stem>_case<i>.nc`` beside ``out`` (refused, before
+        any work, where one exists, unless ``overwrite``).
     scheduler, workers, worker_timeout
         As :func:`trajdb.cluster.make_runner`; default: one task after another here.
     database : path, optional
@@ -250,6 +256,9 @@ def run_sweep(sweep, *, seeds: int = 1, root_seed=None, out=None, per_run: bool 
     notify = notify or (lambda msg: print(f"trajdb: {msg}", file=sys.stderr, flush=True))
     if out is not None:
         out = check_output_path(out, "out", (".nc",), overwrite=overwrite)
+        if per_run:  # refused before any work, like the gathered file
+            for c in range(len(cases)):
+                check_output_path(_per_run_path(out, c), "per-run file", (".nc",), overwrite=overwrite)
     root = sim.root(root_seed)
     seed_list = sim.seeds(root, seeds)
     model, model_spec = _sweep_model(sw, cases, sim, trajectory_model, database, scheduler)
@@ -312,7 +321,7 @@ def run_sweep(sweep, *, seeds: int = 1, root_seed=None, out=None, per_run: bool 
         write_netcdf(ds, out, title=f"trajdb sweep {sw.name}: {sw.description}")
         if per_run:
             for c, cds in enumerate(combined):
-                write_netcdf(cds, out.with_name(f"{out.stem}_case{c:03d}.nc"),
+                write_netcdf(cds, _per_run_path(out, c),
                              title=f"trajdb sweep {sw.name}, case {c}: {labels[c]}",
                              extra_attrs={"case_label": labels[c]})
         shutil.rmtree(parts, ignore_errors=True)
