@@ -37,7 +37,7 @@ import time
 from typing import Callable
 
 __all__ = ["ClusterError", "interrupt_flag", "make_runner", "check_scheduler", "SCHEDULERS", "quiet_dask_logs",
-           "local_cluster"]
+           "local_cluster", "available_cores", "cap_processes"]
 
 log = logging.getLogger(__name__)
 
@@ -110,6 +110,28 @@ class _Serial:
 
     def close(self):
         pass
+
+
+def available_cores() -> int:
+    """The cores this process may run on (its CPU affinity where the system tells it), at least 1."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
+
+
+def cap_processes(workers: int) -> int:
+    """``workers`` local processes, at most :func:`available_cores` (a one-line warning when capped).
+
+    Results do not depend on the number of workers (every run has its own
+    seed), so capping changes only the wall time.
+    """
+    workers, cores = int(workers), available_cores()
+    if workers > cores:
+        log.warning("%d worker processes asked for, but this machine has %d core(s): using %d", workers, cores,
+                    cores)
+        return cores
+    return workers
 
 
 class _Threads:
@@ -192,8 +214,8 @@ class _Distributed:
             cluster = LocalCluster(n_workers=1, threads_per_worker=workers, processes=False, **local)
             self.label = "threads"
         elif scheduler == "processes":
-            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                   **local)
+            cluster = LocalCluster(n_workers=cap_processes(workers), threads_per_worker=1, processes=True,
+                                   host="127.0.0.1", **local)
             self.label = "processes"
         elif isinstance(scheduler, str):
             try:
@@ -318,7 +340,8 @@ def local_cluster(workers: int, verbose: bool = False):
 
     if not verbose:
         quiet_dask_logs()
-    with LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True, host="127.0.0.1",
+    workers = cap_processes(workers)
+    with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
                       dashboard_address=None, silence_logs=logging.ERROR if not verbose else logging.INFO,
                       scheduler_kwargs={"dashboard": False, "dashboard_address": "127.0.0.1:0"}) as cl:
         yield cl.scheduler_address, (f"a LocalCluster of {int(workers)} worker processes reached by its tcp "
@@ -336,7 +359,7 @@ def _pool_init(initializer, initargs):
 
 
 def map_processes(fn, arg_tuples, workers: int, *, initializer=None, initargs=(), on_done=None) -> list:
-    """``[fn(*a) for a in arg_tuples]`` on ``workers`` spawned processes, in order.
+    """``[fn(*a) for a in arg_tuples]`` on ``workers`` spawned processes (at most the cores), in order.
 
     Ctrl-C: the workers ignore SIGINT, the parent stops waiting within
     :data:`POLL_S`, terminates the workers and raises ``KeyboardInterrupt``;
@@ -348,7 +371,7 @@ def map_processes(fn, arg_tuples, workers: int, *, initializer=None, initargs=()
     import multiprocessing
 
     ctx = multiprocessing.get_context("spawn")
-    ex = cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_pool_init,
+    ex = cf.ProcessPoolExecutor(max_workers=cap_processes(workers), mp_context=ctx, initializer=_pool_init,
                                 initargs=(initializer, initargs))
     clean = False
     try:
