@@ -167,7 +167,7 @@ def test_time_step_rule_corners_and_axes():
     ("e1", dict(e1=0.0), "e1 = 0.0 is outside the allowed range (0, inf) J"),
     ("e1", dict(e1=np.nan), "e1 = nan"),
     ("d", dict(d=-1e-4), "d = -0.0001 is outside"),
-    ("ustar", dict(ustar=-0.1), "ustar = -0.1 is outside the allowed range [0, inf)"),
+    ("ustar", dict(ustar=-0.1), "ustar = -0.1 is outside the allowed range [0, 10] m s-1"),
     ("z0", dict(z0=0.0), "z0 = 0.0"),
     ("theta1", dict(theta1=90.0), "theta1 = 90.0 is outside the allowed range (0, 90) degree"),
     ("theta1", dict(theta1=[30, 0.0]), "theta1 = 0.0"),
