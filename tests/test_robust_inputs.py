@@ -4,8 +4,6 @@ sweep, and the number of worker processes."""
 import concurrent.futures as cf
 import logging
 import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -14,20 +12,25 @@ import trajdb
 from trajdb.setup import load_setup, parse_assignments
 
 ROOT = Path(__file__).resolve().parents[1]
-CLI = [sys.executable, "-m", "trajdb.cli"]
 DEPTH = 5000
 
 
-def run(*args):
-    return subprocess.run([*CLI, *args], capture_output=True, text=True, cwd=ROOT)
+def run(capsys, *args):
+    """``trajdb ARGS`` in this process (the entry point of ``python -m trajdb.cli``): (exit code, stderr)."""
+    from trajdb.cli import main
+
+    capsys.readouterr()
+    rc = main(list(args))
+    return rc, capsys.readouterr().err
 
 
-def _one_line_error(r, *fragments):
-    assert r.returncode == 2, r.stderr[-2000:]
-    assert r.stderr.count("\n") == 1 and r.stderr.startswith("trajdb: error: "), r.stderr[-2000:]
-    assert "Traceback" not in r.stderr
+def _one_line_error(result, *fragments):
+    rc, err = result
+    assert rc == 2, err[-2000:]
+    assert err.count("\n") == 1 and err.startswith("trajdb: error: "), err[-2000:]
+    assert "Traceback" not in err
     for f in fragments:
-        assert f in r.stderr, (f, r.stderr)
+        assert f in err, (f, err)
 
 
 # --------------------------------------------------------------------------
@@ -50,10 +53,10 @@ def test_deeply_nested_setup_is_a_value_error_naming_the_file(tmp_path, kind):
     assert str(path) in str(info.value)
 
 
-def test_deeply_nested_setup_on_the_command_line_is_one_line_exit_2(tmp_path):
+def test_deeply_nested_setup_on_the_command_line_is_one_line_exit_2(tmp_path, capsys):
     path = tmp_path / "deep.toml"
     path.write_text(DEEP["dotted_table"])
-    _one_line_error(run("saltation", "--config", str(path)), str(path), "nested too deeply")
+    _one_line_error(run(capsys, "saltation", "--config", str(path)), str(path), "nested too deeply")
 
 
 # --------------------------------------------------------------------------
@@ -100,11 +103,11 @@ def test_integrate_refuses_implausible_flow_inputs(name, value, fragment):
     assert fragment in str(info.value)
 
 
-def test_integrate_command_refuses_implausible_ustar_and_z0():
+def test_integrate_command_refuses_implausible_ustar_and_z0(capsys):
     args = [a for k, v in POINT.items() for a in (f"--{k}", str(v))]
     args[args.index("--ustar") + 1] = "1e6"
     args[args.index("--z0") + 1] = "10"
-    _one_line_error(run("integrate", *args), "ustar = 1000000.0", "[0, 10] m s-1")
+    _one_line_error(run(capsys, "integrate", *args), "ustar = 1000000.0", "[0, 10] m s-1")
 
 
 # --------------------------------------------------------------------------
@@ -124,9 +127,9 @@ def test_sweep_per_run_refuses_existing_case_files_before_any_work(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["fig5_22_case003.nc"]
 
 
-def test_sweep_command_per_run_refuses_existing_case_files(tmp_path):
+def test_sweep_command_per_run_refuses_existing_case_files(tmp_path, capsys):
     (tmp_path / "fig5_22_case000.nc").write_bytes(b"keep me")
-    r = run("sweep", "--config", "sweeps/fig5_22", "--out", str(tmp_path), "--per-run", "--quiet",
+    r = run(capsys, "sweep", "--config", "sweeps/fig5_22", "--out", str(tmp_path), "--per-run", "--quiet",
             "--database", str(tmp_path / "missing.nc"))
     _one_line_error(r, "fig5_22_case000.nc", "--overwrite")
     assert (tmp_path / "fig5_22_case000.nc").read_bytes() == b"keep me"
