@@ -169,16 +169,17 @@ def _read_parts(parts: Path, n_cases: int, seeds: int, notify) -> dict[tuple[int
 # --------------------------------------------------------------------------
 
 def _sweep_model(sw, cases, sim, model, database, scheduler):
-    """(model, model_spec) of a sweep: the model used here, or what each worker builds its own from."""
+    """(model, model_spec, described) of a sweep: the model used here, or what each worker builds its own
+    from, and the model whose :meth:`describe` goes into the gathered file (the same whatever the scheduler)."""
     from trajdb.setup import check_coverage
     from trajdb.setup import trajectory_model as build_model
 
     if not sim.needs_model:
-        return None, None
+        return None, None, None
     if model is not None:
         for s in cases:
             check_coverage(s, model)
-        return model, None
+        return model, None, model
     cfgs = {repr((s.trajectory, getattr(s, "physics", None))) for s in cases}
     if len(cfgs) != 1:
         raise ValueError(f"sweep {sw.name}: its cases use different trajectory models; sweep them apart")
@@ -187,8 +188,8 @@ def _sweep_model(sw, cases, sim, model, database, scheduler):
     for s in cases:
         check_coverage(s, here)
     if scheduler == "synchronous":
-        return here, None
-    return None, model_spec
+        return here, None, here
+    return None, model_spec, here  # each worker builds its own from model_spec: the same model
 
 
 def run_sweep(sweep, *, seeds: int = 1, root_seed=None, out=None, per_run: bool = False, scheduler="synchronous",
@@ -252,7 +253,7 @@ def run_sweep(sweep, *, seeds: int = 1, root_seed=None, out=None, per_run: bool 
         out = check_output_path(out, "out", (".nc",), overwrite=overwrite)
     root = sim.root(root_seed)
     seed_list = sim.seeds(root, seeds)
-    model, model_spec = _sweep_model(sw, cases, sim, trajectory_model, database, scheduler)
+    model, model_spec, described = _sweep_model(sw, cases, sim, trajectory_model, database, scheduler)
 
     parts = None
     if out is not None:
@@ -306,8 +307,8 @@ def run_sweep(sweep, *, seeds: int = 1, root_seed=None, out=None, per_run: bool 
                      "seed_streams": f"run i of a case uses {sim.seed_streams}",
                      "sweep_scheduler": str(getattr(scheduler, "address", scheduler)),
                      "sweep_wall_seconds": round(wall, 3), "sweep_tasks_run": len(todo)})
-    if model is not None and hasattr(model, "describe"):
-        ds.attrs.update(model.describe())
+    if described is not None and hasattr(described, "describe"):
+        ds.attrs.update(described.describe())
     if out is not None:
         write_netcdf(ds, out, title=f"trajdb sweep {sw.name}: {sw.description}")
         if per_run:
