@@ -25,7 +25,7 @@ import xarray as xr
 from trajdb._version import __version__
 
 __all__ = ["provenance_attrs", "write_netcdf", "write_table", "write_text", "git_commit", "atomic_path", "read_toml", "to_toml",
-           "to_toml_line", "check_output_path", "clean_stale_temps", "output_error", "prepare_parts_folder"]
+           "to_toml_line", "check_output_path", "check_output_folder", "clean_stale_temps", "output_error", "prepare_parts_folder"]
 
 
 @functools.lru_cache(maxsize=1)
@@ -119,19 +119,40 @@ def output_error(path, exc: BaseException) -> OSError:
     return OSError(f"cannot write {path}: {cause}")
 
 
+def _check_writable_folder(folder: Path, option: str, named: Path) -> None:
+    """``folder`` is a writable folder or can be made: its nearest existing ancestor is a writable folder."""
+    while not folder.exists() and folder.parent != folder:  # False also below a file (ENOTDIR)
+        folder = folder.parent
+    if not folder.is_dir():
+        raise ValueError(f"{option} {str(named)!r}: {str(folder)!r} is a file, not a folder")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise PermissionError(f"{option} {str(named)!r}: the folder {str(folder)!r} is not writable")
+
+
+def check_output_folder(path, option: str = "--out-dir") -> Path:
+    """An output folder that can be written: an existing writable folder, or one that can be made (its nearest
+    existing ancestor is a writable folder).  Nothing is created.  ``ValueError``/``PermissionError`` naming
+    ``option`` otherwise."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise ValueError(f"{option} {str(path)!r} is a file, not a folder")
+    _check_writable_folder(path, option, path)
+    return path
+
+
 def check_output_path(path, option: str = "--out", suffixes: tuple[str, ...] = (".nc",),
-                      overwrite: bool = False) -> Path:
-    """The one output-file policy of every command: a file (not a folder) with one of ``suffixes``,
-    refused if it exists unless ``overwrite``.  ``ValueError``/``FileExistsError`` naming ``option``."""
+                      overwrite: bool = False, exists_ok: bool = False) -> Path:
+    """The one output-file policy of every command: a file (not a folder) with one of ``suffixes``, in a
+    folder that can be written or made (:func:`check_output_folder`; nothing is created), refused if it
+    exists unless ``overwrite`` (or ``exists_ok``: a file read back first, a checkpoint).
+    ``ValueError``/``OSError`` naming ``option`` otherwise."""
     path = Path(path)
     if path.is_dir():
         raise ValueError(f"{option} {str(path)!r} is a directory; give a file name ending in {' or '.join(suffixes)}")
     if suffixes and path.suffix not in suffixes:
         raise ValueError(f"{option} {str(path)!r}: use a file name ending in {' or '.join(suffixes)}")
-    parent = path.parent
-    if parent.exists() and not parent.is_dir():
-        raise ValueError(f"{option} {str(path)!r}: {str(parent)!r} is a file, not a folder")
-    if path.exists() and not overwrite:
+    _check_writable_folder(path.parent, option, path)
+    if path.exists() and not (overwrite or exists_ok):
         raise FileExistsError(f"{option} {str(path)!r} already exists; pass --overwrite to replace it")
     return path
 

@@ -41,13 +41,24 @@ SEED = _int_at_least(0)
 COUNT = _int_at_least(1)
 
 
-def _check_out(args, attr: str = "out", option: str = "--out", suffixes=(".nc",)):
-    """The one output policy: a file with the right suffix, refused if it exists unless --overwrite."""
+def _check_out(args, attr: str = "out", option: str = "--out", suffixes=(".nc",), exists_ok: bool = False):
+    """The one output policy: a file with the right suffix in a folder that can be written, refused if it
+    exists unless --overwrite (or ``exists_ok``: a file read back first, a checkpoint)."""
     from trajdb.io import check_output_path
 
     path = getattr(args, attr)
     if path is not None:
-        check_output_path(path, option, suffixes, overwrite=getattr(args, "overwrite", False))
+        check_output_path(path, option, suffixes, overwrite=getattr(args, "overwrite", False), exists_ok=exists_ok)
+    return path
+
+
+def _check_out_dir(args, attr: str, option: str):
+    """An output folder: not a file, and writable or possible to make (nothing is made here)."""
+    from trajdb.io import check_output_folder
+
+    path = getattr(args, attr)
+    if path is not None:
+        check_output_folder(path, option)
     return path
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 
-from trajdb.cli._common import UsageError, _check_out, _print_result
+from trajdb.cli._common import UsageError, _check_out, _check_out_dir, _print_result
 
 
 def _cmd_integrate(args):
@@ -170,6 +170,7 @@ def _cmd_validate(args):
 
     from trajdb.checks import check_memory
 
+    _check_out_dir(args, "out_dir", "--out-dir")
     check_memory(args.n * _VALIDATE_BYTES_PER_POINT, f"--n {args.n}: {args.n:,} random ejections",
                  "use a smaller --n")
     lookup = TrajectoryLookup(args.database)

@@ -5,8 +5,16 @@ from __future__ import annotations
 from trajdb.cli._common import UsageError, _check_out
 
 
+#: the suffixes of an Algorithm 1 checkpoint (a NumPy .npz archive)
+CHECKPOINT_SUFFIXES = (".ckpt", ".npz")
+
+
 def _check_runs(args):
+    """Every output path of a simulator command, before any work: --out, and --checkpoint (which may exist:
+    the run restarts from it)."""
     _check_out(args)
+    if getattr(args, "checkpoint", None) is not None:
+        _check_out(args, "checkpoint", "--checkpoint", suffixes=CHECKPOINT_SUFFIXES, exists_ok=True)
 
 
 def _steady_text(ds) -> str:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from trajdb.cli._common import UsageError
+from trajdb.cli._common import UsageError, _check_out_dir
 
 
 def _cmd_sweep(args):
@@ -13,6 +13,7 @@ def _cmd_sweep(args):
 
     if args.worker_timeout is not None and not args.worker_timeout > 0:
         raise UsageError(f"--worker-timeout = {args.worker_timeout} must be > 0 seconds")
+    _check_out_dir(args, "out", "--out")  # the folder of the gathered file and the --per-run files
     sw = load_sweep(args.config, parse_assignments(args.set) or None)
     out = None if args.out is None else Path(args.out) / f"{sw.name}.nc"  # run_sweep checks it before any work
     res = run_sweep(sw, seeds=args.seeds, root_seed=args.seed, out=out, per_run=args.per_run,

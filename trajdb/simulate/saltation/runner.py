@@ -117,6 +117,17 @@ def _check_validation_model(cfg) -> None:
         check_coverage(cfg, trajectory_model(cfg.validation, physics=cfg.physics))
 
 
+def _check_paths(out, checkpoint) -> None:
+    """The output file and the checkpoint can be written (folders writable or possible to make), before any
+    work; a checkpoint may exist (the run restarts from it), an existing ``out`` is replaced."""
+    from trajdb.io import check_output_path
+
+    if out is not None:
+        check_output_path(out, "out", (), overwrite=True)
+    if checkpoint is not None:
+        check_output_path(checkpoint, "checkpoint", (), exists_ok=True)
+
+
 def run_saltation(config, seed: int = 0, out=None, checkpoint=None, checkpoint_every: float | None = None,
                   progress: bool = True, max_particles: int | None = None, overrides=None,
                   stop_after_steps: int | None = None, seeds: int = 1, workers: int = 1) -> xr.Dataset | None:
@@ -174,6 +185,7 @@ def run_saltation(config, seed: int = 0, out=None, checkpoint=None, checkpoint_e
         max_particles = check_int("max_particles", max_particles, 1, 1e10)
     if seeds > 1 and (checkpoint is not None or stop_after_steps is not None):
         raise ValueError(f"seeds = {seeds}: checkpoints and stop_after_steps are for single runs (seeds = 1)")
+    _check_paths(out, checkpoint)
     _check_validation_model(cfg)
     if seeds > 1:
         seed_list = per_run_seeds(seed, seeds, "offset")
