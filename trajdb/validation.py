@@ -24,7 +24,7 @@ from trajdb.trajectory import DirectTrajectories
 
 __all__ = ["validate_lookup", "summarize_errors", "errors_markdown", "errors_csv", "SIMULATOR_DOMAIN"]
 
-#: The domain of ejections used by the simulators (issue 4).
+#: The domain of ejections used by the simulators.
 SIMULATOR_DOMAIN = {"theta1": (10.0, 80.0), "phi1": (-80.0, 80.0)}
 
 ERROR_COLUMNS = ("e0", "t_impact", "hop_length", "theta0", "phi0")

@@ -81,7 +81,7 @@ def des_summary(times, kind, n_in, n_out, N_after, n0: int, t_transient: float, 
     new particle" into the system -- a fluid entrainment (one grain, "fixed to
     one") or an impact whose ejecta (the rebound not counted: it was already
     in the system) are at least one; N_in is the mean number of grains such an
-    event brings.  Issue 16 measured the alternatives for the standard row of
+    event brings.  A measurement compared the alternatives for the standard row of
     Table 5.4 (60 seeds, lookup): trajdb 1.783 +- 0.004 against the thesis's
     single run 1.838.  The thesis's own integrator (Newmark, dt = 5e-4 s,
     stop at the first z <= 0) moves N_in by +0.007 at most; counting

@@ -1,4 +1,4 @@
-"""Q over (u*, d) on the discrete-event path with wind feedback (issue 15, item 2).
+"""Q over (u*, d) on the discrete-event path with wind feedback.
 
 A map of the steady saltation flux over shear velocity and grain size, run
 where it is cheap: Algorithm 3 with feedback on a wind family per cell

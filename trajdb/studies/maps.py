@@ -1,4 +1,4 @@
-"""Maps over two parameters, one sweep task per cell: what no single run shows (issue 15, item 2).
+"""Maps over two parameters, one sweep task per cell: what no single run shows.
 
 :func:`des_regime_map` runs Algorithm 3 (the thesis's model, Table 5.3) at
 every (alpha_sup, e_min) of a grid (the restitution interval

@@ -1,4 +1,4 @@
-"""The validation path of Algorithm 1 (issue 7, item 4).
+"""The validation path of Algorithm 1.
 
 Algorithm 1 integrates every flight itself (Newmark, fixed dt = 1e-3 s).
 Each ejection -> impact pair it records (``flight_*`` variables of
