@@ -88,11 +88,11 @@ def test_atomic_path_is_a_hidden_sibling_and_stale_ones_are_cleaned(tmp_path):
     target = tmp_path / "x.nc"
     stale = tmp_path / f".x.nc.tmp-{_dead_pid()}"
     stale.write_text("half")
-    mine = tmp_path / f".x.nc.tmp-{os.getpid()}"
     other = tmp_path / ".y.nc.tmp-1"
     other.write_text("not ours")
     tmp = atomic_path(target)
-    assert tmp == mine and tmp.parent == tmp_path
+    assert tmp.name.startswith(".x.nc.tmp-") and tmp.name.endswith(f"-{os.getpid()}") and tmp.parent == tmp_path
+    assert tmp.is_file() and not tmp.is_symlink() and tmp.stat().st_size == 0  # created, empty, for the caller
     assert not stale.exists() and other.exists()
     alive = tmp_path / f".x.nc.tmp-{os.getppid()}"  # a running process: kept
     alive.write_text("writing")

@@ -1,4 +1,4 @@
-"""Issue 15, item 3: the lookup's table cached on disk and memory-mapped, shared between processes."""
+"""Issue 15, item 3: the lookup's table cached on disk, read (and checked) by every later process."""
 
 from __future__ import annotations
 
@@ -34,15 +34,15 @@ def _same(a, b):
         np.testing.assert_array_equal(a[k], b[k], err_msg=k)
 
 
-def test_first_open_writes_the_table_later_opens_map_it_with_the_same_results(sim_database, cache):
+def test_first_open_writes_the_table_later_opens_read_it_with_the_same_results(sim_database, cache):
     private = TrajectoryLookup(sim_database, cache=False)
     assert private.table_source == "built in memory" and not cache.exists()
     first = TrajectoryLookup(sim_database)
     files = list(cache.glob("*.npy"))
     assert len(files) == 1 and first.table_source.endswith("(written now)")
     second = TrajectoryLookup(sim_database)
-    assert second.table_source == f"memory-mapped from {files[0]}"
-    assert isinstance(second._table, np.memmap) and not second._table.flags.writeable
+    assert second.table_source == f"read from {files[0]}"
+    assert not isinstance(second._table, np.memmap) and not second._table.flags.writeable
     assert second._table.ctypes.data % 64 == 0
     np.testing.assert_array_equal(second._table, private._table)
     q = _queries(private)
@@ -79,7 +79,7 @@ def test_a_damaged_cache_file_is_rebuilt(sim_database, cache, damage):
     assert lk.table_source.endswith("(written now)")
     q = _queries(ref)
     _same(lk.impact_arrays(**q), ref.impact_arrays(**q))
-    assert TrajectoryLookup(sim_database).table_source == f"memory-mapped from {path}"
+    assert TrajectoryLookup(sim_database).table_source == f"read from {path}"
 
 
 def test_an_unwritable_cache_is_reported_once_and_skipped(sim_database, tmp_path, monkeypatch):
@@ -103,11 +103,11 @@ def test_cache_off(sim_database, tmp_path, monkeypatch):
     assert TrajectoryLookup(sim_database).table_source == "built in memory"
 
 
-def test_another_process_maps_the_same_file(sim_database, cache):
+def test_another_process_reads_the_same_file(sim_database, cache):
     TrajectoryLookup(sim_database)
     code = ("import sys; from trajdb.surrogate import TrajectoryLookup as T; "
             "print(T(sys.argv[1]).table_source)")
     out = subprocess.run([sys.executable, "-c", code, str(sim_database)], capture_output=True, text=True,
                          env={**os.environ}, timeout=120, check=True).stdout.strip()
     (path,) = cache.glob("*.npy")
-    assert out == f"memory-mapped from {path}"
+    assert out == f"read from {path}"

@@ -10,8 +10,10 @@ target and renamed, so a target path never holds a half-written file.
 from __future__ import annotations
 
 import datetime as _dt
+import errno
 import functools
 import os
+import secrets
 import subprocess
 import sys
 import tomllib
@@ -72,14 +74,27 @@ def _attr_value(v):
 
 
 def atomic_path(path: Path) -> Path:
-    """A temporary sibling of ``path`` (same directory, so rename is atomic).
+    """A new, empty temporary sibling of ``path`` (same folder, so the final rename is atomic), for the
+    caller to write and rename over ``path``.
 
-    Temporary siblings left by a process that no longer runs (killed while
-    writing) are removed first (:func:`clean_stale_temps`).
+    Its name, ``.<name>.tmp-<random>-<pid>``, cannot be guessed, and it is created exclusively
+    (``O_CREAT | O_EXCL | O_NOFOLLOW``, permissions as the umask allows): a file or a symbolic link
+    planted at that name is never opened or followed, another name is drawn.  The folder is created
+    when missing.  Temporary siblings left by a process that no longer runs (killed while writing) are
+    removed first (:func:`clean_stale_temps`).  Raises ``OSError`` when the folder cannot be written.
     """
     path = Path(path)
     clean_stale_temps(path)
-    return path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0)
+    for _ in range(100):
+        tmp = path.with_name(f".{path.name}.tmp-{secrets.token_hex(8)}-{os.getpid()}")
+        try:
+            os.close(os.open(tmp, flags, 0o666))
+        except FileExistsError:
+            continue
+        return tmp
+    raise FileExistsError(errno.EEXIST, "no free temporary name", str(path))
 
 
 def _pid_alive(pid: int) -> bool:
@@ -93,7 +108,8 @@ def _pid_alive(pid: int) -> bool:
 
 
 def clean_stale_temps(path) -> list[Path]:
-    """Remove ``.<name>.tmp-<pid>`` siblings of ``path`` whose process is gone; returns what was removed."""
+    """Remove the temporary siblings of ``path`` (``.<name>.tmp-<random>-<pid>``, or ``.<name>.tmp-<pid>``
+    of earlier versions) whose process is gone; returns what was removed."""
     path = Path(path)
     removed = []
     try:
@@ -214,14 +230,15 @@ def write_netcdf(ds: xr.Dataset, path, *, title: str, extra_attrs: Mapping[str, 
     ds = ds.copy()
     ds.attrs = {**{k: _attr_value(v) for k, v in ds.attrs.items()}, **provenance_attrs(title, extra_attrs)}
     _no_fill_on_coordinates(ds)
-    tmp = atomic_path(path)
+    tmp = None
     try:
+        tmp = atomic_path(path)
         ds.to_netcdf(tmp, engine="netcdf4", format="NETCDF4", encoding=dict(encoding or {}))
         os.replace(tmp, path)
     except (OSError, RuntimeError) as exc:  # netCDF4 reports a full disk as RuntimeError "NetCDF: HDF error"
         raise output_error(path, exc) from None
     finally:
-        if tmp.exists():
+        if tmp is not None and tmp.exists():
             tmp.unlink()
     return path
 
@@ -249,8 +266,9 @@ def write_table(outdir, stem: str, markdown: str, rows: list[dict], provenance: 
         raise output_error(outdir, exc) from None
     md = write_text(outdir / f"{stem}.md", markdown)
     csv_path = outdir / f"{stem}.csv"
-    tmp = atomic_path(csv_path)
+    tmp = None
     try:
+        tmp = atomic_path(csv_path)
         with open(tmp, "w", newline="") as f:
             for k, v in provenance.items():
                 f.write(f"# {k}: {v}\n")
@@ -261,7 +279,7 @@ def write_table(outdir, stem: str, markdown: str, rows: list[dict], provenance: 
     except OSError as exc:
         raise output_error(csv_path, exc) from None
     finally:
-        if tmp.exists():
+        if tmp is not None and tmp.exists():
             tmp.unlink()
     return [md, csv_path]
 

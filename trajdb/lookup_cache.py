@@ -1,25 +1,40 @@
-"""The lookup's packed table on disk, memory-mapped: built once per database, shared by every process.
+"""The lookup's packed table on disk: built once per database, checked and read by every process.
 
 :class:`trajdb.surrogate.TrajectoryLookup` interpolates in a packed table
 (eight channels of a node on one 64-byte line, ~100 MB for
 ``data/surrogate.nc``) computed from the database's outputs.  Computing it
-reads and decompresses the whole file (~2 s), and each process that does so
-holds its own copy.  So the first process to open a database writes the
-table to a cache file (``.npy``, written to a temporary name and renamed),
-and every lookup of that database, in this or any other process, maps the
-file read-only: the operating system keeps one copy in its page cache for
-all of them (the worker processes of a sweep share it), only the pages a
-process touches are read (a run at one d and u* reads a few of them), and
-opening the database takes ~0.1 s.
+reads and decompresses the whole file (~2 s).  So the first process to open a
+database writes the table to a cache file, and every later lookup of that
+database, in this or any other process, reads it from there (~0.05 s for
+``data/surrogate.nc``, mostly from the operating system's page cache).
+
+The file is an ``.npy`` array followed by a trailer holding its length and
+the CRC-32 of its bytes (:data:`TRAILER`).  On open the whole table is read
+into private memory (64-byte aligned) and its CRC-32 compared; a table that
+does not match (changed or damaged since it was written), or of another
+shape or type, is reported once and rebuilt, never used.  The checksum finds
+damage and edits; it is not a signature: what keeps others from planting a
+matching table is the folder check below.
+
+The table is read, not memory-mapped: a mapped file truncated while mapped
+(by another program, or a cache cleaner) kills the process with a bus error,
+and a mapped file edited after the check would be used unchecked.  The price
+is that each process holds its own copy (~100 MB for ``data/surrogate.nc``;
+the worker processes of a sweep no longer share one), and that opening reads
+the whole table rather than the pages a run touches.
 
 The cache file is named by the database's real path, size, modification
 time and inode and by :data:`TABLE_FORMAT`, so a rebuilt database gets a new
 table (the old one of the same path is removed).  The folder is
 ``$TRAJDB_CACHE_DIR``, else ``$XDG_CACHE_HOME/trajdb``, else
 ``~/.cache/trajdb`` (``lookup/`` inside); ``TRAJDB_CACHE_DIR=none`` turns the
-cache off (every lookup then builds a private table, as before).  A cache
-that cannot be written is reported once and skipped; an unreadable or
-foreign cache file is rebuilt.
+cache off (every lookup then builds a private table).  The folder and its
+``lookup/`` are created private (mode 0o700); one that is not owned by this
+user, or that group or others may write, is refused with a warning (each
+lookup then builds its own table), as is a cache that cannot be written.
+Tables are written to an exclusively created temporary of unpredictable name
+(:func:`trajdb.io.atomic_path`) and renamed, and opened without following
+symbolic links.
 """
 
 from __future__ import annotations
@@ -27,18 +42,28 @@ from __future__ import annotations
 import hashlib
 import logging
 import os
+import stat
+import struct
 import warnings
+import zlib
 from pathlib import Path
 
 import numpy as np
 
-__all__ = ["CACHE_ENV", "TABLE_FORMAT", "cache_dir", "table_path", "load_table", "store_table"]
+from trajdb.io import atomic_path
+
+__all__ = ["CACHE_ENV", "TABLE_FORMAT", "TRAILER", "cache_dir", "table_path", "load_table", "store_table"]
 
 log = logging.getLogger(__name__)
 
 CACHE_ENV = "TRAJDB_CACHE_DIR"
-#: Version of the packed table (its channels, their order and scaling): change it when they change.
-TABLE_FORMAT = "trajdb-lookup-table-1"
+#: Version of the cache file (the table's channels, their order and scaling, and the trailer): change it
+#: when they change.
+TABLE_FORMAT = "trajdb-lookup-table-2"
+#: After the ``.npy`` data: a marker, the number of data bytes and their CRC-32 (``zlib.crc32``).
+TRAILER = struct.Struct("<8sQI4x")
+_MARK = b"TRJDBCRC"
+_CHUNK = 4 << 20  # read and checksum in pieces that stay in the CPU cache
 
 _warned: set[str] = set()
 
@@ -60,56 +85,136 @@ def cache_dir() -> Path | None:
     return Path(base) / "trajdb" / "lookup"
 
 
+def _private_folder(folder: Path) -> Path | None:
+    """``folder`` and its parent (the cache root), created with mode 0o700 when missing, if both are
+    folders owned by this user that group and others cannot write; else None (reported once)."""
+    off = "; the lookup cache is off in this process (each lookup builds its own table)"
+    try:
+        folder.parent.parent.mkdir(parents=True, exist_ok=True)
+        for f in (folder.parent, folder):
+            try:
+                f.mkdir(mode=0o700)
+            except FileExistsError:
+                pass
+        sts = [(f, f.stat()) for f in (folder.parent, folder)]
+    except OSError as exc:
+        _warn_once(str(folder), f"lookup cache folder {folder} cannot be written ({exc}){off} (set {CACHE_ENV} "
+                                f"to a writable folder, or to 'none')")
+        return None
+    for f, st in sts:
+        if not stat.S_ISDIR(st.st_mode):
+            _warn_once(str(folder), f"lookup cache folder {f} cannot be written (not a folder){off}")
+            return None
+        if st.st_uid != os.geteuid():
+            _warn_once(str(folder), f"lookup cache folder {f} is owned by uid {st.st_uid}, not by this user "
+                                    f"(uid {os.geteuid()}): refused{off}")
+            return None
+        if st.st_mode & 0o022:
+            _warn_once(str(folder), f"lookup cache folder {f} has mode {stat.S_IMODE(st.st_mode):#o}: group or "
+                                    f"others may write it, refused{off} (allowed: not writable by group and "
+                                    f"others, e.g. chmod 700)")
+            return None
+    return folder
+
+
 def table_path(database) -> Path | None:
-    """The cache file of the packed table of the database at ``database`` (None: cache off)."""
+    """The cache file of the packed table of the database at ``database`` (None: cache off or refused).
+
+    Creates the cache folder (private) when it is missing."""
     folder = cache_dir()
     if folder is None:
         return None
     real = Path(database).resolve()
     st = real.stat()
+    if _private_folder(folder) is None:
+        return None
     who = hashlib.sha256(str(real).encode()).hexdigest()[:12]
     what = hashlib.sha256(f"{TABLE_FORMAT}|{st.st_size}|{st.st_mtime_ns}|{st.st_ino}".encode()).hexdigest()[:16]
     return folder / f"{who}-{what}.npy"
 
 
-def load_table(path: Path | None, shape: tuple[int, int]) -> np.ndarray | None:
-    """The cached table at ``path`` mapped read-only, if it is there and of ``shape`` (float64, C order);
-    else None (a foreign or damaged file is reported and will be replaced)."""
+def load_table(path: Path | None, shape: tuple[int, int], empty=np.empty) -> np.ndarray | None:
+    """The cached table at ``path``, read into private memory (made read-only), if it is there, of
+    ``shape`` (float64, C order) and matches its checksum; else None (a foreign, damaged or changed file
+    is reported once and will be replaced).  ``empty(shape)`` allocates the C-contiguous float64 array it
+    is read into (the lookup passes its 64-byte aligned allocator)."""
     if path is None or not path.is_file():
         return None
     try:
-        table = np.load(path, mmap_mode="r", allow_pickle=False)
-    except (OSError, ValueError) as exc:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0))
+    except OSError as exc:
         _warn_once(str(path), f"lookup cache {path} is unreadable ({exc}); rebuilding it")
         return None
-    if table.shape != tuple(shape) or table.dtype != np.float64 or not table.flags.c_contiguous:
-        _warn_once(str(path), f"lookup cache {path} holds a {table.dtype} array of shape {table.shape}, "
-                              f"not float64 {tuple(shape)}; rebuilding it")
+    with open(fd, "rb", buffering=0) as f:
+        try:
+            version = np.lib.format.read_magic(f)
+            read_header = {(1, 0): np.lib.format.read_array_header_1_0,
+                           (2, 0): np.lib.format.read_array_header_2_0}.get(version)
+            if read_header is None:
+                raise ValueError(f"npy format version {version}")
+            header = read_header(f)
+        except (OSError, ValueError, SyntaxError) as exc:
+            _warn_once(str(path), f"lookup cache {path} is unreadable ({exc}); rebuilding it")
+            return None
+        file_shape, fortran, dtype = header
+        if tuple(file_shape) != tuple(shape) or dtype != np.float64 or fortran:
+            _warn_once(str(path), f"lookup cache {path} holds a {dtype} array of shape {tuple(file_shape)}, "
+                                  f"not float64 {tuple(shape)}; rebuilding it")
+            return None
+        table = empty(tuple(shape))
+        if table.dtype != np.float64 or not table.flags.c_contiguous:
+            raise ValueError("empty() must give a C-contiguous float64 array")
+        nbytes = table.nbytes
+        size = os.fstat(f.fileno()).st_size
+        if size != f.tell() + nbytes + TRAILER.size:
+            _warn_once(str(path), f"lookup cache {path} has {size} bytes, not {f.tell() + nbytes + TRAILER.size} "
+                                  f"(truncated or foreign); rebuilding it")
+            return None
+        view = memoryview(table.reshape(-1).view(np.uint8))
+        crc, done = 0, 0
+        while done < nbytes:
+            n = f.readinto(view[done:done + _CHUNK])
+            if not n:
+                break
+            crc = zlib.crc32(view[done:done + n], crc)
+            done += n
+        trailer = f.read(TRAILER.size)
+    if done != nbytes or len(trailer) != TRAILER.size:
+        _warn_once(str(path), f"lookup cache {path} is shorter than its header says (truncated); rebuilding it")
         return None
-    if table.ctypes.data % 64:  # the kernels want one node per cache line
+    mark, n_said, crc_said = TRAILER.unpack(trailer)
+    if mark != _MARK or n_said != nbytes or crc_said != crc:
+        _warn_once(str(path), f"lookup cache {path} does not match its checksum (changed or damaged since it "
+                              f"was written); rebuilding it")
         return None
+    table.flags.writeable = False
     return table
 
 
 def store_table(path: Path | None, table: np.ndarray) -> Path | None:
-    """Write ``table`` to ``path`` (atomically) and remove the stale tables of the same database.
-    Returns the path, or None when the cache is off or cannot be written (reported once)."""
+    """Write ``table`` and its checksum to ``path`` (atomically) and remove the stale tables of the same
+    database.  Returns the path, or None when the cache is off or cannot be written (reported once)."""
     if path is None:
         return None
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    table = np.ascontiguousarray(table, dtype=np.float64)
+    trailer = TRAILER.pack(_MARK, table.nbytes, zlib.crc32(memoryview(table.reshape(-1).view(np.uint8))))
+    tmp = None
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        with open(tmp, "wb") as f:
-            np.save(f, np.ascontiguousarray(table), allow_pickle=False)
+        tmp = atomic_path(path)
+        fd = os.open(tmp, os.O_WRONLY | os.O_TRUNC | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0))
+        with open(fd, "wb") as f:
+            np.save(f, table, allow_pickle=False)
+            f.write(trailer)
         os.replace(tmp, path)
     except OSError as exc:
         _warn_once(str(path.parent), f"lookup cache folder {path.parent} cannot be written ({exc}); each "
                                      f"process builds its own table (set {CACHE_ENV} to a writable folder, "
                                      f"or to 'none')")
-        try:
-            tmp.unlink()
-        except OSError:
-            pass
+        if tmp is not None:
+            try:
+                tmp.unlink()
+            except OSError:
+                pass
         return None
     who = path.name.split("-", 1)[0]
     for old in path.parent.glob(f"{who}-*.npy"):

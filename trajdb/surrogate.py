@@ -35,7 +35,7 @@ cache: :meth:`TrajectoryLookup.fixed`, or automatically for a batch at one
 (d, u*, z0) large enough to pay for it (decided per batch, not by history).  ``impact_arrays(..., fields=...)``
 computes only the outputs asked for.  Large batches over the whole table are
 taken in the order of their cells.  A database opened by path gets its packed
-table from a cache file, memory-mapped and shared by every process
+table from a cache file, checked against its checksum and read into private memory
 (:mod:`trajdb.lookup_cache`; ``cache=False`` builds a private one).  Every path gives the same results, to
 rounding (~1e-15 relative; the general path is within 1-2 ulp of the plain
 multilinear interpolation with glibc's exp, log, atan2, sin and cos).
@@ -121,8 +121,8 @@ class TrajectoryLookup:
         samplers call it from their own loops).
     cache : bool
         For a database given by path: take the packed table from the cache
-        of :mod:`trajdb.lookup_cache` (written on first use), memory-mapped
-        read-only and shared between processes (default True; the folder's
+        of :mod:`trajdb.lookup_cache` (written on first use), checked against
+        its checksum and read into private memory (default True; the folder's
         ``TRAJDB_CACHE_DIR=none`` turns it off everywhere).  The results are
         the same either way, to the bit.  ``table_source`` says which it was.
     """
@@ -141,11 +141,11 @@ class TrajectoryLookup:
         if isinstance(database, (str, Path)):
             self.path = str(database)
             with open_database(database) as ds:
-                # the packed table from the cache (memory-mapped, shared between processes) when it is there:
+                # the packed table from the cache (checked, read into private memory) when it is there:
                 # then only the coordinates, attributes and status are read from the file
                 cache_file = lookup_cache.table_path(database) if cache else None
                 shape = (int(np.prod([ds.sizes[ax] for ax in AXES])), len(_CHANNELS))
-                cached_table = lookup_cache.load_table(cache_file, shape)
+                cached_table = lookup_cache.load_table(cache_file, shape, K.aligned_empty)
                 if cached_table is None:
                     ds = ds.load()
                 else:
@@ -171,12 +171,9 @@ class TrajectoryLookup:
         self._phi_mirror = bool(self.axes["phi1"][0] >= 0.0)
         self._build_table(ds, cached_table)
         if cached_table is not None:
-            self.table_source = f"memory-mapped from {cache_file}"
+            self.table_source = f"read from {cache_file}"
         elif cache_file is not None and lookup_cache.store_table(cache_file, self._table) is not None:
-            mapped = lookup_cache.load_table(cache_file, self._table.shape)
-            if mapped is not None:  # this process shares the mapped copy too
-                self._table = mapped
-                self.table_source = f"memory-mapped from {cache_file} (written now)"
+            self.table_source = f"built in memory, cached in {cache_file} (written now)"
 
     # -- setup ---------------------------------------------------------------
     def _build_table(self, ds, table=None):

@@ -45,6 +45,7 @@ from typing import Any, Mapping
 import numpy as np
 import xarray as xr
 
+from trajdb.io import atomic_path
 from trajdb.setup import load_saltation_config
 
 __all__ = ["flux_map", "DEFAULT_D", "DEFAULT_USTAR", "REFERENCE_USTAR", "CHECK_USTAR", "MAP_AXES", "STATE_STEP",
@@ -122,10 +123,14 @@ def _alg1_task(config, overrides, seed, cache_file):
             pass  # damaged: run again
     s = _one_run(config, overrides, seed)
     out = {k: s[k] for k in _ALG1_KEEP}
-    cache_file.parent.mkdir(parents=True, exist_ok=True)
-    tmp = cache_file.with_name(f".{cache_file.name}.tmp-{os.getpid()}.npz")
-    np.savez(tmp, **{k: np.asarray(v) for k, v in out.items()})
-    os.replace(tmp, cache_file)
+    tmp = atomic_path(cache_file)
+    try:
+        with open(tmp, "wb") as f:  # a file object: savez adds no suffix
+            np.savez(f, **{k: np.asarray(v) for k, v in out.items()})
+        os.replace(tmp, cache_file)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
     out["reused"] = 0
     return out
 
