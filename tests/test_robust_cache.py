@@ -251,3 +251,18 @@ def test_a_cache_file_truncated_while_in_use_does_not_crash_the_lookup(sim_datab
         _same(dict(got), ref.impact_arrays(**_queries(ref)))
     with pytest.warns(RuntimeWarning, match=rf"lookup cache {re.escape(str(path))} .*rebuilding it"):
         TrajectoryLookup(sim_database)  # the truncated file is found and replaced
+
+
+def test_the_checksum_is_the_sum_and_the_position_weighted_sum_of_the_words(monkeypatch):
+    table = np.random.default_rng(0).standard_normal((40, 8))
+    words = [int(w) for w in table.reshape(-1).view("<u8")]
+    want = (sum(words) % 2**64, sum((i + 1) * w for i, w in enumerate(words)) % 2**64)
+    assert lookup_cache.checksum(table) == want
+    monkeypatch.setattr(lookup_cache, "_CHUNK", 7)  # taken on piece by piece, as the file is read
+    monkeypatch.setattr(lookup_cache, "_weights", [])
+    assert lookup_cache.checksum(table) == want
+    swapped = table.copy()
+    swapped[3, [2, 3]] = swapped[3, [3, 2]]
+    flipped = table.copy()
+    flipped.reshape(-1).view("<u8")[100] ^= 1
+    assert len({want, lookup_cache.checksum(swapped), lookup_cache.checksum(flipped)}) == 3

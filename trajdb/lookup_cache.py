@@ -9,12 +9,14 @@ database, in this or any other process, reads it from there (~0.05 s for
 ``data/surrogate.nc``, mostly from the operating system's page cache).
 
 The file is an ``.npy`` array followed by a trailer holding its length and
-the CRC-32 of its bytes (:data:`TRAILER`).  On open the whole table is read
-into private memory (64-byte aligned) and its CRC-32 compared; a table that
-does not match (changed or damaged since it was written), or of another
-shape or type, is reported once and rebuilt, never used.  The checksum finds
-damage and edits; it is not a signature: what keeps others from planting a
-matching table is the folder check below.
+checksum (:data:`TRAILER`, :func:`checksum`: the sum and the position-weighted
+sum of the table's 8-byte words, modulo 2**64, in the manner of Fletcher's;
+about half the time of ``zlib.crc32``).  On open the whole table is read into
+private memory and its checksum compared; a table that does not match
+(changed or damaged since it was written), or of another shape or type, is
+reported once and rebuilt, never used.  The checksum finds damage and edits;
+it is not a signature: what keeps others from planting a matching table is
+the folder check below.
 
 The table is read, not memory-mapped: a mapped file truncated while mapped
 (by another program, or a cache cleaner) kills the process with a bus error,
@@ -45,14 +47,14 @@ import os
 import stat
 import struct
 import warnings
-import zlib
 from pathlib import Path
 
 import numpy as np
 
 from trajdb.io import atomic_path
 
-__all__ = ["CACHE_ENV", "TABLE_FORMAT", "TRAILER", "cache_dir", "table_path", "load_table", "store_table"]
+__all__ = ["CACHE_ENV", "TABLE_FORMAT", "TRAILER", "cache_dir", "table_path", "checksum", "load_table",
+           "store_table"]
 
 log = logging.getLogger(__name__)
 
@@ -60,10 +62,12 @@ CACHE_ENV = "TRAJDB_CACHE_DIR"
 #: Version of the cache file (the table's channels, their order and scaling, and the trailer): change it
 #: when they change.
 TABLE_FORMAT = "trajdb-lookup-table-2"
-#: After the ``.npy`` data: a marker, the number of data bytes and their CRC-32 (``zlib.crc32``).
-TRAILER = struct.Struct("<8sQI4x")
-_MARK = b"TRJDBCRC"
-_CHUNK = 4 << 20  # read and checksum in pieces that stay in the CPU cache
+#: After the ``.npy`` data: a marker, the number of data bytes and their :func:`checksum`.
+TRAILER = struct.Struct("<8sQQQ")
+_MARK = b"TRJDBSUM"
+_CHUNK = 1 << 19  # words read and summed at a time (4 MiB: they stay in the CPU cache)
+_MASK = (1 << 64) - 1
+_weights: list[np.ndarray] = []
 
 _warned: set[str] = set()
 
@@ -133,6 +137,29 @@ def table_path(database) -> Path | None:
     return folder / f"{who}-{what}.npy"
 
 
+def _add_words(sums: tuple[int, int], words: np.ndarray, start: int) -> tuple[int, int]:
+    """``sums`` of :func:`checksum` taken on over ``words`` (uint64), the ``start``-th word of the table on."""
+    if not _weights:
+        _weights.append(np.arange(1, _CHUNK + 1, dtype=np.uint64))
+    s1, s2 = sums
+    for lo in range(0, words.size, _CHUNK):
+        w = words[lo:lo + _CHUNK]
+        part = int(w.sum(dtype=np.uint64))  # array arithmetic wraps modulo 2**64
+        s1 += part
+        s2 += (start + lo) * part + int(np.dot(_weights[0][:w.size], w))
+    return s1 & _MASK, s2 & _MASK
+
+
+def checksum(table: np.ndarray) -> tuple[int, int]:
+    """The checksum of a C-contiguous float64 ``table``: with ``u_i`` its bytes read as little-endian
+    ``uint64`` words, ``(sum of u_i, sum of (i + 1) u_i)``, both modulo 2**64.
+
+    A change of any one word changes the first; most moves and swaps of words change the second.  About
+    twice the speed of ``zlib.crc32`` (``benchmarks/bench_cache.py``); not a cryptographic hash."""
+    table = np.ascontiguousarray(table, dtype=np.float64)
+    return _add_words((0, 0), table.reshape(-1).view("<u8"), 0)
+
+
 def load_table(path: Path | None, shape: tuple[int, int], empty=np.empty) -> np.ndarray | None:
     """The cached table at ``path``, read into private memory (made read-only), if it is there, of
     ``shape`` (float64, C order) and matches its checksum; else None (a foreign, damaged or changed file
@@ -170,20 +197,26 @@ def load_table(path: Path | None, shape: tuple[int, int], empty=np.empty) -> np.
             _warn_once(str(path), f"lookup cache {path} has {size} bytes, not {f.tell() + nbytes + TRAILER.size} "
                                   f"(truncated or foreign); rebuilding it")
             return None
-        view = memoryview(table.reshape(-1).view(np.uint8))
-        crc, done = 0, 0
-        while done < nbytes:
-            n = f.readinto(view[done:done + _CHUNK])
-            if not n:
+        words = table.reshape(-1).view("<u8")
+        view = memoryview(words.view(np.uint8))
+        sums, done = (0, 0), 0
+        while done < nbytes:  # read a piece, then sum it while it is in the CPU cache
+            end = min(done + 8 * _CHUNK, nbytes)
+            start = done
+            while done < end:
+                n = f.readinto(view[done:end])
+                if not n:
+                    break
+                done += n
+            if done < end:
                 break
-            crc = zlib.crc32(view[done:done + n], crc)
-            done += n
+            sums = _add_words(sums, words[start // 8:end // 8], start // 8)
         trailer = f.read(TRAILER.size)
     if done != nbytes or len(trailer) != TRAILER.size:
         _warn_once(str(path), f"lookup cache {path} is shorter than its header says (truncated); rebuilding it")
         return None
-    mark, n_said, crc_said = TRAILER.unpack(trailer)
-    if mark != _MARK or n_said != nbytes or crc_said != crc:
+    mark, n_said, *sums_said = TRAILER.unpack(trailer)
+    if mark != _MARK or n_said != nbytes or tuple(sums_said) != sums:
         _warn_once(str(path), f"lookup cache {path} does not match its checksum (changed or damaged since it "
                               f"was written); rebuilding it")
         return None
@@ -197,7 +230,7 @@ def store_table(path: Path | None, table: np.ndarray) -> Path | None:
     if path is None:
         return None
     table = np.ascontiguousarray(table, dtype=np.float64)
-    trailer = TRAILER.pack(_MARK, table.nbytes, zlib.crc32(memoryview(table.reshape(-1).view(np.uint8))))
+    trailer = TRAILER.pack(_MARK, table.nbytes, *checksum(table))
     tmp = None
     try:
         tmp = atomic_path(path)
