@@ -266,3 +266,13 @@ def test_the_checksum_is_the_sum_and_the_position_weighted_sum_of_the_words(monk
     flipped = table.copy()
     flipped.reshape(-1).view("<u8")[100] ^= 1
     assert len({want, lookup_cache.checksum(swapped), lookup_cache.checksum(flipped)}) == 3
+
+
+def test_a_temporary_that_cannot_be_made_is_reported_by_the_target(tmp_path):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("x")
+    target = blocker / "sub" / "o.nc"
+    with pytest.raises(OSError) as err:
+        io.atomic_path(target)
+    assert err.value.filename == str(target) and ".tmp-" not in str(err.value)
+    assert str(io.output_error(target, err.value)) == f"cannot write {target}: Not a directory"

@@ -85,15 +85,20 @@ def atomic_path(path: Path) -> Path:
     """
     path = Path(path)
     clean_stale_temps(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0)
-    for _ in range(100):
-        tmp = path.with_name(f".{path.name}.tmp-{secrets.token_hex(8)}-{os.getpid()}")
-        try:
-            os.close(os.open(tmp, flags, 0o666))
-        except FileExistsError:
-            continue
-        return tmp
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        for _ in range(100):
+            tmp = path.with_name(f".{path.name}.tmp-{secrets.token_hex(8)}-{os.getpid()}")
+            try:
+                os.close(os.open(tmp, flags, 0o666))
+            except FileExistsError:
+                continue
+            return tmp
+    except OSError as exc:  # named by the target, not by the hidden temporary
+        if exc.errno is None:
+            raise
+        raise OSError(exc.errno, exc.strerror, str(path)) from None
     raise FileExistsError(errno.EEXIST, "no free temporary name", str(path))
 
 
