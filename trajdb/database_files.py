@@ -13,7 +13,8 @@ import numpy as np
 import xarray as xr
 
 from trajdb.grid import AXES, GridSpec
-from trajdb.io import atomic_path, output_error, provenance_attrs, write_text
+from trajdb.io import atomic_path, provenance_attrs, write_text
+from trajdb.locks import output_lock
 from trajdb.trajectory import OUTPUT_VARIABLES, VARIABLE_ATTRS
 
 DERIVED_ATTRS = {
@@ -207,29 +208,10 @@ class _DatabaseFile:
             self.tmp.unlink()
 
 
-@contextlib.contextmanager
 def _build_lock(path: Path):
-    """An exclusive lock on ``path``'s build (``.<name>.lock`` beside it), or a one-line ``FileExistsError``."""
-    import fcntl
-
-    lock = path.with_name(f".{path.name}.lock")
-    try:
-        fh = open(lock, "a+")
-    except OSError as exc:
-        raise output_error(path, exc) from None
-    try:
-        try:
-            fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            raise FileExistsError(f"another trajdb build is writing {path} now (lock {lock}); wait for it "
-                                  "to finish, or choose another output path") from None
-        try:
-            yield
-        finally:
-            with contextlib.suppress(OSError):
-                lock.unlink()
-    finally:
-        fh.close()
+    """The exclusive lock of ``path``'s build (:func:`trajdb.locks.output_lock`, the lock a sweep to the same
+    path takes too): a context manager; a one-line ``FileExistsError`` while another job holds it."""
+    return output_lock(path, "build")
 
 
 def _read_sessions(parts: Path) -> list[dict]:
