@@ -174,14 +174,30 @@ def write_text(path, text: str) -> Path:
     return path
 
 
+def _manifest_differences(old, new, prefix: str = "") -> list[str]:
+    """The dotted keys at which two manifests differ (nested tables compared key by key)."""
+    if not (isinstance(old, dict) and isinstance(new, dict)):
+        return [prefix.rstrip(".") or "manifest"]
+    out = []
+    for k in sorted(set(old) | set(new)):
+        a, b = old.get(k), new.get(k)
+        if a != b:
+            out += (_manifest_differences(a, b, f"{prefix}{k}.") if isinstance(a, dict) and isinstance(b, dict)
+                    else [prefix + k])
+    return out
+
+
 def prepare_parts_folder(parts, manifest: Mapping[str, Any], *, made: str = "parts", setup: str = "setup",
-                         hint: str = "") -> None:
+                         hint: str = "", then: str | None = None, restart: bool = False, notify=None) -> None:
     """The folder of a resumable job's finished pieces (a build's parts, a sweep's runs), checked or created.
 
-    It holds ``manifest.json`` (what the pieces were made with): an existing folder without one, or with
-    another manifest, is refused in one line rather than mixed; a new one is created with the manifest.
+    It holds ``manifest.json`` (what the pieces were made with): an existing folder without one is refused in
+    one line; one with another manifest is refused in one line naming the fields that differ (``hint``, then
+    ``then``: what to do, by default "Delete <parts> to start again") rather than mixed, or, with ``restart``,
+    emptied and started again (said through ``notify``).  A new folder is created with the manifest.
     """
     import json
+    import shutil
 
     parts = Path(parts)
     mpath = parts / "manifest.json"
@@ -190,12 +206,24 @@ def prepare_parts_folder(parts, manifest: Mapping[str, Any], *, made: str = "par
         if not mpath.exists():
             raise FileExistsError(f"{parts} exists but holds no manifest.json: it is not a trajdb {made} folder; "
                                   "remove it or choose another output path")
-        old = json.loads(mpath.read_text())
-        if old != want:
-            diff = sorted(k for k in want if old.get(k) != want[k])
+        try:
+            old = json.loads(mpath.read_text())
+        except (OSError, ValueError):
+            old = None
+        if old == want:
+            return
+        diff = _manifest_differences(old, want)
+        names = ", ".join(diff[:8]) + (f" and {len(diff) - 8} more" if len(diff) > 8 else "")
+        if not restart:
             raise ValueError(f"the finished {made} in {parts} were made with a different {setup} (differs in: "
-                             f"{', '.join(diff)}); refusing to mix them. {hint}Delete {parts} to start again")
-        return
+                             f"{names}); refusing to mix them. {hint}{then or f'Delete {parts} to start again'}")
+        if notify is not None:
+            notify(f"the finished {made} in {parts} were made with a different {setup} (differs in: {names}): "
+                   "discarded, starting again")
+        try:
+            shutil.rmtree(parts)
+        except OSError as exc:
+            raise output_error(parts, exc) from None
     try:
         parts.mkdir(parents=True)
         write_text(mpath, json.dumps(want, indent=1, sort_keys=True))
