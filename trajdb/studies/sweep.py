@@ -15,6 +15,14 @@ file on a rerun are those of the run, to the bit).
 
 With ``out`` the finished runs are kept in ``<out>.parts/``: a killed or
 interrupted sweep run again recomputes only the missing (case, seed) runs.
+The folder records everything a run depends on (the setups, seeds, simulator,
+trajectory model and the database's contents, :mod:`trajdb.studies.sweep_parts`):
+a rerun that differs in any of them is refused (or, with ``overwrite``,
+started again), never mixed; and every part carries a checksum of its
+contents, so a part changed after it was written is recomputed, never
+gathered.  While it runs the sweep holds the lock of ``out``
+(:func:`trajdb.locks.output_lock`, the lock a database build takes): a second
+sweep or build to the same file is refused at once.
 The gathered file has a ``case`` dimension: each case's combined run (its
 per-seed variables and time series; ragged event, grain and flight logs
 left out — ``per_run`` keeps whole per-case files) plus the summary of every
@@ -26,6 +34,7 @@ process and kept (:func:`_worker_model`), not once per task.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import shutil
@@ -39,7 +48,9 @@ import numpy as np
 import xarray as xr
 
 from trajdb.cluster import interrupt_flag, make_runner
-from trajdb.io import check_output_path, prepare_parts_folder, write_netcdf
+from trajdb.io import check_output_path, output_error, prepare_parts_folder, write_netcdf
+from trajdb.locks import output_lock
+from trajdb.studies.sweep_parts import RUN_CHECKSUM, part_path, read_parts, run_checksum, sweep_manifest
 
 __all__ = ["run_sweep", "SweepResult"]
 
@@ -133,40 +144,12 @@ class SweepResult:
 
 
 # --------------------------------------------------------------------------
-# Parts
+# Per-run files
 # --------------------------------------------------------------------------
 
 def _per_run_path(out: Path, case: int) -> Path:
     """The per-run file of a case next to the gathered file ``out``: ``<name>_case<i>.nc``."""
     return out.with_name(f"{out.stem}_case{case:03d}.nc")
-
-
-def _part(parts: Path, case: int, seed: int) -> Path:
-    return parts / f"case{case:04d}_seed{seed:04d}.nc"
-
-
-def _read_part(path: Path) -> xr.Dataset | None:
-    try:
-        with xr.open_dataset(path, engine="netcdf4") as p:
-            return p.load()
-    except Exception:  # noqa: BLE001 - truncated or foreign: recomputed
-        return None
-
-
-def _read_parts(parts: Path, n_cases: int, seeds: int, notify) -> dict[tuple[int, int], xr.Dataset]:
-    """The finished runs kept in ``parts``, by (case, seed index); a damaged one is removed (recomputed)."""
-    results = {}
-    for c in range(n_cases):
-        for i in range(seeds):
-            f = _part(parts, c, i)
-            if f.exists():
-                ds = _read_part(f)
-                if ds is None:
-                    notify(f"run {f.name} of {parts} is corrupt: recomputing it")
-                    f.unlink()
-                else:
-                    results[(c, i)] = ds
-    return results
 
 
 # --------------------------------------------------------------------------
@@ -214,7 +197,9 @@ def run_sweep(sweep, *, seeds: int = 1, root_seed=None, out=None, per_run: bool 
         0 for Algorithm 1).
     out : path, optional
         The gathered NetCDF file (``.nc``); its ``<out>.parts/`` keeps finished runs until the end,
-        so a rerun resumes.  Refused if it exists, unless ``overwrite``.
+        so a rerun resumes.  Refused if it exists, unless ``overwrite``, and while another sweep or
+        build writes it (``FileExistsError``).  Finished runs made with other inputs are refused
+        (``ValueError`` naming what differs), unless ``overwrite``: then they are discarded.
     per_run : bool
         Also write each case's combined runs to ``<out stem>_case<i>.nc`` beside ``out`` (refused, before
         any work, where one exists, unless ``overwrite``).
@@ -236,8 +221,6 @@ def run_sweep(sweep, *, seeds: int = 1, root_seed=None, out=None, per_run: bool 
     -------
     SweepResult
     """
-    from tqdm.auto import tqdm
-
     from trajdb.setup import load_sweep
     from trajdb.simulate.registry import simulator_for
 
@@ -250,7 +233,6 @@ def run_sweep(sweep, *, seeds: int = 1, root_seed=None, out=None, per_run: bool 
     if len(sims) != 1:
         raise ValueError(f"sweep {sw.name}: its cases run different simulators {sorted(sims)}; sweep them apart")
     sim = simulator_for(cases[0])
-    algorithm = sw.base.algorithm
     seeds = int(seeds)
     if seeds < 1:
         raise ValueError(f"seeds = {seeds} must be >= 1")
@@ -260,6 +242,23 @@ def run_sweep(sweep, *, seeds: int = 1, root_seed=None, out=None, per_run: bool 
         if per_run:  # refused before any work, like the gathered file
             for c in range(len(cases)):
                 check_output_path(_per_run_path(out, c), "per-run file", (".nc",), overwrite=overwrite)
+        try:
+            out.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise output_error(out, exc) from None
+    with output_lock(out, "sweep") if out is not None else contextlib.nullcontext():  # the build's lock
+        if out is not None:  # a sweep that held the lock may have written it since the check above
+            check_output_path(out, "out", (".nc",), overwrite=overwrite)
+        return _run_locked(sw, cases, sim, seeds, root_seed, out, per_run, scheduler, workers, database,
+                           trajectory_model, keep_first, progress, overwrite, worker_timeout, notify, t0)
+
+
+def _run_locked(sw, cases, sim, seeds, root_seed, out, per_run, scheduler, workers, database, trajectory_model,
+                keep_first, progress, overwrite, worker_timeout, notify, t0) -> SweepResult:
+    """The body of :func:`run_sweep`, its arguments checked and (with ``out``) the output's lock held."""
+    from tqdm.auto import tqdm
+
+    algorithm = sw.base.algorithm
     root = sim.root(root_seed)
     seed_list = sim.seeds(root, seeds)
     model, model_spec, described = _sweep_model(sw, cases, sim, trajectory_model, database, scheduler)
@@ -267,13 +266,13 @@ def run_sweep(sweep, *, seeds: int = 1, root_seed=None, out=None, per_run: bool 
     parts = None
     if out is not None:
         parts = out.with_name(out.name + ".parts")
-        manifest = {"sweep": sw.name, "source": str(sw.source), "overrides": json.loads(json.dumps(
-            sw.overrides, default=str)), "algorithm": algorithm, "seeds": seeds, "root_seed": str(root),
-            "keep_first": int(keep_first), "setups": [s.toml for s in cases]}
-        prepare_parts_folder(parts, manifest, made="runs", setup="sweep")
+        prepare_parts_folder(parts, sweep_manifest(sw, cases, sim, seeds, root, keep_first, described),
+                             made="runs", setup="sweep", hint="Rerun with the same inputs, ",
+                             then="pass --overwrite to discard them and start again, or choose another --out",
+                             restart=overwrite, notify=notify)
 
     n_cases = len(cases)
-    results = _read_parts(parts, n_cases, seeds, notify) if parts is not None else {}
+    results = read_parts(parts, n_cases, seeds, notify) if parts is not None else {}
     todo = [(c, i) for c in range(n_cases) for i in range(seeds) if (c, i) not in results]
     done_cases = sum(all((c, i) in results for i in range(seeds)) for c in range(n_cases))
     bar = tqdm(total=n_cases, initial=done_cases, unit="case", desc=f"trajdb sweep {sw.name}",
@@ -282,7 +281,8 @@ def run_sweep(sweep, *, seeds: int = 1, root_seed=None, out=None, per_run: bool 
     def on_result(key, ds):
         _, c, i = key
         if parts is not None:  # kept for a rerun; the data read back from a part are the same to the bit
-            write_netcdf(ds, _part(parts, c, i), title=f"trajdb sweep {sw.name}: case {c}, seed {i}")
+            write_netcdf(ds, part_path(parts, c, i), title=f"trajdb sweep {sw.name}: case {c}, seed {i}",
+                         extra_attrs={RUN_CHECKSUM: run_checksum(ds)})
         results[(c, i)] = ds
         if all((c, j) in results for j in range(seeds)):
             bar.update(1)
