@@ -13,7 +13,7 @@ import numpy as np
 import xarray as xr
 
 from trajdb.grid import AXES, GridSpec
-from trajdb.io import atomic_path, output_error, provenance_attrs, write_text
+from trajdb.io import NETCDF_LOCK, atomic_path, netcdf_locked, output_error, provenance_attrs, write_text
 from trajdb.trajectory import OUTPUT_VARIABLES, VARIABLE_ATTRS
 
 DERIVED_ATTRS = {
@@ -83,7 +83,7 @@ def _read_part(path: Path, idx, shape) -> dict[str, Any]:
     the ``.nc`` parts of older builds as well.
     """
     if path.suffix == ".nc":
-        with xr.open_dataset(path, engine="netcdf4") as p:
+        with NETCDF_LOCK, xr.open_dataset(path, engine="netcdf4") as p:
             missing = [v for v in DATABASE_VARIABLES if v not in p.data_vars]
             if missing:
                 raise ValueError(f"missing variable(s) {missing}")
@@ -132,8 +132,10 @@ class _DatabaseFile:
     the workers compute the next ones: the file is complete a few ms after the last block instead of a
     whole-database write later, and neither the database nor dask (xarray's writer imports it) is loaded.
     :meth:`finish` adds the global attributes and renames the file onto ``path``; :meth:`abort` removes it.
+    Every call into netCDF4 holds :data:`trajdb.io.NETCDF_LOCK`.
     """
 
+    @netcdf_locked
     def __init__(self, spec: GridSpec, path: Path):
         import netCDF4
 
@@ -169,6 +171,7 @@ class _DatabaseFile:
             self.abort()
             raise
 
+    @netcdf_locked
     def add(self, idx, arrays) -> None:
         """Write one block (the arrays of :func:`compute_block` or of a part) into the file."""
         if idx in self.filled:
@@ -186,6 +189,7 @@ class _DatabaseFile:
         self.task_seconds += float(arrays.get("_seconds", 0.0))
         self.n_not_landed += int(np.count_nonzero(arrays["status"]))
 
+    @netcdf_locked
     def finish(self, attrs: dict[str, Any], title: str) -> Path:
         """Add ``attrs`` and the provenance of :func:`trajdb.io.provenance_attrs` (in write_netcdf's order),
         close, rename onto the target."""
@@ -197,6 +201,7 @@ class _DatabaseFile:
         os.replace(self.tmp, self.path)
         return self.path
 
+    @netcdf_locked
     def abort(self) -> None:
         """Close and remove the temporary file (nothing once :meth:`finish` has renamed it)."""
         if self.nc is not None:

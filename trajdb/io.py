@@ -14,6 +14,7 @@ import functools
 import os
 import subprocess
 import sys
+import threading
 import tomllib
 from pathlib import Path
 from typing import Any, Mapping
@@ -25,7 +26,8 @@ import xarray as xr
 from trajdb._version import __version__
 
 __all__ = ["provenance_attrs", "write_netcdf", "write_table", "write_text", "git_commit", "atomic_path", "read_toml", "to_toml",
-           "to_toml_line", "check_output_path", "check_output_folder", "clean_stale_temps", "output_error", "prepare_parts_folder"]
+           "to_toml_line", "check_output_path", "check_output_folder", "clean_stale_temps", "output_error", "prepare_parts_folder",
+           "NETCDF_LOCK", "netcdf_locked"]
 
 
 @functools.lru_cache(maxsize=1)
@@ -203,6 +205,53 @@ def prepare_parts_folder(parts, manifest: Mapping[str, Any], *, made: str = "par
         raise output_error(parts, exc) from None
 
 
+# --------------------------------------------------------------------------
+# NetCDF under threads
+# --------------------------------------------------------------------------
+
+class _ProcessLock:
+    """A re-entrant lock shared by every thread of this process; pickled as "this process's lock".
+
+    The HDF5 library under netCDF4 is not thread-safe, and xarray takes its own lock only around the
+    data reads of a file it opened, not around opening it, its metadata or another writer.
+    """
+
+    _lock = threading.RLock()
+
+    def acquire(self, blocking: bool = True, timeout: float = -1) -> bool:
+        return self._lock.acquire(blocking, timeout)
+
+    def release(self) -> None:
+        self._lock.release()
+
+    def __enter__(self):
+        self._lock.acquire()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._lock.release()
+
+    def __reduce__(self):
+        return "NETCDF_LOCK"  # unpickled as the module attribute: the lock of the receiving process
+
+
+#: Held around every NetCDF open, read, write and close in trajdb (:func:`write_netcdf`,
+#: :func:`trajdb.database.open_database` and the reads of the file it returns, the build's database file),
+#: so that threads of one process (``--scheduler threads``) never call HDF5 at the same time.
+NETCDF_LOCK = _ProcessLock()
+
+
+def netcdf_locked(fn):
+    """``fn`` run holding :data:`NETCDF_LOCK` (also around xarray's first, lazy, imports of dask and
+    distributed, which are not thread-safe either)."""
+    @functools.wraps(fn)
+    def locked(*args, **kwargs):
+        with NETCDF_LOCK:
+            return fn(*args, **kwargs)
+    return locked
+
+
+@netcdf_locked
 def write_netcdf(ds: xr.Dataset, path, *, title: str, extra_attrs: Mapping[str, Any] | None = None,
                  encoding: Mapping[str, Any] | None = None, compute: bool = True) -> Path:
     """Write ``ds`` with provenance to ``path`` atomically (NetCDF4, netCDF4 engine)."""
