@@ -38,11 +38,13 @@ from trajdb.database_files import (DATABASE_VARIABLES, _add_session, _build_lock
 from trajdb.grid import AXES, GridSpec
 from trajdb.checks import check_memory
 from trajdb.cluster import check_scheduler, interrupt_flag, make_runner
-from trajdb.io import check_output_path, clean_stale_temps, output_error, prepare_parts_folder
+from trajdb.io import NETCDF_LOCK, check_output_path, clean_stale_temps, output_error, prepare_parts_folder
 from trajdb.physics import DEFAULT_PHYSICS, Physics
-from trajdb.trajectory import Integrator, _integrate, _output_arrays, check_wind, wind_attrs
+from trajdb.trajectory import (STATUS_INVALID, STATUS_LANDED, STATUS_NOT_LANDED, STATUS_STEP_FAILURE, Integrator,
+                               _integrate, _output_arrays, check_wind, wind_attrs)
 
-__all__ = ["build_database", "open_database", "compute_block", "LAYOUT", "DATABASE_VARIABLES"]
+__all__ = ["build_database", "open_database", "check_database_values", "check_blocks", "compute_block", "LAYOUT",
+           "DATABASE_VARIABLES", "STATUS_RULES"]
 
 log = logging.getLogger(__name__)
 
@@ -95,6 +97,35 @@ def _manifest(spec: GridSpec, integrator: Integrator, physics: Physics, wind=Non
 #: Bytes of working memory per trajectory of a block while it is integrated (inputs, states, kernel table,
 #: outputs and the part's Dataset, with copies): an estimate for the refusal before work starts.
 BLOCK_BYTES_PER_TRAJECTORY = 8 * 64
+
+#: Fixed cost of one block [s] (its task, its part file written and fsynced, its NetCDF chunk written and
+#: synced), and the adaptive integration of one trajectory [s]: measured on 2 loaded cores, 20 x 20 blocks of
+#: 1 to 100 trajectories (18.7 ms per block of one; 0.2 ms per trajectory at 703 per block).
+BLOCK_OVERHEAD_S = 0.02
+TRAJECTORY_S = 2e-4
+#: A grid of more blocks than this, each of fewer trajectories than this, is refused before work starts:
+#: more than half of its build would be the blocks' fixed cost (the presets have at most 231 blocks, each of
+#: at least 2,072 trajectories).
+MAX_SMALL_BLOCKS = 1000
+MIN_TRAJECTORIES_PER_BLOCK = 100
+
+
+def check_blocks(spec: GridSpec) -> None:
+    """Refuse a grid of many tiny blocks (one block, task and part file per (d, ustar, z0) node, of its
+    e1 x theta1 x phi1 trajectories) in one line with an estimate and what to change; see
+    :data:`MAX_SMALL_BLOCKS` and :data:`MIN_TRAJECTORIES_PER_BLOCK`."""
+    n_blocks = len(spec.d) * len(spec.ustar) * len(spec.z0)
+    per_block = len(spec.e1) * len(spec.theta1) * len(spec.phi1)
+    if n_blocks > MAX_SMALL_BLOCKS and per_block < MIN_TRAJECTORIES_PER_BLOCK:
+        fixed_min = n_blocks * BLOCK_OVERHEAD_S / 60
+        raise ValueError(
+            f"grid {spec.name!r}: {n_blocks:,} blocks (d x ustar x z0 = {len(spec.d)} x {len(spec.ustar)} x "
+            f"{len(spec.z0)}; one task, part file and NetCDF chunk each) of {per_block} trajectories (e1 x theta1 "
+            f"x phi1 = {len(spec.e1)} x {len(spec.theta1)} x {len(spec.phi1)}): ~{fixed_min:,.0f} min of fixed cost "
+            f"(~{BLOCK_OVERHEAD_S * 1e3:.0f} ms per block), more than the adaptive integration of its "
+            f"{spec.size:,} trajectories (~{spec.size * TRAJECTORY_S / 60:,.1f} min); in the grid TOML give at most "
+            f"{MAX_SMALL_BLOCKS:,} (d, ustar, z0) nodes, or at least {MIN_TRAJECTORIES_PER_BLOCK} e1 x theta1 x phi1 "
+            "nodes per block")
 
 
 def build_database(spec: GridSpec, path, *, method: str | Integrator = "newmark", scheduler=None,
@@ -177,6 +208,7 @@ def build_database(spec: GridSpec, path, *, method: str | Integrator = "newmark"
             raise ValueError(f"a tabulated wind profile sets the wind of every trajectory: the grid must hold one "
                              f"ustar and one z0 (it holds {len(spec.ustar)} and {len(spec.z0)})")
         check_wind(wind, np.asarray(spec.z0))
+    check_blocks(spec)
     per_block = len(spec.e1) * len(spec.theta1) * len(spec.phi1)
     concurrent = 1 if scheduler == "synchronous" else (workers if scheduler in (None, "threads", "processes") else 1)
     check_memory(per_block * BLOCK_BYTES_PER_TRAJECTORY * concurrent,
@@ -320,42 +352,112 @@ def _assemble(spec, parts, db: _DatabaseFile, path, integrator, physics, workers
 # Open
 # --------------------------------------------------------------------------
 
-def open_database(path) -> xr.Dataset:
-    """Open a trajectory database, checking that it is complete and of a known layout.
+#: What each integration status requires of a node's float variables (``status`` of the file, flag_values).
+STATUS_RULES = {STATUS_LANDED: "landed: every variable finite",
+                STATUS_NOT_LANDED: "not landed within t_max: impact values NaN",
+                STATUS_STEP_FAILURE: "step-size failure or step cap: impact values NaN",
+                STATUS_INVALID: "invalid result: impact values NaN"}
+
+_CHECKED: dict[tuple, bool] = {}  # files whose values were checked in this process, by identity and version
+
+
+def check_database_values(source, path) -> None:
+    """Refuse a database whose ``status`` is not one of :data:`STATUS_RULES` or whose landed nodes
+    (status 0) hold a non-finite value.
+
+    Parameters
+    ----------
+    source : xarray.Dataset or netCDF4.Dataset
+        The database's variables (dimensions in the order of :data:`~trajdb.grid.AXES`); each is read
+        once (``source[name][...]``), one at a time.
+    path : str or Path
+        Named in the message.
+
+    Raises
+    ------
+    ValueError
+        One line naming ``path``, the variable, how many nodes break the rule, the first such node's
+        coordinates and what each status allows.
+    """
+    def values(name):
+        return np.asarray(source[name][...])
+
+    status = values("status")
+    known = np.isin(status, list(STATUS_RULES))
+    if not known.all():
+        _refuse_nodes(values, path, "status", status, ~known, f"a status other than {sorted(STATUS_RULES)}")
+    landed = status == STATUS_LANDED
+    for v in DATABASE_VARIABLES:
+        if v != "status":
+            a = values(v)
+            finite = np.isfinite(a)
+            if not finite[landed].all():
+                _refuse_nodes(values, path, v, a, landed & ~finite, "a non-finite value where status = 0 (landed)")
+
+
+def _refuse_nodes(values, path, var, a, bad, what):
+    idx = np.unravel_index(int(np.flatnonzero(bad)[0]), bad.shape)
+    node = ", ".join(f"{ax}={float(values(ax)[i]):.6g}" for ax, i in zip(AXES, idx))
+    allowed = "; ".join(f"{k} = {v}" for k, v in STATUS_RULES.items())
+    raise ValueError(f"{path}: variable {var} has {what} at {int(bad.sum()):,} of {bad.size:,} nodes, e.g. "
+                     f"{var} = {a[idx].item()!r} at ({node}); allowed statuses: {allowed}")
+
+
+def open_database(path, check_values: bool = True) -> xr.Dataset:
+    """Open a trajectory database, checking that it is complete, of a known layout and sound.
 
     Returns the (lazily loaded) :class:`xarray.Dataset`; call ``.load()`` to
-    read it into memory.  Raises ``ValueError`` for a truncated, foreign or
-    incomplete file, ``FileNotFoundError`` for a missing one.
+    read it into memory.  Its reads go through :data:`trajdb.io.NETCDF_LOCK`,
+    so threads may open and read databases at once.  Raises ``ValueError``
+    for a truncated, foreign or incomplete file, or one whose values break
+    :data:`STATUS_RULES` (:func:`check_database_values`: every variable is
+    read once per file and process), ``FileNotFoundError`` for a missing one.
+    ``check_values=False`` leaves the values unchecked.
     """
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"database {str(path)!r} does not exist (build it with `trajdb build`)")
-    try:
-        ds = xr.open_dataset(path, engine="netcdf4")
-    except Exception as exc:  # netCDF4/HDF5 raise OSError, ValueError, ...
-        raise ValueError(f"{path} is not a readable NetCDF file (truncated or corrupt?): {exc}") from None
-    try:
-        layout = ds.attrs.get("trajdb_layout")
-        if layout != LAYOUT:
-            raise ValueError(f"{path} is not a trajdb trajectory database "
-                             f"(trajdb_layout = {layout!r}, expected {LAYOUT!r})")
-        if int(ds.attrs.get("build_complete", 0)) != 1:
-            raise ValueError(f"{path} is an incomplete build")
-        missing = [v for v in DATABASE_VARIABLES if v not in ds.data_vars]
-        if missing:
-            raise ValueError(f"{path}: missing variable(s) {missing}")
-        for v in DATABASE_VARIABLES:
-            if ds[v].dims != AXES:
-                raise ValueError(f"{path}: variable {v} has dimensions {ds[v].dims}, expected {AXES}")
-        spec = GridSpec.from_toml(ds.attrs["grid_spec_toml"])
-        for ax in AXES:
-            if not np.array_equal(ds[ax].values, spec.axis(ax)):
-                raise ValueError(f"{path}: coordinate {ax} does not match the grid spec in the file")
-        ds["status"].values  # noqa: B018 - reads a variable: fails on a truncated file
-    except Exception:
-        ds.close()
-        raise
+    with NETCDF_LOCK:
+        try:
+            ds = xr.open_dataset(path, engine="netcdf4", lock=NETCDF_LOCK)
+        except Exception as exc:  # netCDF4/HDF5 raise OSError, ValueError, ...
+            raise ValueError(f"{path} is not a readable NetCDF file (truncated or corrupt?): {exc}") from None
+        try:
+            _check_layout(ds, path)
+            if check_values:
+                st = os.stat(path)
+                key = (os.path.realpath(path), st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns)
+                if key not in _CHECKED:  # read apart from ``ds``, which stays lazy (nothing kept in memory)
+                    import netCDF4
+
+                    with netCDF4.Dataset(path) as nc:
+                        nc.set_auto_maskandscale(False)
+                        check_database_values(nc, path)
+                    _CHECKED[key] = True
+        except Exception:
+            ds.close()
+            raise
     return ds
+
+
+def _check_layout(ds: xr.Dataset, path: Path) -> None:
+    layout = ds.attrs.get("trajdb_layout")
+    if layout != LAYOUT:
+        raise ValueError(f"{path} is not a trajdb trajectory database "
+                         f"(trajdb_layout = {layout!r}, expected {LAYOUT!r})")
+    if int(ds.attrs.get("build_complete", 0)) != 1:
+        raise ValueError(f"{path} is an incomplete build")
+    missing = [v for v in DATABASE_VARIABLES if v not in ds.data_vars]
+    if missing:
+        raise ValueError(f"{path}: missing variable(s) {missing}")
+    for v in DATABASE_VARIABLES:
+        if ds[v].dims != AXES:
+            raise ValueError(f"{path}: variable {v} has dimensions {ds[v].dims}, expected {AXES}")
+    spec = GridSpec.from_toml(ds.attrs["grid_spec_toml"])
+    for ax in AXES:
+        if not np.array_equal(ds[ax].values, spec.axis(ax)):
+            raise ValueError(f"{path}: coordinate {ax} does not match the grid spec in the file")
+    ds["status"].values  # noqa: B018 - reads a variable: fails on a truncated file
 
 
 def database_grid(ds: xr.Dataset) -> GridSpec:
