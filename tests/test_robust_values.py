@@ -76,8 +76,8 @@ def test_a_non_finite_value_at_a_landed_node_is_refused_in_one_line(tiny_databas
     for fragment in (str(path), f"variable {var} has a non-finite value where status = 0 (landed)",
                      "at 1 of 24 nodes", f"{var} = {value!r}",
                      "(e1=1e-07, theta1=30, phi1=0, d=0.0005, ustar=0.4, z0=0.001)",
-                     "allowed statuses: 0 = landed: every variable finite; 1 = not landed",
-                     "4 = invalid result: impact values NaN"):
+                     "allowed: status 0 (landed) with every variable finite, or status 1 (not landed within "
+                     "t_max), 2 (step-size failure or step cap), 4 (invalid result) with any values (not used)"):
         assert fragment in msg, (fragment, msg)
 
 
@@ -113,7 +113,7 @@ def test_the_lookup_on_the_command_line_refuses_the_database_in_one_line(tiny_da
     path = _edited(tiny_database, tmp_path, "e0", np.nan)
     _one_line_error(run(capsys, "query", "--database", str(path), "--e1", "1e-7", "--theta1", "30", "--phi1", "0",
                         "--d", "5e-4", "--ustar", "0.4", "--z0", "1e-3"),
-                    str(path), "variable e0 has a non-finite value", "allowed statuses")
+                    str(path), "variable e0 has a non-finite value", "allowed: status 0 (landed)")
 
 
 # --------------------------------------------------------------------------

@@ -352,11 +352,10 @@ def _assemble(spec, parts, db: _DatabaseFile, path, integrator, physics, workers
 # Open
 # --------------------------------------------------------------------------
 
-#: What each integration status requires of a node's float variables (``status`` of the file, flag_values).
-STATUS_RULES = {STATUS_LANDED: "landed: every variable finite",
-                STATUS_NOT_LANDED: "not landed within t_max: impact values NaN",
-                STATUS_STEP_FAILURE: "step-size failure or step cap: impact values NaN",
-                STATUS_INVALID: "invalid result: impact values NaN"}
+#: The integration statuses a database may hold (``flag_values`` of its ``status``): a landed node (0) must
+#: have every variable finite; the others may hold any values (NaN as built), which the lookup never uses.
+STATUS_RULES = {STATUS_LANDED: "landed", STATUS_NOT_LANDED: "not landed within t_max",
+                STATUS_STEP_FAILURE: "step-size failure or step cap", STATUS_INVALID: "invalid result"}
 
 _CHECKED: dict[tuple, bool] = {}  # files whose values were checked in this process, by identity and version
 
@@ -398,9 +397,11 @@ def check_database_values(source, path) -> None:
 def _refuse_nodes(values, path, var, a, bad, what):
     idx = np.unravel_index(int(np.flatnonzero(bad)[0]), bad.shape)
     node = ", ".join(f"{ax}={float(values(ax)[i]):.6g}" for ax, i in zip(AXES, idx))
-    allowed = "; ".join(f"{k} = {v}" for k, v in STATUS_RULES.items())
+    others = ", ".join(f"{k} ({v})" for k, v in STATUS_RULES.items() if k != STATUS_LANDED)
     raise ValueError(f"{path}: variable {var} has {what} at {int(bad.sum()):,} of {bad.size:,} nodes, e.g. "
-                     f"{var} = {a[idx].item()!r} at ({node}); allowed statuses: {allowed}")
+                     f"{var} = {a[idx].item()!r} at ({node}); allowed: status {STATUS_LANDED} "
+                     f"({STATUS_RULES[STATUS_LANDED]}) with every variable finite, or status {others} with any "
+                     "values (not used)")
 
 
 def open_database(path, check_values: bool = True) -> xr.Dataset:
