@@ -24,7 +24,8 @@ MAX_LINES = 500
 LAYERS: list[tuple[str, ...]] = [
     # 0: no physics, no other trajdb module needed
     ("trajdb._version", "trajdb._jit", "trajdb.checks", "trajdb.params", "trajdb.paths", "trajdb.cluster",
-     "trajdb.kinematics", "trajdb.lookup_cache", "trajdb.setup.overrides"),
+     "trajdb.kinematics", "trajdb.lookup_cache", "trajdb.setup.overrides",
+     "trajdb.signals"),
     # 1: constants and relations, files, measured data
     ("trajdb.physics", "trajdb.beds", "trajdb.io", "trajdb.fluxlaws", "trajdb.measurements"),
     # 2: compiled kernels and wind profiles

@@ -3,12 +3,14 @@
 One place for what every batch job (``trajdb build``, sweeps) needs from a
 scheduler and must get right:
 
-- **Interrupts.**  While tasks run, Ctrl-C (SIGINT) only sets a flag
+- **Interrupts.**  While tasks run, Ctrl-C (SIGINT), SIGTERM and SIGHUP only set a flag
   (:func:`interrupt_flag`); the wait loop sees it within a fraction of a
   second, cancels the outstanding tasks, closes the cluster and raises
   ``KeyboardInterrupt`` from one known place.  (A ``KeyboardInterrupt``
   raised inside dask's own event-loop code can hang the process or be
-  swallowed; here it never is.)  A second Ctrl-C interrupts at once.
+  swallowed; here it never is.)  A second signal interrupts at once.  A
+  ``tcp://`` address that does not answer is reported after
+  ``$TRAJDB_CONNECT_TIMEOUT`` seconds (20 by default).
 - **Lost workers and schedulers.**  A ``tcp://`` cluster without workers is
   reported after a short wait ("0 workers at tcp://...: waiting") and, after
   ``worker_timeout`` seconds, the run stops with :class:`ClusterError`; a
@@ -36,6 +38,8 @@ import threading
 import time
 from typing import Callable
 
+from trajdb.signals import TERMINATING, handling
+
 __all__ = ["ClusterError", "interrupt_flag", "make_runner", "check_scheduler", "SCHEDULERS", "quiet_dask_logs",
            "local_cluster", "available_cores", "cap_processes"]
 
@@ -48,6 +52,11 @@ SCHEDULERS = ("threads", "processes", "synchronous")
 POLL_S = 0.25
 #: Seconds without a worker before saying so.
 NO_WORKER_NOTICE_S = 5.0
+#: Environment variable: seconds to wait for a ``tcp://`` scheduler to answer (default :data:`CONNECT_TIMEOUT_S`).
+CONNECT_TIMEOUT_ENV = "TRAJDB_CONNECT_TIMEOUT"
+CONNECT_TIMEOUT_S = 20.0
+
+_flags: list[threading.Event] = []  # the interrupt flags now set up (innermost last)
 
 
 class ClusterError(RuntimeError):
@@ -56,31 +65,26 @@ class ClusterError(RuntimeError):
 
 @contextlib.contextmanager
 def interrupt_flag():
-    """While inside, SIGINT sets the yielded :class:`threading.Event` instead of raising.
+    """While inside, SIGINT, SIGTERM and SIGHUP set the yielded :class:`threading.Event` instead of raising.
 
-    A second SIGINT raises ``KeyboardInterrupt`` at once.  Outside the main
-    thread, or where SIGINT is ignored, nothing is installed (the event is
-    never set).
+    A second signal raises ``KeyboardInterrupt`` at once.  Outside the main
+    thread nothing is installed (the event is never set); a signal ignored on
+    entry stays ignored (:func:`trajdb.signals.handling`).
+    :func:`trajdb.signals.last_signal` says which signal came.
     """
     flag = threading.Event()
-    if threading.current_thread() is not threading.main_thread():
-        yield flag
-        return
-    old = signal.getsignal(signal.SIGINT)
-    if old is signal.SIG_IGN:
-        yield flag
-        return
 
     def handler(signum, frame):
         if flag.is_set():
             raise KeyboardInterrupt
         flag.set()
 
-    signal.signal(signal.SIGINT, handler)
-    try:
-        yield flag
-    finally:
-        signal.signal(signal.SIGINT, old)
+    with handling(handler):
+        _flags.append(flag)
+        try:
+            yield flag
+        finally:
+            _flags.remove(flag)
 
 
 def quiet_dask_logs(level: int = logging.ERROR) -> None:
@@ -194,6 +198,58 @@ class _Threads:
         pass
 
 
+def connect_timeout() -> float:
+    """Seconds to wait for a ``tcp://`` scheduler to answer: ``$TRAJDB_CONNECT_TIMEOUT`` or :data:`CONNECT_TIMEOUT_S`."""
+    text = os.environ.get(CONNECT_TIMEOUT_ENV, "").strip()
+    if not text:
+        return CONNECT_TIMEOUT_S
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not 0 < value < float("inf"):
+        raise ValueError(f"{CONNECT_TIMEOUT_ENV} = {text!r}; allowed: a number of seconds > 0")
+    return value
+
+
+def _connect(client_class, address: str):
+    """A ``client_class(address)`` connected within :func:`connect_timeout` seconds, else one ``ValueError``.
+
+    The client is made on a daemon thread and waited for here, a poll at a
+    time: an address that accepts connections but never answers (not a dask
+    scheduler) is reported after the timeout, and Ctrl-C (or SIGTERM, SIGHUP
+    under :func:`interrupt_flag`) ends the wait at once; the thread left
+    waiting does not keep the process alive.
+    """
+    timeout = connect_timeout()
+    made: dict = {}
+
+    def make():
+        try:
+            made["client"] = client_class(address, timeout=f"{timeout}s")
+        except BaseException as exc:  # noqa: BLE001 - reported in the calling thread
+            made["error"] = exc
+
+    thread = threading.Thread(target=make, name="trajdb-connect", daemon=True)
+    thread.start()
+    deadline = time.monotonic() + timeout
+    while thread.is_alive() and time.monotonic() < deadline:
+        if any(flag.is_set() for flag in _flags):
+            raise KeyboardInterrupt
+        thread.join(POLL_S)
+    if "client" in made:
+        return made["client"]
+    exc = made.get("error")
+    if exc is not None and not isinstance(exc, (OSError, TimeoutError)):
+        raise exc
+    check = "check the host, the port and that `dask scheduler` runs there"
+    if exc is None:
+        raise ValueError(f"scheduler = {address!r}: no answer from a dask.distributed scheduler there within "
+                         f"{timeout:g} s (${CONNECT_TIMEOUT_ENV} sets the wait); {check}")
+    raise ValueError(f"scheduler = {address!r}: cannot reach a dask.distributed scheduler there "
+                     f"({type(exc).__name__}: {' '.join(str(exc).split())[:200]}); {check}")
+
+
 class _Distributed:
     """dask.distributed: an in-process or local cluster, or an existing scheduler by address."""
 
@@ -218,11 +274,7 @@ class _Distributed:
                                    host="127.0.0.1", **local)
             self.label = "processes"
         elif isinstance(scheduler, str):
-            try:
-                self.client = Client(scheduler, timeout="15s")
-            except (OSError, TimeoutError) as exc:
-                raise ValueError(f"scheduler = {scheduler!r}: cannot reach a dask.distributed scheduler "
-                                 f"there ({type(exc).__name__}: {' '.join(str(exc).split())[:200]})") from None
+            self.client = _connect(Client, scheduler)
             self._own.append(self.client)
             self.label = scheduler
             self.remote = True
@@ -318,6 +370,8 @@ def make_runner(scheduler, workers: int | None = None, *, worker_timeout: float 
     a ``distributed.Client``.
     """
     check_scheduler(scheduler)
+    if isinstance(scheduler, str) and "://" in scheduler:
+        connect_timeout()  # a bad $TRAJDB_CONNECT_TIMEOUT is refused before dask is imported
     if worker_timeout is not None and not worker_timeout > 0:
         raise ValueError(f"worker_timeout = {worker_timeout!r} s must be > 0")
     if scheduler == "synchronous":
@@ -353,7 +407,11 @@ def local_cluster(workers: int, verbose: bool = False):
 # --------------------------------------------------------------------------
 
 def _pool_init(initializer, initargs):
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole process group: the parent handles it
+    # Ctrl-C and a closed terminal reach the whole process group: the parent handles them (and ends the workers
+    # with SIGTERM, which keeps its default action here)
+    for s in TERMINATING:
+        if s != signal.SIGTERM:
+            signal.signal(s, signal.SIG_IGN)
     if initializer is not None:
         initializer(*initargs)
 
@@ -361,9 +419,9 @@ def _pool_init(initializer, initargs):
 def map_processes(fn, arg_tuples, workers: int, *, initializer=None, initargs=(), on_done=None) -> list:
     """``[fn(*a) for a in arg_tuples]`` on ``workers`` spawned processes (at most the cores), in order.
 
-    Ctrl-C: the workers ignore SIGINT, the parent stops waiting within
-    :data:`POLL_S`, terminates the workers and raises ``KeyboardInterrupt``;
-    no worker tracebacks.  ``on_done()`` is called once per finished task
+    Ctrl-C, SIGTERM, SIGHUP: the workers ignore SIGINT and SIGHUP, the parent
+    stops waiting within :data:`POLL_S`, terminates the workers and raises
+    ``KeyboardInterrupt``; no worker tracebacks.  ``on_done()`` is called once per finished task
     (progress bars).  Spawned, so numba's threads are never forked; a script
     that uses it must guard its entry point with ``if __name__ == "__main__":``.
     """
@@ -383,7 +441,12 @@ def map_processes(fn, arg_tuples, workers: int, *, initializer=None, initargs=()
                     raise KeyboardInterrupt
                 done, pending = cf.wait(pending, timeout=POLL_S, return_when=cf.FIRST_COMPLETED)
                 for f in done:
-                    f.result()  # a worker's exception, at once
+                    try:
+                        f.result()  # a worker's exception, at once
+                    except Exception:
+                        if stop.is_set():  # workers ended by the same signal (SIGTERM to the whole job)
+                            raise KeyboardInterrupt from None
+                        raise
                     if on_done is not None:
                         on_done()
             clean = True

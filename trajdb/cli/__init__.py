@@ -3,7 +3,10 @@
 One module per command or group of commands; this one builds the parser and runs ``main``.
 
 Bad input prints one line ``trajdb: error: ...`` and exits with code 2,
-without a traceback.
+without a traceback.  SIGINT (Ctrl-C), SIGTERM (a batch scheduler) and
+SIGHUP (a closed terminal) end a command alike: one line
+``trajdb: interrupted ...``, parts and checkpoints kept, exit code 128 + the
+signal's number.
 """
 
 from __future__ import annotations
@@ -190,8 +193,45 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _interrupt(signum, frame):
+    """The command line's handler of SIGINT, SIGTERM and SIGHUP: the same ``KeyboardInterrupt`` for each."""
+    raise KeyboardInterrupt
+
+
+def _unraisable(args, default=sys.unraisablehook):
+    """A signal's ``KeyboardInterrupt`` raised where Python can only print and drop it (a weakref or import-lock
+    callback during start-up): delivered again, so that it is raised in ordinary code instead of being lost."""
+    if args.exc_type is KeyboardInterrupt:
+        import signal
+
+        from trajdb.signals import last_signal
+
+        signal.raise_signal(last_signal() or signal.SIGINT)
+        return
+    default(args)
+
+
 def main(argv=None) -> int:
+    """Run the ``trajdb`` command; returns its exit code.
+
+    0: done; 2: bad input (one line); 1: the cluster went away (one line);
+    128 + N: ended by signal N (SIGINT 130, SIGTERM 143, SIGHUP 129), with
+    parts and checkpoints kept for a rerun.
+    """
+    from trajdb.signals import handling, reset_last_signal
+
+    reset_last_signal()
+    hook, sys.unraisablehook = sys.unraisablehook, _unraisable
+    try:
+        with handling(_interrupt):
+            return _main(argv)
+    finally:
+        sys.unraisablehook = hook
+
+
+def _main(argv) -> int:
     from trajdb.cluster import ClusterError
+    from trajdb.signals import last_signal, signal_name
 
     parser = build_parser()
     try:
@@ -210,6 +250,10 @@ def main(argv=None) -> int:
         print(f"trajdb: error: {_one_line(exc)}", file=sys.stderr)
         return 1
     except KeyboardInterrupt as exc:
-        print("trajdb: interrupted" + (f" ({_one_line(exc)})" if str(exc) else ""), file=sys.stderr)
-        return 130
+        import signal
+
+        signum = last_signal() or signal.SIGINT
+        by = "" if signum == signal.SIGINT else f" by {signal_name(signum)}"
+        print(f"trajdb: interrupted{by}" + (f" ({_one_line(exc)})" if str(exc) else ""), file=sys.stderr)
+        return 128 + signum
     return 0

@@ -27,6 +27,7 @@ import numpy as np
 
 from trajdb.checks import check_array, check_rng
 from trajdb.impact.kernels import DISSIPATION_UNIFORM, alpha_between, rng_pointers
+from trajdb.signals import deferred_signals
 from trajdb.params import Params, number
 
 __all__ = [
@@ -85,8 +86,9 @@ def _alpha(lo, hi, rng):
     """alpha ~ U(lo, hi) of each impact (:func:`trajdb.impact.kernels.alpha_between`, in C order): alpha < hi."""
     lo, hi = np.broadcast_arrays(lo, hi)
     shape = lo.shape
-    a = alpha_between(np.ascontiguousarray(lo, float).ravel(), np.ascontiguousarray(hi, float).ravel(),
-                      *rng_pointers(rng))
+    with deferred_signals():
+        a = alpha_between(np.ascontiguousarray(lo, float).ravel(), np.ascontiguousarray(hi, float).ravel(),
+                          *rng_pointers(rng))
     return a.reshape(shape) if shape else a[0]
 
 

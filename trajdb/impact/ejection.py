@@ -32,6 +32,7 @@ from scipy import special
 
 from trajdb.checks import check_array, check_rng, check_scalar
 from trajdb.impact.kernels import EJECTION_SEQUENTIAL, extract, rng_pointers
+from trajdb.signals import deferred_signals
 from trajdb.params import Params, choice, number
 
 __all__ = [
@@ -287,7 +288,8 @@ class EjectionSequential(Params):
 
     def _extract(self, e_post, rng, record):
         """The compiled extraction loop (:func:`trajdb.impact.kernels.extract`) on checked inputs."""
-        return extract(e_post, float(self.e_min), record, *rng_pointers(rng))
+        with deferred_signals():
+            return extract(e_post, float(self.e_min), record, *rng_pointers(rng))
 
     def eject(self, e_post: float, rng: np.random.Generator) -> np.ndarray:
         """Ejected energies of one impact [J], rebound first: :meth:`eject_many` of one impact (one

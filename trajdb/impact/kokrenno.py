@@ -42,6 +42,7 @@ from trajdb.beds import DiracDiameter
 from trajdb.impact.model import ImpactResult, empty_result, splash_inputs, to_thesis_angles
 from trajdb.params import Params, interval, number, part
 from trajdb.physics import DEFAULT_PHYSICS, Physics, particle_mass
+from trajdb.signals import deferred_signals
 
 __all__ = ["SplashKokRenno2009", "KOK_RENNO_2009"]
 
@@ -188,15 +189,16 @@ class SplashKokRenno2009(Params):
                 self.alpha_r2_std, self.rebound_angle)
         rest = (self.alpha_ej_divisor, self.a, math.sqrt(self.physics.g * self.bed_diameter), self.ejecta_angle,
                 self.phi_spread[0], self.phi_spread[1], self.e_min)
-        if isinstance(self.diameters, DiracDiameter):  # the bed draws nothing: one kernel call
-            d_bed = float(self.diameters.d)
-            m_bed = float(particle_mass(np.array([d_bed]), self.physics)[0])
-            e1, theta, phi, d, parent, flag = _impact_dirac(*draw, e0, phi0, d0, d_bed, m_bed, *rest)
-        else:  # the ejecta's diameters are drawn between the counts and their speeds
-            rebounds, alpha_r, ang_r, e_r, p_r, n_ej = _rebounds(*draw)
-            d_ej = np.asarray(self.diameters.sample(int(n_ej.sum()), rng), float)
-            e1, theta, phi, d, parent, flag = _ejecta(rng, n_ej, rebounds, alpha_r, ang_r, e_r, p_r, e0, phi0, d0,
-                                                      m0, v_i, d_ej, particle_mass(d_ej, self.physics), *rest)
+        with deferred_signals():  # the kernels take the Generator: no signal handler inside them
+            if isinstance(self.diameters, DiracDiameter):  # the bed draws nothing: one kernel call
+                d_bed = float(self.diameters.d)
+                m_bed = float(particle_mass(np.array([d_bed]), self.physics)[0])
+                e1, theta, phi, d, parent, flag = _impact_dirac(*draw, e0, phi0, d0, d_bed, m_bed, *rest)
+            else:  # the ejecta's diameters are drawn between the counts and their speeds
+                rebounds, alpha_r, ang_r, e_r, p_r, n_ej = _rebounds(*draw)
+                d_ej = np.asarray(self.diameters.sample(int(n_ej.sum()), rng), float)
+                e1, theta, phi, d, parent, flag = _ejecta(rng, n_ej, rebounds, alpha_r, ang_r, e_r, p_r, e0, phi0,
+                                                          d0, m0, v_i, d_ej, particle_mass(d_ej, self.physics), *rest)
         if parent.size == 0:
             return empty_result(n, np.full(n, np.nan))
         return ImpactResult(e1, theta, phi, d, parent, flag, n, np.full(n, np.nan))

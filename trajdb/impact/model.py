@@ -30,6 +30,7 @@ import numpy as np
 from trajdb.beds import DiameterDistribution, DiracDiameter
 from trajdb.checks import check_array, check_rng, check_size
 from trajdb.impact.kernels import ANGLES_UNIFORM, angles, bed_kernel_spec, place_diameters, rng_pointers
+from trajdb.signals import deferred_signals
 from trajdb.params import Params, interval, part
 from trajdb.physics import DEFAULT_PHYSICS, Physics, particle_mass
 
@@ -85,7 +86,8 @@ class EjectionAngles(Params):
         n = check_size(n)
         check_rng(rng)
         theta, phi = np.empty(n), np.empty(n)
-        angles(*self.kernel_spec(), theta, phi, *rng_pointers(rng))
+        with deferred_signals():
+            angles(*self.kernel_spec(), theta, phi, *rng_pointers(rng))
         return theta, phi
 
 

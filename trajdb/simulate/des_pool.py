@@ -7,6 +7,7 @@ import logging
 
 import numpy as np
 
+from trajdb.signals import defers_signals
 from trajdb.simulate import des_kernels as K
 
 __all__ = ["Pool", "FIRST_SLAB", "MAX_SLAB"]
@@ -51,6 +52,7 @@ class Pool:
         self.flights = 0
         self.slab = slab
 
+    @defers_signals  # its loop calls kernels with the Generator's pointers: signals wait for its end
     def grow(self, eng, need, t_next):
         """Extend the started roots' streams a slab past the absolute time ``need`` [s].
 
