@@ -3,6 +3,7 @@ every long command as Ctrl-C does (message, parts kept, lock released, children 
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import socket
@@ -12,7 +13,6 @@ import threading
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from trajdb import signals as tsignals
@@ -37,7 +37,14 @@ def _start(argv, cwd, **env):
             signal.signal(s, signal.SIG_DFL)
 
     return subprocess.Popen([sys.executable, "-m", "trajdb.cli", *argv], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, cwd=cwd, env=_env(**env), preexec_fn=defaults)
+                            stderr=subprocess.PIPE, text=True, cwd=cwd, env=_env(**env), preexec_fn=defaults,
+                            start_new_session=True)  # its own process group: killed whole if it hangs
+
+
+def _kill_group(proc):
+    """SIGKILL to ``proc``'s process group: the command and every child it left behind."""
+    with contextlib.suppress(ProcessLookupError, PermissionError):
+        os.killpg(proc.pid, signal.SIGKILL)
 
 
 def _signal_after(proc, signum, ready, timeout=30):
@@ -57,7 +64,7 @@ def _signal_after(proc, signum, ready, timeout=30):
     try:
         _, err = proc.communicate(timeout=timeout)
     except subprocess.TimeoutExpired:
-        proc.kill()
+        _kill_group(proc)
         proc.communicate()
         pytest.fail(f"hung for more than {timeout} s after {tsignals.signal_name(signum)}")
     return proc.returncode, err
@@ -116,7 +123,7 @@ print("calls", n, "interrupts", k, flush=True)
 def test_a_storm_of_interrupts_never_lands_inside_a_generator_kernel():
     # before: "SystemError: CPUDispatcher(<function extract ...>) returned a result with an exception set" (exit 1)
     # within a second, or a segmentation fault (exit 139)
-    res = subprocess.run([sys.executable, "-c", STORM, "1.0"], capture_output=True, text=True, timeout=120,
+    res = subprocess.run([sys.executable, "-c", STORM, "2.0"], capture_output=True, text=True, timeout=120,
                          env=_env())
     assert res.returncode == 0, (res.returncode, res.stderr[-2000:])
     assert "SystemError" not in res.stderr and "Fatal Python error" not in res.stderr, res.stderr[-2000:]
@@ -248,7 +255,7 @@ def test_a_silent_tcp_address_is_one_line_after_the_timeout(silent_address, tmp_
     try:
         _, err = proc.communicate(timeout=90)
     except subprocess.TimeoutExpired:
-        proc.kill()
+        _kill_group(proc)
         proc.communicate()
         pytest.fail("build on a silent tcp:// address hung")
     assert proc.returncode == 2, err
@@ -309,3 +316,79 @@ def test_sigterm_and_sighup_end_a_build_that_a_rerun_resumes(signum, tmp_path):
     with xr.open_dataset(tmp_path / "X.nc") as ds:
         assert int(ds.attrs["build_sessions"]) == 2, ds.attrs["build_sessions"]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["X.nc", "g.toml"]
+
+
+@pytest.mark.slow  # a real signal to a real sweep, then its resumption
+def test_sigterm_ends_a_sweep_that_a_rerun_resumes(sim_database, tmp_path):
+    # before: killed by SIGTERM (exit -15), no message
+    out = tmp_path / "out"
+    argv = ["sweep", "--config", "sweeps/fig5_22", "--set", "des.t_final=1.5", "--set", "des.t_transient=0.5",
+            "--database", str(sim_database), "--out", str(out), "--quiet"]
+    parts = out / "fig5_22.nc.parts"
+    returncode, err = _signal_after(_start(argv, tmp_path), signal.SIGTERM,
+                                    lambda: any(parts.glob("case*_seed*.nc")))
+    last = _ended_as_interrupted(returncode, err, signal.SIGTERM)
+    kept = sorted(parts.glob("case*_seed*.nc"))
+    assert kept and f"{len(kept)} of 20 runs finished and kept in {parts}; run the same command again" in last, last
+    assert sorted(p.name for p in out.iterdir()) == ["fig5_22.nc.parts"]
+    assert not [p.name for p in parts.iterdir() if p.name.startswith(".")]  # no temporaries
+    res = subprocess.run([sys.executable, "-m", "trajdb.cli", *argv], capture_output=True, text=True, timeout=600,
+                         cwd=tmp_path, env=_env())
+    assert res.returncode == 0, res.stderr
+    assert f"{20 - len(kept)} runs computed" in res.stdout, res.stdout
+    assert sorted(p.name for p in out.iterdir()) == ["fig5_22.nc"]
+
+
+def _descendants(pid: int) -> set[int]:
+    """Every process below ``pid`` (from /proc)."""
+    children: dict[int, list[int]] = {}
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                ppid = int((d / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            except (OSError, IndexError, ValueError):
+                continue
+            children.setdefault(ppid, []).append(int(d.name))
+    found, todo = set(), [pid]
+    while todo:
+        for c in children.get(todo.pop(), []):
+            if c not in found:
+                found.add(c)
+                todo.append(c)
+    return found
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"  # a zombie has ended (its parent has not reaped it yet)
+
+
+@pytest.mark.slow  # spawns worker processes
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc")
+def test_sigterm_to_des_with_workers_ends_every_worker(sim_database, tmp_path):
+    # before: the spawned workers outlived their parent (still alive a minute later)
+    argv = ["des", "--database", str(sim_database), "--seeds", "40", "--workers", "2", "--set", "des.t_final=3",
+            "--quiet"]
+    proc = _start(argv, tmp_path)
+    seen: set[int] = set()
+
+    def workers_busy():
+        seen.update(_descendants(proc.pid))
+        busy = [p for p in seen if _alive(p) and "spawn_main" in Path(f"/proc/{p}/cmdline").read_text()]
+        if len(busy) >= 2 and not hasattr(workers_busy, "since"):
+            workers_busy.since = time.monotonic()
+        return hasattr(workers_busy, "since") and time.monotonic() - workers_busy.since > 2.0
+
+    try:
+        returncode, err = _signal_after(proc, signal.SIGTERM, workers_busy)
+        _ended_as_interrupted(returncode, err, signal.SIGTERM)
+        assert seen
+        deadline = time.monotonic() + 15
+        while any(_alive(p) for p in seen) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert not [p for p in seen if _alive(p)], "workers outlived their parent"
+    finally:
+        _kill_group(proc)  # whatever is left

@@ -123,13 +123,15 @@ class _Deferred:
         global _depth
         if threading.get_ident() != _MAIN:
             return self
-        if not _depth:
-            for s in TERMINATING:
-                h = _getsignal(s)
-                if callable(h) and not getattr(h, "_trajdb_aware", False):
-                    _swapped[s] = h
-                    _setsignal(s, _record)
-        _depth += 1
+        if _depth:  # nested: a counter
+            _depth += 1
+            return self
+        for s in TERMINATING:
+            h = _getsignal(s)
+            if callable(h) and not getattr(h, "_trajdb_aware", False):
+                _swapped[s] = h
+                _setsignal(s, _record)
+        _depth = 1
         return self
 
     def __exit__(self, *exc):

@@ -30,7 +30,7 @@ import numpy as np
 from trajdb.beds import DiameterDistribution, DiracDiameter
 from trajdb.checks import check_array, check_rng, check_size
 from trajdb.impact.kernels import ANGLES_UNIFORM, angles, bed_kernel_spec, place_diameters, rng_pointers
-from trajdb.signals import deferred_signals
+from trajdb.signals import deferred_signals, defers_signals
 from trajdb.params import Params, interval, part
 from trajdb.physics import DEFAULT_PHYSICS, Physics, particle_mass
 
@@ -300,6 +300,7 @@ class ImpactModel(Params):
             return None
         return np.array([k for k, _ in specs], np.int64), tuple(np.asarray(p, float) for _, p in specs)
 
+    @defers_signals  # one region for its kernels' calls (the regions inside them cost a counter)
     def impact(self, e0, theta0, phi0, rng: np.random.Generator, d0=None) -> ImpactResult:
         """Rebound and ejecta of many impacts at once.
 
