@@ -13,7 +13,7 @@ import numpy as np
 import xarray as xr
 
 from trajdb.grid import AXES, GridSpec
-from trajdb.io import NETCDF_LOCK, atomic_path, netcdf_locked, output_error, provenance_attrs, write_text
+from trajdb.io import NETCDF_LOCK, atomic_path, netcdf_locked, provenance_attrs, write_text
 from trajdb.locks import output_lock
 from trajdb.trajectory import OUTPUT_VARIABLES, VARIABLE_ATTRS
 
