@@ -28,7 +28,7 @@ LAYERS: list[tuple[str, ...]] = [
     # 1: constants and relations, files, measured data
     ("trajdb.physics", "trajdb.beds", "trajdb.io", "trajdb.fluxlaws", "trajdb.measurements"),
     # 2: compiled kernels and wind profiles
-    ("trajdb.integrators", "trajdb.wind", "trajdb.lookup_layout", "trajdb.lookup_ir", "trajdb.lookup_vmath",
+    ("trajdb.integrators", "trajdb.wind", "trajdb.turbulence", "trajdb.lookup_layout", "trajdb.lookup_ir", "trajdb.lookup_vmath",
      "trajdb.lookup_cells", "trajdb.lookup_kernels"),
     # 3: trajectories, grids and impact models
     ("trajdb.trajectory", "trajdb.flight_path", "trajdb.reference", "trajdb.grid", "trajdb.impact",

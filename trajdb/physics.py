@@ -206,9 +206,25 @@ def acceleration_kernel(z, vx, vy, vz, ustar, z0, wind, kdrag, d, nu, kappa, g):
     / m of Eq. (2.1) with m from Eq. (2.2) (:func:`drag_prefactor`); the wind
     is :func:`wind_kernel` of ``wind`` (empty: the log law).  Returns (ax, ay, az).
     """
-    rx = wind_kernel(z, ustar, z0, kappa, wind) - vx
-    ry = -vy
-    rz = -vz
+    return drag_gravity_kernel(wind_kernel(z, ustar, z0, kappa, wind) - vx, -vy, -vz, kdrag, d, nu, g)
+
+
+@jit
+def acceleration_seen_kernel(z, vx, vy, vz, up, wp, ustar, z0, wind, kdrag, d, nu, kappa, g):
+    """:func:`acceleration_kernel` with the fluid velocity seen U(z) + u' along the wind and w' upward [m s-2].
+
+    ``up``, ``wp`` [m s-1] are the turbulent fluctuations (:mod:`trajdb.turbulence`); they enter the drag
+    of Eq. (2.1) only.  Returns (ax, ay, az).
+    """
+    return drag_gravity_kernel(wind_kernel(z, ustar, z0, kappa, wind) + up - vx, -vy, wp - vz, kdrag, d, nu, g)
+
+
+@jit
+def drag_gravity_kernel(rx, ry, rz, kdrag, d, nu, g):
+    """Drag of Eq. (2.1) per mass for the relative velocity (rx, ry, rz) = u_fluid - v [m s-1], plus gravity.
+
+    Returns (ax, ay, az) [m s-2]: k C_D |r| r - g e_z, with ``kdrag`` = k of :func:`drag_prefactor`.
+    """
     speed = math.sqrt(rx * rx + ry * ry + rz * rz)
     f = kdrag * drag_cd_speed_kernel(speed, d, nu)
     return f * rx, f * ry, f * rz - g

@@ -23,8 +23,11 @@ from trajdb.integrators import newmark as _nm
 from trajdb.integrators.newmark import THESIS_RULE, TimeStepRule
 from trajdb.kinematics import ejection_velocity, impact_state
 from trajdb.checks import check_array
+from trajdb.impact.kernels import rng_pointers
+from trajdb.integrators.newmark_turb import newmark_batch_turb
 from trajdb.params import Params, choice, integer, number, part
 from trajdb.physics import DEFAULT_PHYSICS, Physics, drag_prefactor, particle_mass
+from trajdb.turbulence import check_turbulence
 from trajdb.wind import LOG_LAW, LogLawWind, TabulatedWind
 
 __all__ = [
@@ -168,12 +171,14 @@ class Integrator(Params):
 
 
 def integrate_state(state, d, ustar, z0, *, integrator: Integrator, physics: Physics,
-                    e1=None, parallel: bool = True, wind=None) -> np.ndarray:
+                    e1=None, parallel: bool = True, wind=None, turbulence=None, rng=None) -> np.ndarray:
     """Run the kernel on start states (n, 6) = (x, y, z, vx, vy, vz).
 
     Low-level: no validation, 1-D arrays of length n for d, ustar, z0.
     ``e1`` [J] picks the Newmark time step (the rule's e-axis); ``wind`` is a
-    wind profile (:mod:`trajdb.wind`; None: the log law).  Returns the
+    wind profile (:mod:`trajdb.wind`; None: the log law); ``turbulence`` a
+    :class:`~trajdb.turbulence.Turbulence` with its Generator ``rng`` (see
+    :func:`trajdb.turbulence.check_turbulence`).  Returns the
     kernel's (n, 9) table: t_impact, x, y, vx, vy, vz at impact, z_max,
     status, steps.
     """
@@ -184,6 +189,12 @@ def integrate_state(state, d, ustar, z0, *, integrator: Integrator, physics: Phy
     kdrag = drag_prefactor(d, physics)
     p = (physics.nu_air, physics.kappa, physics.g, float(integrator.t_max))
     w = LOG_LAW if wind is None else wind.kernel_array()
+    tp = check_turbulence(turbulence, rng, integrator.method)
+    if tp is not None:  # serial: the grains draw from the Generator one after another
+        dt = np.ascontiguousarray(_newmark_steps(state, d, e1, integrator, physics), dtype=float)
+        out = newmark_batch_turb(state, d, ustar, z0, w, dt, kdrag, *p, int(integrator.max_steps), tp,
+                                 *rng_pointers(rng))
+        return flag_invalid(out, integrator)
     with numba.parallel_chunksize(PARALLEL_CHUNK):
         out = _run_kernel(state, d, ustar, z0, w, kdrag, p, integrator, physics, e1, parallel)
     return flag_invalid(out, integrator)
@@ -231,11 +242,15 @@ def check_physical(e1, theta1, d, m, integrator: Integrator, g: float) -> None:
 PARALLEL_CHUNK = 16
 
 
+def _newmark_steps(state, d, e1, integrator, physics):
+    if e1 is None:
+        e1 = 0.5 * particle_mass(d, physics) * np.sum(state[:, 3:] ** 2, axis=1)
+    return integrator.time_steps(d, e1)
+
+
 def _run_kernel(state, d, ustar, z0, wind, kdrag, p, integrator, physics, e1, parallel):
     if integrator.method == "newmark":
-        if e1 is None:
-            e1 = 0.5 * particle_mass(d, physics) * np.sum(state[:, 3:] ** 2, axis=1)
-        dt = np.ascontiguousarray(integrator.time_steps(d, e1), dtype=float)
+        dt = np.ascontiguousarray(_newmark_steps(state, d, e1, integrator, physics), dtype=float)
         kern = _nm.newmark_batch if parallel else _nm.newmark_batch_serial
         return kern(state, d, ustar, z0, wind, dt, kdrag, *p, int(integrator.max_steps))
     kern = _ad.adaptive_batch if parallel else _ad.adaptive_batch_serial
@@ -261,8 +276,8 @@ def result_dims(shape) -> tuple[str, ...]:
 
 
 def integrate(e1, theta1, phi1, d, ustar, z0, *, method: str | Integrator = "newmark",
-              physics: Physics | None = None, parallel: bool = True, wind=None,
-              **method_params) -> xr.Dataset:
+              physics: Physics | None = None, parallel: bool = True, wind=None, turbulence=None,
+              rng=None, **method_params) -> xr.Dataset:
     """Integrate Eq. (2.1) from ejection to impact for many grains at once.
 
     Parameters
@@ -289,6 +304,11 @@ def integrate(e1, theta1, phi1, d, ustar, z0, *, method: str | Integrator = "new
         The mean wind (:mod:`trajdb.wind`); default: the log law of
         Eq. (1.13) with ``ustar`` and ``z0``.  A tabulated profile sets the
         wind alone (every ``z0`` must be its z0; ``ustar`` only labels the run).
+    turbulence : Turbulence, optional
+        Turbulent fluctuations of the fluid velocity seen (:mod:`trajdb.turbulence`); default none.
+        The Langevin model needs ``method="newmark"`` and ``rng``; the grains then fly serially.
+    rng : numpy.random.Generator, optional
+        The draws of the Langevin model, grain after grain in input order.
     **method_params
         ``t_max``, ``dt``, ``rule``, ``rtol``, ``atol``, ``max_steps`` of
         :class:`Integrator`.
@@ -304,11 +324,15 @@ def integrate(e1, theta1, phi1, d, ustar, z0, *, method: str | Integrator = "new
     """
     physics = physics or DEFAULT_PHYSICS
     integrator = _make_integrator(method, method_params)
-    out, m, arrays, wind = _integrate(e1, theta1, phi1, d, ustar, z0, integrator, physics, parallel, wind)
-    return _to_dataset(out, m, arrays[0].shape, arrays, integrator, physics, wind)
+    out, m, arrays, wind = _integrate(e1, theta1, phi1, d, ustar, z0, integrator, physics, parallel, wind,
+                                      turbulence, rng)
+    ds = _to_dataset(out, m, arrays[0].shape, arrays, integrator, physics, wind)
+    if turbulence is not None and turbulence.active:
+        ds.attrs.update(turbulence.attrs())
+    return ds
 
 
-def _integrate(e1, theta1, phi1, d, ustar, z0, integrator, physics, parallel, wind):
+def _integrate(e1, theta1, phi1, d, ustar, z0, integrator, physics, parallel, wind, turbulence=None, rng=None):
     check_inputs(e1=e1, theta1=theta1, phi1=phi1, d=d, ustar=ustar, z0=z0)
     arrays = [np.array(a) for a in np.broadcast_arrays(*(np.asarray(v, dtype=float)
                                                          for v in (e1, theta1, phi1, d, ustar, z0)))]
@@ -319,7 +343,7 @@ def _integrate(e1, theta1, phi1, d, ustar, z0, integrator, physics, parallel, wi
     state = np.zeros((e1f.size, 6))
     state[:, 3], state[:, 4], state[:, 5] = ejection_velocity(e1f, th1f, ph1f, m)
     out = integrate_state(state, df, uf, z0f, integrator=integrator, physics=physics, e1=e1f,
-                          parallel=parallel, wind=wind)
+                          parallel=parallel, wind=wind, turbulence=turbulence, rng=rng)
     return out, m, arrays, wind
 
 
@@ -407,26 +431,31 @@ class DirectTrajectories:
     physics : Physics, optional
     parallel : bool
         Use all cores for each batch of queries.
+    turbulence : Turbulence, optional
+        With the Langevin model every query draws from ``rng`` (``method="newmark"``).
     """
 
     def __init__(self, method: str | Integrator = "adaptive", physics: Physics | None = None,
-                 parallel: bool = True, wind=None, **method_params):
+                 parallel: bool = True, wind=None, turbulence=None, rng=None, **method_params):
         self.integrator = _make_integrator(method, method_params)
         self.physics = physics or DEFAULT_PHYSICS
         self.parallel = parallel
         self.wind = wind
+        self.turbulence = turbulence
+        self.rng = rng
+        check_turbulence(turbulence, rng, self.integrator.method)
 
     def impact(self, e1, theta1, phi1, d, ustar, z0) -> xr.Dataset:
         """Impact state of ejections, as :func:`integrate`."""
         ds = integrate(e1, theta1, phi1, d, ustar, z0, method=self.integrator, physics=self.physics,
-                       parallel=self.parallel, wind=self.wind)
+                       parallel=self.parallel, wind=self.wind, turbulence=self.turbulence, rng=self.rng)
         ds.attrs["trajectory_model"] = "DirectTrajectories"
         return ds
 
     def impact_arrays(self, e1, theta1, phi1, d, ustar, z0, fields=None) -> dict[str, np.ndarray]:
         """Like :meth:`impact`, as a dict of 1-D arrays (no Dataset built: the fast path); all, whatever ``fields``."""
         out, m, _, _ = _integrate(e1, theta1, phi1, d, ustar, z0, self.integrator, self.physics, self.parallel,
-                                  self.wind)
+                                  self.wind, self.turbulence, self.rng)
         n_bad = int((out[:, 7] != 0).sum())
         if n_bad:
             log.warning("%d of %d grains did not land (status != 0)", n_bad, out.shape[0])
@@ -441,6 +470,8 @@ class DirectTrajectories:
         desc = {"trajectory_model": type(self).__name__, "trajectory_model_repr": repr(self)}
         desc.update({f"integrator_{k}": str(v) for k, v in self.integrator.attrs().items()})
         desc.update({k: str(v) for k, v in wind_attrs(self.wind).items()})
+        if self.turbulence is not None and self.turbulence.active:
+            desc.update({k: str(v) for k, v in self.turbulence.attrs().items()})
         return desc
 
     def __repr__(self):

@@ -18,9 +18,11 @@ the velocity-dependent drag handled by an explicit predictor:
 from __future__ import annotations
 
 from trajdb._jit import jit
-from trajdb.physics import acceleration_kernel
+from trajdb.physics import acceleration_kernel, acceleration_seen_kernel
+from trajdb.turbulence import fluctuation_seen
 
-__all__ = ["newmark_step", "impact_in_step", "hermite_coeffs", "hermite_eval", "hermite_root", "hermite_apex"]
+__all__ = ["newmark_step", "newmark_step_seen", "newmark_positions", "newmark_velocities", "impact_in_step",
+           "impact_in_step_seen", "crossing_in_step", "hermite_coeffs", "hermite_eval", "hermite_root", "hermite_apex"]
 
 
 # --------------------------------------------------------------------------
@@ -89,20 +91,54 @@ def hermite_apex(z0, v0, z1, v1, h):
 # --------------------------------------------------------------------------
 
 @jit
+def newmark_positions(x, y, z, vx, vy, vz, ax, ay, az, dt):
+    """x_{n+1} = x_n + dt v_n + dt^2 / 2 a_n and the predictor v* = v_n + dt a_n of one step."""
+    h2 = 0.5 * dt * dt
+    return (x + dt * vx + h2 * ax, y + dt * vy + h2 * ay, z + dt * vz + h2 * az,
+            vx + dt * ax, vy + dt * ay, vz + dt * az)
+
+
+@jit
+def newmark_velocities(vx, vy, vz, ax, ay, az, ax1, ay1, az1, dt):
+    """v_{n+1} = v_n + dt / 2 (a_n + a_{n+1}) (gamma = 1/2)."""
+    return vx + 0.5 * dt * (ax + ax1), vy + 0.5 * dt * (ay + ay1), vz + 0.5 * dt * (az + az1)
+
+
+@jit
 def newmark_step(x, y, z, vx, vy, vz, ax, ay, az, dt, d, ustar, z0, wind, kdrag, nu, kappa, g):
     """One explicit Newmark step (beta = 0, gamma = 1/2, predictor v* = v + dt a).
 
     Returns the new (x, y, z, vx, vy, vz, ax, ay, az).
     """
-    h2 = 0.5 * dt * dt
-    x1 = x + dt * vx + h2 * ax
-    y1 = y + dt * vy + h2 * ay
-    z1 = z + dt * vz + h2 * az
-    ax1, ay1, az1 = acceleration_kernel(z1, vx + dt * ax, vy + dt * ay, vz + dt * az,
-                                        ustar, z0, wind, kdrag, d, nu, kappa, g)
-    return (x1, y1, z1,
-            vx + 0.5 * dt * (ax + ax1), vy + 0.5 * dt * (ay + ay1), vz + 0.5 * dt * (az + az1),
-            ax1, ay1, az1)
+    x1, y1, z1, px, py, pz = newmark_positions(x, y, z, vx, vy, vz, ax, ay, az, dt)
+    ax1, ay1, az1 = acceleration_kernel(z1, px, py, pz, ustar, z0, wind, kdrag, d, nu, kappa, g)
+    vx1, vy1, vz1 = newmark_velocities(vx, vy, vz, ax, ay, az, ax1, ay1, az1, dt)
+    return x1, y1, z1, vx1, vy1, vz1, ax1, ay1, az1
+
+
+@jit
+def newmark_step_seen(x, y, z, vx, vy, vz, ax, ay, az, dt, au1, aw1, tp, d, ustar, z0, wind, kdrag, nu, kappa, g):
+    """:func:`newmark_step` in a turbulent wind: a_{n+1} with the fluid velocity seen at the end of the step.
+
+    ``au1``, ``aw1`` are the normalised fluctuations at the end of the step and ``tp`` the turbulence
+    kernel array (:mod:`trajdb.turbulence`); u' and w' are scaled at the new height.
+    """
+    x1, y1, z1, px, py, pz = newmark_positions(x, y, z, vx, vy, vz, ax, ay, az, dt)
+    up, wp = fluctuation_seen(au1, aw1, z1, ustar, z0, kappa, wind, tp)
+    ax1, ay1, az1 = acceleration_seen_kernel(z1, px, py, pz, up, wp, ustar, z0, wind, kdrag, d, nu, kappa, g)
+    vx1, vy1, vz1 = newmark_velocities(vx, vy, vz, ax, ay, az, ax1, ay1, az1, dt)
+    return x1, y1, z1, vx1, vy1, vz1, ax1, ay1, az1
+
+
+@jit
+def crossing_in_step(x, y, z, vx, vy, vz, x1, y1, vx1, vy1, z1, vz1, dt):
+    """(s, x, y) where the Hermite interpolant of a step crosses z = 0 (s in (0, 1], the fraction of the step)."""
+    s = hermite_root(z, vz, z1, vz1, dt)
+    ca, cb, cc, ce = hermite_coeffs(x, vx, x1, vx1, dt)
+    xi = hermite_eval(ca, cb, cc, ce, s)
+    ca, cb, cc, ce = hermite_coeffs(y, vy, y1, vy1, dt)
+    yi = hermite_eval(ca, cb, cc, ce, s)
+    return s, xi, yi
 
 
 @jit
@@ -116,12 +152,20 @@ def impact_in_step(x, y, z, vx, vy, vz, ax, ay, az, x1, y1, vx1, vy1, z1, vz1, d
     error, with no extra interpolation error).  Returns (s, x, y, vx, vy, vz)
     at the crossing, s in (0, 1] the fraction of the step.
     """
-    s = hermite_root(z, vz, z1, vz1, dt)
-    ca, cb, cc, ce = hermite_coeffs(x, vx, x1, vx1, dt)
-    xi = hermite_eval(ca, cb, cc, ce, s)
-    ca, cb, cc, ce = hermite_coeffs(y, vy, y1, vy1, dt)
-    yi = hermite_eval(ca, cb, cc, ce, s)
+    s, xi, yi = crossing_in_step(x, y, z, vx, vy, vz, x1, y1, vx1, vy1, z1, vz1, dt)
     h = s * dt
     bx, by, bz = acceleration_kernel(0.0, vx + h * ax, vy + h * ay, vz + h * az,
                                      ustar, z0, wind, kdrag, d, nu, kappa, g)
+    return (s, xi, yi, vx + 0.5 * h * (ax + bx), vy + 0.5 * h * (ay + by), vz + 0.5 * h * (az + bz))
+
+
+@jit
+def impact_in_step_seen(x, y, z, vx, vy, vz, ax, ay, az, x1, y1, vx1, vy1, z1, vz1, dt, au1, aw1, tp,
+                        d, ustar, z0, wind, kdrag, nu, kappa, g):
+    """:func:`impact_in_step` in a turbulent wind (the fluid velocity seen at the bed from ``au1``, ``aw1``)."""
+    s, xi, yi = crossing_in_step(x, y, z, vx, vy, vz, x1, y1, vx1, vy1, z1, vz1, dt)
+    h = s * dt
+    up, wp = fluctuation_seen(au1, aw1, 0.0, ustar, z0, kappa, wind, tp)
+    bx, by, bz = acceleration_seen_kernel(0.0, vx + h * ax, vy + h * ay, vz + h * az, up, wp,
+                                          ustar, z0, wind, kdrag, d, nu, kappa, g)
     return (s, xi, yi, vx + 0.5 * h * (ax + bx), vy + 0.5 * h * (ay + by), vz + 0.5 * h * (az + bz))

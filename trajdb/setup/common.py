@@ -18,7 +18,8 @@ from typing import Iterable
 
 from trajdb.entrainment import ONSET_RELATIONS
 from trajdb.paths import DEFAULT_DATABASE, resolve_database
-from trajdb.setup.schema import Section, choice, flag, interval, number, text
+from trajdb.setup.schema import Section, built, choice, flag, interval, number, text
+from trajdb.turbulence import Turbulence
 
 __all__ = [
     "FlowConfig",
@@ -29,6 +30,8 @@ __all__ = [
     "FEEDBACK_MODELS",
     "trajectory_model",
     "check_coverage",
+    "turbulence_section",
+    "refuse_turbulence",
 ]
 
 #: Wind-feedback models of ``flow.feedback``.
@@ -110,6 +113,19 @@ class ValidationConfig(TrajectoryConfig):
     method: str = choice("adaptive", _METHODS,
                          doc="integrator of 'direct' and the reference of Algorithm 1's own integration error")
     parallel: bool = flag(True, doc="direct: all cores per batch")
+
+
+def turbulence_section():
+    """The ``[turbulence]`` field of a setup (:class:`~trajdb.turbulence.Turbulence`; default model "none")."""
+    return built(Turbulence.from_mapping, default=Turbulence,
+                 doc="turbulent fluctuations of the fluid velocity seen: model = 'none' | 'langevin'")
+
+
+def refuse_turbulence(setup, why: str) -> None:
+    """``ValueError`` in one line if ``setup.turbulence`` asks for fluctuations this simulator cannot honour."""
+    if setup.turbulence.active:
+        raise ValueError(f"turbulence.model = {setup.turbulence.model!r} is not available in the {setup.ALGORITHM} "
+                         f"setup: {why}; allowed here: 'none'")
 
 
 def trajectory_model(cfg: TrajectoryConfig, *, database=None, physics=None, model: str | None = None):

@@ -3,7 +3,8 @@
 ``pipelines/table51.toml`` is the thesis's standard setup; its tables are the
 sections below (``[box]``, ``[time]``, ``[flow]``, ``[physics]``,
 ``[initial]``, ``[impact.*]``, ``[entrainment]``, ``[sampling]``, ``[run]``,
-``[validation]``).  Every field, its units and range are declared here and
+``[validation]``, ``[turbulence]``: the Langevin fluctuations of
+:mod:`trajdb.turbulence`).  Every field, its units and range are declared here and
 checked by :mod:`trajdb.setup.schema`; the rules that tie sections together
 are in :meth:`SaltationConfig.check`.
 """
@@ -14,7 +15,8 @@ from dataclasses import dataclass
 
 from trajdb.impact.registry import impact_model_from_mapping
 from trajdb.physics import Physics
-from trajdb.setup.common import FlowConfig, LiftedGrains, ValidationConfig, bed_items, flow_items
+from trajdb.setup.common import (FlowConfig, LiftedGrains, ValidationConfig, bed_items, flow_items,
+                                 turbulence_section)
 from trajdb.setup.feedback import StressAveraging
 from trajdb.setup.schema import Section, Setup, built, choice, flag, integer, number, section
 
@@ -138,6 +140,7 @@ class SaltationConfig(Setup):
     run: RunParams = section(RunParams)
     validation: ValidationConfig = section(ValidationConfig)
     feedback: FeedbackConfig = section(FeedbackConfig)
+    turbulence: object = turbulence_section()
 
     def check(self) -> None:
         import dataclasses

@@ -12,6 +12,7 @@ Layout of a genealogy setup (``pipelines/table52.toml``)::
     [impact.diameters]
     [genealogy]            # g_max, max_grains
     [trajectory]           # model = "lookup" | "direct", database, outside, method
+    [turbulence]           # model = "none" (the only model these samplers honour)
 
 A discrete-event setup (``pipelines/table53.toml``) has ``algorithm = "des"``
 and, instead of ``[ancestors]`` and ``[genealogy]``, ``[entrainment]``
@@ -24,7 +25,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from trajdb.impact.registry import impact_model_from_mapping
-from trajdb.setup.common import FlowConfig, LiftedGrains, TrajectoryConfig, bed_items, flow_items
+from trajdb.setup.common import (FlowConfig, LiftedGrains, TrajectoryConfig, bed_items, flow_items, refuse_turbulence,
+                                 turbulence_section)
 from trajdb.setup.feedback import StressAveraging
 from trajdb.setup.schema import Section, Setup, built, integer, number, section
 
@@ -130,6 +132,8 @@ class _SamplerSetup:
         if self.flow.feedback != "none" and self.ALGORITHM != "des":
             raise ValueError(f"flow.feedback = {self.flow.feedback!r}: wind feedback is available in Algorithms 1 "
                              f"and 3, not in the {self.ALGORITHM} sampler; allowed here: 'none'")
+        refuse_turbulence(self, "its trajectory model answers one deterministic flight per ejection (a database "
+                                "holds one flight per node), so only Algorithm 1 flies in the Langevin wind yet")
 
     def _common_items(self):
         yield from flow_items(self.flow)
@@ -154,6 +158,7 @@ class GenealogyConfig(_SamplerSetup, Setup):
     impact: object = built(impact_model_from_mapping, doc=_IMPACT_DOC)
     genealogy: GenealogyParams = section(GenealogyParams)
     trajectory: TrajectoryConfig = section(TrajectoryConfig)
+    turbulence: object = turbulence_section()
 
     def coverage_items(self):
         """(field, value, units, database axis, lower bound only) of everything a run may fly."""
@@ -176,6 +181,7 @@ class DESConfig(_SamplerSetup, Setup):
     des: DESParams = section(DESParams)
     trajectory: TrajectoryConfig = section(TrajectoryConfig)
     feedback: DESFeedbackConfig = section(DESFeedbackConfig)
+    turbulence: object = turbulence_section()
 
     def entrainment_model(self):
         """The fluid-entrainment model on the impact model's bed."""

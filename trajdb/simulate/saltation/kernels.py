@@ -6,7 +6,8 @@ and finds the rows that reach the bed inside the step, with the step and the
 crossing of :mod:`trajdb.integrators.newmark_step` -- the one kernel module
 Algorithm 1 shares with the trajectory engine, so a grain in the box flies
 exactly as :func:`trajdb.integrate` (``method="newmark"``, the same dt) flies
-it.  Algorithm 1 imports no other integrator.
+it, with or without the turbulent fluctuations of :mod:`trajdb.turbulence`.
+Algorithm 1 imports no other integrator.
 """
 
 from __future__ import annotations
@@ -14,19 +15,22 @@ from __future__ import annotations
 import math
 
 from trajdb._jit import jit
-from trajdb.integrators.newmark_step import impact_in_step, newmark_step
-from trajdb.physics import acceleration_kernel, grain_volume_kernel, particle_mass_kernel
+from trajdb.integrators.newmark_step import impact_in_step, impact_in_step_seen, newmark_step, newmark_step_seen
+from trajdb.physics import (acceleration_kernel, acceleration_seen_kernel, grain_volume_kernel, particle_mass_kernel,
+                            wind_kernel)
+from trajdb.turbulence import fluctuation_seen, fluctuation_step, normal_pair
 
-__all__ = ["X", "Y", "Z", "VX", "VY", "VZ", "AX", "AY", "AZ", "D", "KD", "FRAC", "EID", "TEJ", "NCOL",
+__all__ = ["X", "Y", "Z", "VX", "VY", "VZ", "AX", "AY", "AZ", "D", "KD", "FRAC", "EID", "TEJ", "AU", "AW", "NCOL",
            "I_X0", "I_Y0", "I_Z0", "I_XI", "I_YI", "I_VX", "I_VY", "I_VZ", "I_T", "I_D", "I_EID", "I_TEJ",
            "I_FRAC", "NIMP", "NACC", "KL", "LEV_Z0", "LEV_LNZ0", "LEV_DL", "LEV_N", "LEV_HEADER", "levels_below",
            "levels_below_near", "cross_levels",
            "launch", "A_N", "A_VOL", "A_VX", "A_VX2", "A_VY", "A_VY2", "A_VZ", "A_VZ2", "A_SP",
-           "A_SP2", "A_D", "A_D2", "init_acceleration", "advance", "totals", "ground_volume", "sample_slices"]
+           "A_SP2", "A_D", "A_D2", "fresh_fluctuations", "init_acceleration", "advance", "totals", "ground_volume", "sample_slices"]
 
-# Columns of the particle table (KL: number of stress levels at or below the grain, feedback only).
-X, Y, Z, VX, VY, VZ, AX, AY, AZ, D, KD, FRAC, EID, TEJ, KL = range(15)
-NCOL = 15
+# Columns of the particle table (KL: number of stress levels at or below the grain, feedback only; AU, AW:
+# the normalised turbulent fluctuations of the fluid velocity seen, turbulence only).
+X, Y, Z, VX, VY, VZ, AX, AY, AZ, D, KD, FRAC, EID, TEJ, KL, AU, AW = range(17)
+NCOL = 17
 # The stress levels of the wind feedback: lev = [z0, ln z0, dl, n_levels] (n_levels = 0: no feedback);
 # level k is at z_k = z0 (exp(k dl) - 1), k = 0 .. n_levels - 1 (level 0 is the bed); the heights
 # z_k follow the header, at lev[LEV_HEADER + k].
@@ -38,11 +42,24 @@ NIMP = 13
 
 
 @jit
-def init_acceleration(S, start, stop, ustar, z0, wind, nu, kappa, g):
-    """Set the acceleration columns of rows start..stop-1 from their state (Eq. 2.1)."""
+def fresh_fluctuations(S, start, stop, nd, st):
+    """A stationary draw of the normalised fluctuations (AU, AW) of rows start..stop-1, in order (lift-off)."""
     for i in range(start, stop):
-        ax, ay, az = acceleration_kernel(S[i, Z], S[i, VX], S[i, VY], S[i, VZ], ustar, z0, wind, S[i, KD],
-                                         S[i, D], nu, kappa, g)
+        S[i, AU], S[i, AW] = normal_pair(nd, st)
+
+
+@jit
+def init_acceleration(S, start, stop, ustar, z0, wind, nu, kappa, g, tp=None):
+    """Set the acceleration columns of rows start..stop-1 from their state (Eq. 2.1); with the turbulence
+    kernel array ``tp`` the drag takes the fluid velocity seen (columns AU, AW)."""
+    for i in range(start, stop):
+        if tp is None:
+            ax, ay, az = acceleration_kernel(S[i, Z], S[i, VX], S[i, VY], S[i, VZ], ustar, z0, wind, S[i, KD],
+                                             S[i, D], nu, kappa, g)
+        else:
+            up, wp = fluctuation_seen(S[i, AU], S[i, AW], S[i, Z], ustar, z0, kappa, wind, tp)
+            ax, ay, az = acceleration_seen_kernel(S[i, Z], S[i, VX], S[i, VY], S[i, VZ], up, wp, ustar, z0, wind,
+                                                  S[i, KD], S[i, D], nu, kappa, g)
         S[i, AX] = ax
         S[i, AY] = ay
         S[i, AZ] = az
@@ -104,7 +121,7 @@ def launch(S, start, stop, lev, flux, rho_s):
 
 
 @jit
-def advance(S, n, dt, t0, ustar, z0, wind, nu, kappa, g, lx, ly, lz, imp, lev, flux, rho_s):
+def advance(S, n, dt, t0, ustar, z0, wind, nu, kappa, g, lx, ly, lz, imp, lev, flux, rho_s, tp=None, nd=None, st=0):
     """Predictor + impact detection for rows 0..n-1 of S, compacted in place.
 
     Each row is stepped by ``FRAC * dt`` (it starts at t0 + (1 - FRAC) dt).
@@ -113,7 +130,10 @@ def advance(S, n, dt, t0, ustar, z0, wind, nu, kappa, g, lx, ly, lz, imp, lev, f
     With feedback (``lev[3] > 0``) every crossing of a stress level adds the
     grain's horizontal momentum m vx to ``flux`` (downward +, upward -; vx the
     mean of the step, at an impact the impact velocity): the grain-borne
-    stress tau_p(z_k) is ``flux[k]`` per bed area and time.
+    stress tau_p(z_k) is ``flux[k]`` per bed area and time.  With the
+    turbulence kernel array ``tp`` (:mod:`trajdb.turbulence`) each row first
+    advances its fluctuations (AU, AW), drawing one normal pair from the
+    Generator's ``nd(st)`` in row order, and flies in the fluid velocity seen.
     Returns (n_alive, n_impacts, n_escaped_top).
     """
     feedback = lev[LEV_N] > 0.0
@@ -134,13 +154,26 @@ def advance(S, n, dt, t0, ustar, z0, wind, nu, kappa, g, lx, ly, lz, imp, lev, f
         kd = S[i, KD]
         frac = S[i, FRAC]
         h = frac * dt
-        x1, y1, z1, vx1, vy1, vz1, ax1, ay1, az1 = newmark_step(
-            x, y, z, vx, vy, vz, ax, ay, az, h, d, ustar, z0, wind, kd, nu, kappa, g)
+        au1 = 0.0
+        aw1 = 0.0
+        if tp is None:
+            x1, y1, z1, vx1, vy1, vz1, ax1, ay1, az1 = newmark_step(
+                x, y, z, vx, vy, vz, ax, ay, az, h, d, ustar, z0, wind, kd, nu, kappa, g)
+        else:
+            au1, aw1 = fluctuation_step(S[i, AU], S[i, AW], z, vx, vy, vz, wind_kernel(z, ustar, z0, kappa, wind),
+                                        h, ustar, z0, kappa, wind, tp, nd, st)
+            x1, y1, z1, vx1, vy1, vz1, ax1, ay1, az1 = newmark_step_seen(
+                x, y, z, vx, vy, vz, ax, ay, az, h, au1, aw1, tp, d, ustar, z0, wind, kd, nu, kappa, g)
         k1 = 0
         if z1 <= 0.0:
-            s, xi, yi, vxi, vyi, vzi = impact_in_step(
-                x, y, z, vx, vy, vz, ax, ay, az, x1, y1, vx1, vy1, z1, vz1, h,
-                d, ustar, z0, wind, kd, nu, kappa, g)
+            if tp is None:
+                s, xi, yi, vxi, vyi, vzi = impact_in_step(
+                    x, y, z, vx, vy, vz, ax, ay, az, x1, y1, vx1, vy1, z1, vz1, h,
+                    d, ustar, z0, wind, kd, nu, kappa, g)
+            else:
+                s, xi, yi, vxi, vyi, vzi = impact_in_step_seen(
+                    x, y, z, vx, vy, vz, ax, ay, az, x1, y1, vx1, vy1, z1, vz1, h, au1, aw1, tp,
+                    d, ustar, z0, wind, kd, nu, kappa, g)
             if feedback:
                 cross_levels(flux, int(S[i, KL]), 0, particle_mass_kernel(d, rho_s) * vxi)
             imp[nimp, I_X0] = x
@@ -183,6 +216,8 @@ def advance(S, n, dt, t0, ustar, z0, wind, nu, kappa, g, lx, ly, lz, imp, lev, f
             S[j, EID] = S[i, EID]
             S[j, TEJ] = S[i, TEJ]
             S[j, KL] = k1
+            S[j, AU] = au1
+            S[j, AW] = aw1
             j += 1
     return j, nimp, ntop
 

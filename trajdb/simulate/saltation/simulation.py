@@ -22,10 +22,12 @@ from trajdb.setup import SaltationConfig
 from trajdb.wind import LOG_LAW
 from trajdb.simulate.feedback import steady_by_halves
 from trajdb.simulate.saltation.feedback import NO_LEVELS, WindFeedback
-from trajdb.simulate.saltation.kernels import (D, EID, FRAC, I_D, I_EID, I_FRAC, I_T, I_TEJ, I_VX, I_VY, I_VZ, I_X0,
+from trajdb.impact.kernels import rng_pointers
+from trajdb.turbulence import check_turbulence
+from trajdb.simulate.saltation.kernels import (AU, AW, D, EID, FRAC, I_D, I_EID, I_FRAC, I_T, I_TEJ, I_VX, I_VY, I_VZ, I_X0,
                                                I_XI, I_Y0, I_YI, I_Z0, KD, NACC, NCOL, NIMP, TEJ, VX, VY, VZ, X, Y,
-                                               Z, advance, ground_volume, init_acceleration, launch, sample_slices,
-                                               totals)
+                                               Z, advance, fresh_fluctuations, ground_volume, init_acceleration, launch,
+                                               sample_slices, totals)
 
 __all__ = ["SaltationSimulation", "ParticleCapExceeded", "RECORDS", "FEEDBACK_RECORDS", "FLIGHT_FIELDS", "KINDS",
            "CHECKPOINT_VERSION"]
@@ -86,6 +88,9 @@ class SaltationSimulation:
         self.lev = fb.lev if fb else NO_LEVELS  # the stress levels the kernels count crossings of
         self.flux = fb.flux if fb else np.zeros(1)
         self._set_wind(fb.kernel_array() if fb else LOG_LAW)
+        # the Langevin fluctuations: extra kernel arguments (turbulence array, the Generator's stream), or none
+        tp = check_turbulence(cfg.turbulence, self.rng)
+        self._turb = () if tp is None else (tp, *rng_pointers(self.rng))
         self.entrainment = cfg.flux_entrainment()
         self.n_steps = cfg.time.n_steps
         self.dt = cfg.time.dt
@@ -136,7 +141,10 @@ class SaltationSimulation:
         R[:, FRAC] = frac
         R[:, EID] = eid
         R[:, TEJ] = tej
-        init_acceleration(R, 0, k, *self._p)
+        R[:, AU] = R[:, AW] = 0.0
+        if self._turb:  # a fresh stationary draw at lift-off
+            fresh_fluctuations(R, 0, k, *self._turb[1:])
+        init_acceleration(R, 0, k, *self._p, *self._turb[:1])
         launch(R, 0, k, self.lev, self.flux, self.cfg.physics.rho_sand)
         return R
 
@@ -195,7 +203,8 @@ class SaltationSimulation:
         # predictor + impact detection (lines 16-26)
         imp = np.empty((self.n, NIMP))
         rho_s = cfg.physics.rho_sand
-        self.n, nimp, ntop = advance(self.S, self.n, dt, t0, *self._p, lx, ly, lz, imp, self.lev, self.flux, rho_s)
+        self.n, nimp, ntop = advance(self.S, self.n, dt, t0, *self._p, lx, ly, lz, imp, self.lev, self.flux, rho_s,
+                                     *self._turb)
         rec["n_escaped_top"] += ntop
         imp = imp[:nimp]
         # impact + corrector (lines 18-29), repeated for grains that land again within the step
@@ -213,7 +222,7 @@ class SaltationSimulation:
                 break
             buf = np.empty((new.shape[0], NIMP))
             nalive, nimp, ntop = advance(new, new.shape[0], dt, t0, *self._p, lx, ly, lz, buf, self.lev, self.flux,
-                                         rho_s)
+                                         rho_s, *self._turb)
             rec["n_escaped_top"] += ntop
             self._append(new[:nalive])
             imp = buf[:nimp]
@@ -323,7 +332,7 @@ class SaltationSimulation:
         self.k_input = int(st["k_input"])
         self.n = st["S"].shape[0]
         self.S = np.zeros((max(1024, 2 * self.n), NCOL))
-        self.S[: self.n] = st["S"]
+        self.S[: self.n, : st["S"].shape[1]] = st["S"]  # a table written before the turbulence columns: zeros
         self.records = st["records"]
         self.acc = st["acc"]
         self.accd = st["accd"]

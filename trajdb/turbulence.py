@@ -1,0 +1,263 @@
+"""Turbulent fluctuations of the fluid velocity seen by a grain: a Lagrangian stochastic (Langevin) model.
+
+The fluid velocity a grain sees is the mean wind plus a fluctuation,
+U(z) + u', and w' vertically (no crosswind fluctuation: the mean wind has no
+crosswind component and the flux is along the wind).  Each fluctuation is
+carried as a normalised Ornstein-Uhlenbeck process a (unit variance) and
+scaled by the local standard deviation, u' = sigma_u(z) a_u, w' = sigma_w(z)
+a_w, so the velocity seen has the variance sigma(z)^2 at every height of an
+inhomogeneous flow (the normalised-velocity form of Wilson, Legg & Thomson
+1983).  The step of length h is the exact, variance-preserving update of
+the process,
+
+    a_{n+1} = a_n exp(-h / T) + sqrt(1 - exp(-2 h / T)) xi,   xi ~ N(0, 1),
+
+which keeps a stationary (a ~ N(0, 1)) at any h / T, from h << T to h >> T
+(the update of Kok & Renno 2009, a_{n+1} = a_n (1 - h/T) + sqrt(2 h / T) xi,
+is not variance-preserving once h is not small against T).
+
+Closure (the :class:`Turbulence` parameters):
+
+* sigma_u = c_u u*_loc, sigma_w = c_w u*_loc, c_u = 2.5 and c_w = 1.4 (the
+  surface-layer values used by COMSALT, Kok & Renno 2009), with the local
+  friction velocity u*_loc = kappa (z + z0) |dU/dz| of the current wind: u*
+  for the log law of Eq. (1.13) and sqrt(|tau_a(z)| / rho_a) for the
+  feedback profile of :func:`trajdb.wind.profile_from_stress` (its
+  mixing-length closure, read back from its own nodes);
+* the Lagrangian time scale (``closure = "log_layer"``) T_L = kappa (z_e +
+  z0) u*_loc / sigma_w^2 = kappa (z_e + z0) / (c_w^2 u*_loc), z_e = max(z,
+  z_floor), i.e. COMSALT's log-layer form kappa z u* / sigma_w^2 at every
+  height, with a height floor in place of its canopy-type profile below a
+  few roughness heights (``z_floor = 0`` leaves the floor at z0);
+  ``closure = "constant"`` takes T_L = ``t_l`` everywhere (homogeneous
+  turbulence, for tests);
+* crossing trajectories (Sawford & Guest 1991; Csanady 1963): a grain that
+  moves through the eddies with the relative speed |v_r| = |u_seen - v|
+  sees them decorrelate faster, T = T_L / sqrt(1 + (beta |v_r| / sigma)^2),
+  per component with its own sigma; beta = 1 by default (one beta for both
+  components);
+* a grain leaving the bed starts with a fresh stationary draw a ~ N(0, 1).
+
+The draws are standard normals made from the Generator's own stream
+(``nd(st)``, :func:`trajdb.impact.kernels.rng_pointers`) by the polar method
+of Marsaglia & Bray (1964), one pair (xi_u, xi_w) per grain and step, so a
+run's numbers follow from its seed and the order of its grains alone.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+import numpy as np
+
+from trajdb._jit import jit
+from trajdb.checks import check_rng
+from trajdb.params import Params, choice, number
+from trajdb.physics import WIND_HEADER
+
+__all__ = ["TURBULENCE_MODELS", "CLOSURES", "Turbulence", "NO_TURBULENCE", "check_turbulence", "normal_pair", "local_ustar",
+           "sigmas", "lagrangian_time", "crossing_time", "ou_coefficients", "ou_update", "fluctuation_seen",
+           "fluctuation_step", "T_CU", "T_CW", "T_BETA", "T_CLOSURE", "T_TL", "T_ZFLOOR", "T_LEN"]
+
+#: Models of ``[turbulence] model``.
+TURBULENCE_MODELS = ("none", "langevin")
+#: Closures of the Lagrangian time scale (``[turbulence] closure``).
+CLOSURES = ("log_layer", "constant")
+# Layout of the kernel array: [c_u, c_w, beta, closure (0 log_layer, 1 constant), t_l, z_floor].
+T_CU, T_CW, T_BETA, T_CLOSURE, T_TL, T_ZFLOOR = range(6)
+T_LEN = 6
+
+
+@dataclass(frozen=True)
+class Turbulence(Params):
+    """The ``[turbulence]`` section: the Langevin model of the fluid velocity seen by a grain (module docstring).
+
+    Attributes
+    ----------
+    model : {"none", "langevin"}
+        ``"none"``: the mean wind alone (Eq. 2.1 as in the thesis, bit for bit).
+    sigma_u, sigma_w : float [1]
+        sigma_u / u*_loc and sigma_w / u*_loc (2.5, 1.4).
+    beta : float [1]
+        Crossing-trajectories coefficient of T = T_L / sqrt(1 + (beta |v_r| / sigma)^2) (1; 0: none).
+    closure : {"log_layer", "constant"}
+        T_L = kappa (max(z, z_floor) + z0) / (c_w^2 u*_loc), or T_L = ``t_l``.
+    t_l : float [s]
+        T_L of the closure "constant".
+    z_floor : float [m]
+        The "log_layer" closure holds T_L below this height at its value there (0: no floor but z0).
+    """
+
+    PREFIX = "turbulence"
+
+    model: str = choice("none", TURBULENCE_MODELS,
+                        doc="'none': the mean wind alone; 'langevin': Ornstein-Uhlenbeck fluctuations u', w'")
+    sigma_u: float = number(2.5, units="1", lo=0.0, hi=10.0, doc="sigma_u / u*_loc (2.5)")
+    sigma_w: float = number(1.4, units="1", lo=0.0, hi=10.0, doc="sigma_w / u*_loc (1.4)")
+    beta: float = number(1.0, units="1", lo=0.0, hi=10.0, doc="crossing-trajectories coefficient (1)")
+    closure: str = choice("log_layer", CLOSURES,
+                          doc="Lagrangian time scale: 'log_layer' kappa (z + z0) u*_loc / sigma_w^2, or 'constant'")
+    t_l: float = number(0.01, units="s", lo=0.0, hi=1.0e3, lo_open=True, doc="closure 'constant': T_L")
+    z_floor: float = number(0.0, units="m", lo=0.0, hi=1.0, doc="closure 'log_layer': T_L below this height "
+                                                                 "is T_L(z_floor)")
+
+    @classmethod
+    def from_mapping(cls, values: Mapping[str, Any] | None) -> "Turbulence":
+        """Build from a TOML table; unknown keys raise ``ValueError``."""
+        values = dict(values or {})
+        known = set(cls.__dataclass_fields__)
+        unknown = sorted(set(values) - known)
+        if unknown:
+            raise ValueError(f"unknown key(s) {unknown} in [turbulence]; allowed: {sorted(known)}")
+        return cls(**values)
+
+    @property
+    def active(self) -> bool:
+        """True for the Langevin model."""
+        return self.model != "none"
+
+    def kernel_array(self) -> np.ndarray:
+        """The kernels' parameter array (layout ``T_*``); empty for ``model = "none"``."""
+        if not self.active:
+            return np.empty(0)
+        return np.array([self.sigma_u, self.sigma_w, self.beta, float(CLOSURES.index(self.closure)), self.t_l,
+                         self.z_floor])
+
+    def attrs(self) -> dict[str, Any]:
+        """Provenance as flat NetCDF attributes."""
+        if not self.active:
+            return {"turbulence_model": "none"}
+        return {"turbulence_model": "langevin (exact Ornstein-Uhlenbeck update of u', w')",
+                "turbulence_sigma_u": self.sigma_u, "turbulence_sigma_w": self.sigma_w,
+                "turbulence_beta": self.beta, "turbulence_closure": self.closure,
+                "turbulence_t_l_s": self.t_l, "turbulence_z_floor_m": self.z_floor}
+
+
+#: The default: no fluctuations.
+NO_TURBULENCE = Turbulence()
+
+
+def check_turbulence(turbulence, rng, method: str = "newmark"):
+    """The kernel array of an active :class:`Turbulence` (None for None or model "none"), or an error.
+
+    The Langevin model needs a fixed step (``method = "newmark"``: an adaptive step has no meaning for a
+    random forcing) and a ``numpy.random.Generator``.
+    """
+    if turbulence is None:
+        return None
+    if not isinstance(turbulence, Turbulence):
+        raise TypeError(f"turbulence must be a trajdb.turbulence.Turbulence, got {type(turbulence).__name__}")
+    if not turbulence.active:
+        return None
+    if method != "newmark":
+        raise ValueError(f"turbulence.model = {turbulence.model!r} needs method = 'newmark' (a fixed step), "
+                         f"got method = {method!r}")
+    check_rng(rng)
+    return turbulence.kernel_array()
+
+
+# --------------------------------------------------------------------------
+# Kernels
+# --------------------------------------------------------------------------
+
+@jit
+def normal_pair(nd, st):
+    """Two independent standard normals from the Generator's ``nd(st)`` (polar method, Marsaglia & Bray 1964)."""
+    while True:
+        u = 2.0 * nd(st) - 1.0
+        v = 2.0 * nd(st) - 1.0
+        s = u * u + v * v
+        if 0.0 < s < 1.0:
+            f = math.sqrt(-2.0 * math.log(s) / s)
+            return u * f, v * f
+
+
+@jit
+def local_ustar(z, ustar, z0, kappa, wind):
+    """u*_loc = kappa (z + z0) |dU/dz| [m s-1] of a wind kernel array (:func:`trajdb.physics.wind_kernel`).
+
+    The log law (empty ``wind``): u*.  A tabulated profile is linear in ln(z + z0) between its nodes, so
+    u*_loc is kappa |u_{k+1} - u_k| / dl in node interval k (below the bed: the first), kappa a_top above.
+    """
+    if wind.shape[0] == 0:
+        return ustar
+    n = int(wind[4])
+    k = 0
+    if z > 0.0:
+        k = int((math.log(z + wind[1]) - wind[2]) / wind[3])
+    if k >= n - 1:
+        return kappa * abs(wind[5])
+    return kappa * abs(wind[WIND_HEADER + k + 1] - wind[WIND_HEADER + k]) / wind[3]
+
+
+@jit
+def sigmas(us_loc, tp):
+    """(sigma_u, sigma_w) [m s-1] for the local friction velocity ``us_loc``."""
+    return tp[T_CU] * us_loc, tp[T_CW] * us_loc
+
+
+@jit
+def lagrangian_time(z, z0, kappa, us_loc, tp):
+    """T_L [s] of the closure (module docstring); inf where the air carries no stress (u*_loc = 0)."""
+    if tp[T_CLOSURE] == 1.0:
+        return tp[T_TL]
+    den = tp[T_CW] * tp[T_CW] * us_loc
+    if den <= 0.0:
+        return math.inf
+    return kappa * (max(z, tp[T_ZFLOOR], 0.0) + z0) / den
+
+
+@jit
+def crossing_time(t_l, sigma, v_rel, beta):
+    """T = T_L / sqrt(1 + (beta v_rel / sigma)^2) [s] (Sawford & Guest 1991); T_L where beta v_rel = 0."""
+    b = beta * v_rel
+    if b == 0.0:
+        return t_l
+    if sigma <= 0.0:
+        return 0.0
+    return t_l / math.sqrt(1.0 + (b / sigma) ** 2)
+
+
+@jit
+def ou_coefficients(h, t):
+    """(exp(-h/T), sqrt(1 - exp(-2h/T))) of the exact Ornstein-Uhlenbeck step of length h [s]."""
+    if t <= 0.0:
+        return 0.0, 1.0
+    r = math.exp(-h / t)
+    return r, math.sqrt((1.0 - r) * (1.0 + r))
+
+
+@jit
+def ou_update(a, r, s, xi):
+    """a_{n+1} = r a_n + s xi: the exact step of a unit-variance Ornstein-Uhlenbeck process."""
+    return r * a + s * xi
+
+
+@jit
+def fluctuation_seen(au, aw, z, ustar, z0, kappa, wind, tp):
+    """(u', w') [m s-1] of the normalised state (au, aw) at height z."""
+    su, sw = sigmas(local_ustar(z, ustar, z0, kappa, wind), tp)
+    return su * au, sw * aw
+
+
+@jit
+def fluctuation_step(au, aw, z, vx, vy, vz, u_mean, h, ustar, z0, kappa, wind, tp, nd, st):
+    """The normalised state (au, aw) after a step of length h [s] of a grain at z with velocity v.
+
+    ``u_mean`` is the mean wind U(z) [m s-1]; T_L and the crossing-trajectories reduction are taken at the
+    start of the step, with the relative velocity of the fluid seen there.  Draws one normal pair.
+    """
+    us = local_ustar(z, ustar, z0, kappa, wind)
+    su, sw = sigmas(us, tp)
+    t_l = lagrangian_time(z, z0, kappa, us, tp)
+    rx = u_mean + su * au - vx
+    rz = sw * aw - vz
+    v_rel = math.sqrt(rx * rx + vy * vy + rz * rz)
+    xu, xw = normal_pair(nd, st)
+    if t_l == math.inf:  # no stress in the air here: nothing decorrelates (and sigma = 0)
+        return au, aw
+    ru, qu = ou_coefficients(h, crossing_time(t_l, su, v_rel, tp[T_BETA]))
+    rw, qw = ou_coefficients(h, crossing_time(t_l, sw, v_rel, tp[T_BETA]))
+    return ou_update(au, ru, qu, xu), ou_update(aw, rw, qw, xw)
