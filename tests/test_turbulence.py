@@ -16,7 +16,7 @@ from trajdb.flight_path import trajectory_path
 from trajdb.impact.kernels import rng_pointers
 from trajdb.integrators.newmark_turb import newmark_path_turb
 from trajdb.physics import DEFAULT_PHYSICS, drag_prefactor, wind_speed
-from trajdb.turbulence import (Turbulence, crossing_time, fluctuation_step, lagrangian_time, local_ustar,
+from trajdb.turbulence import (Turbulence, crossing_time, fluctuation_update, lagrangian_time, local_ustar,
                                ou_coefficients)
 from trajdb.wind import LOG_LAW, profile_from_stress
 
@@ -38,13 +38,13 @@ def test_exact_update_keeps_the_variance_and_the_autocorrelation(h_over_t):
     tp = _homogeneous(t_l).kernel_array()
     h = h_over_t * t_l
     rng = np.random.default_rng(1)
-    nd, st = rng_pointers(rng)
     a0 = rng.standard_normal((m, 2))
     a = a0.copy()
     for k in range(1, k_steps + 1):
+        xi = rng.standard_normal((m, 2))
         for i in range(m):
-            a[i] = fluctuation_step(a[i, 0], a[i, 1], 0.1, 0.0, 0.0, 0.0, 0.0, h, ustar, 1e-4, P.kappa, LOG_LAW,
-                                    tp, nd, st)
+            a[i] = fluctuation_update(a[i, 0], a[i, 1], 0.1, 0.0, 0.0, 0.0, 0.0, ustar, h, 1e-4, P.kappa, tp,
+                                      xi[i, 0], xi[i, 1])
         var = a.var(axis=0)
         rho = math.exp(-k * h_over_t)
         corr = (a0 * a).mean(axis=0)

@@ -176,6 +176,13 @@ WIND_HEADER = 6
 
 
 @jit
+def wind_interval(z, wind):
+    """(s, k) of a height z > 0 in a tabulated wind kernel array: s = (ln(z + z0) - ln z0) / dl, k = int(s)."""
+    s = (math.log(z + wind[1]) - wind[2]) / wind[3]
+    return s, int(s)
+
+
+@jit
 def wind_kernel(z, ustar, z0, kappa, wind):
     """Mean wind U(z) [m s-1] of a wind-profile kernel array; 0 at and below the bed.
 
@@ -190,12 +197,32 @@ def wind_kernel(z, ustar, z0, kappa, wind):
     if z <= 0.0:
         return 0.0
     n = int(wind[4])
-    s = (math.log(z + wind[1]) - wind[2]) / wind[3]
-    k = int(s)
+    s, k = wind_interval(z, wind)
     if k >= n - 1:
         return wind[WIND_HEADER + n - 1] + wind[5] * (s - (n - 1)) * wind[3]
     u0 = wind[WIND_HEADER + k]
     return u0 + (s - k) * (wind[WIND_HEADER + k + 1] - u0)
+
+
+@jit
+def wind_state_kernel(z, ustar, z0, kappa, wind):
+    """(U(z), u*_loc(z)) [m s-1]: :func:`wind_kernel` and the local friction velocity kappa (z + z0) |dU/dz|.
+
+    The log law (empty ``wind``): u*_loc = u*.  A tabulated profile is linear in ln(z + z0) between its
+    nodes, so u*_loc = kappa |u_{k+1} - u_k| / dl in node interval k (at and below the bed: the first),
+    kappa |a_top| above the top node.  One evaluation of the interval serves both.
+    """
+    if wind.shape[0] == 0:
+        return wind_speed_kernel(z, ustar, z0, kappa), ustar
+    n = int(wind[4])
+    if z <= 0.0:
+        return 0.0, kappa * abs(wind[WIND_HEADER + 1] - wind[WIND_HEADER]) / wind[3]
+    s, k = wind_interval(z, wind)
+    if k >= n - 1:
+        return wind[WIND_HEADER + n - 1] + wind[5] * (s - (n - 1)) * wind[3], kappa * abs(wind[5])
+    u0 = wind[WIND_HEADER + k]
+    du = wind[WIND_HEADER + k + 1] - u0
+    return u0 + (s - k) * du, kappa * abs(du) / wind[3]
 
 
 @jit
@@ -210,13 +237,14 @@ def acceleration_kernel(z, vx, vy, vz, ustar, z0, wind, kdrag, d, nu, kappa, g):
 
 
 @jit
-def acceleration_seen_kernel(z, vx, vy, vz, up, wp, ustar, z0, wind, kdrag, d, nu, kappa, g):
-    """:func:`acceleration_kernel` with the fluid velocity seen U(z) + u' along the wind and w' upward [m s-2].
+def acceleration_seen_kernel(u_mean, up, wp, vx, vy, vz, kdrag, d, nu, g):
+    """:func:`acceleration_kernel` with the fluid velocity seen u_mean + u' along the wind and w' upward [m s-2].
 
-    ``up``, ``wp`` [m s-1] are the turbulent fluctuations (:mod:`trajdb.turbulence`); they enter the drag
-    of Eq. (2.1) only.  Returns (ax, ay, az).
+    ``u_mean`` is the mean wind U(z) at the grain (:func:`wind_state_kernel`), ``up``, ``wp`` [m s-1] the
+    turbulent fluctuations (:mod:`trajdb.turbulence`); they enter the drag of Eq. (2.1) only.
+    Returns (ax, ay, az).
     """
-    return drag_gravity_kernel(wind_kernel(z, ustar, z0, kappa, wind) + up - vx, -vy, wp - vz, kdrag, d, nu, g)
+    return drag_gravity_kernel(u_mean + up - vx, -vy, wp - vz, kdrag, d, nu, g)
 
 
 @jit

@@ -38,10 +38,14 @@ Closure (the :class:`Turbulence` parameters):
   components);
 * a grain leaving the bed starts with a fresh stationary draw a ~ N(0, 1).
 
-The draws are standard normals made from the Generator's own stream
-(``nd(st)``, :func:`trajdb.impact.kernels.rng_pointers`) by the polar method
-of Marsaglia & Bray (1964), one pair (xi_u, xi_w) per grain and step, so a
-run's numbers follow from its seed and the order of its grains alone.
+Each grain draws one pair of standard normals (xi_u, xi_w) per step, and
+one at lift-off, from the run's Generator, so a run's numbers follow from
+its seed and the order of its grains alone: Algorithm 1 draws them for all
+its rows at once, ``rng.standard_normal((n, 2))`` in row order, each step
+(and for the rows of each corrector pass); the engine's flights, whose
+length is not known beforehand, draw them as they fly from the Generator's
+own stream (``nd(st)``, :func:`trajdb.impact.kernels.rng_pointers`) by the
+polar method of Marsaglia & Bray 1964 (:func:`normal_pair`).
 """
 
 from __future__ import annotations
@@ -55,11 +59,11 @@ import numpy as np
 from trajdb._jit import jit
 from trajdb.checks import check_rng
 from trajdb.params import Params, choice, number
-from trajdb.physics import WIND_HEADER
+from trajdb.physics import wind_state_kernel
 
 __all__ = ["TURBULENCE_MODELS", "CLOSURES", "Turbulence", "NO_TURBULENCE", "check_turbulence", "normal_pair", "local_ustar",
            "sigmas", "lagrangian_time", "crossing_time", "ou_coefficients", "ou_update", "fluctuation_seen",
-           "fluctuation_step", "T_CU", "T_CW", "T_BETA", "T_CLOSURE", "T_TL", "T_ZFLOOR", "T_LEN"]
+           "fluctuation_update", "T_CU", "T_CW", "T_BETA", "T_CLOSURE", "T_TL", "T_ZFLOOR", "T_LEN"]
 
 #: Models of ``[turbulence] model``.
 TURBULENCE_MODELS = ("none", "langevin")
@@ -176,20 +180,8 @@ def normal_pair(nd, st):
 
 @jit
 def local_ustar(z, ustar, z0, kappa, wind):
-    """u*_loc = kappa (z + z0) |dU/dz| [m s-1] of a wind kernel array (:func:`trajdb.physics.wind_kernel`).
-
-    The log law (empty ``wind``): u*.  A tabulated profile is linear in ln(z + z0) between its nodes, so
-    u*_loc is kappa |u_{k+1} - u_k| / dl in node interval k (below the bed: the first), kappa a_top above.
-    """
-    if wind.shape[0] == 0:
-        return ustar
-    n = int(wind[4])
-    k = 0
-    if z > 0.0:
-        k = int((math.log(z + wind[1]) - wind[2]) / wind[3])
-    if k >= n - 1:
-        return kappa * abs(wind[5])
-    return kappa * abs(wind[WIND_HEADER + k + 1] - wind[WIND_HEADER + k]) / wind[3]
+    """u*_loc = kappa (z + z0) |dU/dz| [m s-1] of a wind kernel array (:func:`trajdb.physics.wind_state_kernel`)."""
+    return wind_state_kernel(z, ustar, z0, kappa, wind)[1]
 
 
 @jit
@@ -236,26 +228,26 @@ def ou_update(a, r, s, xi):
 
 
 @jit
-def fluctuation_seen(au, aw, z, ustar, z0, kappa, wind, tp):
-    """(u', w') [m s-1] of the normalised state (au, aw) at height z."""
-    su, sw = sigmas(local_ustar(z, ustar, z0, kappa, wind), tp)
+def fluctuation_seen(au, aw, us_loc, tp):
+    """(u', w') [m s-1] of the normalised state (au, aw) where the local friction velocity is ``us_loc``."""
+    su, sw = sigmas(us_loc, tp)
     return su * au, sw * aw
 
 
 @jit
-def fluctuation_step(au, aw, z, vx, vy, vz, u_mean, h, ustar, z0, kappa, wind, tp, nd, st):
-    """The normalised state (au, aw) after a step of length h [s] of a grain at z with velocity v.
+def fluctuation_update(au, aw, z, vx, vy, vz, u_mean, us_loc, h, z0, kappa, tp, xu, xw):
+    """The normalised state (au, aw) after a step of length h [s], with the standard normals (xu, xw).
 
-    ``u_mean`` is the mean wind U(z) [m s-1]; T_L and the crossing-trajectories reduction are taken at the
-    start of the step, with the relative velocity of the fluid seen there.  Draws one normal pair.
+    T_L and the crossing-trajectories reduction are taken at (z, v) with the mean wind ``u_mean`` and
+    the local friction velocity ``us_loc`` there, and the relative velocity of the fluid seen with
+    the state (au, aw) before the update.  The Newmark step (:mod:`trajdb.integrators.newmark_step`)
+    passes the predicted end of the step, z_{n+1} and v* = v_n + h a_n, where it evaluates the wind anyway.
     """
-    us = local_ustar(z, ustar, z0, kappa, wind)
-    su, sw = sigmas(us, tp)
-    t_l = lagrangian_time(z, z0, kappa, us, tp)
+    su, sw = sigmas(us_loc, tp)
+    t_l = lagrangian_time(z, z0, kappa, us_loc, tp)
     rx = u_mean + su * au - vx
     rz = sw * aw - vz
     v_rel = math.sqrt(rx * rx + vy * vy + rz * rz)
-    xu, xw = normal_pair(nd, st)
     if t_l == math.inf:  # no stress in the air here: nothing decorrelates (and sigma = 0)
         return au, aw
     ru, qu = ou_coefficients(h, crossing_time(t_l, su, v_rel, tp[T_BETA]))

@@ -18,11 +18,11 @@ the velocity-dependent drag handled by an explicit predictor:
 from __future__ import annotations
 
 from trajdb._jit import jit
-from trajdb.physics import acceleration_kernel, acceleration_seen_kernel
-from trajdb.turbulence import fluctuation_seen
+from trajdb.physics import acceleration_kernel, acceleration_seen_kernel, wind_state_kernel
+from trajdb.turbulence import fluctuation_seen, fluctuation_update
 
 __all__ = ["newmark_step", "newmark_step_seen", "newmark_positions", "newmark_velocities", "impact_in_step",
-           "impact_in_step_seen", "crossing_in_step", "hermite_coeffs", "hermite_eval", "hermite_root", "hermite_apex"]
+           "impact_in_step_seen", "crossing_in_step", "start_seen", "hermite_coeffs", "hermite_eval", "hermite_root", "hermite_apex"]
 
 
 # --------------------------------------------------------------------------
@@ -117,17 +117,31 @@ def newmark_step(x, y, z, vx, vy, vz, ax, ay, az, dt, d, ustar, z0, wind, kdrag,
 
 
 @jit
-def newmark_step_seen(x, y, z, vx, vy, vz, ax, ay, az, dt, au1, aw1, tp, d, ustar, z0, wind, kdrag, nu, kappa, g):
-    """:func:`newmark_step` in a turbulent wind: a_{n+1} with the fluid velocity seen at the end of the step.
+def start_seen(au, aw, z, vx, vy, vz, d, ustar, z0, wind, kdrag, nu, kappa, g, tp):
+    """Acceleration (ax, ay, az) of a grain at z in a turbulent wind, its normalised fluctuations (au, aw)."""
+    u_mean, us = wind_state_kernel(z, ustar, z0, kappa, wind)
+    up, wp = fluctuation_seen(au, aw, us, tp)
+    return acceleration_seen_kernel(u_mean, up, wp, vx, vy, vz, kdrag, d, nu, g)
 
-    ``au1``, ``aw1`` are the normalised fluctuations at the end of the step and ``tp`` the turbulence
-    kernel array (:mod:`trajdb.turbulence`); u' and w' are scaled at the new height.
+
+@jit
+def newmark_step_seen(x, y, z, vx, vy, vz, ax, ay, az, au, aw, dt, tp, xu, xw, d, ustar, z0, wind, kdrag, nu,
+                      kappa, g):
+    """:func:`newmark_step` in a turbulent wind (:mod:`trajdb.turbulence`): the fluid velocity seen in the drag.
+
+    After the position update the grain's normalised fluctuations (au, aw) take their exact
+    Ornstein-Uhlenbeck step (:func:`~trajdb.turbulence.fluctuation_update` with the standard normals xu, xw),
+    with T_L and the crossing-trajectories reduction at the new height and the predictor velocity, where
+    the wind is evaluated once for both; a_{n+1} then takes u' and w' at the new height.
+    Returns (x, y, z, vx, vy, vz, ax, ay, az, au, aw) at the end of the step.
     """
     x1, y1, z1, px, py, pz = newmark_positions(x, y, z, vx, vy, vz, ax, ay, az, dt)
-    up, wp = fluctuation_seen(au1, aw1, z1, ustar, z0, kappa, wind, tp)
-    ax1, ay1, az1 = acceleration_seen_kernel(z1, px, py, pz, up, wp, ustar, z0, wind, kdrag, d, nu, kappa, g)
+    u_mean, us = wind_state_kernel(z1, ustar, z0, kappa, wind)
+    au1, aw1 = fluctuation_update(au, aw, z1, px, py, pz, u_mean, us, dt, z0, kappa, tp, xu, xw)
+    up, wp = fluctuation_seen(au1, aw1, us, tp)
+    ax1, ay1, az1 = acceleration_seen_kernel(u_mean, up, wp, px, py, pz, kdrag, d, nu, g)
     vx1, vy1, vz1 = newmark_velocities(vx, vy, vz, ax, ay, az, ax1, ay1, az1, dt)
-    return x1, y1, z1, vx1, vy1, vz1, ax1, ay1, az1
+    return x1, y1, z1, vx1, vy1, vz1, ax1, ay1, az1, au1, aw1
 
 
 @jit
@@ -162,10 +176,10 @@ def impact_in_step(x, y, z, vx, vy, vz, ax, ay, az, x1, y1, vx1, vy1, z1, vz1, d
 @jit
 def impact_in_step_seen(x, y, z, vx, vy, vz, ax, ay, az, x1, y1, vx1, vy1, z1, vz1, dt, au1, aw1, tp,
                         d, ustar, z0, wind, kdrag, nu, kappa, g):
-    """:func:`impact_in_step` in a turbulent wind (the fluid velocity seen at the bed from ``au1``, ``aw1``)."""
+    """:func:`impact_in_step` in a turbulent wind (the fluid velocity seen at the bed from ``au1``, ``aw1``,
+    the fluctuations at the end of the step)."""
     s, xi, yi = crossing_in_step(x, y, z, vx, vy, vz, x1, y1, vx1, vy1, z1, vz1, dt)
     h = s * dt
-    up, wp = fluctuation_seen(au1, aw1, 0.0, ustar, z0, kappa, wind, tp)
-    bx, by, bz = acceleration_seen_kernel(0.0, vx + h * ax, vy + h * ay, vz + h * az, up, wp,
-                                          ustar, z0, wind, kdrag, d, nu, kappa, g)
+    bx, by, bz = start_seen(au1, aw1, 0.0, vx + h * ax, vy + h * ay, vz + h * az, d, ustar, z0, wind, kdrag, nu,
+                            kappa, g, tp)
     return (s, xi, yi, vx + 0.5 * h * (ax + bx), vy + 0.5 * h * (ay + by), vz + 0.5 * h * (az + bz))

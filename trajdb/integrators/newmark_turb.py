@@ -1,11 +1,11 @@
 """Whole Newmark flights in a turbulent wind: the Langevin fluctuations of :mod:`trajdb.turbulence`.
 
 The flights of :mod:`trajdb.integrators.newmark` with the fluid velocity seen
-U(z) + u', w' in the drag.  Each step first advances the grain's normalised
-fluctuations (:func:`trajdb.turbulence.fluctuation_step`, the exact
-Ornstein-Uhlenbeck update, one normal pair per step), then takes the shared
-step (:func:`~trajdb.integrators.newmark_step.newmark_step_seen`) and, at
-the end, the shared crossing of the bed.  A flight starts with a fresh
+U(z) + u', w' in the drag.  Each step is the shared step
+(:func:`~trajdb.integrators.newmark_step.newmark_step_seen`: the position
+update, the exact Ornstein-Uhlenbeck update of the grain's normalised
+fluctuations, one normal pair, then the drag in the fluid velocity seen)
+and, at the end, the shared crossing of the bed.  A flight starts with a fresh
 stationary draw.  The grains are flown one after another, in order, each
 drawing from the Generator (``nd(st)``) as it flies: a grain's numbers
 depend on the seed and on the grains before it, never on threads (the loop
@@ -20,19 +20,23 @@ import numpy as np
 
 from trajdb._jit import jit
 from trajdb.integrators.newmark import LANDED, NOT_LANDED, PATH_CAP, STEP_FAILURE
-from trajdb.integrators.newmark_step import hermite_apex, impact_in_step_seen, newmark_step_seen
-from trajdb.physics import acceleration_seen_kernel, wind_kernel
-from trajdb.turbulence import fluctuation_seen, fluctuation_step, normal_pair
+from trajdb.integrators.newmark_step import hermite_apex, impact_in_step_seen, newmark_step_seen, start_seen
+from trajdb.physics import wind_state_kernel
+from trajdb.turbulence import fluctuation_seen, normal_pair
 
 __all__ = ["newmark_one_turb", "newmark_batch_turb", "newmark_path_turb"]
+
+
+@jit
+def _seen(au, aw, z, ustar, z0, kappa, wind, tp):
+    return fluctuation_seen(au, aw, wind_state_kernel(z, ustar, z0, kappa, wind)[1], tp)
 
 
 @jit
 def _start(z, vx, vy, vz, d, ustar, z0, wind, kdrag, nu, kappa, g, tp, nd, st):
     """A fresh stationary draw (au, aw) and the acceleration of the start state."""
     au, aw = normal_pair(nd, st)
-    up, wp = fluctuation_seen(au, aw, z, ustar, z0, kappa, wind, tp)
-    ax, ay, az = acceleration_seen_kernel(z, vx, vy, vz, up, wp, ustar, z0, wind, kdrag, d, nu, kappa, g)
+    ax, ay, az = start_seen(au, aw, z, vx, vy, vz, d, ustar, z0, wind, kdrag, nu, kappa, g, tp)
     return au, aw, ax, ay, az
 
 
@@ -45,10 +49,9 @@ def newmark_one_turb(x, y, z, vx, vy, vz, d, ustar, z0, wind, dt, kdrag, nu, kap
     n_time = math.ceil(t_max / dt)
     n_max = int(min(n_time, max_steps))
     for n in range(n_max):
-        au1, aw1 = fluctuation_step(au, aw, z, vx, vy, vz, wind_kernel(z, ustar, z0, kappa, wind), dt,
-                                    ustar, z0, kappa, wind, tp, nd, st)
-        x1, y1, z1, vx1, vy1, vz1, ax1, ay1, az1 = newmark_step_seen(
-            x, y, z, vx, vy, vz, ax, ay, az, dt, au1, aw1, tp, d, ustar, z0, wind, kdrag, nu, kappa, g)
+        xu, xw = normal_pair(nd, st)
+        x1, y1, z1, vx1, vy1, vz1, ax1, ay1, az1, au1, aw1 = newmark_step_seen(
+            x, y, z, vx, vy, vz, ax, ay, az, au, aw, dt, tp, xu, xw, d, ustar, z0, wind, kdrag, nu, kappa, g)
         if vz > 0.0 and vz1 <= 0.0:
             z_max = max(z_max, hermite_apex(z, vz, z1, vz1, dt))
         if z1 <= 0.0:
@@ -94,21 +97,20 @@ def newmark_path_turb(x, y, z, vx, vy, vz, d, ustar, z0, wind, dt, kdrag, nu, ka
     n_max = min(int(math.ceil(t_max / dt)), PATH_CAP - 2)
     rec = np.empty((n_max + 2, 9))
     au, aw, ax, ay, az = _start(z, vx, vy, vz, d, ustar, z0, wind, kdrag, nu, kappa, g, tp, nd, st)
-    up, wp = fluctuation_seen(au, aw, z, ustar, z0, kappa, wind, tp)
+    up, wp = _seen(au, aw, z, ustar, z0, kappa, wind, tp)
     rec[0] = (0.0, x, y, z, vx, vy, vz, up, wp)
     for n in range(n_max):
-        au1, aw1 = fluctuation_step(au, aw, z, vx, vy, vz, wind_kernel(z, ustar, z0, kappa, wind), dt,
-                                    ustar, z0, kappa, wind, tp, nd, st)
-        x1, y1, z1, vx1, vy1, vz1, ax1, ay1, az1 = newmark_step_seen(
-            x, y, z, vx, vy, vz, ax, ay, az, dt, au1, aw1, tp, d, ustar, z0, wind, kdrag, nu, kappa, g)
+        xu, xw = normal_pair(nd, st)
+        x1, y1, z1, vx1, vy1, vz1, ax1, ay1, az1, au1, aw1 = newmark_step_seen(
+            x, y, z, vx, vy, vz, ax, ay, az, au, aw, dt, tp, xu, xw, d, ustar, z0, wind, kdrag, nu, kappa, g)
         if stop_at_bed and z1 <= 0.0:
             s, xi, yi, vxi, vyi, vzi = impact_in_step_seen(
                 x, y, z, vx, vy, vz, ax, ay, az, x1, y1, vx1, vy1, z1, vz1, dt, au1, aw1, tp,
                 d, ustar, z0, wind, kdrag, nu, kappa, g)
-            up, wp = fluctuation_seen(au1, aw1, 0.0, ustar, z0, kappa, wind, tp)
+            up, wp = _seen(au1, aw1, 0.0, ustar, z0, kappa, wind, tp)
             rec[n + 1] = ((n + s) * dt, xi, yi, 0.0, vxi, vyi, vzi, up, wp)
             return rec[: n + 2].copy()
         x, y, z, vx, vy, vz, ax, ay, az, au, aw = x1, y1, z1, vx1, vy1, vz1, ax1, ay1, az1, au1, aw1
-        up, wp = fluctuation_seen(au, aw, z, ustar, z0, kappa, wind, tp)
+        up, wp = _seen(au, aw, z, ustar, z0, kappa, wind, tp)
         rec[n + 1] = ((n + 1) * dt, x, y, z, vx, vy, vz, up, wp)
     return rec[: n_max + 1].copy()

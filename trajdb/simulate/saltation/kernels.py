@@ -15,17 +15,16 @@ from __future__ import annotations
 import math
 
 from trajdb._jit import jit
-from trajdb.integrators.newmark_step import impact_in_step, impact_in_step_seen, newmark_step, newmark_step_seen
-from trajdb.physics import (acceleration_kernel, acceleration_seen_kernel, grain_volume_kernel, particle_mass_kernel,
-                            wind_kernel)
-from trajdb.turbulence import fluctuation_seen, fluctuation_step, normal_pair
+from trajdb.integrators.newmark_step import (impact_in_step, impact_in_step_seen, newmark_step, newmark_step_seen,
+                                            start_seen)
+from trajdb.physics import acceleration_kernel, grain_volume_kernel, particle_mass_kernel
 
 __all__ = ["X", "Y", "Z", "VX", "VY", "VZ", "AX", "AY", "AZ", "D", "KD", "FRAC", "EID", "TEJ", "AU", "AW", "NCOL",
            "I_X0", "I_Y0", "I_Z0", "I_XI", "I_YI", "I_VX", "I_VY", "I_VZ", "I_T", "I_D", "I_EID", "I_TEJ",
            "I_FRAC", "NIMP", "NACC", "KL", "LEV_Z0", "LEV_LNZ0", "LEV_DL", "LEV_N", "LEV_HEADER", "levels_below",
            "levels_below_near", "cross_levels",
            "launch", "A_N", "A_VOL", "A_VX", "A_VX2", "A_VY", "A_VY2", "A_VZ", "A_VZ2", "A_SP",
-           "A_SP2", "A_D", "A_D2", "fresh_fluctuations", "init_acceleration", "advance", "totals", "ground_volume", "sample_slices"]
+           "A_SP2", "A_D", "A_D2", "init_acceleration", "advance", "totals", "ground_volume", "sample_slices"]
 
 # Columns of the particle table (KL: number of stress levels at or below the grain, feedback only; AU, AW:
 # the normalised turbulent fluctuations of the fluid velocity seen, turbulence only).
@@ -42,13 +41,6 @@ NIMP = 13
 
 
 @jit
-def fresh_fluctuations(S, start, stop, nd, st):
-    """A stationary draw of the normalised fluctuations (AU, AW) of rows start..stop-1, in order (lift-off)."""
-    for i in range(start, stop):
-        S[i, AU], S[i, AW] = normal_pair(nd, st)
-
-
-@jit
 def init_acceleration(S, start, stop, ustar, z0, wind, nu, kappa, g, tp=None):
     """Set the acceleration columns of rows start..stop-1 from their state (Eq. 2.1); with the turbulence
     kernel array ``tp`` the drag takes the fluid velocity seen (columns AU, AW)."""
@@ -57,9 +49,8 @@ def init_acceleration(S, start, stop, ustar, z0, wind, nu, kappa, g, tp=None):
             ax, ay, az = acceleration_kernel(S[i, Z], S[i, VX], S[i, VY], S[i, VZ], ustar, z0, wind, S[i, KD],
                                              S[i, D], nu, kappa, g)
         else:
-            up, wp = fluctuation_seen(S[i, AU], S[i, AW], S[i, Z], ustar, z0, kappa, wind, tp)
-            ax, ay, az = acceleration_seen_kernel(S[i, Z], S[i, VX], S[i, VY], S[i, VZ], up, wp, ustar, z0, wind,
-                                                  S[i, KD], S[i, D], nu, kappa, g)
+            ax, ay, az = start_seen(S[i, AU], S[i, AW], S[i, Z], S[i, VX], S[i, VY], S[i, VZ], S[i, D], ustar, z0,
+                                    wind, S[i, KD], nu, kappa, g, tp)
         S[i, AX] = ax
         S[i, AY] = ay
         S[i, AZ] = az
@@ -121,7 +112,7 @@ def launch(S, start, stop, lev, flux, rho_s):
 
 
 @jit
-def advance(S, n, dt, t0, ustar, z0, wind, nu, kappa, g, lx, ly, lz, imp, lev, flux, rho_s, tp=None, nd=None, st=0):
+def advance(S, n, dt, t0, ustar, z0, wind, nu, kappa, g, lx, ly, lz, imp, lev, flux, rho_s, tp=None, xn=None):
     """Predictor + impact detection for rows 0..n-1 of S, compacted in place.
 
     Each row is stepped by ``FRAC * dt`` (it starts at t0 + (1 - FRAC) dt).
@@ -132,8 +123,8 @@ def advance(S, n, dt, t0, ustar, z0, wind, nu, kappa, g, lx, ly, lz, imp, lev, f
     mean of the step, at an impact the impact velocity): the grain-borne
     stress tau_p(z_k) is ``flux[k]`` per bed area and time.  With the
     turbulence kernel array ``tp`` (:mod:`trajdb.turbulence`) each row first
-    advances its fluctuations (AU, AW), drawing one normal pair from the
-    Generator's ``nd(st)`` in row order, and flies in the fluid velocity seen.
+    advances its fluctuations (AU, AW) with its pair of standard normals
+    ``xn[i]`` (drawn by the caller, (n, 2)) and flies in the fluid velocity seen.
     Returns (n_alive, n_impacts, n_escaped_top).
     """
     feedback = lev[LEV_N] > 0.0
@@ -160,10 +151,9 @@ def advance(S, n, dt, t0, ustar, z0, wind, nu, kappa, g, lx, ly, lz, imp, lev, f
             x1, y1, z1, vx1, vy1, vz1, ax1, ay1, az1 = newmark_step(
                 x, y, z, vx, vy, vz, ax, ay, az, h, d, ustar, z0, wind, kd, nu, kappa, g)
         else:
-            au1, aw1 = fluctuation_step(S[i, AU], S[i, AW], z, vx, vy, vz, wind_kernel(z, ustar, z0, kappa, wind),
-                                        h, ustar, z0, kappa, wind, tp, nd, st)
-            x1, y1, z1, vx1, vy1, vz1, ax1, ay1, az1 = newmark_step_seen(
-                x, y, z, vx, vy, vz, ax, ay, az, h, au1, aw1, tp, d, ustar, z0, wind, kd, nu, kappa, g)
+            x1, y1, z1, vx1, vy1, vz1, ax1, ay1, az1, au1, aw1 = newmark_step_seen(
+                x, y, z, vx, vy, vz, ax, ay, az, S[i, AU], S[i, AW], h, tp, xn[i, 0], xn[i, 1], d, ustar, z0, wind,
+                kd, nu, kappa, g)
         k1 = 0
         if z1 <= 0.0:
             if tp is None:

@@ -22,11 +22,10 @@ from trajdb.setup import SaltationConfig
 from trajdb.wind import LOG_LAW
 from trajdb.simulate.feedback import steady_by_halves
 from trajdb.simulate.saltation.feedback import NO_LEVELS, WindFeedback
-from trajdb.impact.kernels import rng_pointers
 from trajdb.turbulence import check_turbulence
 from trajdb.simulate.saltation.kernels import (AU, AW, D, EID, FRAC, I_D, I_EID, I_FRAC, I_T, I_TEJ, I_VX, I_VY, I_VZ, I_X0,
                                                I_XI, I_Y0, I_YI, I_Z0, KD, NACC, NCOL, NIMP, TEJ, VX, VY, VZ, X, Y,
-                                               Z, advance, fresh_fluctuations, ground_volume, init_acceleration, launch,
+                                               Z, advance, ground_volume, init_acceleration, launch,
                                                sample_slices, totals)
 
 __all__ = ["SaltationSimulation", "ParticleCapExceeded", "RECORDS", "FEEDBACK_RECORDS", "FLIGHT_FIELDS", "KINDS",
@@ -88,9 +87,8 @@ class SaltationSimulation:
         self.lev = fb.lev if fb else NO_LEVELS  # the stress levels the kernels count crossings of
         self.flux = fb.flux if fb else np.zeros(1)
         self._set_wind(fb.kernel_array() if fb else LOG_LAW)
-        # the Langevin fluctuations: extra kernel arguments (turbulence array, the Generator's stream), or none
-        tp = check_turbulence(cfg.turbulence, self.rng)
-        self._turb = () if tp is None else (tp, *rng_pointers(self.rng))
+        # the Langevin fluctuations: the turbulence kernel array, or None (the kernels' path without them)
+        self._tp = check_turbulence(cfg.turbulence, self.rng)
         self.entrainment = cfg.flux_entrainment()
         self.n_steps = cfg.time.n_steps
         self.dt = cfg.time.dt
@@ -142,9 +140,11 @@ class SaltationSimulation:
         R[:, EID] = eid
         R[:, TEJ] = tej
         R[:, AU] = R[:, AW] = 0.0
-        if self._turb:  # a fresh stationary draw at lift-off
-            fresh_fluctuations(R, 0, k, *self._turb[1:])
-        init_acceleration(R, 0, k, *self._p, *self._turb[:1])
+        if self._tp is None:
+            init_acceleration(R, 0, k, *self._p)
+        else:  # a fresh stationary draw at lift-off
+            R[:, AU:AW + 1] = self.rng.standard_normal((k, 2))
+            init_acceleration(R, 0, k, *self._p, self._tp)
         launch(R, 0, k, self.lev, self.flux, self.cfg.physics.rho_sand)
         return R
 
@@ -204,7 +204,7 @@ class SaltationSimulation:
         imp = np.empty((self.n, NIMP))
         rho_s = cfg.physics.rho_sand
         self.n, nimp, ntop = advance(self.S, self.n, dt, t0, *self._p, lx, ly, lz, imp, self.lev, self.flux, rho_s,
-                                     *self._turb)
+                                     *self._turbulent(self.n))
         rec["n_escaped_top"] += ntop
         imp = imp[:nimp]
         # impact + corrector (lines 18-29), repeated for grains that land again within the step
@@ -222,7 +222,7 @@ class SaltationSimulation:
                 break
             buf = np.empty((new.shape[0], NIMP))
             nalive, nimp, ntop = advance(new, new.shape[0], dt, t0, *self._p, lx, ly, lz, buf, self.lev, self.flux,
-                                         rho_s, *self._turb)
+                                         rho_s, *self._turbulent(new.shape[0]))
             rec["n_escaped_top"] += ntop
             self._append(new[:nalive])
             imp = buf[:nimp]
@@ -238,6 +238,11 @@ class SaltationSimulation:
                 f"{self.n} airborne grains at t = {self.step_index * dt:.4g} s exceed the particle cap "
                 f"max_particles = {self.max_particles}: the setup grows without reaching a steady state "
                 f"(raise run.max_particles, or shorten time.t_final, to go on)")
+
+    def _turbulent(self, n):
+        """Extra arguments of :func:`advance` for n rows: () without turbulence, else the turbulence array and
+        one pair of standard normals per row, drawn in row order."""
+        return () if self._tp is None else (self._tp, self.rng.standard_normal((n, 2)))
 
     @property
     def _sample_set(self):
