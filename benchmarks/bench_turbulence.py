@@ -99,8 +99,9 @@ def run() -> list[dict]:
                       f"serial numba, median of {REPEATS}; with turbulence.model = 'langevin': {on:.3g}"},
             {"benchmark": "saltation kernel rate, turbulence on / off (same run)", "value": on / off, "unit": "1",
              "target": ">= 0.71 (turbulence costs <= 40 %)",
-             "notes": "the extra work per grain-step: one normal pair (polar method on the Generator's stream), "
-                      "u*_loc and T_L, two exponentials of the exact update"}]
+             "notes": "the kernel's extra work per grain-step: T_L, the crossing-trajectories reduction and two "
+                      "exponentials of the exact update (the step's rng.standard_normal pairs are outside the "
+                      "kernel: they are in the whole-run row below)"}]
     w = _whole_runs()
     a, b = w["none"], w["langevin"]
     rows.append({"benchmark": "calibrated preset run, u* = 0.41 m/s, effective rate turbulence on / off (same process)",

@@ -213,3 +213,15 @@ def test_algorithm1_none_is_the_default_to_the_bit_and_langevin_is_reproducible(
     resumed = run_saltation(cfg, seed=3, checkpoint=ck, checkpoint_every=1e6, progress=False)
     for k in keys:
         np.testing.assert_array_equal(on[k].values, resumed[k].values, err_msg=k)
+
+
+def test_engine_none_is_the_default_and_the_path_flies_the_batch_flight():
+    args = (np.array([1e-7, 4e-7]), 40.0, 10.0, 3e-4, 0.45, 1e-4)
+    ref = trajdb.integrate(*args, method="newmark")
+    none = trajdb.integrate(*args, method="newmark", turbulence=Turbulence(model="none"))
+    for k in ("e0", "theta0", "t_impact", "x_impact", "z_max"):
+        np.testing.assert_array_equal(ref[k].values, none[k].values, err_msg=k)
+    one = trajdb.integrate(4e-7, 40.0, 10.0, 3e-4, 0.45, 1e-4, method="newmark", turbulence=LANGEVIN,
+                           rng=np.random.default_rng(8))
+    path = trajectory_path(4e-7, 40.0, 10.0, 3e-4, 0.45, 1e-4, turbulence=LANGEVIN, rng=np.random.default_rng(8))
+    assert float(path.time[-1]) == float(one.t_impact) and float(path.x[-1]) == float(one.x_impact)

@@ -38,6 +38,9 @@ def build_parser() -> argparse.ArgumentParser:
     pi.add_argument("--rtol", type=float, default=None, help="relative tolerance (adaptive)")
     pi.add_argument("--t-max", type=float, default=20.0, help="give up after this flight time [s]")
     pi.add_argument("--path-out", metavar="FILE.nc", help="write the full path to this NetCDF file")
+    pi.add_argument("--turbulence", choices=["none", "langevin"], default="none",
+                    help="turbulent fluctuations of the fluid velocity seen (langevin: newmark only)")
+    pi.add_argument("--seed", type=int, default=0, help="seed of the langevin draws (default 0)")
     _add_overwrite(pi)
     pi.set_defaults(func=_cmd_integrate)
 

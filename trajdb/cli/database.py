@@ -28,12 +28,24 @@ def _cmd_integrate(args):
         if args.rtol is not None:
             kw["rtol"] = args.rtol
     ej = dict(e1=args.e1, theta1=args.theta1, phi1=args.phi1, d=args.d, ustar=args.ustar, z0=args.z0)
-    ds = integrate(**ej, **kw)
+    if args.turbulence != "none" and args.method != "newmark":
+        raise UsageError("--turbulence langevin needs --method newmark (a fixed step)")
+
+    def draws():  # the same seed for the impact and the path: the same flight
+        if args.turbulence == "none":
+            return {}
+        import numpy as np
+
+        from trajdb.turbulence import Turbulence
+
+        return {"turbulence": Turbulence(model=args.turbulence), "rng": np.random.default_rng(args.seed)}
+
+    ds = integrate(**ej, **kw, **draws())
     _print_result(ds, args.json)
     if args.path_out:
         from trajdb.io import write_netcdf
 
-        path = trajectory_path(**ej, **kw)
+        path = trajectory_path(**ej, **kw, **draws())
         write_netcdf(path, args.path_out, title="trajdb trajectory path",
                      extra_attrs={"command": " ".join(sys.argv)})
 
