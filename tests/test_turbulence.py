@@ -174,6 +174,8 @@ def test_refusals():
         Turbulence.from_mapping({"model": "langevin", "sigma_v": 1.0})
     from trajdb.setup import load_setup
 
+    with pytest.raises(ValueError, match="use validation.model = 'none'"):
+        load_setup(ROOT / "pipelines" / "table51.toml", {"turbulence.model": "langevin", "validation.model": "direct"})
     for preset in ("table52", "table53"):
         with pytest.raises(ValueError, match="not available in the"):
             load_setup(ROOT / "pipelines" / f"{preset}.toml", {"turbulence.model": "langevin"})

@@ -13,8 +13,10 @@ the process,
     a_{n+1} = a_n exp(-h / T) + sqrt(1 - exp(-2 h / T)) xi,   xi ~ N(0, 1),
 
 which keeps a stationary (a ~ N(0, 1)) at any h / T, from h << T to h >> T
-(the update of Kok & Renno 2009, a_{n+1} = a_n (1 - h/T) + sqrt(2 h / T) xi,
-is not variance-preserving once h is not small against T).
+(a first-order, Euler-Maruyama update, such as the one published for COMSALT
+by Kok & Renno 2009, is not variance-preserving once h is not small against T).
+In a Newmark step T is taken at the predicted end of the step, where the
+wind is evaluated anyway (:func:`fluctuation_update`).
 
 Closure (the :class:`Turbulence` parameters):
 
@@ -37,6 +39,11 @@ Closure (the :class:`Turbulence` parameters):
   per component with its own sigma; beta = 1 by default (one beta for both
   components);
 * a grain leaving the bed starts with a fresh stationary draw a ~ N(0, 1).
+
+There is no drift correction for a gradient of sigma_w (Thomson 1987): with
+the log law sigma is uniform and the model is well mixed for tracers; under
+the feedback profile sigma_w varies with height near the bed, where the
+grains (heavy, with a short T) are little affected by that term.
 
 Each grain draws one pair of standard normals (xi_u, xi_w) per step, and
 one at lift-off, from the run's Generator, so a run's numbers follow from

@@ -154,6 +154,9 @@ class SaltationConfig(Setup):
         if s.t_start > self.time.t_final:
             raise ValueError(f"sampling.t_start = {s.t_start!r} s is outside the allowed range "
                              f"[0, time.t_final = {self.time.t_final!r}] s")
+        if self.turbulence.active and self.validation.model != "none":
+            raise ValueError(f"validation.model = {self.validation.model!r} compares the flights with deterministic "
+                             f"ones; with turbulence.model = {self.turbulence.model!r} use validation.model = 'none'")
         z = self.initial.z_max
         if z is not None and z > lz:
             raise ValueError(f"initial.z_max = {z!r} m is outside the allowed range (0, box.lz = {lz!r}] m")
