@@ -227,3 +227,15 @@ def test_engine_none_is_the_default_and_the_path_flies_the_batch_flight():
                            rng=np.random.default_rng(8))
     path = trajectory_path(4e-7, 40.0, 10.0, 3e-4, 0.45, 1e-4, turbulence=LANGEVIN, rng=np.random.default_rng(8))
     assert float(path.time[-1]) == float(one.t_impact) and float(path.x[-1]) == float(one.x_impact)
+
+
+def test_cli_integrate_with_turbulence(tmp_path, capsys):
+    from trajdb.cli import main
+
+    ej = ["--e1", "4e-7", "--theta1", "40", "--phi1", "10", "--d", "3e-4", "--ustar", "0.45", "--z0", "1e-4"]
+    assert main(["integrate", *ej, "--turbulence", "langevin", "--seed", "8", "--json"]) == 0
+    one = trajdb.integrate(4e-7, 40.0, 10.0, 3e-4, 0.45, 1e-4, method="newmark", turbulence=LANGEVIN,
+                           rng=np.random.default_rng(8))
+    assert repr(float(one.t_impact)) in capsys.readouterr().out
+    assert main(["integrate", *ej, "--turbulence", "langevin", "--method", "adaptive"]) == 2
+    assert "needs --method newmark" in capsys.readouterr().err
