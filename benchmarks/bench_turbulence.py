@@ -11,7 +11,8 @@
   and Q, Q_total and zq (the run's own weighted fit of ln q below 10 cm, and
   the same fit below 2 cm) of each.
 
-``python benchmarks/run.py --only turbulence`` runs these rows alone and prints them.
+``python -m benchmarks.bench_turbulence`` runs these rows alone and prints them as table rows (``make bench``
+adds them to the "Other components" table of ``benchmarks/results.md``).
 """
 
 from __future__ import annotations
@@ -116,4 +117,4 @@ def run() -> list[dict]:
 
 if __name__ == "__main__":
     for row in run():
-        print(row)
+        print(f"| {row['benchmark']} | {row['value']:.3g} | {row['unit']} | {row['target']} | {row['notes']} |")

@@ -136,17 +136,9 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true", help="skip the long Newmark runs")
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--out", default=str(HERE / "results.md"))
-    ap.add_argument("--only", choices=["lookup", "turbulence"],
-                    help="lookup: run that section and rewrite it in --out; turbulence: print the turbulence rows")
+    ap.add_argument("--only", choices=["lookup"], help="run one section and rewrite it in --out")
     args = ap.parse_args(argv)
     R = args.repeat
-    if args.only == "turbulence":
-        from benchmarks import bench_turbulence
-
-        print(f"machine: {machine()}", flush=True)
-        for row in bench_turbulence.run():
-            print(f"| {row['benchmark']} | {row['value']:.4g} {row['unit']} | {row['target']} | {row['notes']} |")
-        return
     if args.only == "lookup":
         print(f"machine: {machine()}", flush=True)
         t21 = ROOT / "data" / "table21.nc"
