@@ -122,9 +122,10 @@ def advance(S, n, dt, t0, ustar, z0, wind, nu, kappa, g, lx, ly, lz, imp, lev, f
     grain's horizontal momentum m vx to ``flux`` (downward +, upward -; vx the
     mean of the step, at an impact the impact velocity): the grain-borne
     stress tau_p(z_k) is ``flux[k]`` per bed area and time.  With the
-    turbulence kernel array ``tp`` (:mod:`trajdb.turbulence`) each row first
-    advances its fluctuations (AU, AW) with its pair of standard normals
-    ``xn[i]`` (drawn by the caller, (n, 2)) and flies in the fluid velocity seen.
+    turbulence kernel array ``tp`` (:mod:`trajdb.turbulence`) each row's step
+    also advances its fluctuations (AU, AW), with its pair of standard normals
+    ``xn[i]`` (drawn by the caller, (n, 2)), and its drag takes the fluid
+    velocity seen.
     Returns (n_alive, n_impacts, n_escaped_top).
     """
     feedback = lev[LEV_N] > 0.0
