@@ -207,7 +207,7 @@ def main(argv=None):
 
     # ---- optional rows contributed by other modules -----------------------
     extra = []
-    for mod in ("bench_impact", "bench_sim", "bench_saltation"):
+    for mod in ("bench_impact", "bench_sim", "bench_saltation", "bench_turbulence"):
         try:
             module = __import__(f"benchmarks.{mod}", fromlist=["run"])
         except ImportError:

@@ -22,10 +22,11 @@ from trajdb.setup import SaltationConfig
 from trajdb.wind import LOG_LAW
 from trajdb.simulate.feedback import steady_by_halves
 from trajdb.simulate.saltation.feedback import NO_LEVELS, WindFeedback
-from trajdb.simulate.saltation.kernels import (D, EID, FRAC, I_D, I_EID, I_FRAC, I_T, I_TEJ, I_VX, I_VY, I_VZ, I_X0,
+from trajdb.turbulence import check_turbulence
+from trajdb.simulate.saltation.kernels import (AU, AW, D, EID, FRAC, I_D, I_EID, I_FRAC, I_T, I_TEJ, I_VX, I_VY, I_VZ, I_X0,
                                                I_XI, I_Y0, I_YI, I_Z0, KD, NACC, NCOL, NIMP, TEJ, VX, VY, VZ, X, Y,
-                                               Z, advance, ground_volume, init_acceleration, launch, sample_slices,
-                                               totals)
+                                               Z, advance, ground_volume, init_acceleration, launch,
+                                               sample_slices, totals)
 
 __all__ = ["SaltationSimulation", "ParticleCapExceeded", "RECORDS", "FEEDBACK_RECORDS", "FLIGHT_FIELDS", "KINDS",
            "CHECKPOINT_VERSION"]
@@ -86,6 +87,8 @@ class SaltationSimulation:
         self.lev = fb.lev if fb else NO_LEVELS  # the stress levels the kernels count crossings of
         self.flux = fb.flux if fb else np.zeros(1)
         self._set_wind(fb.kernel_array() if fb else LOG_LAW)
+        # the Langevin fluctuations: the turbulence kernel array, or None (the kernels' path without them)
+        self._tp = check_turbulence(cfg.turbulence, self.rng)
         self.entrainment = cfg.flux_entrainment()
         self.n_steps = cfg.time.n_steps
         self.dt = cfg.time.dt
@@ -136,7 +139,12 @@ class SaltationSimulation:
         R[:, FRAC] = frac
         R[:, EID] = eid
         R[:, TEJ] = tej
-        init_acceleration(R, 0, k, *self._p)
+        R[:, AU] = R[:, AW] = 0.0
+        if self._tp is None:
+            init_acceleration(R, 0, k, *self._p)
+        else:  # a fresh stationary draw at lift-off
+            R[:, AU:AW + 1] = self.rng.standard_normal((k, 2))
+            init_acceleration(R, 0, k, *self._p, self._tp)
         launch(R, 0, k, self.lev, self.flux, self.cfg.physics.rho_sand)
         return R
 
@@ -195,7 +203,8 @@ class SaltationSimulation:
         # predictor + impact detection (lines 16-26)
         imp = np.empty((self.n, NIMP))
         rho_s = cfg.physics.rho_sand
-        self.n, nimp, ntop = advance(self.S, self.n, dt, t0, *self._p, lx, ly, lz, imp, self.lev, self.flux, rho_s)
+        self.n, nimp, ntop = advance(self.S, self.n, dt, t0, *self._p, lx, ly, lz, imp, self.lev, self.flux, rho_s,
+                                     *self._turbulent(self.n))
         rec["n_escaped_top"] += ntop
         imp = imp[:nimp]
         # impact + corrector (lines 18-29), repeated for grains that land again within the step
@@ -213,7 +222,7 @@ class SaltationSimulation:
                 break
             buf = np.empty((new.shape[0], NIMP))
             nalive, nimp, ntop = advance(new, new.shape[0], dt, t0, *self._p, lx, ly, lz, buf, self.lev, self.flux,
-                                         rho_s)
+                                         rho_s, *self._turbulent(new.shape[0]))
             rec["n_escaped_top"] += ntop
             self._append(new[:nalive])
             imp = buf[:nimp]
@@ -229,6 +238,11 @@ class SaltationSimulation:
                 f"{self.n} airborne grains at t = {self.step_index * dt:.4g} s exceed the particle cap "
                 f"max_particles = {self.max_particles}: the setup grows without reaching a steady state "
                 f"(raise run.max_particles, or shorten time.t_final, to go on)")
+
+    def _turbulent(self, n):
+        """Extra arguments of :func:`advance` for n rows: () without turbulence, else the turbulence array and
+        one pair of standard normals per row, drawn in row order."""
+        return () if self._tp is None else (self._tp, self.rng.standard_normal((n, 2)))
 
     @property
     def _sample_set(self):
@@ -323,7 +337,7 @@ class SaltationSimulation:
         self.k_input = int(st["k_input"])
         self.n = st["S"].shape[0]
         self.S = np.zeros((max(1024, 2 * self.n), NCOL))
-        self.S[: self.n] = st["S"]
+        self.S[: self.n, : st["S"].shape[1]] = st["S"]  # a table written before the turbulence columns: zeros
         self.records = st["records"]
         self.acc = st["acc"]
         self.accd = st["accd"]
