@@ -30,7 +30,7 @@ import numpy as np
 from trajdb.paths import REPO_ROOT
 
 __all__ = ["DEFAULT_MEASUREMENTS", "FluxDataset", "load_flux_datasets", "measurements_path", "read_measurements",
-           "load_impact_experiments"]
+           "load_impact_experiments", "load_profiles"]
 
 #: Where the measurements lie beside a checkout.
 DEFAULT_MEASUREMENTS = REPO_ROOT.parent / "shared" / "reference" / "experiments.json"
@@ -59,6 +59,8 @@ class FluxDataset:
         Per-point e-folding heights where the set has them.
     primary : bool
         False for a second digitization of the same experiment.
+    runs : tuple of str or None
+        The experiment's run names per point, where the file gives them.
     """
 
     name: str
@@ -72,6 +74,7 @@ class FluxDataset:
     zq_points: np.ndarray | None = None
     primary: bool = True
     notes: str = field(default="", repr=False)
+    runs: tuple | None = None
 
     @property
     def label(self) -> str:
@@ -144,7 +147,9 @@ def load_flux_datasets(path=None, *, primary_only: bool = True) -> list[FluxData
         sets.append(FluxDataset(name=name, source=ds.get("source", ""), kind=kind, role=role,
                                 d=float(d) if d else None, ustar=np.array([float(q["ustar"]) for q in pts]),
                                 Q=np.array([float(q["Q"]) for q in pts]), zq=set_zq, zq_points=zq_pts,
-                                primary=name not in _SECONDARY, notes=ds.get("notes", "")))
+                                primary=name not in _SECONDARY, notes=ds.get("notes", ""),
+                                runs=tuple(str(q["run"]) for q in pts) if pts and all("run" in q for q in pts)
+                                else None))
     return [s for s in sets if s.primary] if primary_only else sets
 
 
@@ -152,3 +157,24 @@ def load_impact_experiments(path=None) -> dict:
     """The grain-bed impact experiments of the file (``supplementary.impact_experiments``), as given."""
     doc = read_measurements(path)
     return doc.get("supplementary", {}).get("impact_experiments", {})
+
+
+def load_profiles(path=None) -> dict[str, list[dict]]:
+    """Measured flux profiles q(z) of the file, per data set label: ``[{"run", "ustar", "z", "q"}, ...]``.
+
+    ``z`` [m] and ``q`` [kg m-2 s-1] are arrays from the bed up; ``ustar``
+    [m s-1] the run's shear velocity.  Only sets with ``profiles`` appear
+    (Greeley et al. 1996 today).
+    """
+    doc = read_measurements(path)
+    out = {}
+    for ds in doc.get("datasets", []):
+        runs = []
+        for run, prof in (ds.get("profiles") or {}).items():
+            pts = sorted(prof.get("q_of_z", []), key=lambda p: float(p["z_m"]))
+            runs.append({"run": str(run), "ustar": float(prof["ustar"]),
+                         "z": np.array([float(p["z_m"]) for p in pts]),
+                         "q": np.array([float(p["q_kg_m2_s"]) for p in pts])})
+        if runs:
+            out[ds["name"].split("_")[0]] = runs
+    return out

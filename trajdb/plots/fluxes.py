@@ -2,7 +2,11 @@
 
 * :func:`fig_q_measured`: Q(u*) of the model beside each measured data set
   and the published flux laws (:mod:`trajdb.fluxlaws`) for its grain size;
-* :func:`fig_zq_measured`: the model's e-folding height zq against the measured;
+* :func:`fig_zq_measured`: the model's e-folding height zq against the measured
+  (through each set's measurement operator where given, else the run's single fit);
+* :func:`fig_q_profiles`: q(z) of the model and of the data per set, log-linear,
+  with the span each experiment sampled marked;
+* :func:`fig_zq_operators`: zq(u*) through the operators beside the measured zq;
 * :func:`fig_sweep`: a u* sweep of the feedback model (Q with the
   u*^2 - u*_it^2 and u*^3 forms, zq, u*_s / u*_it, the near-bed grain speed);
 * :func:`fig_profiles`: wind u(z) and grain-borne stress tau_p(z) of a sweep;
@@ -20,12 +24,14 @@ from typing import Mapping, Sequence
 
 import numpy as np
 import xarray as xr
+from matplotlib import colormaps
 from matplotlib.figure import Figure
 
 from trajdb.fluxlaws import IMPACT_FLUID_RATIO, flux_law_table
 from trajdb.physics import threshold_bagnold
 
-__all__ = ["fig_q_measured", "fig_zq_measured", "fig_sweep", "fig_profiles", "fig_des_vs_saltation"]
+__all__ = ["fig_q_measured", "fig_zq_measured", "fig_q_profiles", "fig_zq_operators", "fig_sweep", "fig_profiles",
+           "fig_des_vs_saltation"]
 _LAW_STYLES = {"Bagnold 1941": ":", "Kawamura 1951": "--", "Lettau & Lettau 1978": "-.", "White 1979": (0, (5, 1)),
                "Kok et al. 2012": (0, (3, 1, 1, 1))}
 
@@ -72,13 +78,22 @@ def fig_q_measured(comp: xr.Dataset, sets: Sequence, ustar_it: Mapping[str, floa
     return fig
 
 
-def fig_zq_measured(comp: xr.Dataset) -> Figure:
-    """zq of the model against the measured value, per point (log axes, 1:1 and x1.5 lines)."""
+def fig_zq_measured(comp: xr.Dataset, views: xr.Dataset | None = None) -> Figure:
+    """zq of the model against the measured value, per point (log axes, 1:1 and x1.5 lines).
+
+    With ``views`` (:func:`trajdb.studies.measured.operator_views`) the model's
+    zq is the one through each set's operator (its views of kind
+    "operator"); without, the run's own single fit (ln q below 10 cm), and the
+    axis says so.
+    """
     fig = Figure(figsize=(5, 4.5), layout="constrained")
     ax = fig.subplots()
-    for k, name in enumerate(dict.fromkeys(comp.dataset.values)):
-        sel = comp.where(comp.dataset == name, drop=True)
-        ok = np.isfinite(sel.zq_measured.values)
+    src = comp
+    if views is not None and views.sizes.get("view", 0):
+        src = views.where(views.kind == "operator", drop=True)
+    for k, name in enumerate(dict.fromkeys(src.dataset.values)):
+        sel = src.where(src.dataset == name, drop=True)
+        ok = np.isfinite(sel.zq_measured.values) & np.isfinite(sel.zq_model.values)
         if ok.any():
             marker = "s" if sel.role.values[0] == "calibration" else "o"
             ax.plot(sel.zq_measured.values[ok] * 1e3, sel.zq_model.values[ok] * 1e3, marker, color=f"C{k}",
@@ -90,9 +105,83 @@ def fig_zq_measured(comp: xr.Dataset) -> Figure:
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel("measured zq [mm]")
-    ax.set_ylabel("model zq [mm]")
+    ax.set_ylabel("model zq through the set's operator [mm]" if src is not comp else
+                  "model zq, single fit of ln q below 10 cm [mm]")
     ax.legend(fontsize=6)
     ax.set_title("e-folding height of q(z) (squares: wind tunnel, circles: field)", fontsize=8)
+    return fig
+
+
+def _grid(n):
+    ncol = min(4, n)
+    nrow = int(np.ceil(n / ncol))
+    fig = Figure(figsize=(3.2 * ncol, 3.0 * nrow), layout="constrained")
+    return fig, np.atleast_1d(fig.subplots(nrow, ncol, squeeze=False)).ravel()
+
+
+def fig_q_profiles(comp: xr.Dataset, spans: Mapping[str, tuple], measured: Mapping[str, Sequence]) -> Figure:
+    """q(z) per data set on log-linear axes: the model at each u* run, the data, the sampled span shaded.
+
+    ``comp`` holds ``mass_flux`` (point, z); ``spans`` maps a set's label to
+    (bottom, top [m], text) of its operator; ``measured`` maps a label to
+    ``[(legend, z [m], q [kg m-2 s-1], style), ...]`` (a measured profile, or
+    the exponential of the measured Q and zq where the file has no profile).
+    """
+    names = [n for n in dict.fromkeys(comp.dataset.values) if str(n) in spans]
+    fig, axes = _grid(max(len(names), 1))
+    z = comp.z.values * 100
+    for ax, name in zip(axes, names):
+        idx = np.flatnonzero(comp.dataset.values == name)
+        u = comp.ustar.values[idx]
+        cmap = colormaps["viridis"]
+        for j, k in enumerate(idx):
+            q = comp.mass_flux.values[k]
+            c = cmap(j / max(len(idx) - 1, 1))
+            ax.semilogx(np.where(q > 0, q, np.nan), z, "-", color=c, lw=1.0,
+                        label=f"model u* = {u[j]:.2f}" if j in (0, len(idx) - 1) else None)
+        for leg, zm, qm, style in measured.get(str(name), []):
+            ax.semilogx(qm, np.asarray(zm) * 100, style, color="k", ms=3, lw=0.8, label=leg)
+        lo, hi, text = spans[str(name)]
+        ax.axhspan(lo * 100, hi * 100, color="tab:orange", alpha=0.15, label=f"sampled: {text}")
+        ax.set_ylim(0, max(hi * 100 * 1.15, 10.0))
+        ax.set_xlabel("q [kg m-2 s-1]")
+        ax.set_ylabel("z [cm]")
+        ax.set_title(str(name), fontsize=8)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=5)
+    for ax in axes[len(names):]:
+        ax.set_axis_off()
+    fig.suptitle("q(z): Algorithm 1 (lines, one per measured u*) and the data;\nshaded: the heights the "
+                 "experiment sampled", fontsize=9)
+    return fig
+
+
+def fig_zq_operators(views: xr.Dataset) -> Figure:
+    """zq(u*) per data set: the model through the set's operator (filled line), other spans and the single
+    fit (thin), the measured zq (black)."""
+    names = list(dict.fromkeys(views.dataset.values))
+    fig, axes = _grid(max(len(names), 1))
+    styles = {"operator": dict(ls="-", marker="o", lw=1.4), "sensitivity": dict(ls="--", marker=".", lw=0.8),
+              "single fit": dict(ls=":", marker="x", lw=0.8, color="0.4")}
+    for ax, name in zip(axes, names):
+        sel = views.dataset.values == name
+        for j, op in enumerate(dict.fromkeys(views.operator.values[sel])):
+            m = sel & (views.operator.values == op)
+            kind = str(views.kind.values[m][0])
+            st = {"color": f"C{j}", **styles[kind]}
+            ax.plot(views.ustar.values[m], views.zq_model.values[m] * 1e3, ms=4, label=f"model: {op}", **st)
+        m = sel & (views.kind.values == "operator")
+        ax.plot(views.ustar.values[m], views.zq_measured.values[m] * 1e3, "s", color="k", ms=4, label="measured")
+        ax.set_xlabel("u* [m s-1]")
+        ax.set_ylabel("zq [mm]")
+        ax.set_ylim(bottom=0)
+        ax.set_title(f"{name} ({views.role.values[sel][0]})", fontsize=8)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=5)
+    for ax in axes[len(names):]:
+        ax.set_axis_off()
+    fig.suptitle("zq(u*) as each experiment measured it:\nmodel through the set's measurement operator, "
+                 "measured (black)", fontsize=9)
     return fig
 
 

@@ -6,9 +6,16 @@ grain size (:func:`~trajdb.studies.flux.preset_for_diameter`: nothing
 refitted) and run at each measured u*.  The model's Q is its total flux,
 sum of m vx over every airborne grain per bed area (``Q_total`` of a run:
 all heights, as a trap profile integrated to the top measures it).  The
-table has, per point, the measured and modelled Q and their ratio, the model's zq beside the measured
-one, and the set's role: wind-tunnel sets are the calibration data, field
-sets are validation only (reported, never fitted to).
+table has, per point, the measured and modelled Q and their ratio, the run's
+own zq (its single fit of ln q below 10 cm, labelled as such: no experiment
+fitted so) beside the measured one, and the set's role: wind-tunnel sets are
+the calibration data, field sets are validation only (reported, never fitted
+to).
+
+:func:`operator_views` sees the same runs as each experiment measured them
+(:mod:`trajdb.instruments`: the heights sampled, the fit of ln q, the way Q
+was formed), :func:`zq_slopes` gives zq(u*) and its slope through each
+operator against the measured, :func:`views_markdown` the tables.
 """
 
 from __future__ import annotations
@@ -19,17 +26,21 @@ from typing import Any
 import numpy as np
 import xarray as xr
 
-from trajdb.measurements import load_flux_datasets
+from trajdb.instruments import CREYSSELS_SPANS, OPERATORS, apply_operator, fit_exponential
+from trajdb.measurements import load_flux_datasets, load_profiles
+from trajdb.setup import load_saltation_config
 from trajdb.studies.flux import run_cases, preset_for_diameter
 
-__all__ = ["compare_with_measurements", "ratio_summary", "comparison_markdown"]
+__all__ = ["compare_with_measurements", "ratio_summary", "comparison_markdown", "operator_views", "zq_slopes",
+           "views_markdown"]
 
 logger = logging.getLogger(__name__)
 
 
 def compare_with_measurements(config, measurements=None, *, seed: int = 0, workers: int = 1,
                               overrides: dict[str, Any] | None = None, max_points: int | None = None,
-                              progress: bool = True, sets: tuple[str, ...] | None = None) -> xr.Dataset:
+                              progress: bool = True, sets: tuple[str, ...] | None = None,
+                              z_max: float | None = None) -> xr.Dataset:
     """Run the preset ``config`` at every measured point; returns a Dataset over ``point``.
 
     Parameters
@@ -42,12 +53,24 @@ def compare_with_measurements(config, measurements=None, *, seed: int = 0, worke
         At most this many points per set (evenly spread), for a quick look.
     sets : tuple of str, optional
         Labels of the sets to use (default: all with a grain size).
+    z_max : float, optional [m]
+        Sample q(z) up to this height (default: the preset's ``sampling.z_max``), in slices of the
+        preset's width; only the sampling changes, not the run (the instruments of the field sets
+        reach 33-44 cm).
+
+    The Dataset holds each run's q(z) as ``mass_flux`` (point, z), for the
+    measurement operators of :mod:`trajdb.studies.instruments`.
     """
     data_sets = [s for s in load_flux_datasets(measurements) if s.d is not None and s.ustar.size]
     skipped = [s.label for s in load_flux_datasets(measurements) if s.d is None]
     if sets is not None:
         data_sets = [s for s in data_sets if s.label in sets or s.name in sets]
     rows, cases = [], []
+    base = dict(overrides or {})
+    if z_max is not None:
+        smp = load_saltation_config(config, overrides).sampling
+        base.update({"sampling.z_max": float(z_max),
+                     "sampling.n_slices": int(round(z_max / (smp.z_max / smp.n_slices)))})
     for s in data_sets:
         idx = np.arange(s.ustar.size)
         if max_points is not None and idx.size > max_points:
@@ -55,7 +78,7 @@ def compare_with_measurements(config, measurements=None, *, seed: int = 0, worke
         size = preset_for_diameter(config, s.d)
         for i in idx:
             rows.append((s, int(i)))
-            cases.append({**dict(overrides or {}), **size, "flow.ustar": float(s.ustar[i])})
+            cases.append({**base, **size, "flow.ustar": float(s.ustar[i])})
     logger.info("%d Algorithm 1 runs over %d data sets (skipped, no grain size: %s)", len(cases), len(data_sets),
                 ", ".join(skipped) or "none")
     runs = run_cases(config, cases, seed, workers, progress)
@@ -80,7 +103,11 @@ def compare_with_measurements(config, measurements=None, *, seed: int = 0, worke
                          {"units": "1", "long_name": "1 if the model run reached a steady state"}),
         "wall_time": ("point", col(lambda s, i, r: r["wall_time"]), {"units": "s", "long_name": "wall time"}),
     }
-    ds = xr.Dataset(data)
+    data["mass_flux"] = (("point", "z"), np.stack([r["mass_flux"] for r in runs]),
+                         {"units": "kg m-2 s-1", "long_name": "horizontal mass flux q(z) of the run"})
+    z = runs[0]["z"]
+    ds = xr.Dataset(data, coords={"z": ("z", z, {"units": "m", "long_name": "height of the slice centre",
+                                                 "comment": f"slices of width {z[1] - z[0]:g} m from the bed"})})
     ds["Q_ratio"] = ds.Q_model / ds.Q_measured
     ds.Q_ratio.attrs.update(units="1", long_name="model Q / measured Q")
     ds["zq_ratio"] = ds.zq_model / ds.zq_measured
@@ -110,7 +137,7 @@ def ratio_summary(ds: xr.Dataset) -> list[dict[str, Any]]:
 def comparison_markdown(ds: xr.Dataset) -> str:
     """The per-point table and the per-set summary as Markdown."""
     L = ["| data set | role | d [um] | u* [m/s] | Q measured | Q model | model/measured | zq measured [mm] | "
-         "zq model [mm] | steady |", "|---|---|---|---|---|---|---|---|---|---|"]
+         "zq model, single fit below 10 cm [mm] | steady |", "|---|---|---|---|---|---|---|---|---|---|"]
     for i in range(ds.sizes["point"]):
         r = ds.isel(point=i)
         zm = float(r.zq_measured)
@@ -118,10 +145,143 @@ def comparison_markdown(ds: xr.Dataset) -> str:
                  f"{float(r.Q_measured):.4g} | {float(r.Q_model):.4g} | {float(r.Q_ratio):.2f} | "
                  f"{zm * 1e3:.1f} | {float(r.zq_model) * 1e3:.1f} | {'yes' if int(r.steady_state) else 'NO'} |"
                  .replace("| nan |", "| - |"))
-    L += ["", "| data set | role | points | Q ratio median | Q ratio range | within x1.5 | zq ratio median |",
+    L += ["", "| data set | role | points | Q ratio median | Q ratio range | within x1.5 | single-fit zq ratio median |",
           "|---|---|---|---|---|---|---|"]
     for s in ratio_summary(ds):
         L.append(f"| {s['dataset']} | {s['role']} | {s['points']} | {s['Q_ratio_median']:.2f} | "
                  f"{s['Q_ratio_min']:.2f}-{s['Q_ratio_max']:.2f} | {s['within_1.5']}/{s['points']} | "
                  f"{s['zq_ratio_median']:.2f} |")
+    return "\n".join(L) + "\n"
+
+
+def _measured_zq(s, i, op, profiles) -> tuple[float, str]:
+    """The measured zq of point i of set s [m] and where it comes from."""
+    if s.runs is not None and s.label in profiles:
+        prof = {p["run"]: p for p in profiles[s.label]}.get(s.runs[i])
+        if prof is not None:
+            return fit_exponential(prof["z"], prof["q"], s.label)[1], "the run's own profile, same fit"
+    if s.zq_points is not None:
+        return float(s.zq_points[i]), "the point's profile fit (file)"
+    return (float(s.zq) if s.zq else float("nan")), "one value for the set (file)"
+
+
+def operator_views(comp: xr.Dataset, measurements=None) -> xr.Dataset:
+    """The runs of :func:`compare_with_measurements` seen through the measurement operators, over ``view``.
+
+    Per point of a set with an operator (:data:`trajdb.instruments.OPERATORS`)
+    one view of ``kind`` "operator"; for Creyssels 2009 also the other spans of
+    :data:`~trajdb.instruments.CREYSSELS_SPANS` and the field sensors
+    (Martin & Kok's mast) as "sensitivity", and the run's own single fit (ln q
+    below 10 cm, q-weighted: no experiment's) as "single fit".  Each view has
+    zq and Q of the model through the operator beside the measured values.
+    """
+    by_label = {s.label: s for s in load_flux_datasets(measurements)}
+    profiles = load_profiles(measurements)
+    z = comp.z.values
+    rows = []
+    point_of = {}
+    for k in range(comp.sizes["point"]):
+        label = str(comp.dataset.values[k])
+        s = by_label.get(label)
+        op = OPERATORS.get(label)
+        if s is None or op is None:
+            continue
+        i = point_of[label] = point_of.get(label, -1) + 1
+        ops = [("operator", op)]
+        if label == "Creyssels2009":
+            ops += [("sensitivity", o) for o in CREYSSELS_SPANS if o.span != op.span]
+            ops += [("sensitivity", OPERATORS["MartinKok2017 Oceano"]), ("single fit", None)]
+        zq_meas, zq_from = _measured_zq(s, i, op, profiles)
+        for kind, o in ops:
+            if o is None:
+                r_zq, r_Q, name, span, how, assume = (float(comp.zq_model.values[k]), float("nan"),
+                                                       "single fit 0-10 cm (q-weighted)", "0-10 cm (slices)",
+                                                       "", "the run's summary zq; no experiment fitted this")
+            else:
+                r = apply_operator(o, z, comp.mass_flux.values[k])
+                name = o.name if o.dataset == label else "field mast 2.5-29 cm (Martin & Kok's operator)"
+                r_zq, r_Q, span, how, assume = r.zq, r.Q, o.span_text, o.Q_method, o.assumption
+            rows.append({"dataset": label, "role": str(comp.role.values[k]), "kind": kind, "operator": name,
+                         "span": span, "Q_method": how, "ustar": float(comp.ustar.values[k]),
+                         "zq_model": r_zq, "zq_measured": zq_meas, "zq_measured_from": zq_from, "Q_model_operator": r_Q,
+                         "Q_model_total": float(comp.Q_model.values[k]), "Q_measured": float(comp.Q_measured.values[k]),
+                         "assumption": assume})
+    units = {"ustar": "m s-1", "zq_model": "m", "zq_measured": "m", "Q_model_operator": "kg m-1 s-1",
+             "Q_model_total": "kg m-1 s-1", "Q_measured": "kg m-1 s-1"}
+    long = {"zq_model": "model zq through the operator", "zq_measured": "measured zq",
+            "Q_model_operator": "model Q as the operator forms it (Q_method)",
+            "Q_model_total": "model Q of every airborne grain", "Q_measured": "measured Q"}
+    ds = xr.Dataset({k: ("view", np.array([r[k] for r in rows]), {"units": units.get(k, ""), "long_name":
+                                                                   long.get(k, k.replace("_", " "))})
+                     for k in rows[0]} if rows else {})
+    if rows:
+        ds["zq_ratio"] = ("view", ds.zq_model.values / ds.zq_measured.values,
+                          {"units": "1", "long_name": "model zq / measured zq"})
+        ds["Q_ratio_operator"] = ("view", ds.Q_model_operator.values / ds.Q_measured.values,
+                                  {"units": "1", "long_name": "model Q through the operator / measured Q"})
+    ds.attrs.update({"fit": "ordinary least squares of ln q on z over the sampled heights (every operator)",
+                     "preset": comp.attrs.get("preset", ""), "seed": comp.attrs.get("seed", 0)})
+    return ds
+
+
+def zq_slopes(views: xr.Dataset) -> list[dict[str, Any]]:
+    """Per data set and operator: zq over u* (range), its least-squares slope d zq / d u* and the measured one.
+
+    ``change`` is the slope times the set's u* range over the mean zq (the
+    relative change of zq across the set); the measured slope is NaN where
+    the file has one zq for the whole set (the experiments report it as
+    independent of u*).
+    """
+    out = []
+    keys = dict.fromkeys(zip(views.dataset.values, views.operator.values, views.kind.values))
+    for label, name, kind in keys:
+        sel = (views.dataset.values == label) & (views.operator.values == name)
+        u, zm, zd = views.ustar.values[sel], views.zq_model.values[sel], views.zq_measured.values[sel]
+
+        def slope(y):
+            ok = np.isfinite(y)
+            return float(np.polyfit(u[ok], y[ok], 1)[0]) if ok.sum() >= 2 and np.ptp(u[ok]) > 0 else float("nan")
+
+        varies = np.isfinite(zd).sum() >= 2 and np.nanstd(zd) > 0
+        sm = slope(zm)
+        sd = slope(zd) if varies else float("nan")
+        out.append({"dataset": str(label), "operator": str(name), "kind": str(kind), "points": int(sel.sum()),
+                    "ustar_min": float(u.min()), "ustar_max": float(u.max()),
+                    "zq_model_min_mm": float(np.nanmin(zm)) * 1e3, "zq_model_max_mm": float(np.nanmax(zm)) * 1e3,
+                    "zq_measured_mm": float(np.nanmedian(zd)) * 1e3 if np.isfinite(zd).any() else float("nan"),
+                    "slope_model_mm_per_m_s": sm * 1e3, "slope_measured_mm_per_m_s": sd * 1e3,
+                    "change_model": sm * np.ptp(u) / float(np.nanmean(zm)),
+                    "change_measured": sd * np.ptp(u) / float(np.nanmean(zd)) if varies else float("nan"),
+                    "zq_ratio_median": float(np.nanmedian(zm / zd)) if np.isfinite(zd).any() else float("nan")})
+    return out
+
+
+def views_markdown(views: xr.Dataset, slopes: list[dict[str, Any]]) -> str:
+    """The slope table, then the per-view table, then each operator's assumptions, as Markdown."""
+    L = [f"Fit: {views.attrs['fit']}.  Slopes: least squares of zq on u*; change: slope x u* range / mean zq.", "",
+         "| data set | operator | kind | u* [m/s] | model zq [mm] | measured zq [mm] | model/measured (median) | "
+         "d zq/d u* model [mm per m/s] | measured | change over u*: model | measured |",
+         "|---|---|---|---|---|---|---|---|---|---|---|"]
+
+    def f(v, fmt):
+        return "-" if not np.isfinite(v) else format(v, fmt)
+
+    for s in slopes:
+        L.append(f"| {s['dataset']} | {s['operator']} | {s['kind']} | {s['ustar_min']:.2f}-{s['ustar_max']:.2f} | "
+                 f"{s['zq_model_min_mm']:.1f}-{s['zq_model_max_mm']:.1f} | {f(s['zq_measured_mm'], '.1f')} | "
+                 f"{f(s['zq_ratio_median'], '.2f')} | {f(s['slope_model_mm_per_m_s'], '.1f')} | "
+                 f"{f(s['slope_measured_mm_per_m_s'], '.1f')} | {f(100 * s['change_model'], '+.0f')} % | "
+                 f"{f(100 * s['change_measured'], '+.0f')} % |".replace("| - % |", "| - |"))
+    L += ["", "| data set | operator | u* [m/s] | model zq [mm] | measured zq [mm] | ratio | Q operator / measured | "
+          "Q total / measured |", "|---|---|---|---|---|---|---|---|"]
+    for i in range(views.sizes["view"]):
+        r = views.isel(view=i)
+        L.append(f"| {r.dataset.item()} | {r.operator.item()} | {float(r.ustar):.3f} | {float(r.zq_model) * 1e3:.1f} | "
+                 f"{f(float(r.zq_measured) * 1e3, '.1f')} | {f(float(r.zq_ratio), '.2f')} | "
+                 f"{f(float(r.Q_ratio_operator), '.2f')} | {float(r.Q_model_total / r.Q_measured):.2f} |")
+    L += ["", "| operator | heights | Q | assumed |", "|---|---|---|---|"]
+    for name in dict.fromkeys(views.operator.values):
+        k = int(np.flatnonzero(views.operator.values == name)[0])
+        r = views.isel(view=k)
+        L.append(f"| {name} | {r.span.item()} | {r.Q_method.item() or '-'} | {r.assumption.item()} |")
     return "\n".join(L) + "\n"
