@@ -178,4 +178,17 @@ def test_field_views_use_the_measured_profiles_and_points():
     np.testing.assert_allclose(views.zq_model.values, 0.05, rtol=1e-3)
     mk = {s.label: s for s in load_flux_datasets()}["MartinKok2017 Oceano"]
     v = operator_views(_runs_of("MartinKok2017 Oceano", mk.ustar, lambda u: 0.05))
-    np.testing.assert_allclose(v.zq_measured.values, mk.zq_points)
+    assert set(v.kind.values) == {"operator", "sensitivity"}  # six sensors, and the mast's span in slices
+    for kind in ("operator", "sensitivity"):
+        sel = v.where(v.kind == kind, drop=True)
+        np.testing.assert_allclose(sel.zq_measured.values, mk.zq_points)
+        np.testing.assert_allclose(sel.zq_model.values, 0.05, rtol=1e-9)
+
+
+def test_fit_standard_error_is_zero_for_an_exponential_and_grows_with_noise():
+    op = OPERATORS["MartinKok2017 Oceano"]
+    assert apply_operator(op, Z, exponential(0.05)).zq_se == pytest.approx(0.0, abs=1e-12)
+    rng = np.random.default_rng(0)
+    noisy = exponential(0.05) * np.exp(0.2 * rng.standard_normal(Z.size))
+    r = apply_operator(op, Z, noisy)
+    assert 0.0 < r.zq_se < 0.5 * r.zq and abs(r.zq - 0.05) < 4 * r.zq_se

@@ -21,7 +21,8 @@ then fits and integrates it (:func:`apply_operator`).  A span or sensor
 outside the model's slices, or fewer than three heights with flux, is a
 one-line ``ValueError``.  :data:`OPERATORS` holds one operator per data set,
 each citing its set and saying what is assumed; :data:`CREYSSELS_SPANS` the
-alternative spans for the tunnel's sensitivity.
+alternative spans for the tunnel's sensitivity and :data:`SENSITIVITY` the
+other readings reported beside each assumed operator.
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-__all__ = ["Operator", "OperatorResult", "OPERATORS", "CREYSSELS_SPANS", "observe", "sampling_top",
+__all__ = ["Operator", "OperatorResult", "OPERATORS", "CREYSSELS_SPANS", "SENSITIVITY", "observe", "sampling_top",
            "fit_exponential", "apply_operator", "operator_for"]
 
 MIN_HEIGHTS = 3
@@ -80,7 +81,10 @@ class Operator:
 class OperatorResult:
     """The operator's view of one profile: the heights and fluxes it saw, the fit and its Q.
 
-    ``zq`` [m], ``q0`` [kg m-2 s-1], ``Q`` [kg m-1 s-1], ``n`` heights used.
+    ``zq`` [m], ``q0`` [kg m-2 s-1], ``Q`` [kg m-1 s-1], ``n`` heights used,
+    ``zq_se`` [m] the standard error of zq from the scatter of ln q about the
+    fit (the model's sampling noise as the instrument sees it; 0 for an
+    exact exponential).
     """
 
     z: np.ndarray
@@ -89,6 +93,7 @@ class OperatorResult:
     zq: float
     Q: float
     n: int
+    zq_se: float = float("nan")
 
 
 def _slices(z):
@@ -147,6 +152,20 @@ def observe(op: Operator, z, q) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     raise ValueError(f"{op.name}: sampling {op.sampling!r} is not one of points, traps, span")
 
 
+def _fit(z, q, name):
+    z = np.asarray(z, float)
+    q = np.asarray(q, float)
+    ok = np.isfinite(q) & (q > 0)
+    if ok.sum() < MIN_HEIGHTS:
+        raise ValueError(f"{name}: {int(ok.sum())} heights with flux, at least {MIN_HEIGHTS} are needed for a fit")
+    x, y = z[ok], np.log(q[ok])
+    slope, icpt = np.polyfit(x, y, 1)
+    ssr = float(np.sum((y - (icpt + slope * x)) ** 2))
+    se = float(np.sqrt(ssr / (x.size - 2) / np.sum((x - x.mean()) ** 2)))
+    zq = float(-1.0 / slope) if slope < 0 else float("nan")
+    return float(np.exp(icpt)), zq, int(ok.sum()), se * zq * zq
+
+
 def fit_exponential(z, q, name: str = "fit") -> tuple[float, float, int]:
     """q0 [same units as q] and zq [m] of q = q0 exp(-z / zq): ordinary least squares of ln q on z.
 
@@ -154,20 +173,13 @@ def fit_exponential(z, q, name: str = "fit") -> tuple[float, float, int]:
     a ``ValueError``.  zq is NaN when ln q does not fall with z.  Returns
     (q0, zq, heights used).
     """
-    z = np.asarray(z, float)
-    q = np.asarray(q, float)
-    ok = np.isfinite(q) & (q > 0)
-    if ok.sum() < MIN_HEIGHTS:
-        raise ValueError(f"{name}: {int(ok.sum())} heights with flux, at least {MIN_HEIGHTS} are needed for a fit")
-    slope, icpt = np.polyfit(z[ok], np.log(q[ok]), 1)
-    zq = float(-1.0 / slope) if slope < 0 else float("nan")
-    return float(np.exp(icpt)), zq, int(ok.sum())
+    return _fit(z, q, name)[:3]
 
 
 def apply_operator(op: Operator, z, q) -> OperatorResult:
     """Observe a model profile as ``op`` does, fit it and form Q (see the module docstring)."""
     h, qh, w = observe(op, z, q)
-    q0, zq, n = fit_exponential(h, qh, op.name)
+    q0, zq, n, se = _fit(h, qh, op.name)
     if op.Q_method == "fit":
         Q = q0 * zq
     elif op.Q_method == "trap_sum":
@@ -177,7 +189,7 @@ def apply_operator(op: Operator, z, q) -> OperatorResult:
             Q += q0 * zq * (-np.expm1(-lo / zq) + np.exp(-hi / zq))
     else:
         raise ValueError(f"{op.name}: Q_method {op.Q_method!r} is not one of fit, trap_sum")
-    return OperatorResult(z=h, q=qh, q0=q0, zq=zq, Q=float(Q), n=n)
+    return OperatorResult(z=h, q=qh, q0=q0, zq=zq, Q=float(Q), n=n, zq_se=se)
 
 
 _CM = 0.01
@@ -198,14 +210,15 @@ OPERATORS: dict[str, Operator] = {
     "Creyssels2009": Operator(
         name="Creyssels2009 0-2 cm", dataset="Creyssels2009", sampling="span", heights=(0.0, 2 * _CM),
         Q_method="fit",
-        source="Creyssels et al. 2009 (JFM 625): q(z) from grain concentration and velocity filmed in the lowest "
-               "centimetres of the tunnel, exponential fit zq = 40 +/- 2 d, independent of u*",
-        assumption="span 0-2 cm assumed (about two measured zq = 9.7 mm, where the profile was resolved; the file "
-                   "records only 'exponential fit'); continuous profile read in the model's slices; Q = q0 zq; "
-                   "see the 0-1 / 0-3 cm sensitivity"),
+        source="Creyssels et al. 2009 (JFM 625): the tunnel's flux profile near the bed, exponential fit "
+               "zq = 40 +/- 2 d, independent of u* (experiments.json, saltation_heights)",
+        assumption="span 0-2 cm assumed: the file records only 'exponential fit'; two measured zq (9.7 mm) is "
+                   "where a near-bed tunnel profile is resolved; continuous profile read in the model's slices; "
+                   "Q = q0 zq (the fitted profile integrated); see the 0-1 / 0-3 cm sensitivity"),
     "Ho2011": Operator(
         name="Ho2011 0-2 cm", dataset="Ho2011", sampling="span", heights=(0.0, 2 * _CM), Q_method="fit",
-        source="Ho et al. 2011 (PRL 106): the same tunnel technique as Creyssels 2009, zq = 50 d",
+        source="Ho et al. 2011 (PRL 106): tunnel flux profile near the bed, zq = 50 d (experiments.json, "
+               "saltation_heights)",
         assumption="span 0-2 cm assumed as for Creyssels 2009; Q = q0 zq"),
     "Namikas2003": Operator(
         name="Namikas2003 0.5-33 cm", dataset="Namikas2003", sampling="span", heights=(0.5 * _CM, 33 * _CM),
@@ -230,6 +243,16 @@ CREYSSELS_SPANS: tuple[Operator, ...] = tuple(
             assumption=OPERATORS["Creyssels2009"].assumption if top == 2.0 else
             f"sensitivity: span 0-{top:g} cm in place of the assumed 0-2 cm; otherwise as Creyssels2009 0-2 cm")
     for top in (1.0, 2.0, 3.0))
+
+#: Other readings of a set, to show what the assumed operator decides: other tunnel spans, and the field
+#: masts read as a continuous profile over their span instead of at six sensors.
+SENSITIVITY: dict[str, tuple[Operator, ...]] = {
+    "Creyssels2009": tuple(o for o in CREYSSELS_SPANS if o.span != OPERATORS["Creyssels2009"].span),
+    **{k: (replace(op, name=f"{k} span 2.5-29 cm", sampling="span",
+                   assumption="sensitivity: the mast's span read in the model's slices instead of 6 sensors"),)
+       for k, op in OPERATORS.items() if k.startswith("MartinKok2017")},
+}
+
 
 def sampling_top(step: float = 0.1) -> float:
     """The height [m] a run must sample q(z) to for every operator: the highest top, rounded up to ``step``."""

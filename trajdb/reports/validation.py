@@ -107,7 +107,7 @@ def write_validation(outdir, comp: xr.Dataset, measurements, provenance) -> list
         vmd = views_markdown(views, slopes)
         written += write_table(outdir, "zq_operators", "\n".join(header) + "\n\n" + vmd,
                                dataset_rows(views, "view"), prov)
-        written += write_table(outdir, "zq_operators_slopes", "\n".join(header) + "\n\n" + vmd.split("\n\n")[0],
+        written += write_table(outdir, "zq_operators_slopes", "\n".join(header) + "\n\n" + "\n\n".join(vmd.split("\n\n")[:2]),
                                slopes, prov)
         spans = {k: (*op.span, op.span_text) for k, op in OPERATORS.items()}
         written.append(save_figure(fig_q_profiles(comp, spans, _measured_curves(sets, load_profiles(mpath))),

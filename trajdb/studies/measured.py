@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 import xarray as xr
 
-from trajdb.instruments import CREYSSELS_SPANS, OPERATORS, apply_operator, fit_exponential
+from trajdb.instruments import OPERATORS, SENSITIVITY, apply_operator, fit_exponential
 from trajdb.measurements import load_flux_datasets, load_profiles
 from trajdb.setup import load_saltation_config
 from trajdb.studies.flux import run_cases, preset_for_diameter
@@ -188,27 +188,29 @@ def operator_views(comp: xr.Dataset, measurements=None) -> xr.Dataset:
             continue
         i = point_of[label] = point_of.get(label, -1) + 1
         ops = [("operator", op)]
+        ops += [("sensitivity", o) for o in SENSITIVITY.get(label, ())]
         if label == "Creyssels2009":
-            ops += [("sensitivity", o) for o in CREYSSELS_SPANS if o.span != op.span]
             ops += [("sensitivity", OPERATORS["MartinKok2017 Oceano"]), ("single fit", None)]
         zq_meas, zq_from = _measured_zq(s, i, op, profiles)
         for kind, o in ops:
             if o is None:
-                r_zq, r_Q, name, span, how, assume = (float(comp.zq_model.values[k]), float("nan"),
+                r_zq, r_se, r_Q, name, span, how, assume = (float(comp.zq_model.values[k]), float("nan"),
+                                                             float("nan"),
                                                        "single fit 0-10 cm (q-weighted)", "0-10 cm (slices)",
                                                        "", "the run's summary zq; no experiment fitted this")
             else:
                 r = apply_operator(o, z, comp.mass_flux.values[k])
                 name = o.name if o.dataset == label else "field mast 2.5-29 cm (Martin & Kok's operator)"
-                r_zq, r_Q, span, how, assume = r.zq, r.Q, o.span_text, o.Q_method, o.assumption
+                r_zq, r_se, r_Q, span, how, assume = r.zq, r.zq_se, r.Q, o.span_text, o.Q_method, o.assumption
             rows.append({"dataset": label, "role": str(comp.role.values[k]), "kind": kind, "operator": name,
                          "span": span, "Q_method": how, "ustar": float(comp.ustar.values[k]),
-                         "zq_model": r_zq, "zq_measured": zq_meas, "zq_measured_from": zq_from, "Q_model_operator": r_Q,
+                         "zq_model": r_zq, "zq_model_se": r_se, "zq_measured": zq_meas, "zq_measured_from": zq_from, "Q_model_operator": r_Q,
                          "Q_model_total": float(comp.Q_model.values[k]), "Q_measured": float(comp.Q_measured.values[k]),
                          "assumption": assume})
-    units = {"ustar": "m s-1", "zq_model": "m", "zq_measured": "m", "Q_model_operator": "kg m-1 s-1",
+    units = {"ustar": "m s-1", "zq_model": "m", "zq_model_se": "m", "zq_measured": "m", "Q_model_operator": "kg m-1 s-1",
              "Q_model_total": "kg m-1 s-1", "Q_measured": "kg m-1 s-1"}
-    long = {"zq_model": "model zq through the operator", "zq_measured": "measured zq",
+    long = {"zq_model": "model zq through the operator",
+            "zq_model_se": "standard error of the model zq from the scatter of ln q about the fit", "zq_measured": "measured zq",
             "Q_model_operator": "model Q as the operator forms it (Q_method)",
             "Q_model_total": "model Q of every airborne grain", "Q_measured": "measured Q"}
     ds = xr.Dataset({k: ("view", np.array([r[k] for r in rows]), {"units": units.get(k, ""), "long_name":
@@ -272,11 +274,12 @@ def views_markdown(views: xr.Dataset, slopes: list[dict[str, Any]]) -> str:
                  f"{f(s['zq_ratio_median'], '.2f')} | {f(s['slope_model_mm_per_m_s'], '.1f')} | "
                  f"{f(s['slope_measured_mm_per_m_s'], '.1f')} | {f(100 * s['change_model'], '+.0f')} % | "
                  f"{f(100 * s['change_measured'], '+.0f')} % |".replace("| - % |", "| - |"))
-    L += ["", "| data set | operator | u* [m/s] | model zq [mm] | measured zq [mm] | ratio | Q operator / measured | "
-          "Q total / measured |", "|---|---|---|---|---|---|---|---|"]
+    L += ["", "| data set | operator | u* [m/s] | model zq [mm] (+- s.e.) | measured zq [mm] | ratio | "
+          "Q operator / measured | Q total / measured |", "|---|---|---|---|---|---|---|---|"]
     for i in range(views.sizes["view"]):
         r = views.isel(view=i)
-        L.append(f"| {r.dataset.item()} | {r.operator.item()} | {float(r.ustar):.3f} | {float(r.zq_model) * 1e3:.1f} | "
+        se = f" +- {float(r.zq_model_se) * 1e3:.1f}" if np.isfinite(float(r.zq_model_se)) else ""
+        L.append(f"| {r.dataset.item()} | {r.operator.item()} | {float(r.ustar):.3f} | {float(r.zq_model) * 1e3:.1f}{se} | "
                  f"{f(float(r.zq_measured) * 1e3, '.1f')} | {f(float(r.zq_ratio), '.2f')} | "
                  f"{f(float(r.Q_ratio_operator), '.2f')} | {float(r.Q_model_total / r.Q_measured):.2f} |")
     L += ["", "| operator | heights | Q | assumed |", "|---|---|---|---|"]
