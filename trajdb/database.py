@@ -36,6 +36,7 @@ from trajdb.database_files import (DATABASE_VARIABLES, _add_session, _build_lock
                                    _part_files, _part_name, _part_ok, _read_part, _read_sessions,  # noqa: F401
                                    _write_part)
 from trajdb.grid import AXES, GridSpec
+from trajdb import lookup_cache
 from trajdb.checks import check_memory
 from trajdb.cluster import check_scheduler, interrupt_flag, make_runner
 from trajdb.io import NETCDF_LOCK, check_output_path, clean_stale_temps, output_error, prepare_parts_folder
@@ -412,7 +413,9 @@ def open_database(path, check_values: bool = True) -> xr.Dataset:
     so threads may open and read databases at once.  Raises ``ValueError``
     for a truncated, foreign or incomplete file, or one whose values break
     :data:`STATUS_RULES` (:func:`check_database_values`: every variable is
-    read once per file and process), ``FileNotFoundError`` for a missing one.
+    read once per file version: a version found sound is remembered in this process and in the private
+    lookup cache folder, :func:`trajdb.lookup_cache.mark_values_checked`), ``FileNotFoundError`` for a
+    missing one.
     ``check_values=False`` leaves the values unchecked.
     """
     path = Path(path)
@@ -428,13 +431,14 @@ def open_database(path, check_values: bool = True) -> xr.Dataset:
             if check_values:
                 st = os.stat(path)
                 key = (os.path.realpath(path), st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns)
-                if key not in _CHECKED:  # read apart from ``ds``, which stays lazy (nothing kept in memory)
-                    import netCDF4
+                if key not in _CHECKED and not lookup_cache.values_checked(path):
+                    import netCDF4  # read apart from ``ds``, which stays lazy (nothing kept in memory)
 
                     with netCDF4.Dataset(path) as nc:
                         nc.set_auto_maskandscale(False)
                         check_database_values(nc, path)
-                    _CHECKED[key] = True
+                    lookup_cache.mark_values_checked(path)
+                _CHECKED[key] = True
         except Exception:
             ds.close()
             raise

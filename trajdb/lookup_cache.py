@@ -54,7 +54,7 @@ import numpy as np
 from trajdb.io import atomic_path
 
 __all__ = ["CACHE_ENV", "TABLE_FORMAT", "TRAILER", "cache_dir", "table_path", "checksum", "load_table",
-           "store_table"]
+           "store_table", "values_checked", "mark_values_checked"]
 
 log = logging.getLogger(__name__)
 
@@ -135,6 +135,49 @@ def table_path(database) -> Path | None:
     who = hashlib.sha256(str(real).encode()).hexdigest()[:12]
     what = hashlib.sha256(f"{TABLE_FORMAT}|{st.st_size}|{st.st_mtime_ns}|{st.st_ino}".encode()).hexdigest()[:16]
     return folder / f"{who}-{what}.npy"
+
+
+def _checked_marker(database) -> Path | None:
+    """The marker file saying that the values of the database at ``database``, as it is now (real path,
+    device, inode, size, modification and change times), were checked; None when the cache is off or
+    refused."""
+    folder = cache_dir()
+    if folder is None:
+        return None
+    real = Path(database).resolve()
+    st = real.stat()
+    if _private_folder(folder) is None:
+        return None
+    who = hashlib.sha256(str(real).encode()).hexdigest()[:12]
+    what = hashlib.sha256(f"values|{st.st_dev}|{st.st_ino}|{st.st_size}|{st.st_mtime_ns}|"
+                          f"{st.st_ctime_ns}".encode()).hexdigest()[:16]
+    return folder / f"checked-{who}-{what}"
+
+
+def values_checked(database) -> bool:
+    """Whether :func:`mark_values_checked` was called for the database at ``database`` as it is now
+    (any change of the file, even one that keeps its modification time, changes its change time)."""
+    marker = _checked_marker(database)
+    return marker is not None and marker.is_file() and not marker.is_symlink()
+
+
+def mark_values_checked(database) -> None:
+    """Record in the (private) cache folder that the values of ``database`` as it is now were checked, so
+    that other processes need not read the whole file again; the markers of its earlier versions go."""
+    marker = _checked_marker(database)
+    if marker is None:
+        return
+    try:
+        os.close(os.open(marker, os.O_WRONLY | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0), 0o600))
+    except OSError:
+        return
+    who = marker.name.split("-")[1]
+    for old in marker.parent.glob(f"checked-{who}-*"):
+        if old != marker:
+            try:
+                old.unlink()
+            except OSError:
+                pass
 
 
 def _add_words(sums: tuple[int, int], words: np.ndarray, start: int) -> tuple[int, int]:
