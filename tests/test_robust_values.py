@@ -109,6 +109,31 @@ def test_a_file_edited_after_it_was_opened_is_checked_again(tiny_database, tmp_p
     open_database(path, check_values=False).close()  # the layout alone is still sound
 
 
+def test_a_sound_version_is_remembered_across_processes_and_an_edit_is_checked_again(tiny_database, tmp_path,
+                                                                                    monkeypatch):
+    """Another process (here: this one with its memory of checked files emptied) trusts the marker that the
+    cache folder holds for a version found sound, and only for that version."""
+    from trajdb import database, lookup_cache
+
+    path = tmp_path / "marked.nc"
+    shutil.copyfile(tiny_database, path)
+    open_database(path).close()
+    assert lookup_cache.values_checked(path)
+    monkeypatch.setattr(database, "_CHECKED", {})
+    reads = []
+    monkeypatch.setattr(database, "check_database_values", lambda nc, p: reads.append(p))
+    open_database(path).close()
+    assert reads == []  # the marker spared the read
+    monkeypatch.undo()
+    with netCDF4.Dataset(path, "a") as nc:  # an edit in place: a new version, not marked
+        nc.set_auto_maskandscale(False)
+        nc["e0"][0, 0, 0, 0, 0, 0] = np.nan
+    assert not lookup_cache.values_checked(path)
+    monkeypatch.setattr(database, "_CHECKED", {})
+    with pytest.raises(ValueError, match="variable e0 has a non-finite value"):
+        open_database(path)
+
+
 def test_the_lookup_on_the_command_line_refuses_the_database_in_one_line(tiny_database, tmp_path, capsys):
     path = _edited(tiny_database, tmp_path, "e0", np.nan)
     _one_line_error(run(capsys, "query", "--database", str(path), "--e1", "1e-7", "--theta1", "30", "--phi1", "0",
