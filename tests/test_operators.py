@@ -155,9 +155,9 @@ def test_views_and_slopes_through_the_operators():
     assert "single fit 0-10 cm (q-weighted)" in md and "span 0-2 cm assumed" in md
     # the figures draw what they are given
     fig = fig_zq_operators(views)
-    line = [ln for ln in fig.axes[0].lines if ln.get_label() == "model: Creyssels2009 0-2 cm"][0]
-    np.testing.assert_allclose(line.get_ydata(), (0.008 + 0.01 * u) * 1e3, rtol=1e-9)
-    pfig = fig_q_profiles(comp, {"Creyssels2009": (0.0, 0.02, "0-2 cm (span)")}, {})
+    bars = [c for c in fig.axes[0].containers if c.get_label() == "model: Creyssels2009 0-2 cm"][0]
+    np.testing.assert_allclose(bars.lines[0].get_ydata(), (0.008 + 0.01 * u) * 1e3, rtol=1e-9)
+    pfig = fig_q_profiles(comp, {"Creyssels2009": (0.0, 0.02, "0-2 cm (span)", ())}, {})
     assert len([ln for ln in pfig.axes[0].lines]) == u.size
 
 

@@ -123,7 +123,7 @@ def fig_q_profiles(comp: xr.Dataset, spans: Mapping[str, tuple], measured: Mappi
     """q(z) per data set on log-linear axes: the model at each u* run, the data, the sampled span shaded.
 
     ``comp`` holds ``mass_flux`` (point, z); ``spans`` maps a set's label to
-    (bottom, top [m], text) of its operator; ``measured`` maps a label to
+    (bottom, top [m], text, sensor heights [m] or ()) of its operator; ``measured`` maps a label to
     ``[(legend, z [m], q [kg m-2 s-1], style), ...]`` (a measured profile, or
     the exponential of the measured Q and zq where the file has no profile).
     """
@@ -141,8 +141,10 @@ def fig_q_profiles(comp: xr.Dataset, spans: Mapping[str, tuple], measured: Mappi
                         label=f"model u* = {u[j]:.2f}" if j in (0, len(idx) - 1) else None)
         for leg, zm, qm, style in measured.get(str(name), []):
             ax.semilogx(qm, np.asarray(zm) * 100, style, color="k", ms=3, lw=0.8, label=leg)
-        lo, hi, text = spans[str(name)]
+        lo, hi, text, sensors = spans[str(name)]
         ax.axhspan(lo * 100, hi * 100, color="tab:orange", alpha=0.15, label=f"sampled: {text}")
+        for h in sensors:
+            ax.axhline(h * 100, color="tab:orange", lw=0.8)
         ax.set_ylim(0, max(hi * 100 * 1.15, 10.0))
         ax.set_xlabel("q [kg m-2 s-1]")
         ax.set_ylabel("z [cm]")
@@ -157,8 +159,8 @@ def fig_q_profiles(comp: xr.Dataset, spans: Mapping[str, tuple], measured: Mappi
 
 
 def fig_zq_operators(views: xr.Dataset) -> Figure:
-    """zq(u*) per data set: the model through the set's operator (filled line), other spans and the single
-    fit (thin), the measured zq (black)."""
+    """zq(u*) per data set: the model through the set's operator (thick, with the fit's standard error), other
+    readings and the single fit (thin), the measured zq (black)."""
     names = list(dict.fromkeys(views.dataset.values))
     fig, axes = _grid(max(len(names), 1))
     styles = {"operator": dict(ls="-", marker="o", lw=1.4), "sensitivity": dict(ls="--", marker=".", lw=0.8),
@@ -166,10 +168,13 @@ def fig_zq_operators(views: xr.Dataset) -> Figure:
     for ax, name in zip(axes, names):
         sel = views.dataset.values == name
         for j, op in enumerate(dict.fromkeys(views.operator.values[sel])):
-            m = sel & (views.operator.values == op)
+            m = np.flatnonzero(sel & (views.operator.values == op))
+            m = m[np.argsort(views.ustar.values[m], kind="stable")]
             kind = str(views.kind.values[m][0])
             st = {"color": f"C{j}", **styles[kind]}
-            ax.plot(views.ustar.values[m], views.zq_model.values[m] * 1e3, ms=4, label=f"model: {op}", **st)
+            err = views.zq_model_se.values[m] * 1e3 if kind == "operator" and "zq_model_se" in views else None
+            ax.errorbar(views.ustar.values[m], views.zq_model.values[m] * 1e3, yerr=err, ms=4, capsize=2,
+                        label=f"model: {op}", **st)
         m = sel & (views.kind.values == "operator")
         ax.plot(views.ustar.values[m], views.zq_measured.values[m] * 1e3, "s", color="k", ms=4, label="measured")
         ax.set_xlabel("u* [m s-1]")

@@ -44,8 +44,10 @@ def _measured_curves(sets, profiles) -> dict[str, list]:
         if op is None or not s.ustar.size:
             continue
         if s.label in profiles:
-            out[s.label] = [(f"measured, u* = {p['ustar']:.2f}" if k == 0 else None, p["z"], p["q"], ".")
-                            for k, p in enumerate(profiles[s.label]) if s.runs is None or p["run"] in s.runs]
+            runs = [p for p in profiles[s.label] if s.runs is None or p["run"] in s.runs]
+            out[s.label] = [(f"measured, u* = {min(p['ustar'] for p in runs):.2f}-"
+                             f"{max(p['ustar'] for p in runs):.2f}" if k == 0 else None, p["z"], p["q"], ".")
+                            for k, p in enumerate(runs)]
         elif s.zq:
             zq = float(np.median(s.zq_points)) if s.zq_points is not None else float(s.zq)
             z = np.linspace(*op.span, 50)
@@ -109,7 +111,8 @@ def write_validation(outdir, comp: xr.Dataset, measurements, provenance) -> list
                                dataset_rows(views, "view"), prov)
         written += write_table(outdir, "zq_operators_slopes", "\n".join(header) + "\n\n" + "\n\n".join(vmd.split("\n\n")[:2]),
                                slopes, prov)
-        spans = {k: (*op.span, op.span_text) for k, op in OPERATORS.items()}
+        spans = {k: (*op.span, op.span_text, op.heights if op.sampling == "points" else ())
+                 for k, op in OPERATORS.items()}
         written.append(save_figure(fig_q_profiles(comp, spans, _measured_curves(sets, load_profiles(mpath))),
                                    outdir / "fig_q_profiles.png", title="q(z): model and data, sampled spans",
                                    provenance=prov))
