@@ -152,6 +152,7 @@ def test_views_and_slopes_through_the_operators():
     assert s["change_model"] == pytest.approx(0.01 * np.ptp(u) / np.mean(0.008 + 0.01 * u), rel=1e-6)
     md = views_markdown(views, zq_slopes(views))
     assert "| Creyssels2009 | Creyssels2009 0-2 cm | operator | 0.24-0.69 | 10.4-14.9 | 9.7 |" in md
+    assert s["Q_total_within_1.5"] == 6 and s["Q_ratio_total_median"] == pytest.approx(1.2)
     assert "single fit 0-10 cm (q-weighted)" in md and "span 0-2 cm assumed" in md
     # the figures draw what they are given
     fig = fig_zq_operators(views)

@@ -226,19 +226,31 @@ def operator_views(comp: xr.Dataset, measurements=None) -> xr.Dataset:
     return ds
 
 
+def _within(r, f: float = 1.5) -> int:
+    return int(np.sum((r >= 1 / f) & (r <= f)))
+
+
+def _median(r) -> float:
+    r = r[np.isfinite(r)]
+    return float(np.median(r)) if r.size else float("nan")
+
+
 def zq_slopes(views: xr.Dataset) -> list[dict[str, Any]]:
     """Per data set and operator: zq over u* (range), its least-squares slope d zq / d u* and the measured one.
 
     ``change`` is the slope times the set's u* range over the mean zq (the
     relative change of zq across the set); the measured slope is NaN where
     the file has one zq for the whole set (the experiments report it as
-    independent of u*).
+    independent of u*).  Each row also counts the points within x1.5 (zq,
+    and Q through the operator and in total) and gives the medians.
     """
     out = []
     keys = dict.fromkeys(zip(views.dataset.values, views.operator.values, views.kind.values))
     for label, name, kind in keys:
         sel = (views.dataset.values == label) & (views.operator.values == name)
         u, zm, zd = views.ustar.values[sel], views.zq_model.values[sel], views.zq_measured.values[sel]
+        qo = views.Q_ratio_operator.values[sel]
+        qt = views.Q_model_total.values[sel] / views.Q_measured.values[sel]
 
         def slope(y):
             ok = np.isfinite(y)
@@ -254,7 +266,10 @@ def zq_slopes(views: xr.Dataset) -> list[dict[str, Any]]:
                     "slope_model_mm_per_m_s": sm * 1e3, "slope_measured_mm_per_m_s": sd * 1e3,
                     "change_model": sm * np.ptp(u) / float(np.nanmean(zm)),
                     "change_measured": sd * np.ptp(u) / float(np.nanmean(zd)) if varies else float("nan"),
-                    "zq_ratio_median": float(np.nanmedian(zm / zd)) if np.isfinite(zd).any() else float("nan")})
+                    "zq_ratio_median": float(np.nanmedian(zm / zd)) if np.isfinite(zd).any() else float("nan"),
+                    "zq_within_1.5": _within(zm / zd), "Q_ratio_operator_median": _median(qo),
+                    "Q_operator_within_1.5": _within(qo), "Q_ratio_total_median": _median(qt),
+                    "Q_total_within_1.5": _within(qt)})
     return out
 
 
@@ -262,8 +277,9 @@ def views_markdown(views: xr.Dataset, slopes: list[dict[str, Any]]) -> str:
     """The slope table, then the per-view table, then each operator's assumptions, as Markdown."""
     L = [f"Fit: {views.attrs['fit']}.  Slopes: least squares of zq on u*; change: slope x u* range / mean zq.", "",
          "| data set | operator | kind | u* [m/s] | model zq [mm] | measured zq [mm] | model/measured (median) | "
-         "d zq/d u* model [mm per m/s] | measured | change over u*: model | measured |",
-         "|---|---|---|---|---|---|---|---|---|---|---|"]
+         "zq within x1.5 | d zq/d u* model [mm per m/s] | measured | change over u*: model | measured | "
+         "Q operator/measured (median) | within x1.5 | Q total/measured (median) | within x1.5 |",
+         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
 
     def f(v, fmt):
         return "-" if not np.isfinite(v) else format(v, fmt)
@@ -271,9 +287,12 @@ def views_markdown(views: xr.Dataset, slopes: list[dict[str, Any]]) -> str:
     for s in slopes:
         L.append(f"| {s['dataset']} | {s['operator']} | {s['kind']} | {s['ustar_min']:.2f}-{s['ustar_max']:.2f} | "
                  f"{s['zq_model_min_mm']:.1f}-{s['zq_model_max_mm']:.1f} | {f(s['zq_measured_mm'], '.1f')} | "
-                 f"{f(s['zq_ratio_median'], '.2f')} | {f(s['slope_model_mm_per_m_s'], '.1f')} | "
-                 f"{f(s['slope_measured_mm_per_m_s'], '.1f')} | {f(100 * s['change_model'], '+.0f')} % | "
-                 f"{f(100 * s['change_measured'], '+.0f')} % |".replace("| - % |", "| - |"))
+                 f"{f(s['zq_ratio_median'], '.2f')} | {s['zq_within_1.5']}/{s['points']} | "
+                 f"{f(s['slope_model_mm_per_m_s'], '.1f')} | {f(s['slope_measured_mm_per_m_s'], '.1f')} | "
+                 f"{f(100 * s['change_model'], '+.0f')} % | {f(100 * s['change_measured'], '+.0f')} % | "
+                 f"{f(s['Q_ratio_operator_median'], '.2f')} | {s['Q_operator_within_1.5']}/{s['points']} | "
+                 f"{s['Q_ratio_total_median']:.2f} | {s['Q_total_within_1.5']}/{s['points']} |"
+                 .replace("| - % |", "| - |"))
     L += ["", "| data set | operator | u* [m/s] | model zq [mm] (+- s.e.) | measured zq [mm] | ratio | "
           "Q operator / measured | Q total / measured |", "|---|---|---|---|---|---|---|---|"]
     for i in range(views.sizes["view"]):
