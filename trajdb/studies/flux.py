@@ -33,7 +33,8 @@ logger = logging.getLogger(__name__)
 SUMMARY_VARIABLES = {
     "Q": ("kg m-1 s-1", "total horizontal mass flux of all airborne grains (Q_total of the run)"),
     "Q_profile": ("kg m-1 s-1", "integral of the sampled q(z) up to sampling.z_max"),
-    "zq": ("m", "e-folding height of q(z) (weighted fit)"),
+    "zq": ("m", "e-folding height of q(z), single fit of ln q below 10 cm weighted by q (no experiment's fit: "
+                "see trajdb.instruments)"),
     "ustar_surface": ("m s-1", "surface friction velocity u*_s over the sampling window"),
     "grain_speed_near_bed": ("m s-1", "mean horizontal grain speed in the lowest sampled slice"),
     "saltation_height": ("m", "height below which half of Q flows"),
