@@ -111,6 +111,10 @@ def test_too_few_points_is_one_line_error():
     fine = Operator("fine traps", "x", "traps", (0.01, 0.0105, 0.011, 0.0115), "trap_sum", "", "")
     with pytest.raises(ValueError, match="finer than the model's 0.1 cm slices"):
         apply_operator(fine, Z, exponential(0.05))
+    coarse = (np.arange(50) + 0.5) * 0.01  # 1 cm slices: two in the tunnel's 0-2 cm
+    with pytest.raises(ValueError, match=r"^Creyssels2009 0-2 cm: the span 0-2 cm \(span\) holds 2 of the model's 1 cm "
+                                         r"slices, at least 3 are needed \(sample finer slices\)$"):
+        apply_operator(OPERATORS["Creyssels2009"], coarse, np.exp(-coarse / 0.01))
     with pytest.raises(ValueError, match="equal and increasing"):
         apply_operator(OPERATORS["Creyssels2009"], Z[::-1], exponential(0.05))
 

@@ -135,7 +135,7 @@ def observe(op: Operator, z, q) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
                          f"{bottom * 100:g}-{top * 100:g} cm (sample the run higher: sampling.z_max)")
     if op.sampling == "points":
         h = np.asarray(op.heights, float)
-        with np.errstate(divide="ignore"):
+        with np.errstate(divide="ignore", invalid="ignore"):
             lq = np.interp(h, z, np.log(q))
         return h, np.exp(lq), np.zeros_like(h)
     if op.sampling == "traps":
@@ -148,6 +148,9 @@ def observe(op: Operator, z, q) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         return 0.5 * (e[1:] + e[:-1]), _cell_means(z, q, e[:-1], e[1:]), np.diff(e)
     if op.sampling == "span":
         inside = (z >= lo) & (z <= hi)
+        if inside.sum() < MIN_HEIGHTS:
+            raise ValueError(f"{op.name}: the span {op.span_text} holds {int(inside.sum())} of the model's "
+                             f"{dz * 100:g} cm slices, at least {MIN_HEIGHTS} are needed (sample finer slices)")
         return z[inside], q[inside], np.full(int(inside.sum()), dz)
     raise ValueError(f"{op.name}: sampling {op.sampling!r} is not one of points, traps, span")
 
@@ -195,7 +198,7 @@ def apply_operator(op: Operator, z, q) -> OperatorResult:
 _CM = 0.01
 _MK_SOURCE = ("Martin & Kok 2017 (Sci. Adv., PMC5462498): Wenglor optical counters on a vertical mast, 30-min "
               "profiles fitted as ln q on z (raleighmartin/AeolianFieldworkAnalysis qz_profilefit.m), Q = q0 zq")
-_MK_ASSUMED = ("sensor heights are not in experiments.json (they moved with the bed in every window); assumed "
+_MK_ASSUMED = ("sensor heights are not in experiments.json (they vary from window to window); assumed "
                "6 point sensors log-spaced over 2.5-29 cm; Q = q0 zq")
 
 

@@ -109,8 +109,9 @@ def write_validation(outdir, comp: xr.Dataset, measurements, provenance) -> list
         vmd = views_markdown(views, slopes)
         written += write_table(outdir, "zq_operators", "\n".join(header) + "\n\n" + vmd,
                                dataset_rows(views, "view"), prov)
-        written += write_table(outdir, "zq_operators_slopes", "\n".join(header) + "\n\n" + "\n\n".join(vmd.split("\n\n")[:2]),
-                               slopes, prov)
+        head_md = "\n".join(header) + "\n\n"
+        written += write_table(outdir, "zq_operators_slopes", head_md + "\n\n".join(vmd.split("\n\n")[:2]), slopes,
+                               prov)
         spans = {k: (*op.span, op.span_text, op.heights if op.sampling == "points" else ())
                  for k, op in OPERATORS.items()}
         written.append(save_figure(fig_q_profiles(comp, spans, _measured_curves(sets, load_profiles(mpath))),

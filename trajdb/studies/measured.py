@@ -145,7 +145,8 @@ def comparison_markdown(ds: xr.Dataset) -> str:
                  f"{float(r.Q_measured):.4g} | {float(r.Q_model):.4g} | {float(r.Q_ratio):.2f} | "
                  f"{zm * 1e3:.1f} | {float(r.zq_model) * 1e3:.1f} | {'yes' if int(r.steady_state) else 'NO'} |"
                  .replace("| nan |", "| - |"))
-    L += ["", "| data set | role | points | Q ratio median | Q ratio range | within x1.5 | single-fit zq ratio median |",
+    L += ["", "| data set | role | points | Q ratio median | Q ratio range | within x1.5 | "
+          "single-fit zq ratio median |",
           "|---|---|---|---|---|---|---|"]
     for s in ratio_summary(ds):
         L.append(f"| {s['dataset']} | {s['role']} | {s['points']} | {s['Q_ratio_median']:.2f} | "
@@ -154,7 +155,7 @@ def comparison_markdown(ds: xr.Dataset) -> str:
     return "\n".join(L) + "\n"
 
 
-def _measured_zq(s, i, op, profiles) -> tuple[float, str]:
+def _measured_zq(s, i, profiles) -> tuple[float, str]:
     """The measured zq of point i of set s [m] and where it comes from."""
     if s.runs is not None and s.label in profiles:
         prof = {p["run"]: p for p in profiles[s.label]}.get(s.runs[i])
@@ -191,7 +192,7 @@ def operator_views(comp: xr.Dataset, measurements=None) -> xr.Dataset:
         ops += [("sensitivity", o) for o in SENSITIVITY.get(label, ())]
         if label == "Creyssels2009":
             ops += [("sensitivity", OPERATORS["MartinKok2017 Oceano"]), ("single fit", None)]
-        zq_meas, zq_from = _measured_zq(s, i, op, profiles)
+        zq_meas, zq_from = _measured_zq(s, i, profiles)
         for kind, o in ops:
             if o is None:
                 r_zq, r_se, r_Q, name, span, how, assume = (float(comp.zq_model.values[k]), float("nan"),
@@ -204,13 +205,14 @@ def operator_views(comp: xr.Dataset, measurements=None) -> xr.Dataset:
                 r_zq, r_se, r_Q, span, how, assume = r.zq, r.zq_se, r.Q, o.span_text, o.Q_method, o.assumption
             rows.append({"dataset": label, "role": str(comp.role.values[k]), "kind": kind, "operator": name,
                          "span": span, "Q_method": how, "ustar": float(comp.ustar.values[k]),
-                         "zq_model": r_zq, "zq_model_se": r_se, "zq_measured": zq_meas, "zq_measured_from": zq_from, "Q_model_operator": r_Q,
-                         "Q_model_total": float(comp.Q_model.values[k]), "Q_measured": float(comp.Q_measured.values[k]),
-                         "assumption": assume})
-    units = {"ustar": "m s-1", "zq_model": "m", "zq_model_se": "m", "zq_measured": "m", "Q_model_operator": "kg m-1 s-1",
-             "Q_model_total": "kg m-1 s-1", "Q_measured": "kg m-1 s-1"}
+                         "zq_model": r_zq, "zq_model_se": r_se, "zq_measured": zq_meas, "zq_measured_from": zq_from,
+                         "Q_model_operator": r_Q, "Q_model_total": float(comp.Q_model.values[k]),
+                         "Q_measured": float(comp.Q_measured.values[k]), "assumption": assume})
+    units = {"ustar": "m s-1", "zq_model": "m", "zq_model_se": "m", "zq_measured": "m",
+             "Q_model_operator": "kg m-1 s-1", "Q_model_total": "kg m-1 s-1", "Q_measured": "kg m-1 s-1"}
     long = {"zq_model": "model zq through the operator",
-            "zq_model_se": "standard error of the model zq from the scatter of ln q about the fit", "zq_measured": "measured zq",
+            "zq_model_se": "standard error of the model zq from the scatter of ln q about the fit",
+            "zq_measured": "measured zq",
             "Q_model_operator": "model Q as the operator forms it (Q_method)",
             "Q_model_total": "model Q of every airborne grain", "Q_measured": "measured Q"}
     ds = xr.Dataset({k: ("view", np.array([r[k] for r in rows]), {"units": units.get(k, ""), "long_name":
@@ -298,7 +300,8 @@ def views_markdown(views: xr.Dataset, slopes: list[dict[str, Any]]) -> str:
     for i in range(views.sizes["view"]):
         r = views.isel(view=i)
         se = f" +- {float(r.zq_model_se) * 1e3:.1f}" if np.isfinite(float(r.zq_model_se)) else ""
-        L.append(f"| {r.dataset.item()} | {r.operator.item()} | {float(r.ustar):.3f} | {float(r.zq_model) * 1e3:.1f}{se} | "
+        L.append(f"| {r.dataset.item()} | {r.operator.item()} | {float(r.ustar):.3f} | "
+                 f"{float(r.zq_model) * 1e3:.1f}{se} | "
                  f"{f(float(r.zq_measured) * 1e3, '.1f')} | {f(float(r.zq_ratio), '.2f')} | "
                  f"{f(float(r.Q_ratio_operator), '.2f')} | {float(r.Q_model_total / r.Q_measured):.2f} |")
     L += ["", "| operator | heights | Q | assumed |", "|---|---|---|---|"]
