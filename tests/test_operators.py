@@ -197,3 +197,15 @@ def test_fit_standard_error_is_zero_for_an_exponential_and_grows_with_noise():
     noisy = exponential(0.05) * np.exp(0.2 * rng.standard_normal(Z.size))
     r = apply_operator(op, Z, noisy)
     assert 0.0 < r.zq_se < 0.5 * r.zq and abs(r.zq - 0.05) < 4 * r.zq_se
+
+
+@pytest.mark.slow
+def test_sampling_higher_leaves_the_run_unchanged():
+    """The operators' z_max moves only the sampling: the same run to the bit, the lower slices identical."""
+    from trajdb.studies.flux import run_cases
+
+    base = {"flow.ustar": 0.41, "time.t_final": 3.0, "sampling.t_start": 1.5}
+    a, b = run_cases("pipelines/calibrated/creyssels242.toml",
+                     [base, {**base, "sampling.z_max": 0.5, "sampling.n_slices": 250}], 0, 1, False)
+    assert a["Q"] == b["Q"] and a["n_airborne"] == b["n_airborne"]
+    np.testing.assert_array_equal(a["mass_flux"], b["mass_flux"][: a["mass_flux"].size])
