@@ -111,6 +111,10 @@ def test_too_few_points_is_one_line_error():
     fine = Operator("fine traps", "x", "traps", (0.01, 0.0105, 0.011, 0.0115), "trap_sum", "", "")
     with pytest.raises(ValueError, match="finer than the model's 0.1 cm slices"):
         apply_operator(fine, Z, exponential(0.05))
+    coarse = (np.arange(50) + 0.5) * 0.01  # 1 cm slices: two in the tunnel's 0-2 cm
+    with pytest.raises(ValueError, match=r"^Creyssels2009 0-2 cm: the span 0-2 cm \(span\) holds 2 of the model's 1 cm "
+                                         r"slices, at least 3 are needed \(sample finer slices\)$"):
+        apply_operator(OPERATORS["Creyssels2009"], coarse, np.exp(-coarse / 0.01))
     with pytest.raises(ValueError, match="equal and increasing"):
         apply_operator(OPERATORS["Creyssels2009"], Z[::-1], exponential(0.05))
 
@@ -152,12 +156,13 @@ def test_views_and_slopes_through_the_operators():
     assert s["change_model"] == pytest.approx(0.01 * np.ptp(u) / np.mean(0.008 + 0.01 * u), rel=1e-6)
     md = views_markdown(views, zq_slopes(views))
     assert "| Creyssels2009 | Creyssels2009 0-2 cm | operator | 0.24-0.69 | 10.4-14.9 | 9.7 |" in md
+    assert s["Q_total_within_1.5"] == 6 and s["Q_ratio_total_median"] == pytest.approx(1.2)
     assert "single fit 0-10 cm (q-weighted)" in md and "span 0-2 cm assumed" in md
     # the figures draw what they are given
     fig = fig_zq_operators(views)
-    line = [ln for ln in fig.axes[0].lines if ln.get_label() == "model: Creyssels2009 0-2 cm"][0]
-    np.testing.assert_allclose(line.get_ydata(), (0.008 + 0.01 * u) * 1e3, rtol=1e-9)
-    pfig = fig_q_profiles(comp, {"Creyssels2009": (0.0, 0.02, "0-2 cm (span)")}, {})
+    bars = [c for c in fig.axes[0].containers if c.get_label() == "model: Creyssels2009 0-2 cm"][0]
+    np.testing.assert_allclose(bars.lines[0].get_ydata(), (0.008 + 0.01 * u) * 1e3, rtol=1e-9)
+    pfig = fig_q_profiles(comp, {"Creyssels2009": (0.0, 0.02, "0-2 cm (span)", ())}, {})
     assert len([ln for ln in pfig.axes[0].lines]) == u.size
 
 
@@ -192,3 +197,15 @@ def test_fit_standard_error_is_zero_for_an_exponential_and_grows_with_noise():
     noisy = exponential(0.05) * np.exp(0.2 * rng.standard_normal(Z.size))
     r = apply_operator(op, Z, noisy)
     assert 0.0 < r.zq_se < 0.5 * r.zq and abs(r.zq - 0.05) < 4 * r.zq_se
+
+
+@pytest.mark.slow
+def test_sampling_higher_leaves_the_run_unchanged():
+    """The operators' z_max moves only the sampling: the same run to the bit, the lower slices identical."""
+    from trajdb.studies.flux import run_cases
+
+    base = {"flow.ustar": 0.41, "time.t_final": 3.0, "sampling.t_start": 1.5}
+    a, b = run_cases("pipelines/calibrated/creyssels242.toml",
+                     [base, {**base, "sampling.z_max": 0.5, "sampling.n_slices": 250}], 0, 1, False)
+    assert a["Q"] == b["Q"] and a["n_airborne"] == b["n_airborne"]
+    np.testing.assert_array_equal(a["mass_flux"], b["mass_flux"][: a["mass_flux"].size])

@@ -145,7 +145,8 @@ def comparison_markdown(ds: xr.Dataset) -> str:
                  f"{float(r.Q_measured):.4g} | {float(r.Q_model):.4g} | {float(r.Q_ratio):.2f} | "
                  f"{zm * 1e3:.1f} | {float(r.zq_model) * 1e3:.1f} | {'yes' if int(r.steady_state) else 'NO'} |"
                  .replace("| nan |", "| - |"))
-    L += ["", "| data set | role | points | Q ratio median | Q ratio range | within x1.5 | single-fit zq ratio median |",
+    L += ["", "| data set | role | points | Q ratio median | Q ratio range | within x1.5 | "
+          "single-fit zq ratio median |",
           "|---|---|---|---|---|---|---|"]
     for s in ratio_summary(ds):
         L.append(f"| {s['dataset']} | {s['role']} | {s['points']} | {s['Q_ratio_median']:.2f} | "
@@ -154,7 +155,7 @@ def comparison_markdown(ds: xr.Dataset) -> str:
     return "\n".join(L) + "\n"
 
 
-def _measured_zq(s, i, op, profiles) -> tuple[float, str]:
+def _measured_zq(s, i, profiles) -> tuple[float, str]:
     """The measured zq of point i of set s [m] and where it comes from."""
     if s.runs is not None and s.label in profiles:
         prof = {p["run"]: p for p in profiles[s.label]}.get(s.runs[i])
@@ -191,7 +192,7 @@ def operator_views(comp: xr.Dataset, measurements=None) -> xr.Dataset:
         ops += [("sensitivity", o) for o in SENSITIVITY.get(label, ())]
         if label == "Creyssels2009":
             ops += [("sensitivity", OPERATORS["MartinKok2017 Oceano"]), ("single fit", None)]
-        zq_meas, zq_from = _measured_zq(s, i, op, profiles)
+        zq_meas, zq_from = _measured_zq(s, i, profiles)
         for kind, o in ops:
             if o is None:
                 r_zq, r_se, r_Q, name, span, how, assume = (float(comp.zq_model.values[k]), float("nan"),
@@ -204,13 +205,14 @@ def operator_views(comp: xr.Dataset, measurements=None) -> xr.Dataset:
                 r_zq, r_se, r_Q, span, how, assume = r.zq, r.zq_se, r.Q, o.span_text, o.Q_method, o.assumption
             rows.append({"dataset": label, "role": str(comp.role.values[k]), "kind": kind, "operator": name,
                          "span": span, "Q_method": how, "ustar": float(comp.ustar.values[k]),
-                         "zq_model": r_zq, "zq_model_se": r_se, "zq_measured": zq_meas, "zq_measured_from": zq_from, "Q_model_operator": r_Q,
-                         "Q_model_total": float(comp.Q_model.values[k]), "Q_measured": float(comp.Q_measured.values[k]),
-                         "assumption": assume})
-    units = {"ustar": "m s-1", "zq_model": "m", "zq_model_se": "m", "zq_measured": "m", "Q_model_operator": "kg m-1 s-1",
-             "Q_model_total": "kg m-1 s-1", "Q_measured": "kg m-1 s-1"}
+                         "zq_model": r_zq, "zq_model_se": r_se, "zq_measured": zq_meas, "zq_measured_from": zq_from,
+                         "Q_model_operator": r_Q, "Q_model_total": float(comp.Q_model.values[k]),
+                         "Q_measured": float(comp.Q_measured.values[k]), "assumption": assume})
+    units = {"ustar": "m s-1", "zq_model": "m", "zq_model_se": "m", "zq_measured": "m",
+             "Q_model_operator": "kg m-1 s-1", "Q_model_total": "kg m-1 s-1", "Q_measured": "kg m-1 s-1"}
     long = {"zq_model": "model zq through the operator",
-            "zq_model_se": "standard error of the model zq from the scatter of ln q about the fit", "zq_measured": "measured zq",
+            "zq_model_se": "standard error of the model zq from the scatter of ln q about the fit",
+            "zq_measured": "measured zq",
             "Q_model_operator": "model Q as the operator forms it (Q_method)",
             "Q_model_total": "model Q of every airborne grain", "Q_measured": "measured Q"}
     ds = xr.Dataset({k: ("view", np.array([r[k] for r in rows]), {"units": units.get(k, ""), "long_name":
@@ -226,19 +228,31 @@ def operator_views(comp: xr.Dataset, measurements=None) -> xr.Dataset:
     return ds
 
 
+def _within(r, f: float = 1.5) -> int:
+    return int(np.sum((r >= 1 / f) & (r <= f)))
+
+
+def _median(r) -> float:
+    r = r[np.isfinite(r)]
+    return float(np.median(r)) if r.size else float("nan")
+
+
 def zq_slopes(views: xr.Dataset) -> list[dict[str, Any]]:
     """Per data set and operator: zq over u* (range), its least-squares slope d zq / d u* and the measured one.
 
     ``change`` is the slope times the set's u* range over the mean zq (the
     relative change of zq across the set); the measured slope is NaN where
     the file has one zq for the whole set (the experiments report it as
-    independent of u*).
+    independent of u*).  Each row also counts the points within x1.5 (zq,
+    and Q through the operator and in total) and gives the medians.
     """
     out = []
     keys = dict.fromkeys(zip(views.dataset.values, views.operator.values, views.kind.values))
     for label, name, kind in keys:
         sel = (views.dataset.values == label) & (views.operator.values == name)
         u, zm, zd = views.ustar.values[sel], views.zq_model.values[sel], views.zq_measured.values[sel]
+        qo = views.Q_ratio_operator.values[sel]
+        qt = views.Q_model_total.values[sel] / views.Q_measured.values[sel]
 
         def slope(y):
             ok = np.isfinite(y)
@@ -254,7 +268,10 @@ def zq_slopes(views: xr.Dataset) -> list[dict[str, Any]]:
                     "slope_model_mm_per_m_s": sm * 1e3, "slope_measured_mm_per_m_s": sd * 1e3,
                     "change_model": sm * np.ptp(u) / float(np.nanmean(zm)),
                     "change_measured": sd * np.ptp(u) / float(np.nanmean(zd)) if varies else float("nan"),
-                    "zq_ratio_median": float(np.nanmedian(zm / zd)) if np.isfinite(zd).any() else float("nan")})
+                    "zq_ratio_median": float(np.nanmedian(zm / zd)) if np.isfinite(zd).any() else float("nan"),
+                    "zq_within_1.5": _within(zm / zd), "Q_ratio_operator_median": _median(qo),
+                    "Q_operator_within_1.5": _within(qo), "Q_ratio_total_median": _median(qt),
+                    "Q_total_within_1.5": _within(qt)})
     return out
 
 
@@ -262,8 +279,9 @@ def views_markdown(views: xr.Dataset, slopes: list[dict[str, Any]]) -> str:
     """The slope table, then the per-view table, then each operator's assumptions, as Markdown."""
     L = [f"Fit: {views.attrs['fit']}.  Slopes: least squares of zq on u*; change: slope x u* range / mean zq.", "",
          "| data set | operator | kind | u* [m/s] | model zq [mm] | measured zq [mm] | model/measured (median) | "
-         "d zq/d u* model [mm per m/s] | measured | change over u*: model | measured |",
-         "|---|---|---|---|---|---|---|---|---|---|---|"]
+         "zq within x1.5 | d zq/d u* model [mm per m/s] | measured | change over u*: model | measured | "
+         "Q operator/measured (median) | within x1.5 | Q total/measured (median) | within x1.5 |",
+         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
 
     def f(v, fmt):
         return "-" if not np.isfinite(v) else format(v, fmt)
@@ -271,15 +289,19 @@ def views_markdown(views: xr.Dataset, slopes: list[dict[str, Any]]) -> str:
     for s in slopes:
         L.append(f"| {s['dataset']} | {s['operator']} | {s['kind']} | {s['ustar_min']:.2f}-{s['ustar_max']:.2f} | "
                  f"{s['zq_model_min_mm']:.1f}-{s['zq_model_max_mm']:.1f} | {f(s['zq_measured_mm'], '.1f')} | "
-                 f"{f(s['zq_ratio_median'], '.2f')} | {f(s['slope_model_mm_per_m_s'], '.1f')} | "
-                 f"{f(s['slope_measured_mm_per_m_s'], '.1f')} | {f(100 * s['change_model'], '+.0f')} % | "
-                 f"{f(100 * s['change_measured'], '+.0f')} % |".replace("| - % |", "| - |"))
+                 f"{f(s['zq_ratio_median'], '.2f')} | {s['zq_within_1.5']}/{s['points']} | "
+                 f"{f(s['slope_model_mm_per_m_s'], '.1f')} | {f(s['slope_measured_mm_per_m_s'], '.1f')} | "
+                 f"{f(100 * s['change_model'], '+.0f')} % | {f(100 * s['change_measured'], '+.0f')} % | "
+                 f"{f(s['Q_ratio_operator_median'], '.2f')} | {s['Q_operator_within_1.5']}/{s['points']} | "
+                 f"{s['Q_ratio_total_median']:.2f} | {s['Q_total_within_1.5']}/{s['points']} |"
+                 .replace("| - % |", "| - |"))
     L += ["", "| data set | operator | u* [m/s] | model zq [mm] (+- s.e.) | measured zq [mm] | ratio | "
           "Q operator / measured | Q total / measured |", "|---|---|---|---|---|---|---|---|"]
     for i in range(views.sizes["view"]):
         r = views.isel(view=i)
         se = f" +- {float(r.zq_model_se) * 1e3:.1f}" if np.isfinite(float(r.zq_model_se)) else ""
-        L.append(f"| {r.dataset.item()} | {r.operator.item()} | {float(r.ustar):.3f} | {float(r.zq_model) * 1e3:.1f}{se} | "
+        L.append(f"| {r.dataset.item()} | {r.operator.item()} | {float(r.ustar):.3f} | "
+                 f"{float(r.zq_model) * 1e3:.1f}{se} | "
                  f"{f(float(r.zq_measured) * 1e3, '.1f')} | {f(float(r.zq_ratio), '.2f')} | "
                  f"{f(float(r.Q_ratio_operator), '.2f')} | {float(r.Q_model_total / r.Q_measured):.2f} |")
     L += ["", "| operator | heights | Q | assumed |", "|---|---|---|---|"]
