@@ -195,6 +195,33 @@ def test_interrupt_flag_takes_sigterm_and_sighup_and_leaves_ignored_ones():
             signal.signal(s, h)
 
 
+def test_an_interrupt_python_could_only_drop_is_delivered_again():
+    # a Ctrl-C early in a command can land in a weakref or import-lock callback, where Python prints
+    # "Exception ignored ... KeyboardInterrupt" and drops it; the command line raises the signal again
+    import weakref
+
+    from trajdb.cli import _redelivering
+
+    seen, other = [], []
+    hook = sys.unraisablehook
+    sys.unraisablehook = _redelivering(other.append)
+    try:
+        with tsignals.handling(lambda s, f: seen.append(s), (signal.SIGINT,)):
+            class Thing:
+                pass
+
+            def callback(ref):
+                raise KeyboardInterrupt
+
+            thing = Thing()
+            ref = weakref.ref(thing, callback)  # noqa: F841 - its callback runs when thing goes
+            del thing
+            time.sleep(0.05)
+    finally:
+        sys.unraisablehook = hook
+    assert seen == [signal.SIGINT] and other == []
+
+
 # --------------------------------------------------------------------------
 # A tcp:// address that accepts connections but never answers
 # --------------------------------------------------------------------------
@@ -392,3 +419,13 @@ def test_sigterm_to_des_with_workers_ends_every_worker(sim_database, tmp_path):
         assert not [p for p in seen if _alive(p)], "workers outlived their parent"
     finally:
         _kill_group(proc)  # whatever is left
+
+
+@pytest.mark.slow  # a real signal to a real Algorithm 1 run
+def test_sighup_ends_a_saltation_run_and_keeps_its_checkpoint(tmp_path):
+    # before: killed by SIGHUP (exit -1), no message
+    ckpt = tmp_path / "run.ckpt"
+    argv = ["saltation", "--set", "time.t_final=60", "--checkpoint", str(ckpt), "--checkpoint-every", "1", "--quiet"]
+    returncode, err = _signal_after(_start(argv, tmp_path), signal.SIGHUP, ckpt.exists)
+    _ended_as_interrupted(returncode, err, signal.SIGHUP)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.ckpt"]  # kept; no temporaries

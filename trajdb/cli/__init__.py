@@ -198,17 +198,21 @@ def _interrupt(signum, frame):
     raise KeyboardInterrupt
 
 
-def _unraisable(args, default=sys.unraisablehook):
-    """A signal's ``KeyboardInterrupt`` raised where Python can only print and drop it (a weakref or import-lock
-    callback during start-up): delivered again, so that it is raised in ordinary code instead of being lost."""
-    if args.exc_type is KeyboardInterrupt:
-        import signal
+def _redelivering(hook):
+    """``sys.unraisablehook`` that delivers again a signal's ``KeyboardInterrupt`` raised where Python can only
+    print and drop it (a weakref or import-lock callback during start-up), so that it is raised in ordinary code
+    instead of being lost; anything else goes to ``hook``."""
+    def unraisable(args):
+        if args.exc_type is KeyboardInterrupt:
+            import signal
 
-        from trajdb.signals import last_signal
+            from trajdb.signals import last_signal
 
-        signal.raise_signal(last_signal() or signal.SIGINT)
-        return
-    default(args)
+            signal.raise_signal(last_signal() or signal.SIGINT)
+            return
+        hook(args)
+
+    return unraisable
 
 
 def main(argv=None) -> int:
@@ -221,7 +225,8 @@ def main(argv=None) -> int:
     from trajdb.signals import handling, reset_last_signal
 
     reset_last_signal()
-    hook, sys.unraisablehook = sys.unraisablehook, _unraisable
+    hook = sys.unraisablehook
+    sys.unraisablehook = _redelivering(hook)
     try:
         with handling(_interrupt):
             return _main(argv)
