@@ -27,8 +27,8 @@ import numpy as np
 
 from trajdb.checks import check_array, check_rng
 from trajdb.impact.kernels import DISSIPATION_UNIFORM, alpha_between, rng_pointers
-from trajdb.signals import deferred_signals
 from trajdb.params import Params, number
+from trajdb.signals import deferred_signals
 
 __all__ = [
     "DissipationUniform",

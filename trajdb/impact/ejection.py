@@ -32,8 +32,8 @@ from scipy import special
 
 from trajdb.checks import check_array, check_rng, check_scalar
 from trajdb.impact.kernels import EJECTION_SEQUENTIAL, extract, rng_pointers
-from trajdb.signals import deferred_signals
 from trajdb.params import Params, choice, number
+from trajdb.signals import deferred_signals
 
 __all__ = [
     "EjectionEquipartition",

@@ -30,9 +30,9 @@ import numpy as np
 from trajdb.beds import DiameterDistribution, DiracDiameter
 from trajdb.checks import check_array, check_rng, check_size
 from trajdb.impact.kernels import ANGLES_UNIFORM, angles, bed_kernel_spec, place_diameters, rng_pointers
-from trajdb.signals import deferred_signals, defers_signals
 from trajdb.params import Params, interval, part
 from trajdb.physics import DEFAULT_PHYSICS, Physics, particle_mass
+from trajdb.signals import deferred_signals, defers_signals
 
 __all__ = [
     "ImpactModel",
