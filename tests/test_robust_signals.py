@@ -85,14 +85,16 @@ def _ended_as_interrupted(returncode, err, signum):
 STORM = """
 import os, signal, sys, threading, time
 import numpy as np
-from trajdb.impact import EjectionSequential
+from trajdb.impact import DissipationUniform, EjectionSequential, ImpactModel
 from trajdb.impact.kokrenno import SplashKokRenno2009
 signal.signal(signal.SIGINT, signal.default_int_handler)  # as in an interactive run
 rng = np.random.default_rng(0)
 e = np.full(50, 1e-7)
 ejection, splash = EjectionSequential(e_min=5e-9, e_min_units="J"), SplashKokRenno2009()
+thesis = ImpactModel(DissipationUniform(0.2, 0.6), EjectionSequential(5e-9))  # dissipation, extraction, angles
 calls = [lambda: ejection.eject_many(e, rng),
-         lambda: splash.impact(e, np.full(50, 80.0), np.zeros(50), rng, d0=np.full(50, 2.5e-4))]
+         lambda: splash.impact(e, np.full(50, 80.0), np.zeros(50), rng, d0=np.full(50, 2.5e-4)),
+         lambda: thesis.impact(e, np.full(50, 80.0), np.zeros(50), rng)]
 for call in calls:
     call()
 stop, go = threading.Event(), threading.Event()
@@ -111,7 +113,7 @@ while True:
             signal.signal(signal.SIGINT, signal.SIG_IGN)
             break
         for _ in range(20):
-            calls[n % 2]()
+            calls[n % 3]()
             n += 1
     except KeyboardInterrupt:
         k += 1
@@ -195,7 +197,7 @@ def test_interrupt_flag_takes_sigterm_and_sighup_and_leaves_ignored_ones():
             signal.signal(s, h)
 
 
-def test_an_interrupt_python_could_only_drop_is_delivered_again():
+def test_an_interrupt_python_could_only_drop_is_delivered_again(sigint_default):
     # a Ctrl-C early in a command can land in a weakref or import-lock callback, where Python prints
     # "Exception ignored ... KeyboardInterrupt" and drops it; the command line raises the signal again
     import weakref
@@ -203,6 +205,7 @@ def test_an_interrupt_python_could_only_drop_is_delivered_again():
     from trajdb.cli import _redelivering
 
     seen, other = [], []
+    tsignals.reset_last_signal()  # as the command line does at its start
     hook = sys.unraisablehook
     sys.unraisablehook = _redelivering(other.append)
     try:
