@@ -85,14 +85,16 @@ def _ended_as_interrupted(returncode, err, signum):
 STORM = """
 import os, signal, sys, threading, time
 import numpy as np
-from trajdb.impact import EjectionSequential
+from trajdb.impact import DissipationUniform, EjectionSequential, ImpactModel
 from trajdb.impact.kokrenno import SplashKokRenno2009
 signal.signal(signal.SIGINT, signal.default_int_handler)  # as in an interactive run
 rng = np.random.default_rng(0)
 e = np.full(50, 1e-7)
 ejection, splash = EjectionSequential(e_min=5e-9, e_min_units="J"), SplashKokRenno2009()
+thesis = ImpactModel(DissipationUniform(0.2, 0.6), EjectionSequential(5e-9))  # dissipation, extraction, angles
 calls = [lambda: ejection.eject_many(e, rng),
-         lambda: splash.impact(e, np.full(50, 80.0), np.zeros(50), rng, d0=np.full(50, 2.5e-4))]
+         lambda: splash.impact(e, np.full(50, 80.0), np.zeros(50), rng, d0=np.full(50, 2.5e-4)),
+         lambda: thesis.impact(e, np.full(50, 80.0), np.zeros(50), rng)]
 for call in calls:
     call()
 stop, go = threading.Event(), threading.Event()
@@ -111,7 +113,7 @@ while True:
             signal.signal(signal.SIGINT, signal.SIG_IGN)
             break
         for _ in range(20):
-            calls[n % 2]()
+            calls[n % 3]()
             n += 1
     except KeyboardInterrupt:
         k += 1
@@ -193,6 +195,34 @@ def test_interrupt_flag_takes_sigterm_and_sighup_and_leaves_ignored_ones():
     finally:
         for s, h in old.items():
             signal.signal(s, h)
+
+
+def test_an_interrupt_python_could_only_drop_is_delivered_again(sigint_default):
+    # a Ctrl-C early in a command can land in a weakref or import-lock callback, where Python prints
+    # "Exception ignored ... KeyboardInterrupt" and drops it; the command line raises the signal again
+    import weakref
+
+    from trajdb.cli import _redelivering
+
+    seen, other = [], []
+    tsignals.reset_last_signal()  # as the command line does at its start
+    hook = sys.unraisablehook
+    sys.unraisablehook = _redelivering(other.append)
+    try:
+        with tsignals.handling(lambda s, f: seen.append(s), (signal.SIGINT,)):
+            class Thing:
+                pass
+
+            def callback(ref):
+                raise KeyboardInterrupt
+
+            thing = Thing()
+            ref = weakref.ref(thing, callback)  # noqa: F841 - its callback runs when thing goes
+            del thing
+            time.sleep(0.05)
+    finally:
+        sys.unraisablehook = hook
+    assert seen == [signal.SIGINT] and other == []
 
 
 # --------------------------------------------------------------------------
@@ -392,3 +422,13 @@ def test_sigterm_to_des_with_workers_ends_every_worker(sim_database, tmp_path):
         assert not [p for p in seen if _alive(p)], "workers outlived their parent"
     finally:
         _kill_group(proc)  # whatever is left
+
+
+@pytest.mark.slow  # a real signal to a real Algorithm 1 run
+def test_sighup_ends_a_saltation_run_and_keeps_its_checkpoint(tmp_path):
+    # before: killed by SIGHUP (exit -1), no message
+    ckpt = tmp_path / "run.ckpt"
+    argv = ["saltation", "--set", "time.t_final=60", "--checkpoint", str(ckpt), "--checkpoint-every", "1", "--quiet"]
+    returncode, err = _signal_after(_start(argv, tmp_path), signal.SIGHUP, ckpt.exists)
+    _ended_as_interrupted(returncode, err, signal.SIGHUP)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.ckpt"]  # kept; no temporaries
