@@ -23,10 +23,14 @@ def small_figure() -> Figure:
 
 
 def noisy_figure() -> Figure:
-    """A full-colour image that compresses badly: far over the PNG budget at 100 dpi."""
+    """A full-colour image that compresses badly: far over the PNG budget at 100 dpi (pixels drawn from
+    8,192 random colours: ~1.4 MB as PNG; noise of 480,000 distinct colours would take Pillow's
+    max-coverage quantizer ~15 s, an image no figure resembles)."""
     fig = Figure(figsize=(8, 6))
     ax = fig.add_axes((0, 0, 1, 1))
-    ax.imshow(np.random.default_rng(0).random((600, 800, 3)), interpolation="nearest", aspect="auto")
+    rng = np.random.default_rng(0)
+    colours = rng.random((8192, 3))
+    ax.imshow(colours[rng.integers(0, 8192, (600, 800))], interpolation="nearest", aspect="auto")
     ax.set_axis_off()
     return fig
 
