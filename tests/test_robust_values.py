@@ -292,3 +292,21 @@ def test_a_build_of_tiny_blocks_is_refused_before_anything_is_made(tmp_path, cap
     _one_line_error(run(capsys, "build", "--grid", str(grid), "--out", str(out), "--quiet"),
                     "90,000 blocks", "at least 100 e1 x theta1 x phi1 nodes per block")
     assert list(tmp_path.iterdir()) == [grid]
+
+
+def test_threads_find_dask_imported_before_they_start():
+    """xarray imports dask lazily; two threads doing so at once can see a half-initialised module, so the
+    thread runner imports it before it starts its threads (checked in a fresh interpreter)."""
+    code = textwrap.dedent("""
+        import sys
+        from trajdb.cluster import _Threads
+        assert "dask" not in sys.modules
+        seen = []
+        _Threads(2).run([(i, lambda: "dask.base" in sys.modules, ()) for i in range(2)],
+                        lambda key, value: seen.append(value))
+        print(seen)
+    """)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT,
+                         env={**os.environ, "PYTHONPATH": str(ROOT)}, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[True, True]"

@@ -138,6 +138,18 @@ def cap_processes(workers: int) -> int:
     return workers
 
 
+def _import_before_threads() -> None:
+    """Import what xarray imports lazily (dask) before tasks run on several threads: two threads making
+    their first xarray objects at once can otherwise see a partially initialised ``dask`` module."""
+    import importlib
+
+    for name in ("dask", "dask.array", "dask.base"):
+        try:
+            importlib.import_module(name)
+        except ImportError:
+            pass
+
+
 class _Threads:
     """Tasks on ``workers`` daemon threads of this process (``scheduler=None`` or ``"threads"``), without dask.
 
@@ -177,6 +189,8 @@ class _Threads:
                 except BaseException as exc:  # noqa: BLE001 - raised in the calling thread
                     results.put((key, False, exc))
 
+        if min(self.workers, n) > 1:
+            _import_before_threads()
         for i in range(min(self.workers, n)):
             threading.Thread(target=work, name=f"trajdb-worker-{i}", daemon=True).start()
         try:
