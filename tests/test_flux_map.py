@@ -104,6 +104,7 @@ def test_bad_axes_are_refused_before_work(tmp_path, field, value):
     assert not (tmp_path / "f").exists()
 
 
+@pytest.mark.slow  # the whole quick report (2 d x 3 u*, families and Algorithm 1 runs): 20-30 s on 2 cores
 def test_make_flux_map_writes_figure_table_and_file(tmp_path):
     from trajdb.reports.maps import make_flux_map
 
