@@ -1,31 +1,16 @@
-"""Calibrating impact models on measured grain-bed impacts: observations, a stated loss, a fit, a preset.
+"""Calibrating impact models on measured grain-bed impacts: a stated loss, a fit, a preset.
 
-Observations (:func:`load_impact_observations`) come from the impact
-experiments of the measurements file (``supplementary.impact_experiments``)
-and from the You-Xing et al. (2019) fits of the reference thesis
-(Eqs. 1.8-1.10 at the nine impact groups of Fig. 1.11):
-
-* restitution e = V_r / V_i of rebounding grains (Rice et al. 1995 natural
-  sand, Willetts et al. 1989, Zhou 2006, Chen 2018, Rioual 2020, Gordon 2009,
-  2021, You-Xing 2019; Beladjine et al. 2007 glass beads), and its spread
-  (You-Xing 2019);
-* rebound angle from the horizontal (the same sets);
-* number and speed of ejecta (Beladjine 2007: 6 mm beads; Rice 1995: read,
-  but the file gives no grain size, so they cannot constrain a size-scaled
-  model: :func:`calibrate` leaves them out and says so in its report; the
-  You-Xing 2019 ejecta fits are not read, the thesis gives no grain size
-  either).
+The observations are :mod:`trajdb.calibration_data`'s (re-exported here).
 
 Loss.  Weighted least squares of the model's mean of each observed quantity
 at the observation's impact speed and angle, each residual divided by the
-observation's uncertainty sigma = 10 % of its value (the digitised values
-are approximate to a few per cent; the scatter between experiments on
-natural sand is about as large), or the spread the source gives.  The fit
-(:func:`calibrate`, scipy ``least_squares`` within bounds) reports each
-parameter with its standard error from the Jacobian (scaled by the reduced
-chi-square), and the residual of every observation.  :func:`write_preset`
-writes the fitted model as an ``[impact]`` TOML table with a comment on
-every value saying where it came from.
+observation's uncertainty sigma (10 % of its value, or the spread the source
+gives).  The fit (:func:`calibrate`, scipy ``least_squares`` within bounds)
+reports each parameter with its standard error from the Jacobian (scaled by
+the reduced chi-square), the loss at the start and at the fit, and the
+residual of every observation.  :func:`write_preset` writes the fitted model
+as an ``[impact]`` TOML table with a comment on every value saying where it
+came from.
 
 The model's predictions are closed-form where the model offers them
 (:meth:`trajdb.impact.SplashKokRenno2009.expected`) and Monte Carlo with a
@@ -42,23 +27,23 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from trajdb.calibration_data import (QUANTITIES, YOUXING_GROUPS, ImpactObservation, by_angle,
+                                    load_impact_observations, select_observations)
 from trajdb.io import to_toml_line
-from trajdb.measurements import read_measurements
 from trajdb.physics import DEFAULT_PHYSICS, Physics, particle_mass
 
 __all__ = ["ImpactObservation", "load_impact_observations", "select_observations", "predict", "build_model",
            "calibrate", "CalibrationResult", "preset_text", "write_preset", "QUANTITIES", "FREE_PARAMETERS",
-           "LOG_PARAMETERS", "DEFAULT_FREE", "DEFAULT_START"]
+           "LOG_PARAMETERS", "DEFAULT_FREE", "DEFAULT_START", "ANGLE_PARAMETERS", "ANGLE_FREE", "by_angle",
+           "YOUXING_GROUPS"]
 
-#: Observed quantities: name -> units
-QUANTITIES = {"restitution": "1", "restitution_std": "1", "rebound_angle": "degree", "n_ejecta": "1",
-              "ejecta_speed": "m s-1"}
 #: Parameters a calibration may free, per impact model: name -> (lower, upper) bound.  The thesis's model
 #: (``model = "thesis"``) names them by section, as a setup's ``[impact]`` table does.
 FREE_PARAMETERS = {
     "kok_renno_2009": {"alpha_r2_mean": (0.02, 0.98), "alpha_r2_std": (0.0, 0.6), "rebound_angle": (5.0, 90.0),
                        "a": (0.001, 1.0), "alpha_ej_divisor": (0.2, 20.0), "ejecta_angle": (5.0, 90.0),
-                       "B": (0.1, 1.0)},
+                       "B": (0.1, 1.0), "e_a": (0.05, 1.0), "e_b": (-0.5, 1.0), "e_spread": (0.0, 0.5),
+                       "rebound_angle_0": (1.0, 90.0), "rebound_angle_slope": (-1.0, 2.0)},
     "thesis": {"dissipation.alpha_inf": (0.0, 0.98), "dissipation.alpha_sup": (0.02, 0.999),
                "dissipation.alpha0_inf": (0.01, 0.98), "dissipation.alpha0_sup": (0.02, 1.0),
                "dissipation.e_inf": (1e-13, 1e-3), "dissipation.e_sup": (1e-13, 1e-3),
@@ -79,113 +64,10 @@ DEFAULT_START = {
 #: Scale parameters, fitted in log10 (they span decades)
 LOG_PARAMETERS = frozenset({"dissipation.e_inf", "dissipation.e_sup", "dissipation.v_inf", "dissipation.v_sup",
                             "ejection.e_min"})
-_REL_SIGMA = 0.10
-#: Impact groups of You-Xing et al. 2019 (thesis Fig. 1.11-a: V_i mean [m/s], theta_i mean [degree])
-YOUXING_GROUPS = ((3.2, 23.2), (4.1, 21.8), (5.4, 21.9), (2.6, 30.7), (3.7, 30.6), (5.4, 37.6), (4.0, 47.1),
-                  (5.0, 46.6), (6.2, 46.0))
-
-
-@dataclass(frozen=True)
-class ImpactObservation:
-    """One measured mean: ``quantity`` at impact speed ``v_i`` [m s-1] and angle ``theta_i`` [degree from the
-    horizontal] of grains of diameter ``d`` [m] (None: not known), with its uncertainty ``sigma``."""
-
-    source: str
-    material: str
-    quantity: str
-    v_i: float
-    theta_i: float
-    d: float | None
-    value: float
-    sigma: float
-
-
-def _obs(source, material, quantity, v, th, d, value, sigma=None):
-    value = float(value)
-    return ImpactObservation(source, material, quantity, float(v), float(th), d, value,
-                             float(sigma) if sigma is not None else max(_REL_SIGMA * abs(value), 1e-6))
-
-
-def load_impact_observations(path=None, *, sources: Sequence[str] | None = None) -> list[ImpactObservation]:
-    """The observations of the module docstring (``sources`` picks by name; default: all)."""
-    doc = read_measurements(path)
-    ie = doc.get("supplementary", {}).get("impact_experiments", {})
-    out: list[ImpactObservation] = []
-    rice = ie.get("Rice1995", {})
-    for size in ("coarse", "medium", "fine"):
-        r = rice.get(size)
-        if not r:
-            continue
-        n_ej, v_ej = r.get("Nej", [None] * len(r["v1"])), r.get("vej", [None] * len(r["v1"]))
-        for v1, th, ph, v2, n, ve in zip(r["v1"], r["thd"], r["phid"], r["v2"], n_ej, v_ej):
-            mat = f"natural sand ({size})"
-            out.append(_obs("Rice1995", mat, "restitution", v1, th, None, v2 / v1))
-            out.append(_obs("Rice1995", mat, "rebound_angle", v1, th, None, ph))
-            # ejecta: no grain size in the file, so a size-scaled model cannot be fitted to them (left out, shown)
-            if n is not None:
-                out.append(_obs("Rice1995", mat, "n_ejecta", v1, th, None, n))
-            if ve is not None:
-                out.append(_obs("Rice1995", mat, "ejecta_speed", v1, th, None, ve))
-    wil = ie.get("Willetts1989", {})
-    for size in ("coarse", "medium", "fine"):
-        r = wil.get(size)
-        if not r:
-            continue
-        for v1, th, ph, e in zip(r["v1"], r["thd"], r["phid"], r["e"]):
-            out.append(_obs("Willetts1989", f"natural sand ({size})", "restitution", v1, th, None, e))
-            out.append(_obs("Willetts1989", f"natural sand ({size})", "rebound_angle", v1, th, None, ph))
-    for name, r in ie.get("others_Huo", {}).items():
-        if not isinstance(r, dict) or "e" not in r:
-            continue
-        th = np.atleast_1d(r.get("thd", []))
-        es = np.atleast_1d(r["e"])
-        phs = np.atleast_1d(r.get("phid", [np.nan] * es.size))
-        for t, e, p in zip(th, es, phs):
-            # these sets give no impact speed: 3.5 m/s, typical of the others, is assumed (the models fitted
-            # here barely depend on it for e and the rebound angle)
-            out.append(_obs(name, "natural sand (speed not given)", "restitution", 3.5, t, None, e))
-            if np.isfinite(p):
-                out.append(_obs(name, "natural sand (speed not given)", "rebound_angle", 3.5, t, None, p))
-    from trajdb.impact.splash import rebound_angle_params_youxing2019, restitution_params_youxing2019
-
-    # (the You-Xing ejecta counts and speeds need a grain size that neither the file nor the thesis gives)
-
-    for v, th in YOUXING_GROUPS:
-        mu, sd = (float(x) for x in restitution_params_youxing2019(v, th))
-        out.append(_obs("YouXing2019", "natural sand (fits, thesis Eq. 1.9)", "restitution", v, th, None, mu))
-        out.append(_obs("YouXing2019", "natural sand (fits, thesis Eq. 1.9)", "restitution_std", v, th, None, sd))
-        mu, sd = (float(x) for x in rebound_angle_params_youxing2019(v, th))
-        out.append(_obs("YouXing2019", "natural sand (fits, thesis Eq. 1.8)", "rebound_angle", v, th, None,
-                        math.exp(mu + 0.5 * sd * sd)))
-    bel = ie.get("Beladjine2007", {})
-    if bel:
-        d = float(bel["d_m"])
-        for th, thr, e, n, vej in zip(bel["theta_impact_deg"], bel["theta_rebound_deg"], bel["e"], bel["N_ejecta"],
-                                      bel["v_ejecta_m_s"]):
-            if th >= 90:  # a normal impact has no rebound angle in a plane
-                continue
-            for q, val in (("restitution", e), ("rebound_angle", thr), ("n_ejecta", n), ("ejecta_speed", vej)):
-                out.append(_obs("Beladjine2007", f"glass beads, d = {d * 1e3:g} mm", q, bel["v_impact_m_s"], th, d,
-                                val))
-    if sources is not None:
-        out = [o for o in out if o.source in sources]
-    return out
-
-
-def select_observations(observations: Sequence[ImpactObservation], *, sources: Sequence[str] | None = None,
-                        quantities: Sequence[str] | None = None,
-                        max_angle: float | None = None) -> list[ImpactObservation]:
-    """The observations from ``sources``, of ``quantities``, at impact angles <= ``max_angle`` [degree from the
-    horizontal]; ``None`` keeps all.  Unknown names are an error."""
-    known_src = sorted({o.source for o in observations})
-    for name, given, known in (("source", sources, known_src), ("quantity", quantities, sorted(QUANTITIES))):
-        bad = sorted(set(given or ()) - set(known))
-        if bad:
-            raise ValueError(f"unknown {name}(s) {bad}; allowed: {known}")
-    if max_angle is not None and not 0 < max_angle <= 90:
-        raise ValueError(f"max_angle = {max_angle!r} degree is outside the allowed range (0, 90]")
-    return [o for o in observations if (sources is None or o.source in sources)
-            and (quantities is None or o.quantity in quantities) and (max_angle is None or o.theta_i <= max_angle)]
+#: Parameters of the Kok & Renno splash that act only with its ``angle_law = "linear"``
+ANGLE_PARAMETERS = ("e_a", "e_b", "e_spread", "rebound_angle_0", "rebound_angle_slope")
+#: What ``trajdb calibrate-impact --angle-law linear`` frees by default
+ANGLE_FREE = ("e_a", "e_b", "rebound_angle_0", "rebound_angle_slope")
 
 
 def predict(model, observations: Sequence[ImpactObservation], *, d_default: float | None = None,
@@ -206,7 +88,8 @@ def predict(model, observations: Sequence[ImpactObservation], *, d_default: floa
         # an experiment's grains are its bed's too (the ejecta of a 6 mm bead bed are 6 mm)
         m = model if d is None else _with_bed(model, d)
         if hasattr(m, "expected"):  # closed form: one call for every observation on this bed
-            means = m.expected(np.array([observations[i].v_i for i in idx]), d)
+            means = m.expected(np.array([observations[i].v_i for i in idx]), d,
+                               theta_i=np.array([observations[i].theta_i for i in idx]))
             out[idx] = [float(means[observations[i].quantity][j]) for j, i in enumerate(idx)]
         else:
             for i in idx:
@@ -264,6 +147,7 @@ class CalibrationResult:
     loss: float
     n_observations: int
     left_out: tuple[str, ...]
+    start_loss: float = math.nan
 
     @property
     def reduced_chi2(self) -> float:
@@ -287,8 +171,8 @@ class CalibrationResult:
     def markdown(self) -> str:
         """The fitted parameters and every observation's residual, as Markdown."""
         L = [f"Impact model {self.model_name}: weighted least squares of {self.n_observations} observed means "
-             f"(sigma = 10 % of each value, or the spread given); chi-square per degree of freedom "
-             f"{self.reduced_chi2:.3g}.", "",
+             f"(sigma = 10 % of each value, or the spread given); chi-square {self.start_loss:.4g} at the start, "
+             f"{self.loss:.4g} fitted ({self.reduced_chi2:.3g} per degree of freedom).", "",
              "| parameter | fitted | standard error | start (published / thesis) |", "|---|---|---|---|"]
         for k, v in self.params.items():
             se = self.stderr[k]
@@ -365,6 +249,9 @@ def calibrate(model_name: str, observations: Sequence[ImpactObservation], free: 
     except AttributeError as exc:
         raise ValueError(f"calibrate: a free parameter is not a field of the fixed model ({exc}); name the model "
                          f"that has it in `fixed` (e.g. dissipation.model = 'speed_angle' for v_inf)") from None
+    idle = [k for k in free if k in ANGLE_PARAMETERS and getattr(base, "angle_law", "none") == "none"]
+    if idle:
+        raise ValueError(f"calibrate: free parameter(s) {idle} act only with angle_law = 'linear'; set it in `fixed`")
     size_scaled = {"n_ejecta", "ejecta_speed"}
     use = [o for o in observations if not (o.quantity in size_scaled and o.d is None)]
     left = sorted({f"{o.source} {o.quantity} (no grain size)" for o in observations if o not in use})
@@ -393,6 +280,7 @@ def calibrate(model_name: str, observations: Sequence[ImpactObservation], free: 
         return (predict(model, use, n=n_monte_carlo, seed=seed) - obs) / sig
 
     # the Monte Carlo losses are rough at small scales: start also 1.5 decades either side in the scale parameters
+    start_loss = float(np.sum(resid(x0) ** 2))
     starts = [x0] + ([np.clip(x0 + logs * off, lo, hi) for off in (-1.5, 1.5)] if logs.any() else [])
     fits = [least_squares(resid, x, bounds=(lo, hi), x_scale="jac", diff_step=1e-2) for x in starts]
     fit = min(fits, key=lambda f: float(np.sum(f.fun ** 2)))
@@ -418,22 +306,29 @@ def calibrate(model_name: str, observations: Sequence[ImpactObservation], free: 
     model = build_model(model_name, params, fixed)
     return CalibrationResult(model_name, model, params, {k: float(e) for k, e in zip(free, se)}, start_values, fixed,
                              tuple(use), predict(model, use, n=n_monte_carlo, seed=seed), chi2, len(use),
-                             tuple(left))
+                             tuple(left), start_loss)
 
 
 def _field_lines(obj, result: CalibrationResult, prefix: str, skip=("diameters", "physics")) -> list[str]:
-    from trajdb.impact.kokrenno import KOK_RENNO_2009
+    from trajdb.impact.kokrenno import ANGLE_LAW_DEFAULTS, KOK_RENNO_2009
 
+    angle = getattr(obj, "angle_law", "none") == "linear"
     lines = []
     for f in dataclasses.fields(obj):
-        if not f.init or f.name in skip:
-            continue
+        if not f.init or f.name in skip or (not angle and (f.name in ANGLE_LAW_DEFAULTS or f.name == "angle_law")):
+            continue  # (the angle law's fields only where it is on: a preset without it reads as before)
         v = getattr(obj, f.name)
         key = prefix + f.name
         if key in result.params:
             why = f"fitted: {v:.4g} +- {result.stderr[key]:.2g} (impact experiments)"
+        elif angle and f.name in ("alpha_r2_mean", "alpha_r2_std", "rebound_angle"):
+            why = "not used with angle_law = 'linear'"
         elif result.model_name == "kok_renno_2009" and f.name in KOK_RENNO_2009:
             why = "Kok & Renno 2009 (as published)"
+        elif f.name in ANGLE_LAW_DEFAULTS and _has_dotted(result.fixed, key):
+            why = "set for the calibration (fixed)"
+        elif f.name in ANGLE_LAW_DEFAULTS:
+            why = "angle-law default (Beladjine et al. 2007; spread: You-Xing et al. 2019)"
         elif _has_dotted(result.fixed, key):
             why = "set for the calibration (fixed)"
         else:

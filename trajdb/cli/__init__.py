@@ -126,6 +126,10 @@ def build_parser() -> argparse.ArgumentParser:
     pc.add_argument("--start", default=None,
                     help="TOML with the [impact] table to start from (its other values stay fixed); default: the "
                          "model's defaults on a 242 um bed")
+    pc.add_argument("--angle-law", choices=["none", "linear"], default=None,
+                    help="kok_renno_2009: the rebound's dependence on the impact angle (linear: e = e_a - e_b "
+                         "sin theta_i and a linear mean rebound angle; default free then e_a,e_b,rebound_angle_0,"
+                         "rebound_angle_slope); default: the --start table's, else none")
     pc.add_argument("--sources", default=None, help="comma-separated experiments to use (default: all)")
     pc.add_argument("--quantities", default=None,
                     help="comma-separated: restitution, restitution_std, rebound_angle, n_ejecta, ejecta_speed")

@@ -8,7 +8,7 @@ from trajdb.cli._common import UsageError, _check_out
 def _cmd_calibrate_impact(args):
     from pathlib import Path
 
-    from trajdb.calibration import (DEFAULT_FREE, DEFAULT_START, calibrate, load_impact_observations,
+    from trajdb.calibration import (ANGLE_FREE, DEFAULT_FREE, DEFAULT_START, calibrate, load_impact_observations,
                                     select_observations, write_preset)
     from trajdb.io import read_toml, write_text
 
@@ -26,15 +26,20 @@ def _cmd_calibrate_impact(args):
         kind = start.pop("model", "thesis")
         if kind != args.model:
             raise UsageError(f"--start {args.start}: its [impact] model = {kind!r} is not --model {args.model!r}")
+    if args.angle_law is not None:
+        if args.model != "kok_renno_2009":
+            raise UsageError(f"--angle-law is an option of --model kok_renno_2009, not of {args.model!r}")
+        start = {**start, "angle_law": args.angle_law}
     obs = select_observations(load_impact_observations(args.measurements), sources=names(args.sources),
                               quantities=names(args.quantities), max_angle=args.max_angle)
     if not obs:
         raise UsageError("no impact observations left after --sources/--quantities/--max-angle")
-    free = names(args.free) or list(DEFAULT_FREE[args.model])
+    angle = start.get("angle_law", "none") == "linear"
+    free = names(args.free) or list(ANGLE_FREE if angle else DEFAULT_FREE[args.model])
     result = calibrate(args.model, obs, free, fixed=start, n_monte_carlo=args.n)
     out = Path(args.out)
     note = "trajdb calibrate-impact " + " ".join(f"--{k.replace('_', '-')} {v}" for k, v in (
-        ("model", args.model), ("free", ",".join(free)), ("sources", args.sources), ("quantities", args.quantities),
+        ("model", args.model), ("angle_law", args.angle_law), ("free", ",".join(free)), ("sources", args.sources), ("quantities", args.quantities),
         ("max_angle", args.max_angle)) if v is not None)
     write_preset(result, out, note=note)
     report = Path(args.report)

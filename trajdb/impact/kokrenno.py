@@ -26,6 +26,19 @@ grain of diameter d on a bed of typical (mean) diameter D:
   (COMSALT shrinks them until they do); the rebound alone never exceeds the
   impactor (alpha_R < 1).
 
+With ``angle_law = "linear"`` (off by default, which is the published
+model) the rebound depends on the impact angle theta_i from the horizontal,
+as the impact experiments measure it (Rice et al. 1995, Willetts et al.
+1989, Chen 2018, Beladjine et al. 2007):
+
+* alpha_R ~ N(e_a - e_b sin theta_i, e_spread), clipped to [0.01, 0.999]
+  (Beladjine et al. 2007's e = 0.87 - 0.72 sin theta_i by default);
+* the rebound angle is exponential with mean rebound_angle_0 +
+  rebound_angle_slope theta_i [degree], clipped to [1, 179] (by default the
+  linear fit of Beladjine et al. 2007's mean rebound angles at 10-60 degree);
+
+everything else, the random draws and their order included, is as above.
+
 Angles at the face are the thesis's: theta from the vertical, phi from the
 wind direction, degrees; energies in J.
 """
@@ -40,12 +53,17 @@ import numpy as np
 from trajdb._jit import jit
 from trajdb.beds import DiracDiameter
 from trajdb.impact.model import ImpactResult, empty_result, splash_inputs, to_thesis_angles
-from trajdb.params import Params, interval, number, part
+from trajdb.params import Params, choice, interval, number, part
 from trajdb.physics import DEFAULT_PHYSICS, Physics, particle_mass
 from trajdb.signals import deferred_signals
 
-__all__ = ["SplashKokRenno2009", "KOK_RENNO_2009"]
+__all__ = ["SplashKokRenno2009", "KOK_RENNO_2009", "ANGLE_LAW_DEFAULTS"]
 
+#: The angle-aware rebound's defaults: Beladjine et al. 2007's e(theta_i) and the linear fit of their mean
+#: rebound angles at theta_i = 10-60 degree; the spread of e is You-Xing et al. 2019's (Eq. 1.9 of the
+#: reference thesis) at V_i ~ 4 m s-1 and theta_i ~ 20-30 degree.
+ANGLE_LAW_DEFAULTS = {"e_a": 0.87, "e_b": 0.72, "e_spread": 0.15, "rebound_angle_0": 18.1,
+                      "rebound_angle_slope": 0.386}
 #: The published parameters (Kok & Renno 2009; COMSALT load_parameters.m).
 KOK_RENNO_2009 = {"B": 0.96, "gamma": 1.0, "alpha_r2_mean": 0.45, "alpha_r2_std": 0.22, "rebound_angle": 40.0,
                   "a": 0.020, "alpha_ej_divisor": 2.5, "ejecta_angle": 50.0}
@@ -55,11 +73,30 @@ def _clipped_exponential(mean, lo, hi, n, rng):
     return np.clip(rng.exponential(mean, n), lo, hi)
 
 
-def _clipped_exponential_mean(mean, lo, hi) -> float:
-    """E[clip(X, lo, hi)] of an exponential X with this mean."""
-    F = lambda x: -math.expm1(-x / mean)  # noqa: E731 - the CDF
-    part = (lo + mean) * math.exp(-lo / mean) - (hi + mean) * math.exp(-hi / mean)  # integral of x f(x) on [lo, hi]
+def _clipped_exponential_mean(mean, lo, hi):
+    """E[clip(X, lo, hi)] of an exponential X with this mean (float, or array of means)."""
+    xp = math if np.ndim(mean) == 0 else np  # a float: in floats
+    mean = float(mean) if xp is math else np.asarray(mean, float)
+    F = lambda x: -xp.expm1(-x / mean)  # noqa: E731 - the CDF
+    part = (lo + mean) * xp.exp(-lo / mean) - (hi + mean) * xp.exp(-hi / mean)  # integral of x f(x) on [lo, hi]
     return lo * F(lo) + part + hi * (1.0 - F(hi))
+
+
+def _clipped_normal_moments(mu, sigma, lo, hi):
+    """(E[Y], E[Y^2]) of Y = clip(X, lo, hi), X ~ N(mu, sigma) (mu an array)."""
+    from scipy.stats import norm
+
+    mu = np.asarray(mu, float)
+    if sigma == 0:
+        y = np.clip(mu, lo, hi)
+        return y, y * y
+    a, b = (lo - mu) / sigma, (hi - mu) / sigma
+    Pa, Pb, pa, pb = norm.cdf(a), norm.cdf(b), norm.pdf(a), norm.pdf(b)
+    inside = Pb - Pa
+    m1 = lo * Pa + hi * (1.0 - Pb) + mu * inside + sigma * (pa - pb)
+    m2 = (lo * lo * Pa + hi * hi * (1.0 - Pb) + mu * mu * inside + 2.0 * mu * sigma * (pa - pb)
+          + sigma * sigma * (inside + a * pa - b * pb))
+    return m1, m2
 
 
 @dataclass(frozen=True)
@@ -88,6 +125,15 @@ class SplashKokRenno2009(Params):
         Grain density (mass, Eq. 2.2) and g.
     e_min : float [J]
         Grains with less energy are dropped (0: keep all).
+    angle_law : {"none", "linear"}
+        "none": the rebound does not depend on the impact angle (the published
+        model, with ``alpha_r2_*`` and ``rebound_angle``); "linear": the laws below.
+    e_a, e_b : float [1]
+        Mean restitution e_a - e_b sin(theta_i) (``angle_law = "linear"``).
+    e_spread : float [1]
+        Standard deviation of alpha_R about that mean, before the clip.
+    rebound_angle_0 : float [degree], rebound_angle_slope : float [1]
+        Mean rebound angle rebound_angle_0 + rebound_angle_slope theta_i.
     """
 
     PREFIX = "SplashKokRenno2009"
@@ -112,6 +158,29 @@ class SplashKokRenno2009(Params):
     physics: Physics = part(DEFAULT_PHYSICS, doc="grain density and g", isa=Physics,
                             must="be a trajdb.physics.Physics")
     e_min: float = number(0.0, units="J", lo=0.0, doc="grains with less energy are dropped")
+    angle_law: str = choice("none", ("none", "linear"), doc="how the rebound depends on the impact angle")
+    e_a: float = number(ANGLE_LAW_DEFAULTS["e_a"], units="1", lo=0.0, hi=1.0, lo_open=True,
+                        doc="mean restitution at a grazing impact (angle_law linear)")
+    e_b: float = number(ANGLE_LAW_DEFAULTS["e_b"], units="1", lo=-1.0, hi=1.0,
+                        doc="fall of the mean restitution with sin(theta_i) (angle_law linear)")
+    e_spread: float = number(ANGLE_LAW_DEFAULTS["e_spread"], units="1", lo=0.0, hi=1.0,
+                             doc="standard deviation of alpha_R about its mean (angle_law linear)")
+    rebound_angle_0: float = number(ANGLE_LAW_DEFAULTS["rebound_angle_0"], units="degree", lo=0.0, hi=180.0,
+                                    lo_open=True, doc="mean rebound angle at a grazing impact (angle_law linear)")
+    rebound_angle_slope: float = number(ANGLE_LAW_DEFAULTS["rebound_angle_slope"], units="1", lo=-2.0, hi=2.0,
+                                        doc="rise of the mean rebound angle per degree of theta_i (angle_law linear)")
+
+    def check(self) -> None:
+        """The angle laws stay in range for every impact angle 0-90 degree (they are linear in sin theta_i
+        and theta_i: their ends suffice)."""
+        low = self.e_a - self.e_b
+        if not 0.0 < low <= 1.0:
+            raise ValueError(f"{self.PREFIX}: e_a - e_b = {low:.6g} (the mean restitution of a normal impact) "
+                             f"is outside the allowed range (0, 1]")
+        steep = self.rebound_angle_0 + 90.0 * self.rebound_angle_slope
+        if not 0.0 < steep <= 180.0:
+            raise ValueError(f"{self.PREFIX}: rebound_angle_0 + 90 rebound_angle_slope = {steep:.6g} degree (the "
+                             f"mean rebound angle of a normal impact) is outside the allowed range (0, 180]")
 
     @property
     def bed_diameter(self) -> float:
@@ -127,15 +196,36 @@ class SplashKokRenno2009(Params):
         """P = B (1 - exp(-gamma v_I)) [1]."""
         return self.B * -np.expm1(-self.gamma * np.asarray(v_i, float))
 
+    def restitution_mean(self, theta_i):
+        """e_a - e_b sin(theta_i): the mean of alpha_R before its clip, ``angle_law = "linear"`` (Beladjine et
+        al. 2007's form) [1]; ``theta_i`` [degree from the horizontal]."""
+        return self.e_a - self.e_b * np.sin(np.deg2rad(np.asarray(theta_i, float)))
+
+    def rebound_angle_mean(self, theta_i):
+        """rebound_angle_0 + rebound_angle_slope theta_i: the mean of the exponential rebound angle before its
+        clip, ``angle_law = "linear"`` [degree from the horizontal]; ``theta_i`` likewise."""
+        return self.rebound_angle_0 + self.rebound_angle_slope * np.asarray(theta_i, float)
+
+    def _rebound_draws(self, theta0):
+        """What the rebound draws take, per impact (theta0 from the vertical [degree]): the mean and spread of
+        the normal number, whether it is alpha_R^2 (else alpha_R), the mean of the exponential angle."""
+        n = theta0.size
+        if self.angle_law == "none":
+            return np.full(n, self.alpha_r2_mean), self.alpha_r2_std, True, np.full(n, self.rebound_angle)
+        theta_i = 90.0 - theta0
+        return self.restitution_mean(theta_i), self.e_spread, False, self.rebound_angle_mean(theta_i)
+
     def mean_ejecta(self, v_i, d=None):
         """N = (a / sqrt(g D)) (d / D) v_I [1] (d = D by default)."""
         D = self.bed_diameter
         ratio = 1.0 if d is None else np.asarray(d, float) / D
         return self.a / math.sqrt(self.physics.g * D) * ratio * np.asarray(v_i, float)
 
-    def expected(self, v_i, d=None) -> dict[str, np.ndarray]:
+    def expected(self, v_i, d=None, theta_i=None) -> dict[str, np.ndarray]:
         """Means of what an impact at speed ``v_i`` [m s-1] gives (grain d [m], default D), in closed form.
 
+        ``theta_i`` [degree from the horizontal, broadcast with ``v_i``] is
+        needed with ``angle_law = "linear"`` and ignored without.
         ``rebound_probability`` [1]; ``restitution`` E[alpha_R] of a rebound and
         ``restitution_std`` its standard deviation [1]; ``rebound_angle`` and
         ``ejecta_angle`` [degree from the horizontal, 0-180]; ``n_ejecta``
@@ -145,26 +235,35 @@ class SplashKokRenno2009(Params):
         from scipy import integrate, stats
 
         v_i = np.asarray(v_i, float)
-        m, s = self.alpha_r2_mean, self.alpha_r2_std
-        dist = stats.norm(m, s) if s > 0 else None
         lo, hi = 0.01, 0.999
+        if self.angle_law == "linear":
+            if theta_i is None:
+                raise ValueError(f"{self.PREFIX}.expected: angle_law = 'linear' needs theta_i")
+            v_i, theta_i = np.broadcast_arrays(v_i, np.asarray(theta_i, float))
+            e1, e2 = _clipped_normal_moments(self.restitution_mean(theta_i), self.e_spread, lo, hi)
+            ang_r = _clipped_exponential_mean(self.rebound_angle_mean(theta_i), 1.0, 179.0)
+        else:
+            m, s = self.alpha_r2_mean, self.alpha_r2_std
+            dist = stats.norm(m, s) if s > 0 else None
 
-        def moment(k):  # E[clip(X)^(k/2)]
-            if dist is None:
-                return float(np.clip(m, lo, hi) ** (k / 2))
-            inner = integrate.quad(lambda x: x ** (k / 2) * dist.pdf(x), lo, hi)[0]
-            return dist.cdf(lo) * lo ** (k / 2) + dist.sf(hi) * hi ** (k / 2) + inner
+            def moment(k):  # E[clip(X)^(k/2)]
+                if dist is None:
+                    return float(np.clip(m, lo, hi) ** (k / 2))
+                inner = integrate.quad(lambda x: x ** (k / 2) * dist.pdf(x), lo, hi)[0]
+                return dist.cdf(lo) * lo ** (k / 2) + dist.sf(hi) * hi ** (k / 2) + inner
 
-        e1, e2 = moment(1), moment(2)
+            e1, e2 = moment(1), moment(2)
+            ang_r = _clipped_exponential_mean(self.rebound_angle, 1.0, 179.0)
         sgd = math.sqrt(self.physics.g * self.bed_diameter)
         shape = np.shape(v_i)
+        full = lambda x: np.broadcast_to(np.asarray(x, float), shape).copy()  # noqa: E731
         return {"rebound_probability": self.rebound_probability(v_i),
-                "restitution": np.full(shape, e1), "restitution_std": np.full(shape, math.sqrt(max(e2 - e1 * e1, 0))),
-                "rebound_angle": np.full(shape, _clipped_exponential_mean(self.rebound_angle, 1.0, 179.0)),
-                "ejecta_angle": np.full(shape, _clipped_exponential_mean(self.ejecta_angle, 1.0, 179.0)),
+                "restitution": full(e1), "restitution_std": full(np.sqrt(np.maximum(e2 - e1 * e1, 0))),
+                "rebound_angle": full(ang_r),
+                "ejecta_angle": full(_clipped_exponential_mean(self.ejecta_angle, 1.0, 179.0)),
                 "n_ejecta": self.mean_ejecta(v_i, d),
-                "ejecta_speed": np.full(shape, (1.0 - e1) / self.alpha_ej_divisor / self.a * sgd
-                                        if self.a > 0 else math.nan)}
+                "ejecta_speed": full((1.0 - e1) / self.alpha_ej_divisor / self.a * sgd
+                                     if self.a > 0 else math.nan)}
 
     def kernel_spec(self):
         """None: its compiled kernels (:func:`_impact_dirac`, :func:`_rebounds`, :func:`_ejecta`, which
@@ -176,7 +275,7 @@ class SplashKokRenno2009(Params):
     def impact(self, e0, theta0, phi0, rng: np.random.Generator, d0=None) -> ImpactResult:
         """Rebound and ejecta of many impacts (e0 [J], theta0 from the vertical, phi0 [degree]).
 
-        Random draws, in this order: rebound (uniform), alpha_R^2 (normal),
+        Random draws, in this order: rebound (uniform), alpha_R^2 (normal; alpha_R with the angle law),
         rebound angle (exponential), number of ejecta (Poisson), then per
         ejected grain: diameter, speed, angle (exponentials), plane (uniform).
         ``e_post`` is NaN (no dissipation stage).  Compiled (:func:`_rebounds`,
@@ -185,8 +284,8 @@ class SplashKokRenno2009(Params):
         """
         e0, theta0, phi0, d0, m0, v_i = splash_inputs(self, e0, theta0, phi0, rng, d0)
         n = e0.size
-        draw = (rng, self.rebound_probability(v_i), self.mean_ejecta(v_i, d0), v_i, m0, self.alpha_r2_mean,
-                self.alpha_r2_std, self.rebound_angle)
+        draw = (rng, self.rebound_probability(v_i), self.mean_ejecta(v_i, d0), v_i, m0,
+                *self._rebound_draws(theta0))
         rest = (self.alpha_ej_divisor, self.a, math.sqrt(self.physics.g * self.bed_diameter), self.ejecta_angle,
                 self.phi_spread[0], self.phi_spread[1], self.e_min)
         with deferred_signals():  # the kernels take the Generator: no signal handler inside them
@@ -209,9 +308,11 @@ class SplashKokRenno2009(Params):
         n = e0.size
         D = self.bed_diameter
         # rebound
+        r_mean, r_std, squared, ang_mean = self._rebound_draws(theta0)
         rebounds = rng.random(n) < self.rebound_probability(v_i)
-        alpha_r = np.sqrt(np.clip(self.alpha_r2_mean + self.alpha_r2_std * rng.standard_normal(n), 0.01, 0.999))
-        ang_r = _clipped_exponential(self.rebound_angle, 1.0, 179.0, n, rng)
+        alpha_r = np.clip(r_mean + r_std * rng.standard_normal(n), 0.01, 0.999)
+        alpha_r = np.sqrt(alpha_r) if squared else alpha_r
+        ang_r = _clipped_exponential(ang_mean, 1.0, 179.0, n, rng)
         v_r = alpha_r * v_i
         e_r = np.where(rebounds, 0.5 * m0 * v_r * v_r, 0.0)
         p_r = np.where(rebounds, m0 * v_r, 0.0)
@@ -258,8 +359,10 @@ class SplashKokRenno2009(Params):
 # --------------------------------------------------------------------------
 
 @jit
-def _rebounds(rng, prob, lam, v_i, m0, r2_mean, r2_std, angle_mean):
-    """Per impact: rebound?, alpha_R, rebound angle from the horizontal, rebound energy and momentum, ejecta count."""
+def _rebounds(rng, prob, lam, v_i, m0, r_mean, r_std, squared, angle_mean):
+    """Per impact: rebound?, alpha_R, rebound angle from the horizontal, rebound energy and momentum, ejecta count.
+    alpha_R is the clipped normal number (mean ``r_mean`` of each impact, spread ``r_std``) or, if ``squared``,
+    its square root; the angle is exponential with the impact's mean ``angle_mean``, clipped."""
     n = prob.shape[0]
     rebounds = np.empty(n, dtype=np.bool_)
     alpha_r = np.empty(n)
@@ -270,9 +373,10 @@ def _rebounds(rng, prob, lam, v_i, m0, r2_mean, r2_std, angle_mean):
     for i in range(n):
         rebounds[i] = rng.random() < prob[i]
     for i in range(n):
-        alpha_r[i] = math.sqrt(min(max(r2_mean + r2_std * rng.standard_normal(), 0.01), 0.999))
+        x = min(max(r_mean[i] + r_std * rng.standard_normal(), 0.01), 0.999)
+        alpha_r[i] = math.sqrt(x) if squared else x
     for i in range(n):
-        ang_r[i] = min(max(rng.exponential(angle_mean), 1.0), 179.0)
+        ang_r[i] = min(max(rng.exponential(angle_mean[i]), 1.0), 179.0)
     for i in range(n):
         v_r = alpha_r[i] * v_i[i]
         e_r[i] = 0.5 * m0[i] * v_r * v_r if rebounds[i] else 0.0
@@ -354,10 +458,10 @@ def _ejecta(rng, n_ej, rebounds, alpha_r, ang_r, e_r, p_r, e0, phi0, d0, m0, v_i
 
 
 @jit
-def _impact_dirac(rng, prob, lam, v_i, m0, r2_mean, r2_std, angle_r, e0, phi0, d0, d_bed, m_bed, divisor, a, sgd,
-                  angle_e, spread_lo, spread_hi, e_min):
+def _impact_dirac(rng, prob, lam, v_i, m0, r_mean, r_std, squared, angle_r, e0, phi0, d0, d_bed, m_bed, divisor, a,
+                  sgd, angle_e, spread_lo, spread_hi, e_min):
     """:func:`_rebounds` then :func:`_ejecta` for a bed of one diameter (whose sample draws nothing)."""
-    rebounds, alpha_r, ang_r, e_r, p_r, n_ej = _rebounds(rng, prob, lam, v_i, m0, r2_mean, r2_std, angle_r)
+    rebounds, alpha_r, ang_r, e_r, p_r, n_ej = _rebounds(rng, prob, lam, v_i, m0, r_mean, r_std, squared, angle_r)
     k = n_ej.sum()
     return _ejecta(rng, n_ej, rebounds, alpha_r, ang_r, e_r, p_r, e0, phi0, d0, m0, v_i, np.full(k, d_bed),
                    np.full(k, m_bed), divisor, a, sgd, angle_e, spread_lo, spread_hi, e_min)
