@@ -15,7 +15,11 @@ from trajdb.calibration_data import by_angle
 from trajdb.impact import SplashKokRenno2009
 from trajdb.impact.kokrenno import _clipped_normal_moments
 from trajdb.impact.registry import impact_model_from_mapping
+from trajdb.measurements import DEFAULT_MEASUREMENTS
 from trajdb.physics import particle_mass
+
+needs_data = pytest.mark.skipif(not DEFAULT_MEASUREMENTS.is_file(),
+                                reason="the shared measurements file is not beside this checkout")
 
 D = 2.42e-4
 M = float(particle_mass(D))
@@ -141,6 +145,7 @@ def _synthetic(truth, conditions):
     return obs
 
 
+@needs_data
 def test_the_fit_recovers_known_parameters():
     """Observations made by a known angle-aware model at the measured impact conditions: the fit from the
     defaults finds its parameters, the loss falls to ~0, and the report gives both losses."""
@@ -170,3 +175,44 @@ def test_angle_parameters_need_the_law_on():
     # predict reads each observation's angle
     p = predict(ANGLE, obs)
     assert p[0] > p[1] > p[2]
+
+
+def test_the_angle_preset_says_where_each_splash_value_comes_from():
+    from trajdb.paths import preset_path
+    from trajdb.setup import load_saltation_config
+
+    path = preset_path("calibrated/creyssels242_angle.toml")
+    cfg = load_saltation_config(path)
+    base = load_saltation_config(preset_path("calibrated/creyssels242.toml"))
+    assert cfg.impact.angle_law == "linear" and cfg.flow.feedback == "kok2009"
+    # only the rebound's laws differ from the Q-only preset
+    for name in ("B", "gamma", "a", "alpha_ej_divisor", "ejecta_angle", "diameters"):
+        assert getattr(cfg.impact, name) == getattr(base.impact, name), name
+    assert cfg.entrainment == base.entrainment and cfg.flow == base.flow
+    text = path.read_text()
+    section = text.split("[impact]\n")[1].split("[impact.diameters]")[0]
+    values = [ln for ln in section.splitlines() if "=" in ln and not ln.startswith("model")]
+    assert len(values) == 11
+    for ln in values:
+        assert any(f"({tag}" in ln for tag in ("impacts", "Creyssels", "published")), ln
+    assert "carried over" in text and "NOT refitted" in text and "never used" in text
+    # the fitted law at saltation's impact angles and at steep ones
+    e = cfg.impact.expected(np.full(2, 3.0), theta_i=[10.0, 45.0])["restitution"]
+    assert 0.5 < e[0] < 0.65 and 0.15 < e[1] < 0.3
+
+
+@needs_data
+def test_cli_calibrate_impact_with_the_angle_law(tmp_path, capsys):
+    from trajdb.cli import main
+    from trajdb.io import read_toml
+
+    out = tmp_path / "angle.toml"
+    rc = main(["calibrate-impact", "--angle-law", "linear", "--quantities", "restitution,rebound_angle",
+               "--out", str(out)])
+    assert rc == 0
+    assert "rebound_angle_slope" in capsys.readouterr().out
+    m = impact_model_from_mapping(read_toml(out)["impact"])
+    assert m.angle_law == "linear" and 0.1 < m.e_b < 1.0
+    rc = main(["calibrate-impact", "--model", "thesis", "--angle-law", "linear", "--out", str(tmp_path / "t.toml")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "--angle-law is an option of --model kok_renno_2009" in err and err.count("\n") == 1
