@@ -216,3 +216,49 @@ def test_cli_calibrate_impact_with_the_angle_law(tmp_path, capsys):
     rc = main(["calibrate-impact", "--model", "thesis", "--angle-law", "linear", "--out", str(tmp_path / "t.toml")])
     err = capsys.readouterr().err
     assert rc == 2 and "--angle-law is an option of --model kok_renno_2009" in err and err.count("\n") == 1
+
+
+def _spy(monkeypatch):
+    """Record the impact angles every call of SplashKokRenno2009.impact is given (and call it as it is)."""
+    seen = []
+    original = SplashKokRenno2009.impact
+
+    def impact(self, e0, theta0, phi0, rng, d0=None):
+        seen.append((self.angle_law, np.size(e0)))
+        return original(self, e0, theta0, phi0, rng, d0=d0)
+
+    monkeypatch.setattr(SplashKokRenno2009, "impact", impact)
+    return seen
+
+
+def test_the_des_and_algorithm_1_use_the_law_through_the_model(monkeypatch):
+    """Both simulators call the model's own impact (no copy of its draws), so the law acts in both."""
+    import dataclasses
+    from pathlib import Path
+
+    from trajdb import setup as C
+    from trajdb.paths import preset_path
+    from trajdb.simulate.des import simulate_des
+    from trajdb.simulate.saltation import run_saltation
+
+    from .conftest import ChaoticFlight
+
+    seen = _spy(monkeypatch)
+    root = Path(__file__).resolve().parents[1]
+    des = C.load_des_config(root / "pipelines" / "table53.toml").replace(
+        {"des.t_final": 0.6, "des.t_transient": 0.3, "des.n0": 2})
+    logs = {}
+    for law in ("none", "linear", "linear"):
+        s = dataclasses.replace(des, impact=SplashKokRenno2009(diameters=DiracDiameter(5e-4), angle_law=law))
+        ds = simulate_des(s, ChaoticFlight(), np.random.default_rng(11))
+        logs.setdefault(law, []).append(ds.event_time.values)
+    assert {law for law, _ in seen} == {"none", "linear"} and sum(n for _, n in seen) > 100
+    np.testing.assert_array_equal(*logs["linear"])  # same seed, same run
+    assert not np.array_equal(logs["none"][0], logs["linear"][0])
+    seen.clear()
+    short = {"time.t_final": 0.4, "sampling.t_start": 0.2, "sampling.n_samples": 5}
+    q = {law: run_saltation(preset_path("calibrated/creyssels242_angle.toml"), seed=0, progress=False,
+                            overrides={**short, "impact.angle_law": law}).attrs["Q_total"]
+         for law in ("none", "linear")}
+    assert {law for law, _ in seen} == {"none", "linear"}
+    assert q["none"] != q["linear"]
