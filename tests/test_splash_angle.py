@@ -149,7 +149,7 @@ def _synthetic(truth, conditions):
 def test_the_fit_recovers_known_parameters():
     """Observations made by a known angle-aware model at the measured impact conditions: the fit from the
     defaults finds its parameters, the loss falls to ~0, and the report gives both losses."""
-    fixed = {"angle_law": "linear", "diameters": {"model": "dirac", "d": D}}
+    fixed = {"angle_law": "linear", "gamma": 8.0, "diameters": {"model": "dirac", "d": D}}
     true = {"e_a": 0.78, "e_b": 0.62, "e_spread": 0.12, "rebound_angle_0": 14.0, "rebound_angle_slope": 0.55}
     truth = build_model("kok_renno_2009", true, fixed)
     conditions = sorted({(o.v_i, o.theta_i) for o in load_impact_observations()
@@ -162,6 +162,8 @@ def test_the_fit_recovers_known_parameters():
     assert f"chi-square {r.start_loss:.4g} at the start" in r.markdown()
     text = preset_text(r)
     assert 'angle_law = "linear"' in text and "not used with angle_law = 'linear'" in text
+    assert "gamma = 8.0  # set for the calibration (fixed)" in text  # not "as published": it is not
+    assert "B = 0.96  # Kok & Renno 2009 (as published)" in text
     rows = by_angle(r.observations, r.predicted)
     assert [row["theta_i_deg"] for row in rows] == [10.0, 20.0, 30.0, 45.0]
     assert all(row["n"] > 0 and abs(row["residual"]) < 1e-4 for row in rows)

@@ -323,7 +323,7 @@ def _field_lines(obj, result: CalibrationResult, prefix: str, skip=("diameters",
             why = f"fitted: {v:.4g} +- {result.stderr[key]:.2g} (impact experiments)"
         elif angle and f.name in ("alpha_r2_mean", "alpha_r2_std", "rebound_angle"):
             why = "not used with angle_law = 'linear'"
-        elif result.model_name == "kok_renno_2009" and f.name in KOK_RENNO_2009:
+        elif result.model_name == "kok_renno_2009" and KOK_RENNO_2009.get(f.name, math.nan) == v:
             why = "Kok & Renno 2009 (as published)"
         elif f.name in ANGLE_LAW_DEFAULTS and _has_dotted(result.fixed, key):
             why = "set for the calibration (fixed)"
