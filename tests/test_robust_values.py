@@ -296,9 +296,11 @@ def test_a_build_of_tiny_blocks_is_refused_before_anything_is_made(tmp_path, cap
 
 def test_threads_find_dask_imported_before_they_start():
     """xarray imports dask lazily; two threads doing so at once can see a half-initialised module, so the
-    thread runner imports it before it starts its threads (checked in a fresh interpreter)."""
+    thread runner, where xarray is loaded, imports it before it starts its threads (checked in a fresh
+    interpreter; without xarray it imports nothing: tests/test_robust_build.py)."""
     code = textwrap.dedent("""
         import sys
+        import xarray
         from trajdb.cluster import _Threads
         assert "dask" not in sys.modules
         seen = []

@@ -139,10 +139,13 @@ def cap_processes(workers: int) -> int:
 
 
 def _import_before_threads() -> None:
-    """Import what xarray imports lazily (dask) before tasks run on several threads: two threads making
-    their first xarray objects at once can otherwise see a partially initialised ``dask`` module."""
+    """Where xarray is loaded, import what it imports lazily (dask) before tasks run on several threads:
+    two threads making their first xarray objects at once can otherwise see a partially initialised
+    ``dask`` module.  Without xarray nothing is imported (plain tasks start no dask)."""
     import importlib
 
+    if "xarray" not in sys.modules:
+        return
     for name in ("dask", "dask.array", "dask.base"):
         try:
             importlib.import_module(name)
