@@ -137,7 +137,7 @@ _DES_FEEDBACK_CHILD = textwrap.dedent("""
 _CALIBRATED_CHILD = textwrap.dedent("""
     import json, statistics, time
     from trajdb.simulate.saltation import run_saltation
-    cfg = "pipelines/calibrated/creyssels242.toml"
+    cfg = "pipelines/calibrated/creyssels242_qonly.toml"
     run_saltation(cfg, seed=0, progress=False, overrides={"time.t_final": 0.05, "sampling.t_start": 0.0})
     walls, Q = [], []
     for seed in range(REPEATS):
@@ -202,7 +202,7 @@ def run() -> list[dict]:
     c = _child(_CALIBRATED_CHILD)
     rows.append({"benchmark": "calibrated preset, one Creyssels case (u* = 0.49 m/s, 6 s simulated)", "value": c["wall"],
                  "unit": "s", "target": "seconds (COMSALT: ~8 min a case, published)",
-                 "notes": f"pipelines/calibrated/creyssels242.toml, one core, median of {RUN_REPEATS} seeds; "
+                 "notes": f"pipelines/calibrated/creyssels242_qonly.toml, one core, median of {RUN_REPEATS} seeds; "
                           f"Q_total {c['Q']:.4g} kg/m/s against 0.0316 measured"})
     return rows
 

@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-PRESET = "pipelines/calibrated/creyssels242.toml"
+PRESET = "pipelines/calibrated/creyssels242_qonly.toml"
 N_KERNEL = 200_000
 REPEATS = 7
 SEED = 7

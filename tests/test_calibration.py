@@ -309,11 +309,11 @@ def test_figures_impact_end_to_end(tmp_path):
                      "impact_thesis_speed_aware.md", "impact_thesis_speed_aware.toml"]
 
 
-def test_the_calibrated_preset_says_where_each_splash_value_comes_from():
+def test_the_qonly_preset_says_where_each_splash_value_comes_from():
     from trajdb.paths import preset_path
     from trajdb.setup import load_saltation_config
 
-    path = preset_path("calibrated/creyssels242.toml")
+    path = preset_path("calibrated/creyssels242_qonly.toml")
     cfg = load_saltation_config(path)
     assert cfg.flow.feedback == "kok2009" and cfg.impact.alpha_r2_mean == 0.3617 and cfg.impact.gamma == 8.0
     section = path.read_text().split("[impact]")[1].split("[impact.diameters]")[0]
@@ -326,13 +326,13 @@ def test_the_calibrated_preset_says_where_each_splash_value_comes_from():
 
 @pytest.mark.slow
 @pytest.mark.skipif(not DEFAULT_MEASUREMENTS.is_file(), reason="the shared measurements file is not beside this checkout")
-def test_the_calibrated_preset_meets_creyssels_at_one_ustar():
+def test_the_qonly_preset_meets_creyssels_at_one_ustar():
     from trajdb.measurements import load_flux_datasets
     from trajdb.paths import preset_path
     from trajdb.simulate.saltation import run_saltation
 
     cre = [s for s in load_flux_datasets() if s.label == "Creyssels2009"][0]
-    ds = run_saltation(preset_path("calibrated/creyssels242.toml"), seed=0, progress=False,
+    ds = run_saltation(preset_path("calibrated/creyssels242_qonly.toml"), seed=0, progress=False,
                        overrides={"flow.ustar": float(cre.ustar[3])})
     ratio = ds.attrs["Q_total"] / cre.Q[3]
     assert 1 / 1.5 < ratio < 1.5 and ds.attrs["steady_state"] == 1

@@ -205,7 +205,7 @@ def test_sampling_higher_leaves_the_run_unchanged():
     from trajdb.studies.flux import run_cases
 
     base = {"flow.ustar": 0.41, "time.t_final": 3.0, "sampling.t_start": 1.5}
-    a, b = run_cases("pipelines/calibrated/creyssels242.toml",
+    a, b = run_cases("pipelines/calibrated/creyssels242_qonly.toml",
                      [base, {**base, "sampling.z_max": 0.5, "sampling.n_slices": 250}], 0, 1, False)
     assert a["Q"] == b["Q"] and a["n_airborne"] == b["n_airborne"]
     np.testing.assert_array_equal(a["mass_flux"], b["mass_flux"][: a["mass_flux"].size])

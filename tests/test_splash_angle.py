@@ -185,7 +185,7 @@ def test_the_angle_preset_says_where_each_splash_value_comes_from():
 
     path = preset_path("calibrated/creyssels242_angle.toml")
     cfg = load_saltation_config(path)
-    base = load_saltation_config(preset_path("calibrated/creyssels242.toml"))
+    base = load_saltation_config(preset_path("calibrated/creyssels242_qonly.toml"))
     assert cfg.impact.angle_law == "linear" and cfg.flow.feedback == "kok2009"
     # only the rebound's laws differ from the Q-only preset
     for name in ("B", "gamma", "a", "alpha_ej_divisor", "ejecta_angle", "diameters"):
