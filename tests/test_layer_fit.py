@@ -1,0 +1,83 @@
+"""The calibration on the layer: its loss, its data, and the preset it shipped."""
+
+import math
+
+import numpy as np
+import pytest
+
+from trajdb.measurements import DEFAULT_MEASUREMENTS
+from trajdb.paths import preset_path
+
+needs_data = pytest.mark.skipif(not DEFAULT_MEASUREMENTS.is_file(),
+                                reason="the shared measurements file is not beside this checkout")
+ANGLE = "calibrated/creyssels242_angle.toml"
+
+
+def _exponential_runs(u, q_total, zq, dz=0.002, n=150):
+    """Run summaries whose q(z) is q0 exp(-z / zq) in slices of dz (what the 0-2 cm operator fits exactly)."""
+    z = (np.arange(n) + 0.5) * dz
+    return [{"z": z, "mass_flux": (Q / h) * np.exp(-z / h), "Q": Q, "steady_state": 1, "wall_time": 0.0}
+            for Q, h in zip(q_total, zq)]
+
+
+@needs_data
+def test_the_tunnel_points_are_the_creyssels_calibration_set():
+    from trajdb.studies.layer_fit import tunnel_points
+
+    u, q, zq = tunnel_points()
+    assert u.size == q.size == 6 and np.all(np.diff(u) > 0) and np.all(q > 0)
+    assert zq == pytest.approx(40 * 2.42e-4, rel=0.01)  # Creyssels: zq = 40 d
+
+
+@needs_data
+def test_the_impact_part_is_calibrate_impacts_chi_square():
+    from trajdb.studies.layer_fit import impact_residuals
+
+    r = impact_residuals(preset_path(ANGLE), {})
+    assert r.size == 110 and float(np.sum(r ** 2)) == pytest.approx(393.2, abs=0.1)  # the angle fit's chi-square
+    moved = impact_residuals(preset_path(ANGLE), {"e_a": 0.8})
+    assert float(np.sum(moved ** 2)) > float(np.sum(r ** 2))
+    # the Q-level parameters are not seen by restitution, its spread and the rebound angle
+    np.testing.assert_array_equal(impact_residuals(preset_path(ANGLE), {"gamma": 3.0, "alpha_ej_divisor": 2.5}), r)
+
+
+@needs_data
+def test_the_loss_of_runs_that_match_the_tunnel_is_the_impact_chi_square_alone():
+    from trajdb.studies.layer_fit import SIGMA_LN, evaluate, tunnel_points
+
+    u, q, zq = tunnel_points()
+    exact = evaluate(preset_path(ANGLE), {}, runner=lambda cases: _exponential_runs(u, q, [zq] * 6))
+    np.testing.assert_allclose(exact["Q_ratio"], 1.0, rtol=1e-12)
+    np.testing.assert_allclose(exact["zq_ratio"], 1.0, rtol=1e-9)
+    assert exact["chi2_tunnel"] < 1e-12 and exact["loss"] == pytest.approx(exact["chi2_impact"])
+    assert exact["zq_change"] == pytest.approx(0.0, abs=1e-9)
+    zq_grow = np.linspace(1.0, 1.3, 6) * zq
+    off = evaluate(preset_path(ANGLE), {}, runner=lambda cases: _exponential_runs(u, 1.5 * q, zq_grow))
+    expected = 6 * math.log(1.5) ** 2 / SIGMA_LN ** 2 + float(np.sum(np.log(zq_grow / zq) ** 2)) / SIGMA_LN ** 2
+    assert off["chi2_tunnel"] == pytest.approx(expected, rel=1e-9)
+    assert off["zq_change"] == pytest.approx(0.3, rel=1e-9)
+
+
+@needs_data
+def test_the_runs_get_the_parameters_and_the_overrides():
+    from trajdb.studies.layer_fit import evaluate, tunnel_points
+
+    u, q, zq = tunnel_points()
+    seen = []
+
+    def runner(cases):
+        seen.extend(cases)
+        return _exponential_runs(u, q, [zq] * 6)
+
+    evaluate(preset_path(ANGLE), {"gamma": 5.0}, overrides={"turbulence.model": "langevin"}, runner=runner)
+    assert [c["flow.ustar"] for c in seen] == list(u)
+    assert all(c["impact.gamma"] == 5.0 and c["turbulence.model"] == "langevin" for c in seen)
+
+
+def test_a_run_without_a_fit_is_far_off_not_an_error():
+    from trajdb.studies import layer_fit
+
+    table = layer_fit.fit_table_markdown([{"label": "x", "params": {"gamma": 2.0}, "chi2_impact": 1.0,
+                                           "chi2_tunnel": 2.0, "loss": 3.0, "Q_ratio": np.ones(6),
+                                           "zq_ratio": np.ones(6), "zq_change": 0.1}], ["gamma"])
+    assert "| x | 2 | 1.0 | 2.0 | 3.0 |" in table and "+10 %" in table
