@@ -47,7 +47,7 @@ data/surrogate.nc: pipelines/surrogate.toml | $(STAMP)
 # Figures of Chapters 2, 4 and 5 (Chapter 2 reads the Table 2.1 database; Chapter 5's
 # genealogy and discrete-event studies query the surrogate database), then the wind-feedback
 # studies: steady states over u* and the comparison with ../shared/reference/experiments.json, the
-# impact calibration, and the calibrated preset against the same measurements.
+# impact calibration, and the calibrated preset (and the Q-only one) against the same measurements.
 figures: data/table21.nc data/surrogate.nc | $(STAMP)
 	$(VENV)/bin/trajdb figures chapter2 --database data/table21.nc --out figures/chapter2
 	$(VENV)/bin/trajdb figures chapter4 --out figures/chapter4
@@ -58,6 +58,7 @@ figures: data/table21.nc data/surrogate.nc | $(STAMP)
 	$(VENV)/bin/trajdb figures map --database data/surrogate.nc --out figures/map --workers 2 --quiet
 	$(VENV)/bin/trajdb figures fluxmap --out figures/fluxmap --workers 2 --quiet
 	$(VENV)/bin/trajdb figures validation --config pipelines/calibrated/creyssels242.toml --out figures/validation_calibrated --workers 2 --quiet
+	$(VENV)/bin/trajdb figures validation --config pipelines/calibrated/creyssels242_qonly.toml --out figures/validation_qonly --workers 2 --quiet
 
 clean:
 	rm -rf $(VENV) .pytest_cache .hypothesis

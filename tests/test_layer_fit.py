@@ -74,10 +74,80 @@ def test_the_runs_get_the_parameters_and_the_overrides():
     assert all(c["impact.gamma"] == 5.0 and c["turbulence.model"] == "langevin" for c in seen)
 
 
-def test_a_run_without_a_fit_is_far_off_not_an_error():
+def test_the_table_marks_a_parameter_the_model_lacks():
     from trajdb.studies import layer_fit
 
     table = layer_fit.fit_table_markdown([{"label": "x", "params": {"gamma": 2.0}, "chi2_impact": 1.0,
                                            "chi2_tunnel": 2.0, "loss": 3.0, "Q_ratio": np.ones(6),
-                                           "zq_ratio": np.ones(6), "zq_change": 0.1}], ["gamma"])
-    assert "| x | 2 | 1.0 | 2.0 | 3.0 |" in table and "+10 %" in table
+                                           "zq_ratio": np.ones(6), "zq_change": 0.1}], ["gamma", "e_a"])
+    assert "| x | 2 | - | 1.0 | 2.0 | 3.0 |" in table and "+10 %" in table
+
+
+# --- the preset the fit shipped -------------------------------------------------------------------------------
+
+LAYER = "calibrated/creyssels242.toml"
+FITTED = ("gamma", "alpha_ej_divisor", "ejecta_angle", "e_a")
+
+
+def test_the_layer_preset_says_where_each_value_comes_from():
+    from trajdb.setup import load_saltation_config
+
+    path = preset_path(LAYER)
+    cfg = load_saltation_config(path)
+    assert cfg.turbulence.model == "langevin" and cfg.impact.angle_law == "linear" and cfg.flow.feedback == "kok2009"
+    text = path.read_text()
+    section = text.split("[impact]\n")[1].split("[impact.diameters]")[0]
+    values = [ln for ln in section.splitlines() if "=" in ln and not ln.startswith("model")]
+    assert len(values) == 11
+    for ln in values:
+        assert any(f"({tag}" in ln for tag in ("layer", "impacts", "published")), ln
+    fitted = [ln.split("=")[0].strip() for ln in values if "(layer" in ln]
+    assert sorted(fitted) == sorted(FITTED)
+    assert "never" in text and "Martin & Kok 2017" in text  # the field sets: validation only
+
+
+def test_the_layer_preset_is_the_angle_preset_but_for_the_fitted_values_and_turbulence():
+    from trajdb.setup import load_saltation_config
+
+    layer = load_saltation_config(preset_path(LAYER))
+    angle = load_saltation_config(preset_path(ANGLE))
+    for name in ("B", "a", "e_b", "e_spread", "rebound_angle_0", "rebound_angle_slope", "diameters", "angle_law"):
+        assert getattr(layer.impact, name) == getattr(angle.impact, name), name
+    assert any(getattr(layer.impact, k) != getattr(angle.impact, k) for k in FITTED)
+    assert layer.entrainment == angle.entrainment and layer.flow == angle.flow and layer.time == angle.time
+    assert layer.feedback == angle.feedback and layer.sampling == angle.sampling
+    from trajdb.studies.layer_fit import LAYER_BOUNDS
+
+    for k in FITTED:
+        lo, hi = LAYER_BOUNDS[k]
+        assert lo <= getattr(layer.impact, k) <= hi, k
+
+
+@pytest.mark.slow
+@needs_data
+def test_the_layer_preset_meets_creyssels_at_one_ustar():
+    from trajdb.instruments import OPERATORS, apply_operator
+    from trajdb.simulate.saltation import run_saltation
+    from trajdb.studies.layer_fit import tunnel_points
+
+    u, q, zq = tunnel_points()
+    ds = run_saltation(preset_path(LAYER), seed=0, progress=False, overrides={"flow.ustar": float(u[2])})
+    assert 1 / 1.5 < ds.attrs["Q_total"] / q[2] < 1.5 and ds.attrs["steady_state"] == 1
+    fit = apply_operator(OPERATORS["Creyssels2009"], ds.z.values, ds.mass_flux.values)
+    assert 1 / 1.5 < fit.zq / zq < 1.5
+
+
+@needs_data
+def test_a_run_without_flux_is_far_off_not_an_error():
+    from trajdb.studies.layer_fit import evaluate, tunnel_points
+
+    u, q, zq = tunnel_points()
+
+    def runner(cases):
+        runs = _exponential_runs(u, q, [zq] * 6)
+        runs[0] = {**runs[0], "mass_flux": np.zeros_like(runs[0]["mass_flux"]), "Q": 0.0}
+        return runs
+
+    ev = evaluate(preset_path(ANGLE), {}, runner=runner)
+    assert math.isnan(ev["zq"][0]) and math.isnan(ev["zq_change"])
+    assert ev["chi2_tunnel"] == pytest.approx(2 * 1e6, rel=1e-9)  # ln Q and ln zq of that run: 1e3 each

@@ -85,6 +85,14 @@ def impact_residuals(config, params: Mapping[str, float], observations=None) -> 
     return (pred - np.array([o.value for o in obs])) / np.array([o.sigma for o in obs])
 
 
+def _operator_zq(op, run) -> float:
+    """zq [m] of a run through ``op``; NaN where the operator has too few heights with flux to fit."""
+    try:
+        return apply_operator(op, run["z"], run["mass_flux"]).zq
+    except ValueError:
+        return math.nan
+
+
 def evaluate(config, params: Mapping[str, float], *, seed: int = 0, workers: int = 1,
              overrides: Mapping[str, Any] | None = None, measurements=None,
              runner: Callable[[list], list] | None = None, observations=None) -> dict[str, Any]:
@@ -100,7 +108,7 @@ def evaluate(config, params: Mapping[str, float], *, seed: int = 0, workers: int
     cases = [{**base, "flow.ustar": float(x)} for x in u]
     runs = runner(cases) if runner is not None else run_cases(config, cases, seed, workers, False)
     op = OPERATORS[TUNNEL_SET]
-    zq = np.array([apply_operator(op, r["z"], r["mass_flux"]).zq for r in runs])
+    zq = np.array([_operator_zq(op, r) for r in runs])
     q = np.array([r["Q"] for r in runs])
     q_ratio, zq_ratio = q / q_obs, zq / zq_obs
     r_imp = impact_residuals(config, params, observations)
@@ -136,12 +144,15 @@ def _fmt_ratios(r) -> str:
 
 
 def fit_table_markdown(rows: Sequence[Mapping[str, Any]], free: Sequence[str]) -> str:
-    """A markdown table of evaluations: parameters, losses, per-u* Q and zq ratios and zq's change over u*."""
+    """A markdown table of evaluations: parameters, losses, per-u* Q and zq ratios and zq's change over u*.
+
+    A parameter an evaluation's model does not have (not in its ``params``) is shown as "-".
+    """
     head = ["#", *free, "chi2 impact", "chi2 tunnel", "loss", "Q ratio at the six u*", "zq ratio (0-2 cm)",
             "zq change over u*"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for i, ev in enumerate(rows):
-        cells = [str(ev.get("label", i)), *(f"{ev['params'][k]:.4g}" for k in free),
+        cells = [str(ev.get("label", i)), *(f"{ev['params'][k]:.4g}" if k in ev["params"] else "-" for k in free),
                  f"{ev['chi2_impact']:.1f}", f"{ev['chi2_tunnel']:.1f}", f"{ev['loss']:.1f}",
                  _fmt_ratios(ev["Q_ratio"]), _fmt_ratios(ev["zq_ratio"]), f"{100 * ev['zq_change']:+.0f} %"]
         lines.append("| " + " | ".join(cells) + " |")
