@@ -151,3 +151,23 @@ def test_a_run_without_flux_is_far_off_not_an_error():
     ev = evaluate(preset_path(ANGLE), {}, runner=runner)
     assert math.isnan(ev["zq"][0]) and math.isnan(ev["zq_change"])
     assert ev["chi2_tunnel"] == pytest.approx(2 * 1e6, rel=1e-9)  # ln Q and ln zq of that run: 1e3 each
+
+
+@needs_data
+def test_fit_layer_finds_the_parameter_that_matches_the_tunnel():
+    from trajdb.studies.layer_fit import fit_layer, tunnel_points
+
+    u, q, zq = tunnel_points()
+    gamma = []
+
+    def runner(cases):  # a stand-in for Algorithm 1: Q proportional to gamma, right at gamma = 10
+        g = cases[0]["impact.gamma"]
+        gamma.append(g)
+        return _exponential_runs(u, q * g / 10.0, [zq] * 6)
+
+    out = fit_layer(preset_path(ANGLE), {"gamma": 4.0}, runner=runner, diff_step=1e-3, max_evaluations=30)
+    assert out["best"]["params"]["gamma"] == pytest.approx(10.0, rel=1e-3)
+    assert out["best"]["chi2_tunnel"] < 1e-4 and len(out["history"]) == len(gamma) <= 30
+    assert out["se"]["gamma"] > 0
+    with pytest.raises(ValueError, match="no bounds"):
+        fit_layer(preset_path(ANGLE), {"B": 0.9}, runner=runner)

@@ -20,7 +20,8 @@ a relative uncertainty of :data:`SIGMA_LN` (10 %), so the loss is one
 chi-square.  Every Algorithm 1 run uses the same seed (common random
 numbers), so the loss is a deterministic function of the parameters.
 :func:`layer_residuals` gives the residual vector, :func:`evaluate` one
-evaluation with its per-u* ratios; :func:`fit_table_markdown` writes the
+evaluation with its per-u* ratios, :func:`fit_layer` the search (least squares
+within :data:`LAYER_BOUNDS`); :func:`fit_table_markdown` writes the
 search's table.
 """
 
@@ -37,7 +38,7 @@ from trajdb.measurements import load_flux_datasets
 from trajdb.studies.flux import run_cases
 
 __all__ = ["SIGMA_LN", "IMPACT_QUANTITIES", "TUNNEL_SET", "LAYER_BOUNDS", "tunnel_points", "impact_residuals",
-           "evaluate", "layer_residuals", "fit_table_markdown"]
+           "evaluate", "layer_residuals", "fit_layer", "fit_table_markdown"]
 
 #: Relative uncertainty given to each tunnel Q and zq in the loss (as the impact means' 10 %) [1]
 SIGMA_LN = 0.10
@@ -137,6 +138,35 @@ def layer_residuals(config, free: Sequence[str], fixed: Mapping[str, float] | No
 
     fun.history = history
     return fun
+
+
+def fit_layer(config, start: Mapping[str, float], *, x_scale: Sequence[float] | None = None,
+              diff_step: float = 0.08, max_evaluations: int = 60, **kwargs) -> dict[str, Any]:
+    """Fit the parameters of ``start`` (names of :data:`LAYER_BOUNDS`) by ``scipy.optimize.least_squares``.
+
+    Trust-region reflective within :data:`LAYER_BOUNDS`, forward differences of ``diff_step`` of each
+    value (steps larger than the runs' noise), at most ``max_evaluations`` loss evaluations; ``kwargs``
+    go to :func:`evaluate` (``seed``, ``workers``, ``overrides``, ``runner``).  Returns the best
+    evaluation (``best``), every evaluation (``history``), the standard errors from the Jacobian at
+    the end scaled by the reduced chi-square (``se``; rough where the loss is noisy) and scipy's message.
+    """
+    from scipy.optimize import least_squares
+
+    free = list(start)
+    unknown = sorted(set(free) - set(LAYER_BOUNDS))
+    if unknown:
+        raise ValueError(f"fit_layer: no bounds for {unknown}; allowed: {sorted(LAYER_BOUNDS)}")
+    fun = layer_residuals(config, free, **kwargs)
+    lo, hi = zip(*(LAYER_BOUNDS[k] for k in free))
+    res = least_squares(fun, [float(start[k]) for k in free], bounds=(lo, hi), method="trf",
+                        x_scale=list(x_scale) if x_scale is not None else 1.0, diff_step=diff_step,
+                        max_nfev=max_evaluations)
+    best = min(fun.history, key=lambda e: e["loss"])
+    dof = max(res.fun.size - len(free), 1)
+    with np.errstate(invalid="ignore"):
+        cov = np.linalg.pinv(res.jac.T @ res.jac) * best["loss"] / dof
+    se = dict(zip(free, np.sqrt(np.clip(np.diag(cov), 0.0, None)).tolist()))
+    return {"best": best, "history": fun.history, "se": se, "message": str(res.message)}
 
 
 def _fmt_ratios(r) -> str:
