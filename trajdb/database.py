@@ -405,7 +405,7 @@ def _refuse_nodes(values, path, var, a, bad, what):
                      "values (not used)")
 
 
-def open_database(path, check_values: bool = True) -> xr.Dataset:
+def open_database(path, check_values: bool = True, remember: bool = True) -> xr.Dataset:
     """Open a trajectory database, checking that it is complete, of a known layout and sound.
 
     Returns the (lazily loaded) :class:`xarray.Dataset`; call ``.load()`` to
@@ -416,7 +416,8 @@ def open_database(path, check_values: bool = True) -> xr.Dataset:
     read once per file version: a version found sound is remembered in this process and in the private
     lookup cache folder, :func:`trajdb.lookup_cache.mark_values_checked`), ``FileNotFoundError`` for a
     missing one.
-    ``check_values=False`` leaves the values unchecked.
+    ``check_values=False`` leaves the values unchecked; ``remember=False`` neither reads nor writes the
+    marker of the cache folder (the check is then remembered in this process only).
     """
     path = Path(path)
     if not path.is_file():
@@ -431,13 +432,14 @@ def open_database(path, check_values: bool = True) -> xr.Dataset:
             if check_values:
                 st = os.stat(path)
                 key = (os.path.realpath(path), st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns)
-                if key not in _CHECKED and not lookup_cache.values_checked(path):
+                if key not in _CHECKED and not (remember and lookup_cache.values_checked(path)):
                     import netCDF4  # read apart from ``ds``, which stays lazy (nothing kept in memory)
 
                     with netCDF4.Dataset(path) as nc:
                         nc.set_auto_maskandscale(False)
                         check_database_values(nc, path)
-                    lookup_cache.mark_values_checked(path)
+                    if remember:
+                        lookup_cache.mark_values_checked(path)
                 _CHECKED[key] = True
         except Exception:
             ds.close()

@@ -121,10 +121,10 @@ def _private_folder(folder: Path) -> Path | None:
     return folder
 
 
-def table_path(database) -> Path | None:
-    """The cache file of the packed table of the database at ``database`` (None: cache off or refused).
-
-    Creates the cache folder (private) when it is missing."""
+def _cache_name(database, kind: str, fields: str) -> tuple[Path, str, str] | None:
+    """(folder, who, what) naming a cache entry of the database at ``database``: ``who`` from its real
+    path, ``what`` from ``kind`` and the ``fields`` of its ``os.stat`` (``str.format`` names of
+    ``st``); None when the cache is off or refused (the folder is created private when missing)."""
     folder = cache_dir()
     if folder is None:
         return None
@@ -133,25 +133,24 @@ def table_path(database) -> Path | None:
     if _private_folder(folder) is None:
         return None
     who = hashlib.sha256(str(real).encode()).hexdigest()[:12]
-    what = hashlib.sha256(f"{TABLE_FORMAT}|{st.st_size}|{st.st_mtime_ns}|{st.st_ino}".encode()).hexdigest()[:16]
-    return folder / f"{who}-{what}.npy"
+    what = hashlib.sha256(f"{kind}|{fields.format(st=st)}".encode()).hexdigest()[:16]
+    return folder, who, what
+
+
+def table_path(database) -> Path | None:
+    """The cache file of the packed table of the database at ``database`` (None: cache off or refused).
+
+    Creates the cache folder (private) when it is missing."""
+    name = _cache_name(database, TABLE_FORMAT, "{st.st_size}|{st.st_mtime_ns}|{st.st_ino}")
+    return None if name is None else name[0] / f"{name[1]}-{name[2]}.npy"
 
 
 def _checked_marker(database) -> Path | None:
     """The marker file saying that the values of the database at ``database``, as it is now (real path,
     device, inode, size, modification and change times), were checked; None when the cache is off or
     refused."""
-    folder = cache_dir()
-    if folder is None:
-        return None
-    real = Path(database).resolve()
-    st = real.stat()
-    if _private_folder(folder) is None:
-        return None
-    who = hashlib.sha256(str(real).encode()).hexdigest()[:12]
-    what = hashlib.sha256(f"values|{st.st_dev}|{st.st_ino}|{st.st_size}|{st.st_mtime_ns}|"
-                          f"{st.st_ctime_ns}".encode()).hexdigest()[:16]
-    return folder / f"checked-{who}-{what}"
+    name = _cache_name(database, "values", "{st.st_dev}|{st.st_ino}|{st.st_size}|{st.st_mtime_ns}|{st.st_ctime_ns}")
+    return None if name is None else name[0] / f"checked-{name[1]}-{name[2]}"
 
 
 def values_checked(database) -> bool:

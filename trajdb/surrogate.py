@@ -140,7 +140,7 @@ class TrajectoryLookup:
         self.table_source = "built in memory"
         if isinstance(database, (str, Path)):
             self.path = str(database)
-            with open_database(database) as ds:
+            with open_database(database, remember=cache) as ds:
                 # the packed table from the cache (checked, read into private memory) when it is there:
                 # then only the coordinates, attributes and status are read from the file
                 cache_file = lookup_cache.table_path(database) if cache else None
