@@ -18,6 +18,8 @@ import xarray as xr
 from trajdb import io, lookup_cache
 from trajdb.surrogate import TrajectoryLookup
 
+from .test_lookup_cache import _queries as lookup_queries
+
 
 @pytest.fixture
 def cache(tmp_path, monkeypatch):
@@ -34,12 +36,8 @@ def victim(tmp_path):
     return v
 
 
-def _queries(lk, n=2000, seed=3):
-    rng = np.random.default_rng(seed)
-    r = lk.ranges()
-    return {"e1": np.exp(rng.uniform(*np.log(r["e1"]), n)), "theta1": rng.uniform(*r["theta1"], n),
-            "phi1": rng.uniform(-90, 90, n), "d": rng.uniform(*r["d"], n), "ustar": rng.uniform(*r["ustar"], n),
-            "z0": np.full(n, r["z0"][0])}
+def _queries(lk):
+    return lookup_queries(lk, 2000, 3)
 
 
 def _same(a, b):

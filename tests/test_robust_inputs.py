@@ -11,26 +11,10 @@ import pytest
 import trajdb
 from trajdb.setup import load_setup, parse_assignments
 
+from .cli_helpers import one_line_error, run
+
 ROOT = Path(__file__).resolve().parents[1]
 DEPTH = 5000
-
-
-def run(capsys, *args):
-    """``trajdb ARGS`` in this process (the entry point of ``python -m trajdb.cli``): (exit code, stderr)."""
-    from trajdb.cli import main
-
-    capsys.readouterr()
-    rc = main(list(args))
-    return rc, capsys.readouterr().err
-
-
-def _one_line_error(result, *fragments):
-    rc, err = result
-    assert rc == 2, err[-2000:]
-    assert err.count("\n") == 1 and err.startswith("trajdb: error: "), err[-2000:]
-    assert "Traceback" not in err
-    for f in fragments:
-        assert f in err, (f, err)
 
 
 # --------------------------------------------------------------------------
@@ -56,7 +40,7 @@ def test_deeply_nested_setup_is_a_value_error_naming_the_file(tmp_path, kind):
 def test_deeply_nested_setup_on_the_command_line_is_one_line_exit_2(tmp_path, capsys):
     path = tmp_path / "deep.toml"
     path.write_text(DEEP["dotted_table"])
-    _one_line_error(run(capsys, "saltation", "--config", str(path)), str(path), "nested too deeply")
+    one_line_error(run(capsys, "saltation", "--config", str(path)), str(path), "nested too deeply")
 
 
 # --------------------------------------------------------------------------
@@ -107,7 +91,7 @@ def test_integrate_command_refuses_implausible_ustar_and_z0(capsys):
     args = [a for k, v in POINT.items() for a in (f"--{k}", str(v))]
     args[args.index("--ustar") + 1] = "1e6"
     args[args.index("--z0") + 1] = "10"
-    _one_line_error(run(capsys, "integrate", *args), "ustar = 1000000.0", "[0, 10] m s-1")
+    one_line_error(run(capsys, "integrate", *args), "ustar = 1000000.0", "[0, 10] m s-1")
 
 
 # --------------------------------------------------------------------------
@@ -131,7 +115,7 @@ def test_sweep_command_per_run_refuses_existing_case_files(tmp_path, capsys):
     (tmp_path / "fig5_22_case000.nc").write_bytes(b"keep me")
     r = run(capsys, "sweep", "--config", "sweeps/fig5_22", "--out", str(tmp_path), "--per-run", "--quiet",
             "--database", str(tmp_path / "missing.nc"))
-    _one_line_error(r, "fig5_22_case000.nc", "--overwrite")
+    one_line_error(r, "fig5_22_case000.nc", "--overwrite")
     assert (tmp_path / "fig5_22_case000.nc").read_bytes() == b"keep me"
 
 

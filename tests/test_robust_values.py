@@ -16,27 +16,11 @@ from trajdb.database import (MAX_SMALL_BLOCKS, MIN_TRAJECTORIES_PER_BLOCK, build
                              open_database)
 from trajdb.grid import GridSpec, load_grid
 
+from .cli_helpers import one_line_error, run
+
 ROOT = Path(__file__).resolve().parents[1]
 TINY = dict(e1=(1e-8, 1e-7, 1e-6), theta1=(30.0, 60.0), phi1=(0.0,), d=(3e-4, 5e-4), ustar=(0.4, 0.5),
             z0=(1e-3,), name="tiny")
-
-
-def run(capsys, *args):
-    """``trajdb ARGS`` in this process: (exit code, stderr)."""
-    from trajdb.cli import main
-
-    capsys.readouterr()
-    rc = main(list(args))
-    return rc, capsys.readouterr().err
-
-
-def _one_line_error(result, *fragments):
-    rc, err = result
-    assert rc == 2, err[-2000:]
-    assert err.count("\n") == 1 and err.startswith("trajdb: error: "), err[-2000:]
-    assert "Traceback" not in err
-    for f in fragments:
-        assert f in err, (f, err)
 
 
 @pytest.fixture(scope="module")
@@ -136,7 +120,7 @@ def test_a_sound_version_is_remembered_across_processes_and_an_edit_is_checked_a
 
 def test_the_lookup_on_the_command_line_refuses_the_database_in_one_line(tiny_database, tmp_path, capsys):
     path = _edited(tiny_database, tmp_path, "e0", np.nan)
-    _one_line_error(run(capsys, "query", "--database", str(path), "--e1", "1e-7", "--theta1", "30", "--phi1", "0",
+    one_line_error(run(capsys, "query", "--database", str(path), "--e1", "1e-7", "--theta1", "30", "--phi1", "0",
                         "--d", "5e-4", "--ustar", "0.4", "--z0", "1e-3"),
                     str(path), "variable e0 has a non-finite value", "allowed: status 0 (landed)")
 
@@ -289,7 +273,7 @@ def test_a_build_of_tiny_blocks_is_refused_before_anything_is_made(tmp_path, cap
     assert list(tmp_path.iterdir()) == []
     grid = tmp_path / "grid.toml"
     grid.write_text(_grid(300, 300, 5, 5).to_toml())
-    _one_line_error(run(capsys, "build", "--grid", str(grid), "--out", str(out), "--quiet"),
+    one_line_error(run(capsys, "build", "--grid", str(grid), "--out", str(out), "--quiet"),
                     "90,000 blocks", "at least 100 e1 x theta1 x phi1 nodes per block")
     assert list(tmp_path.iterdir()) == [grid]
 
