@@ -111,6 +111,17 @@ THESIS_RULE = TimeStepRule()
 # --------------------------------------------------------------------------
 
 @jit
+def unlanded(out, z_max, n_time, max_steps, n_max):
+    """Fill ``out`` (9,) for a flight that did not land: NaN outputs but ``z_max``, the status (not landed
+    within ``max_steps``, or a step failure) and ``n_max`` steps."""
+    for k in range(7):
+        out[k] = np.nan
+    out[6] = z_max
+    out[7] = NOT_LANDED if n_time <= max_steps else STEP_FAILURE
+    out[8] = n_max
+
+
+@jit
 def newmark_one(x, y, z, vx, vy, vz, d, ustar, z0, wind, dt, kdrag, nu, kappa, g, t_max, max_steps, out):
     """Integrate one grain from (x, y, z, v) until it reaches z <= 0.
 
@@ -140,11 +151,7 @@ def newmark_one(x, y, z, vx, vy, vz, d, ustar, z0, wind, dt, kdrag, nu, kappa, g
         x, y, z, vx, vy, vz, ax, ay, az = x1, y1, z1, vx1, vy1, vz1, ax1, ay1, az1
         if z > z_max:
             z_max = z
-    for k in range(7):
-        out[k] = np.nan
-    out[6] = z_max
-    out[7] = NOT_LANDED if n_time <= max_steps else STEP_FAILURE
-    out[8] = n_max
+    unlanded(out, z_max, n_time, max_steps, n_max)
 
 
 def _batch(state, d, ustar, z0, wind, dt, kdrag, nu, kappa, g, t_max, max_steps):

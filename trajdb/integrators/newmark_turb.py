@@ -19,7 +19,7 @@ import math
 import numpy as np
 
 from trajdb._jit import jit
-from trajdb.integrators.newmark import LANDED, NOT_LANDED, PATH_CAP, STEP_FAILURE
+from trajdb.integrators.newmark import LANDED, PATH_CAP, unlanded
 from trajdb.integrators.newmark_step import hermite_apex, impact_in_step_seen, newmark_step_seen, start_seen
 from trajdb.physics import wind_state_kernel
 from trajdb.turbulence import fluctuation_seen, normal_pair
@@ -66,11 +66,7 @@ def newmark_one_turb(x, y, z, vx, vy, vz, d, ustar, z0, wind, dt, kdrag, nu, kap
         x, y, z, vx, vy, vz, ax, ay, az, au, aw = x1, y1, z1, vx1, vy1, vz1, ax1, ay1, az1, au1, aw1
         if z > z_max:
             z_max = z
-    for k in range(7):
-        out[k] = np.nan
-    out[6] = z_max
-    out[7] = NOT_LANDED if n_time <= max_steps else STEP_FAILURE
-    out[8] = n_max
+    unlanded(out, z_max, n_time, max_steps, n_max)
 
 
 @jit
