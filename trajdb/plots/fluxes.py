@@ -112,6 +112,23 @@ def fig_zq_measured(comp: xr.Dataset, views: xr.Dataset | None = None) -> Figure
     return fig
 
 
+def _label(ax, xlabel: str, ylabel: str, title: str) -> None:
+    """One panel of a per-data-set grid: axis labels, title, grid and legend."""
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title, fontsize=8)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=5)
+
+
+def _finish(fig: Figure, axes, used: int, title: str) -> Figure:
+    """Hide the panels of ``axes`` past the ``used`` first ones and give ``fig`` its title."""
+    for ax in axes[used:]:
+        ax.set_axis_off()
+    fig.suptitle(title, fontsize=9)
+    return fig
+
+
 def _grid(n):
     ncol = min(4, n)
     nrow = int(np.ceil(n / ncol))
@@ -146,16 +163,9 @@ def fig_q_profiles(comp: xr.Dataset, spans: Mapping[str, tuple], measured: Mappi
         for h in sensors:
             ax.axhline(h * 100, color="tab:orange", lw=0.8)
         ax.set_ylim(0, max(hi * 100 * 1.15, 10.0))
-        ax.set_xlabel("q [kg m-2 s-1]")
-        ax.set_ylabel("z [cm]")
-        ax.set_title(str(name), fontsize=8)
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=5)
-    for ax in axes[len(names):]:
-        ax.set_axis_off()
-    fig.suptitle("q(z): Algorithm 1 (lines, one per measured u*) and the data;\nshaded: the heights the "
-                 "experiment sampled", fontsize=9)
-    return fig
+        _label(ax, "q [kg m-2 s-1]", "z [cm]", str(name))
+    return _finish(fig, axes, len(names), "q(z): Algorithm 1 (lines, one per measured u*) and the data;\nshaded: "
+                   "the heights the experiment sampled")
 
 
 def fig_zq_operators(views: xr.Dataset) -> Figure:
@@ -177,17 +187,10 @@ def fig_zq_operators(views: xr.Dataset) -> Figure:
                         label=f"model: {op}", **st)
         m = sel & (views.kind.values == "operator")
         ax.plot(views.ustar.values[m], views.zq_measured.values[m] * 1e3, "s", color="k", ms=4, label="measured")
-        ax.set_xlabel("u* [m s-1]")
-        ax.set_ylabel("zq [mm]")
         ax.set_ylim(bottom=0)
-        ax.set_title(f"{name} ({views.role.values[sel][0]})", fontsize=8)
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=5)
-    for ax in axes[len(names):]:
-        ax.set_axis_off()
-    fig.suptitle("zq(u*) as each experiment measured it:\nmodel through the set's measurement operator, "
-                 "measured (black)", fontsize=9)
-    return fig
+        _label(ax, "u* [m s-1]", "zq [mm]", f"{name} ({views.role.values[sel][0]})")
+    return _finish(fig, axes, len(names), "zq(u*) as each experiment measured it:\nmodel through the set's "
+                   "measurement operator, measured (black)")
 
 
 def fig_sweep(sweeps: Mapping[str, xr.Dataset], ustar_it: Mapping[str, float]) -> Figure:
