@@ -38,6 +38,30 @@ def _cpu_of(procs) -> float:
     return total
 
 
+def timeline_summary(ds) -> dict:
+    """Where the workers' time went, from the map's task timeline (trajdb.studies.flux_map_tasks): per worker
+    process its busy time (sum of its tasks' wall), CPU-s, first start and last end [s after the tasks were handed
+    out]; the first task's start on each worker (process start, imports and numba loads happen before and in it),
+    and the tasks' rows."""
+    rows = json.loads(ds.attrs["task_timeline"])
+    per = {}
+    for name, pid, t0, t1, cpu in rows:
+        w = per.setdefault(pid, {"busy_s": 0.0, "cpu_s": 0.0, "first_start_s": t0, "last_end_s": t1, "tasks": 0})
+        w["busy_s"] += t1 - t0
+        w["cpu_s"] += cpu
+        w["first_start_s"], w["last_end_s"] = min(w["first_start_s"], t0), max(w["last_end_s"], t1)
+        w["tasks"] += 1
+    groups = {}
+    for name, pid, t0, t1, cpu in rows:
+        g = groups.setdefault(name.split(" d=")[0], [0.0, 0.0, 0])
+        g[0] += t1 - t0
+        g[1] += cpu
+        g[2] += 1
+    return {"workers_timeline": {str(k): {kk: round(vv, 2) for kk, vv in v.items()} for k, v in per.items()},
+            "groups_wall_cpu_n": {k: [round(v[0], 1), round(v[1], 1), v[2]] for k, v in groups.items()},
+            "timeline": rows}
+
+
 def one_map(workers: int, seed: int, nc: str | None) -> dict:
     import psutil
 
@@ -48,7 +72,9 @@ def one_map(workers: int, seed: int, nc: str | None) -> dict:
     load0 = os.getloadavg()
     cpu_self0 = _cpu_of([me])
     with tempfile.TemporaryDirectory(prefix="bench_flux_map_") as tmp:
+        t_start = time.perf_counter()
         with local_cluster(workers) as (address, note):
+            wall_cluster_start = time.perf_counter() - t_start
             kids = me.children(recursive=True)
             cpu_kids0 = _cpu_of(kids)
             t = time.perf_counter()
@@ -62,6 +88,7 @@ def one_map(workers: int, seed: int, nc: str | None) -> dict:
     held = ds["role_alg1"].values == 1
     ratios = ds["Q_ratio"].values[:, held]
     return {"wall_s": round(wall, 2), "cpu_workers_s": round(cpu_kids, 1), "cpu_client_s": round(cpu_self, 1),
+            "wall_cluster_start_s": round(wall_cluster_start, 2), **timeline_summary(ds),
             "load_before": [round(x, 2) for x in load0], "load_after": [round(x, 2) for x in os.getloadavg()],
             "sum_wall_family_s": round(float(ds["wall_family"].sum()), 1),
             "sum_wall_des_s": round(float(ds["wall_des"].sum()), 1),
@@ -72,6 +99,9 @@ def one_map(workers: int, seed: int, nc: str | None) -> dict:
             "shape_iterations": int(ds["shape_iterations"].sum()),
             "shape_converged": int(ds["shape_converged"].sum()), "cells": int(ds["Q"].size),
             "held_out_ratios": [[round(float(r), 4) for r in row] for row in ratios],
+            "held_out_ratio_se": [[round(float(r), 4) for r in row] for row in ds["Q_ratio_se"].values[:, held]],
+            "alg1_rel_se": [[round(float(r), 4) for r in row]
+                            for row in (ds["Q_se_alg1"] / ds["Q_alg1"]).values[:, held]],
             "held_out_median": ds.attrs["held_out_Q_ratio_median"],
             "held_out_range": ds.attrs["held_out_Q_ratio_range"], "cluster": note}
 

@@ -199,3 +199,29 @@ def test_des_shaped_map_cells_are_their_own_iterations_and_alg1_only_checks(tmp_
                                                  axes=QUICK_AXES, state_step=0.3, des_seed=[3, 0, 1])
     assert ds.Q.sel(ustar=0.6).item() == alone.attrs["Q"] and ds.shape_iterations.sel(ustar=0.6).item() == len(hist)
     assert np.isfinite(ds.Q_ratio.values).all()
+
+
+def test_batch_mean_error_is_the_spread_of_the_batch_means_and_the_error_of_iid_means():
+    from trajdb.studies.flux_map_tasks import batch_mean_se
+
+    x = np.repeat(np.arange(1.0, 11.0), 7)  # batch means 1..10 exactly
+    assert batch_mean_se(x, 10) == pytest.approx(np.std(np.arange(1.0, 11.0), ddof=1) / math.sqrt(10), rel=1e-12)
+    assert math.isnan(batch_mean_se(np.ones(15), 10))  # fewer than 2 values a batch
+    # iid values: E[se^2] = sigma^2 / n; 400 series of 2000, the mean of se^2 has a relative MC error of
+    # sqrt(2 / 9 / 400) = 2.4 % (10 batches: se^2 is sigma^2 / n x chi2(9) / 9): 4 errors allowed
+    rng = np.random.default_rng(5)
+    se2 = np.array([batch_mean_se(rng.normal(0.0, 2.0, 2000)) ** 2 for _ in range(400)])
+    assert abs(se2.mean() / (4.0 / 2000) - 1.0) < 4 * math.sqrt(2 / 9 / 400)
+
+
+def test_the_map_keeps_every_task_on_its_timeline_and_the_errors_of_both_paths(small_map):
+    m, _ = small_map
+    rows = json.loads(m.attrs["task_timeline"])
+    assert sorted(r[0] for r in rows) == ["alg1 d=0.0003 u*=0.45", "alg1 d=0.0003 u*=0.6",
+                                          "cell d=0.0003 u*=0.45", "cell d=0.0003 u*=0.6"]
+    assert all(r[2] >= 0 and r[3] >= r[2] and r[4] >= 0 for r in rows)
+    for v in ("Q_se", "Q_se_alg1"):
+        q = m["Q" if v == "Q_se" else "Q_alg1"].values
+        assert np.all((m[v].values > 0) & (m[v].values < 0.1 * q))
+    rel = np.hypot(m.Q_se_alg1 / m.Q_alg1, m.Q_se.sel(ustar=m.ustar_alg1.values).values / m.Q_des_at_alg1)
+    np.testing.assert_allclose(m.Q_ratio_se, m.Q_ratio * rel, rtol=1e-12)

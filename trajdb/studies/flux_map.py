@@ -64,7 +64,6 @@ import hashlib
 import json
 import logging
 import math
-import os
 import time
 from pathlib import Path
 from typing import Any, Mapping
@@ -72,8 +71,8 @@ from typing import Any, Mapping
 import numpy as np
 import xarray as xr
 
-from trajdb.io import atomic_path
 from trajdb.setup import load_saltation_config
+from trajdb.studies.flux_map_tasks import alg1_task, cell_task, chain_task
 from trajdb.studies.lookup_feedback import FAMILY_RTOL, MAP_AXES, STATE_STEP  # noqa: F401 (their home)
 
 __all__ = ["flux_map", "DEFAULT_D", "DEFAULT_USTAR", "REFERENCE_USTAR", "CHECK_USTAR", "MAP_AXES", "STATE_STEP",
@@ -110,92 +109,11 @@ def interpolate_shape(ustar: float, ref_ustar, ref_shapes) -> np.ndarray:
     return (1.0 - w) * ref_shapes[k] + w * ref_shapes[k + 1]
 
 
-_ALG1_KEEP = ("Q", "n_airborne", "ustar_surface", "steady_state", "stop_reason", "wall_time", "level", "tau_p")
-
-
 def _alg1_file(root: Path, config, overrides, seed) -> Path:
     """Where the summary of the Algorithm 1 run of (setup, seed) is kept: named by a hash of the whole setup."""
     toml = load_saltation_config(config, overrides).toml
     digest = hashlib.sha256(f"{toml}|seed={int(seed)}".encode()).hexdigest()[:16]
     return root / "alg1" / f"{digest}.npz"
-
-
-def _alg1_task(config, overrides, seed, cache_file):
-    """The summary of one Algorithm 1 run (read back from ``cache_file`` when a run of this setup and seed is
-    kept there; written there otherwise)."""
-    from trajdb.studies.flux import _one_run
-
-    cache_file = Path(cache_file)
-    if cache_file.is_file():
-        try:
-            with np.load(cache_file, allow_pickle=False) as z:
-                out = {k: (str(z[k]) if k == "stop_reason" else z[k] if z[k].ndim else float(z[k]))
-                       for k in _ALG1_KEEP}
-            out["reused"] = 1
-            return out
-        except (OSError, ValueError, KeyError):
-            pass  # damaged: run again
-    s = _one_run(config, overrides, seed)
-    out = {k: s[k] for k in _ALG1_KEEP}
-    tmp = atomic_path(cache_file)
-    try:
-        with open(tmp, "wb") as f:  # a file object: savez adds no suffix
-            np.savez(f, **{k: np.asarray(v) for k, v in out.items()})
-        os.replace(tmp, cache_file)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    out["reused"] = 0
-    return out
-
-
-def _cell_task(config, overrides, ustar, family_doc, folder, axes, rtol, seed_key, des_times):
-    """Build (or reuse) the cell's family, run the DES with feedback on it; a summary."""
-    from trajdb.family import WindFamily, family_lookup
-    from trajdb.simulate.des_feedback import simulate_des_feedback
-    from trajdb.studies.lookup_feedback import des_setup_from_saltation
-
-    folder = Path(folder)
-    t = time.perf_counter()
-    lookup, reused = family_lookup(WindFamily.from_json(family_doc), folder, axes, rtol=rtol)
-    wall_family = time.perf_counter() - t
-    setup = des_setup_from_saltation(config, ustar=ustar, family_folder=folder, overrides=overrides,
-                                     t_final=des_times[0], t_transient=des_times[1])
-    ds = simulate_des_feedback(setup, lookup, np.random.default_rng(list(seed_key)))
-    a = ds.attrs
-    return {"Q": float(a["Q"]), "mean_N": float(a["mean_N"]), "ustar_surface": float(a["ustar_surface"]),
-            "steady_state": int(a["steady_state"]), "stop_reason": str(a["stop_reason"]),
-            "n_impacts": int(a["n_impacts"]), "wall_des": float(a["wall_time_s"]), "wall_family": wall_family,
-            "family_reused": int(reused)}
-
-
-def _chain_task(config, overrides, ustars, root, axes, rtol, state_step, seed, i):
-    """``shape = "des"``: the cells of one d along u*, from the highest down, each cell's shape iterated to
-    self-consistency on its own DES (:func:`trajdb.studies.family_shape.self_consistent_family`), starting
-    from the converged shape of the cell above it (the first cell: the closed-form start, with the coarse
-    stage); {j: summary}."""
-    import json as _json
-
-    from trajdb.studies.family_shape import MAX_COARSE, self_consistent_family
-
-    out, start = {}, None
-    for j in sorted(range(len(ustars)), key=lambda k: -ustars[k]):
-        t = time.perf_counter()
-        folder, ds, hist = self_consistent_family(config, ustars[j], root, overrides=overrides, seed=int(seed),
-                                                  axes=axes, rtol=rtol, state_step=state_step, start=start,
-                                                  max_coarse=MAX_COARSE if start is None else 0,
-                                                  des_seed=[int(seed), i, j])
-        a = ds.attrs
-        out[j] = {"Q": float(a["Q"]), "mean_N": float(a["mean_N"]), "ustar_surface": float(a["ustar_surface"]),
-                  "steady_state": int(a["steady_state"]), "stop_reason": str(a["stop_reason"]),
-                  "n_impacts": int(a["n_impacts"]), "wall_des": float(a["wall_time_s"]),
-                  "wall_family": time.perf_counter() - t - float(a["wall_time_s"]),
-                  "family_reused": int(all(h["family_reused"] for h in hist)), "folder": str(folder),
-                  "shape_iterations": len(hist), "shape_converged": int(hist[-1]["converged"]),
-                  **{f"wall_shape_{k}": float(sum(h[f"wall_{k}"] for h in hist)) for k in ("family", "des", "flights")}}
-        if not hist[-1]["no_saltation"]:
-            start = np.asarray(_json.loads((folder / "family.json").read_text())["shape"])
-    return out
 
 
 def _run_tasks(tasks, runner, stop, desc: str, progress: bool, keep_phase: bool = False) -> tuple[dict, float]:
@@ -230,7 +148,7 @@ def flux_map(config="feedback/quartz242", diameters=DEFAULT_D, ustars=DEFAULT_US
     time.t_final and sampling.t_start, as Algorithm 1's).  ``shape = "des"``: no Algorithm 1 run shapes
     a family; each cell's shape is iterated to self-consistency on its own DES, in one task per d
     along u* from the highest down, each cell starting from the shape of the cell above
-    (:func:`_chain_task`); Algorithm 1 runs only at ``check_ustar``, all held out.
+    (:func:`trajdb.studies.flux_map_tasks.chain_task`); Algorithm 1 runs only at ``check_ustar``, all held out.
     Returns a Dataset over (d, ustar) — ``Q``, ``mean_N``, ``ustar_surface``,
     ``steady``, the wall times of each cell's family and DES — and over
     (d, ustar_alg1) the Algorithm 1 runs (``Q_alg1``, ``steady_alg1``,
@@ -272,15 +190,16 @@ def flux_map(config="feedback/quartz242", diameters=DEFAULT_D, ustars=DEFAULT_US
     refs, checks = tuple(float(u) for u in reference_ustar), tuple(float(u) for u in check_ustar)
     alg1_u = tuple(sorted(set(refs) | set(checks)))
     runner = make_runner(scheduler, workers)
+    t_map = time.time()
     try:
         with interrupt_flag() as stop:
-            a_tasks = [(("alg1", i, j), _alg1_task, (config, {**per_d[d], "flow.ustar": u}, seed,
+            a_tasks = [(("alg1", i, j), alg1_task, (config, {**per_d[d], "flow.ustar": u}, seed,
                                                      str(_alg1_file(root, config, {**per_d[d], "flow.ustar": u},
                                                                     seed))))
                        for i, d in enumerate(diameters) for j, u in enumerate(alg1_u)]
             c_tasks, fams = [], {}
             if shape == "des":  # no shape needs Algorithm 1: its held-out runs share one pool with the chains
-                d_tasks = [(("chain", i), _chain_task, (config, per_d[d], ustars, str(root), axes, family_rtol,
+                d_tasks = [(("chain", i), chain_task, (config, per_d[d], ustars, str(root), axes, family_rtol,
                                                          state_step, seed, i)) for i, d in enumerate(diameters)]
                 both, wall_alg1 = _run_tasks(d_tasks + a_tasks, runner, stop, "DES chains (one per d) and "
                                              "held-out Algorithm 1 runs", progress, keep_phase=True)
@@ -307,7 +226,7 @@ def flux_map(config="feedback/quartz242", diameters=DEFAULT_D, ustars=DEFAULT_US
                                f"from Algorithm 1 at u* = {[alg1_u[k] for k in ok]} m/s")
                     folder = family_folder(root, fam, axes, family_rtol)
                     fams[(i, j)] = folder
-                    c_tasks.append((("cell", i, j), _cell_task, (config, per_d[d], u, fam.to_json(), str(folder), axes,
+                    c_tasks.append((("cell", i, j), cell_task, (config, per_d[d], u, fam.to_json(), str(folder), axes,
                                                          family_rtol, (int(seed), i, j), tuple(des_times))))
             if shape == "alg1":
                 cells, wall_cells = _run_tasks(c_tasks, runner, stop, "DES cells", progress)
@@ -315,6 +234,7 @@ def flux_map(config="feedback/quartz242", diameters=DEFAULT_D, ustars=DEFAULT_US
         runner.close()
     out = _assemble(config, diameters, ustars, alg1_u, refs, alg1, cells, cfgs, fams, axes, state_step,
                      wall_alg1, wall_cells, seed, threshold_shao_lu, overlapped=shape == "des")
+    out.attrs["task_timeline"] = _timeline(t_map, diameters, ustars, alg1_u, alg1, cells, chained=shape == "des")
     out.attrs["family_rtol"] = float(family_rtol)
     out.attrs["family_shape"] = ("Algorithm 1's steady tau_p at the reference u*, interpolated in u*" if shape == "alg1"
                                  else "iterated to self-consistency on each cell's DES (no Algorithm 1; "
@@ -350,12 +270,15 @@ def _assemble(config, diameters, ustars, alg1_u, refs, alg1, cells, cfgs, fams, 
     # the map's column of each Algorithm 1 u* (where it is on the map's grid)
     col = {j: k for j, u in enumerate(alg1_u) for k, v in enumerate(ustars) if math.isclose(v, u, rel_tol=1e-9)}
     q_at = np.full((nd, na), np.nan)  # the DES's Q at the Algorithm 1 cells
+    q_se_at = np.full((nd, na), np.nan)
     steady_at = np.zeros((nd, na), bool)
     for j, k in col.items():
         q_at[:, j] = q[:, k]
+        q_se_at[:, j] = grid("Q_se")[:, k]
         steady_at[:, j] = grid("steady_state")[:, k] == 1
     with np.errstate(divide="ignore", invalid="ignore"):
         ratio = np.where(q_alg1 > 0, q_at / q_alg1, np.nan)
+        rel_se = np.hypot(q_se_at / q_at, agrid("Q_se") / q_alg1)
     u_ft = np.array([float(threshold_shao_lu(cfgs[d].bed.bounds()[0], physics=cfgs[d].physics)) for d in diameters])
     data = {
         "Q": (dims, q, {"units": "kg m-1 s-1", "long_name": "steady horizontal mass flux Q, DES with feedback"}),
@@ -380,6 +303,12 @@ def _assemble(config, diameters, ustars, alg1_u, refs, alg1, cells, cfgs, fams, 
         "wall_alg1": (adims, agrid("wall_time"), {"units": "s", "long_name": "wall time of the Algorithm 1 run"}),
         "Q_des_at_alg1": (adims, q_at, {"units": "kg m-1 s-1", "long_name": "Q of the DES at the Algorithm 1 cells"}),
         "Q_ratio": (adims, ratio, {"units": "1", "long_name": "Q of the DES / Q of Algorithm 1"}),
+        "Q_se": (dims, grid("Q_se"), {"units": "kg m-1 s-1", "long_name": "Monte Carlo standard error of Q (DES), "
+                                      "Q x the batch-mean error of mean N / mean N (trajdb.studies.flux_map_tasks)"}),
+        "Q_se_alg1": (adims, agrid("Q_se"), {"units": "kg m-1 s-1", "long_name": "Monte Carlo standard error of "
+                                             "Q of Algorithm 1, batch means of its flux series"}),
+        "Q_ratio_se": (adims, ratio * rel_se,
+                       {"units": "1", "long_name": "standard error of Q_ratio (both errors, independent runs)"}),
         "ustar_ft": ("d", u_ft, {"units": "m s-1", "long_name": "fluid threshold of Shao & Lu, Eq. (1.3)"}),
     }
     role = np.array([0 if u in refs else 1 for u in alg1_u], np.int8)
@@ -401,6 +330,7 @@ def _assemble(config, diameters, ustars, alg1_u, refs, alg1, cells, cfgs, fams, 
         ratios[f"{name}_Q_ratio_median"] = round(float(np.median(ratio[m])), 4) if m.any() else float("nan")
         ratios[f"{name}_Q_ratio_range"] = (json.dumps([round(float(ratio[m].min()), 4),
                                                        round(float(ratio[m].max()), 4)]) if m.any() else "[]")
+        ratios[f"{name}_Q_ratio_se_max"] = round(float(np.nanmax(ratio[m] * rel_se[m])), 4) if m.any() else float("nan")
     out.attrs.update({
         "preset": str(config), "seed": int(seed), "state_step": float(state_step),
         "axes": json.dumps({k: [len(v), min(v), max(v)] for k, v in axes.items()}),
@@ -417,3 +347,20 @@ def _assemble(config, diameters, ustars, alg1_u, refs, alg1, cells, cfgs, fams, 
         **ratios,
     })
     return out
+
+
+def _timeline(t_map, diameters, ustars, alg1_u, alg1, cells, chained) -> str:
+    """JSON: one row per task (and per cell of a chain) -- name, worker process id, start and end [s after the
+    map's tasks were handed out], CPU-seconds of its worker process."""
+    rows = []
+
+    def row(name, t):
+        rows.append([name, t["pid"], round(t["t0"] - t_map, 3), round(t["t1"] - t_map, 3), round(t["cpu"], 3)])
+
+    for (i, j), a in sorted(alg1.items()):
+        if "timing" in a:
+            row(f"alg1 d={diameters[i]:g} u*={alg1_u[j]:g}", a["timing"])
+    for (i, j), c in sorted(cells.items()):
+        if "timing" in c:
+            row(f"{'chain cell' if chained else 'cell'} d={diameters[i]:g} u*={ustars[j]:g}", c["timing"])
+    return json.dumps(sorted(rows, key=lambda r: r[2]))
