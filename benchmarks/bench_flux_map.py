@@ -62,7 +62,7 @@ def timeline_summary(ds) -> dict:
             "timeline": rows}
 
 
-def one_map(workers: int, seed: int, nc: str | None) -> dict:
+def one_map(workers: int, seed: int, nc: str | None, check_box_d="default") -> dict:
     import psutil
 
     from trajdb.cluster import local_cluster
@@ -79,7 +79,8 @@ def one_map(workers: int, seed: int, nc: str | None) -> dict:
             cpu_kids0 = _cpu_of(kids)
             t = time.perf_counter()
             ds = fm.flux_map("feedback/quartz242", family_root=tmp, shape="des", seed=seed, scheduler=address,
-                             progress=False)
+                             progress=False,
+                             **({} if check_box_d == "default" else {"check_box_d": check_box_d}))
             wall = time.perf_counter() - t
             cpu_kids = _cpu_of(kids) - cpu_kids0
     cpu_self = _cpu_of([me]) - cpu_self0
@@ -113,10 +114,13 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default=None, help="write the runs and their medians to this JSON file")
     ap.add_argument("--nc", default=None, help="write the (last) map's NetCDF here")
+    ap.add_argument("--check-box-d", default="default", help="the held-out Algorithm 1 runs' check_box_d [m] "
+                    "(trajdb.studies.flux_map.CHECK_BOX_D by default; 'none': the preset's box at every d)")
     a = ap.parse_args(argv)
     runs = []
     for r in range(a.repeat):
-        runs.append(one_map(a.workers, a.seed, a.nc))
+        runs.append(one_map(a.workers, a.seed, a.nc, a.check_box_d if a.check_box_d == "default"
+                            else None if a.check_box_d == "none" else float(a.check_box_d)))
         print(json.dumps(runs[-1]), flush=True)
     summary = {"machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
                "workers": a.workers, "runs": runs,

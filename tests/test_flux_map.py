@@ -55,7 +55,8 @@ def test_each_cell_is_the_des_run_on_its_family_and_alg1_the_run_of_its_override
         one = simulate_des_feedback(setup, FamilyLookup(folder), np.random.default_rng([3, 0, j]))
         assert float(m["Q"][0, j]) == one.attrs["Q"] and float(m["mean_N"][0, j]) == one.attrs["mean_N"]
         assert int(m["steady"][0, j]) == one.attrs["steady_state"]
-        alg1 = _one_run(PRESET, {**over, "flow.ustar": u}, 3)
+        # the held-out run (0.45) on the box narrowed by (300 / 350)^3 (flux_map.CHECK_BOX_D), the reference on all
+        alg1 = _one_run(PRESET, {**over, "flow.ustar": u, **({"box.ly": 0.05 * (3 / 3.5) ** 3} if u == 0.45 else {})}, 3)
         k = list(m["ustar_alg1"].values).index(u)
         assert float(m["Q_alg1"][0, k]) == alg1["Q"]
         assert math.isclose(float(m["Q_ratio"][0, k]), one.attrs["Q"] / alg1["Q"], rel_tol=1e-12)
@@ -97,7 +98,8 @@ def test_a_changed_shape_never_reuses_a_family(small_map, tmp_path):
 
 
 @pytest.mark.parametrize("field, value", [("diameters", (-1e-4,)), ("ustars", ()), ("ustars", (0.4, 0.4)),
-                                          ("reference_ustar", (float("nan"),)), ("family_rtol", 0.0)])
+                                          ("reference_ustar", (float("nan"),)), ("family_rtol", 0.0),
+                                          ("check_box_d", -1.0), ("check_box_d", "350 um")])
 def test_bad_axes_are_refused_before_work(tmp_path, field, value):
     with pytest.raises(ValueError, match=field):
         flux_map(PRESET, family_root=tmp_path / "f", **{**SMALL, field: value})

@@ -77,7 +77,7 @@ from trajdb.studies.lookup_feedback import FAMILY_RTOL, MAP_AXES, STATE_STEP  # 
 
 __all__ = ["flux_map", "DEFAULT_D", "DEFAULT_USTAR", "REFERENCE_USTAR", "CHECK_USTAR", "MAP_AXES", "STATE_STEP",
            "FAMILY_RTOL",
-           "QUICK_AXES", "interpolate_shape"]
+           "QUICK_AXES", "interpolate_shape", "CHECK_BOX_D", "check_box_factor"]
 
 logger = logging.getLogger(__name__)
 
@@ -89,10 +89,21 @@ DEFAULT_USTAR = tuple(float(u) for u in np.round(np.arange(0.2, 0.8001, 0.05), 3
 REFERENCE_USTAR = (0.4, 0.6, 0.8)
 #: u* [m s-1] of the held-out Algorithm 1 runs: the map's validation, not used for any shape.
 CHECK_USTAR = (0.5, 0.7)
+#: Grain diameter [m] below which the held-out Algorithm 1 runs' box is narrowed (box.ly x (d / CHECK_BOX_D)^3):
+#: the airborne count goes as 1/d^3 at a given flux (measured on the map: mean N x d^3 within 1.5x over 150-350 um
+#: at u* = 0.5 and 0.7 m/s), so every held-out run holds about the grains of the 350 um run (~900-2200), and the
+#: finest sand's runs cost what that one does instead of up to 23 times more.
+CHECK_BOX_D = 3.5e-4
 #: Coarse axes of the ``quick`` smoke test (not a map to read).
 QUICK_AXES = {"e1": tuple(float(e) for e in np.geomspace(1e-14, 1e-5, 12)),
               "theta1": (0.25, 5.0, 15.0, 30.0, 45.0, 60.0, 75.0, 89.0),
               "phi1": (0.0, 60.0, 120.0, 180.0)}
+
+
+def check_box_factor(d: float, check_box_d: float | None = CHECK_BOX_D) -> float:
+    """The factor on box.ly of the held-out Algorithm 1 run at grain diameter ``d`` [m]: min(1, (d / check_box_d)^3)
+    (1 with ``check_box_d = None``)."""
+    return 1.0 if check_box_d is None else min(1.0, (float(d) / float(check_box_d)) ** 3)
 
 
 def interpolate_shape(ustar: float, ref_ustar, ref_shapes) -> np.ndarray:
@@ -114,6 +125,18 @@ def _alg1_file(root: Path, config, overrides, seed) -> Path:
     toml = load_saltation_config(config, overrides).toml
     digest = hashlib.sha256(f"{toml}|seed={int(seed)}".encode()).hexdigest()[:16]
     return root / "alg1" / f"{digest}.npz"
+
+
+def _longest_first(tasks, diameters, alg1_u):
+    """The order the tasks are handed out in (the order only: every task is seeded by its own indices): finest
+    grains first, and within a grain size the Algorithm 1 runs from the highest u* down, then the chain -- the
+    most grains first, so that the longest tasks start at once and the short ones (coarse sand) fill the end.
+    """
+    def rank(task):
+        key = task[0]
+        return (diameters[key[1]], 0 if key[0] == "alg1" else 1, -alg1_u[key[2]] if key[0] == "alg1" else 0.0)
+
+    return sorted(tasks, key=rank)
 
 
 def _run_tasks(tasks, runner, stop, desc: str, progress: bool, keep_phase: bool = False) -> tuple[dict, float]:
@@ -139,7 +162,7 @@ def flux_map(config="feedback/quartz242", diameters=DEFAULT_D, ustars=DEFAULT_US
              state_step: float = STATE_STEP, family_rtol: float = FAMILY_RTOL,
              overrides: Mapping[str, Any] | None = None, shape: str = "alg1",
              des_times: tuple[float | None, float | None] = (None, None), scheduler="synchronous",
-             workers: int | None = None, progress: bool = True) -> xr.Dataset:
+             workers: int | None = None, progress: bool = True, check_box_d: float | None = CHECK_BOX_D) -> xr.Dataset:
     """Q over (d, u*) on the DES path with feedback, validated against Algorithm 1 (see the module docstring).
 
     ``config`` is an Algorithm 1 feedback preset (moved to each d by
@@ -185,6 +208,12 @@ def flux_map(config="feedback/quartz242", diameters=DEFAULT_D, ustars=DEFAULT_US
     over = dict(overrides or {})
     per_d = {d: {**preset_for_diameter(config, d), **over} for d in diameters}
     cfgs = {d: load_saltation_config(config, per_d[d]) for d in diameters}  # every setup checked before work
+    if check_box_d is not None and not (isinstance(check_box_d, (int, float)) and 0 < check_box_d < math.inf):
+        raise ValueError(f"flux_map: check_box_d = {check_box_d!r} m must be a positive finite diameter or None")
+    check_over = {d: ({} if check_box_factor(d, check_box_d) == 1.0
+                      else {"box.ly": check_box_factor(d, check_box_d) * cfgs[d].box.ly}) for d in diameters}
+    for d in diameters:  # checked before work
+        load_saltation_config(config, {**per_d[d], **check_over[d]})
     root = Path(family_root)
     root.mkdir(parents=True, exist_ok=True)
     refs, checks = tuple(float(u) for u in reference_ustar), tuple(float(u) for u in check_ustar)
@@ -193,15 +222,17 @@ def flux_map(config="feedback/quartz242", diameters=DEFAULT_D, ustars=DEFAULT_US
     t_map = time.time()
     try:
         with interrupt_flag() as stop:
-            a_tasks = [(("alg1", i, j), alg1_task, (config, {**per_d[d], "flow.ustar": u}, seed,
-                                                     str(_alg1_file(root, config, {**per_d[d], "flow.ustar": u},
-                                                                    seed))))
+            def a_over(d, u):  # the held-out runs' box: check_box_d
+                return {**per_d[d], "flow.ustar": u, **({} if u in refs else check_over[d])}
+
+            a_tasks = [(("alg1", i, j), alg1_task, (config, a_over(d, u), seed,
+                                                     str(_alg1_file(root, config, a_over(d, u), seed))))
                        for i, d in enumerate(diameters) for j, u in enumerate(alg1_u)]
             c_tasks, fams = [], {}
             if shape == "des":  # no shape needs Algorithm 1: its held-out runs share one pool with the chains
                 d_tasks = [(("chain", i), chain_task, (config, per_d[d], ustars, str(root), axes, family_rtol,
                                                          state_step, seed, i)) for i, d in enumerate(diameters)]
-                both, wall_alg1 = _run_tasks(d_tasks + a_tasks, runner, stop, "DES chains (one per d) and "
+                both, wall_alg1 = _run_tasks(_longest_first(d_tasks + a_tasks, diameters, alg1_u), runner, stop, "DES chains (one per d) and "
                                              "held-out Algorithm 1 runs", progress, keep_phase=True)
                 alg1 = {k[1:]: v for k, v in both.items() if k[0] == "alg1"}
                 cells = {(k[1], j): c for k, row in both.items() if k[0] == "chain" for j, c in row.items()}
@@ -236,6 +267,7 @@ def flux_map(config="feedback/quartz242", diameters=DEFAULT_D, ustars=DEFAULT_US
                      wall_alg1, wall_cells, seed, threshold_shao_lu, overlapped=shape == "des")
     out.attrs["task_timeline"] = _timeline(t_map, diameters, ustars, alg1_u, alg1, cells, chained=shape == "des")
     out.attrs["family_rtol"] = float(family_rtol)
+    out.attrs["check_box_ly"] = json.dumps({f"{d:g}": check_over[d].get("box.ly", cfgs[d].box.ly) for d in diameters})
     out.attrs["family_shape"] = ("Algorithm 1's steady tau_p at the reference u*, interpolated in u*" if shape == "alg1"
                                  else "iterated to self-consistency on each cell's DES (no Algorithm 1; "
                                       "trajdb.studies.family_shape), every Algorithm 1 run held out")
