@@ -7,8 +7,11 @@ of ``--workers`` one-thread processes, as ``trajdb figures fluxmap --family-shap
 Reported: the wall time of the map, the CPU-seconds of the cluster's processes (psutil, summed over the
 workers and their nannies before the cluster closes) and of this process, the machine's load average before
 and after, where the workers' time went (sums over the cells of the family builds, the DES runs and the
-held-out Algorithm 1 runs), the held-out Q ratios and the map's Q (``--nc``: the map's NetCDF, to compare
-two versions at the same seed).  Not part of ``make bench``: it takes minutes.
+held-out Algorithm 1 runs), the held-out Q ratios with their standard errors and the map's Q (``--nc``: the
+map's NetCDF, to compare two versions at the same seed); the time to start the cluster; from the map's task
+timeline, per worker process its busy time, CPU-s, first start and last end, and every task's (every chain
+cell's) start, end and CPU-s (``--check-box-d none``: the held-out runs on the preset's box, as before).  Not part
+of ``make bench``: it takes minutes.
 """
 
 from __future__ import annotations

@@ -56,7 +56,8 @@ def test_each_cell_is_the_des_run_on_its_family_and_alg1_the_run_of_its_override
         assert float(m["Q"][0, j]) == one.attrs["Q"] and float(m["mean_N"][0, j]) == one.attrs["mean_N"]
         assert int(m["steady"][0, j]) == one.attrs["steady_state"]
         # the held-out run (0.45) on the box narrowed by (300 / 350)^3 (flux_map.CHECK_BOX_D), the reference on all
-        alg1 = _one_run(PRESET, {**over, "flow.ustar": u, **({"box.ly": 0.05 * (3 / 3.5) ** 3} if u == 0.45 else {})}, 3)
+        narrow = {"box.ly": 0.05 * (3 / 3.5) ** 3} if u == 0.45 else {}
+        alg1 = _one_run(PRESET, {**over, "flow.ustar": u, **narrow}, 3)
         k = list(m["ustar_alg1"].values).index(u)
         assert float(m["Q_alg1"][0, k]) == alg1["Q"]
         assert math.isclose(float(m["Q_ratio"][0, k]), one.attrs["Q"] / alg1["Q"], rel_tol=1e-12)
@@ -227,3 +228,15 @@ def test_the_map_keeps_every_task_on_its_timeline_and_the_errors_of_both_paths(s
         assert np.all((m[v].values > 0) & (m[v].values < 0.1 * q))
     rel = np.hypot(m.Q_se_alg1 / m.Q_alg1, m.Q_se.sel(ustar=m.ustar_alg1.values).values / m.Q_des_at_alg1)
     np.testing.assert_allclose(m.Q_ratio_se, m.Q_ratio * rel, rtol=1e-12)
+
+
+def test_held_out_boxes_narrow_as_d_cubed_and_the_finest_grains_are_handed_out_first():
+    from trajdb.studies.flux_map import _longest_first, check_box_factor
+
+    assert check_box_factor(1.5e-4) == pytest.approx((1.5 / 3.5) ** 3, rel=1e-12)
+    assert check_box_factor(5e-4) == check_box_factor(3.5e-4) == check_box_factor(1.5e-4, None) == 1.0
+    d, u = (1.5e-4, 5e-4), (0.5, 0.7)
+    tasks = [(("chain", 1), None, ()), (("chain", 0), None, ()), (("alg1", 1, 0), None, ()), (("alg1", 1, 1), None, ()),
+             (("alg1", 0, 0), None, ()), (("alg1", 0, 1), None, ())]
+    assert [t[0] for t in _longest_first(tasks, d, u)] == [("alg1", 0, 1), ("alg1", 0, 0), ("chain", 0),
+                                                           ("alg1", 1, 1), ("alg1", 1, 0), ("chain", 1)]

@@ -51,6 +51,20 @@ at this load.  A chain cell starting from the shape extrapolated linearly in u* 
 instead of the shape of the cell above, was tried and dropped: 116 shape iterations instead of 102.  Held-out Q
 ratios 0.9425-1.0459, median 1.027 (10 cells; the same to the bit in both codes; the presets moved since the
 0.998-1.055 above).
+Then the profile (each task's timeline and CPU-s, ``task_timeline``; ``benchmarks/bench_flux_map.py`` sums it):
+the held-out Algorithm 1 runs were 53 % of the workers' summed wall time, and the one of 150 um at u* = 0.7 m/s
+alone 35 % of the map's wall time (542 of 1561 s under a load of 6-15), the airborne count going as ~1/d^3
+(mean N 13744-27854 at 150 um, 239-678 at 500 um).  Now the held-out runs below :data:`CHECK_BOX_D` run on a
+box narrowed to (d / 350 um)^3 of its width (every one holding about the 900-2200 grains of the 350 um runs),
+and the tasks are handed out finest grains and check runs first (:func:`_longest_first`).  Measured (all 65
+cells from scratch, 2-worker LocalCluster, this 2-core machine shared with ~7 other jobs, load 9-15): 734.9 s,
+239.7 CPU-s in the workers (held-out Algorithm 1 runs 61.2 CPU-s, the chains 175.9), the two workers busy to
+within 34 s of each other; BEFORE_AFTER.  The map's Q and mean N are the same to the bit (only the
+check changed); the narrowed runs' Q moved by -1.4 % to +1.0 % (mean +0.4 %; |z| <= 1.6 against the two runs'
+batch-mean errors), the 350 and 500 um runs are the same runs.  Held-out Q ratios 0.9425-1.0418, median
+1.0275, all 10 within 10 %; their standard errors 0.6-3.3 % (largest at 500 um, u* = 0.5 m/s: 239 grains; the
+DES's own error there 3.1 %).  The 60 s target is missed: the chains alone are ~176 CPU-s (family builds ~60 %
+of their wall time, DES runs ~26 %, hop flights ~13 %), more than 2 workers x 60 s.
 
 The cell tasks and the Algorithm 1 runs go through
 :func:`trajdb.cluster.make_runner` (serial, threads, a local dask cluster or
@@ -176,7 +190,10 @@ def flux_map(config="feedback/quartz242", diameters=DEFAULT_D, ustars=DEFAULT_US
     ``steady``, the wall times of each cell's family and DES — and over
     (d, ustar_alg1) the Algorithm 1 runs (``Q_alg1``, ``steady_alg1``,
     ``role_alg1``: reference or held out) with ``Q_ratio`` = DES / Algorithm 1
-    at those cells; the phases' wall times and tasks/s as attributes.
+    at those cells; the phases' wall times and tasks/s as attributes.  ``check_box_d`` [m]: below it the held-out
+    Algorithm 1 runs' box width is scaled by (d / check_box_d)^3 (:func:`check_box_factor`; None: the preset's box).
+    ``Q_se``, ``Q_se_alg1``, ``Q_ratio_se``: Monte Carlo standard errors (batch means,
+    :mod:`trajdb.studies.flux_map_tasks`); ``task_timeline``: every task's worker, start, end and CPU-s.
     """
     from trajdb.cluster import interrupt_flag, make_runner
     from trajdb.family import family_folder
@@ -232,8 +249,9 @@ def flux_map(config="feedback/quartz242", diameters=DEFAULT_D, ustars=DEFAULT_US
             if shape == "des":  # no shape needs Algorithm 1: its held-out runs share one pool with the chains
                 d_tasks = [(("chain", i), chain_task, (config, per_d[d], ustars, str(root), axes, family_rtol,
                                                          state_step, seed, i)) for i, d in enumerate(diameters)]
-                both, wall_alg1 = _run_tasks(_longest_first(d_tasks + a_tasks, diameters, alg1_u), runner, stop, "DES chains (one per d) and "
-                                             "held-out Algorithm 1 runs", progress, keep_phase=True)
+                both, wall_alg1 = _run_tasks(_longest_first(d_tasks + a_tasks, diameters, alg1_u), runner, stop,
+                                             "DES chains (one per d) and held-out Algorithm 1 runs", progress,
+                                             keep_phase=True)
                 alg1 = {k[1:]: v for k, v in both.items() if k[0] == "alg1"}
                 cells = {(k[1], j): c for k, row in both.items() if k[0] == "chain" for j, c in row.items()}
                 fams, wall_cells = {k: c["folder"] for k, c in cells.items()}, 0.0
