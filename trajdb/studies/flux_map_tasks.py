@@ -11,8 +11,11 @@ epoch, and the CPU-seconds of the worker process during it), so that a map can s
 The Monte Carlo standard error of a steady run's window mean comes from batch means
 (:func:`batch_mean_se`): the window is cut into :data:`N_BATCHES` consecutive batches and the standard error is
 the standard deviation of their means over sqrt(batches); batches longer than the correlation time of the
-series make it the error of the mean, shorter ones make it too small (the flux map's numbers say how it
-changes with the number of batches).  Algorithm 1 has the series of its total flux per step (``flux_total``);
+series make it the error of the mean, shorter ones make it too small.  Measured (Algorithm 1, seed 0, u* = 0.5
+m/s, the 3 s window of the preset): 350 um on the preset's box, relative error 1.39 / 1.02 / 0.89 / 0.71 / 0.44 %
+with 3 / 5 / 10 / 20 / 60 batches; 150 um on the held-out box narrowed to (150 / 350)^3 of its width, 0.98 / 1.13 /
+1.25 / 1.00 / 0.74 %: at 10 batches (0.3 s each) the error may be understated by up to ~1.5x where the flux
+has slow swings.  Algorithm 1 has the series of its total flux per step (``flux_total``);
 the DES has only N at its slab ends, so its Q's error is taken as Q times the relative error of mean N (the
 DES's Q is its window's hops, ~proportional to N).
 """
