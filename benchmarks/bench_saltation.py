@@ -173,7 +173,111 @@ def des_feedback_row() -> dict:
             "notes": f"quartz 242 um, u* = 0.5 m/s, one core, median of {RUN_REPEATS}: Algorithm 1 {d['alg1']:.2f} s, "
                      f"DES ({d['engine']}) {d['des']:.3g} s ({d['impacts'] / d['des']:.3g} impacts/s; its Python loop, "
                      f"the same run to the bit, {d['ref']:.2f} s); Q {d['Q_alg1']:.4g} vs {d['Q_des']:.4g} kg/m/s, "
-                     f"mean N {d['N_alg1']:.0f} vs {d['N_des']:.0f}; building the family (once) {d['family']:.1f} s"}
+                     f"mean N {d['N_alg1']:.0f} vs {d['N_des']:.0f}; the DES alone, its family not counted: an "
+                     f"Algorithm 1-shaped family (the steady tau_p(z) of the Algorithm 1 run, "
+                     f"lookup_feedback.FAMILY_AXES, 11 states) built once in {d['family']:.1f} s. A new case end to end "
+                     f"(the family's shape iterated on the DES, no Algorithm 1): the rows below"}
+
+
+#: The cases of the end-to-end rows: (preset, u* [m s-1]).
+END_TO_END_CASES = (("pipelines/feedback/quartz242.toml", 0.4), ("pipelines/feedback/quartz242.toml", 0.5),
+                    ("pipelines/feedback/quartz242.toml", 0.7), ("pipelines/feedback/quartz500.toml", 0.6))
+
+_SUMMARY_CHILD = textwrap.dedent("""
+    import json, sys
+    import xarray as xr
+    with xr.open_dataset(sys.argv[1]) as ds:
+        a = ds.attrs
+        if "Q_total" in a:  # Algorithm 1: the sweep's summary (trajdb.studies.flux.run_summary)
+            win = ds.time.values >= float(sys.argv[2])
+            print(json.dumps({"Q": float(a["Q_total"]), "N": float(ds.n_airborne.values[win].mean()),
+                              "ustar_s": float(a["ustar_surface"])}))
+        else:
+            print(json.dumps({"Q": float(a["Q"]), "N": float(a["mean_N"]), "ustar_s": float(a["ustar_surface"]),
+                              "iterations": int(a["shape_iterations"]), "converged": int(a["shape_converged"]),
+                              "wall_family": float(a["wall_family_s"])}))
+""")
+
+
+def _timed_cli(args, env) -> tuple[float, float]:
+    """Wall and CPU (user + system, the child's) seconds of ``python -m trajdb.cli ARGS`` in a fresh process."""
+    import os
+    import resource
+
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "trajdb.cli", *args], cwd=ROOT, env={**os.environ, **env},
+                   capture_output=True, text=True, check=True, timeout=1200)
+    wall = time.perf_counter() - t
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+
+
+def _summary(path, t_start) -> dict:
+    out = subprocess.run([sys.executable, "-c", _SUMMARY_CHILD, str(path), str(t_start)], cwd=ROOT,
+                         capture_output=True, text=True, check=True, timeout=600)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def end_to_end_case(config: str, ustar: float, repeats: int = RUN_REPEATS, tmp=None) -> dict:
+    """A new case (preset, u*) end to end, ``repeats`` times interleaved: ``trajdb des --config P --set
+    flow.ustar=U`` (each time in a fresh process with an empty family cache, ``TRAJDB_CACHE_DIR`` a new folder:
+    the family's shape iterated on the DES, its families built, the DES run) against ``trajdb saltation`` of the
+    same preset and u* (the same simulated time), seeds 0, 1, ...; medians of the wall and CPU times, means of Q
+    and mean N over the seeds."""
+    import tempfile
+
+    from trajdb.setup import load_saltation_config
+
+    t_start = load_saltation_config(ROOT / config).sampling.t_start
+    rows = {"des": [], "alg1": []}
+    with tempfile.TemporaryDirectory(dir=tmp) as work:
+        work = Path(work)
+        for k in range(repeats):
+            cache = work / f"cache{k}"
+            common = ["--config", config, "--set", f"flow.ustar={ustar:g}", "--seed", str(k)]
+            for path, cmd in (("des", "des"), ("alg1", "saltation")):
+                out = work / f"{path}{k}.nc"
+                wall, cpu = _timed_cli([cmd, *common, "--out", str(out), "--quiet"], {"TRAJDB_CACHE_DIR": str(cache)})
+                rows[path].append({"wall": wall, "cpu": cpu, **_summary(out, t_start)})
+    res = {"config": config, "ustar": ustar, "repeats": repeats}
+    for path, rs in rows.items():
+        for key in ("wall", "cpu"):
+            res[f"{key}_{path}"] = statistics.median(r[key] for r in rs)
+        for key in ("Q", "N"):
+            res[f"{key}_{path}"] = statistics.fmean(r[key] for r in rs)
+    res["iterations"] = [r["iterations"] for r in rows["des"]]
+    res["converged"] = [r["converged"] for r in rows["des"]]
+    res["wall_family"] = statistics.median(r["wall_family"] for r in rows["des"])
+    return res
+
+
+def end_to_end_rows(cases=END_TO_END_CASES, repeats: int = RUN_REPEATS) -> list[dict]:
+    """The rows "a new case end to end on the fast path vs one Algorithm 1 run" (:func:`end_to_end_case`), after
+    one short run of each command (the compiled kernels loaded from numba's cache, as in any later process)."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as warm:  # compile / load the kernels once, outside the timings
+        for cmd in ("des", "saltation"):
+            _timed_cli([cmd, "--config", cases[0][0], "--set", "time.t_final=0.4", "--set", "sampling.t_start=0.2",
+                        "--quiet"], {"TRAJDB_CACHE_DIR": warm})
+    rows = []
+    for config, ustar in cases:
+        r = end_to_end_case(config, ustar, repeats)
+        name = Path(config).stem
+        rows.append({
+            "benchmark": f"a new case end to end: trajdb des vs trajdb saltation, {name} u* = {ustar:g} m/s (wall)",
+            "value": r["wall_des"] / r["wall_alg1"], "unit": "x", "target": "< 1",
+            "notes": f"fresh processes, median of {repeats} (seeds 0-{repeats - 1}), interleaved; empty family cache "
+                     f"(TRAJDB_CACHE_DIR a new folder each time: the family's shape iterated on the DES, no "
+                     f"Algorithm 1; the lookup cache is not used on this path, the families' tables are packed in "
+                     f"memory), numba's kernel cache warm; the same simulated time. Wall {r['wall_des']:.2f} s vs "
+                     f"{r['wall_alg1']:.2f} s, CPU {r['cpu_des']:.2f} s vs {r['cpu_alg1']:.2f} s (ratio "
+                     f"{r['cpu_des'] / r['cpu_alg1']:.2f}); family {r['wall_family']:.2f} s, shape iterations "
+                     f"{r['iterations']} (converged {r['converged']}); mean over seeds Q {r['Q_des']:.4g} vs "
+                     f"{r['Q_alg1']:.4g} kg/m/s ({r['Q_des'] / r['Q_alg1']:.3f}), mean N {r['N_des']:.0f} vs "
+                     f"{r['N_alg1']:.0f} ({r['N_des'] / r['N_alg1']:.3f})"})
+    return rows
 
 
 def run() -> list[dict]:
@@ -208,6 +312,7 @@ def run() -> list[dict]:
                  "unit": "particle-steps/s", "target": "",
                  "notes": f"compare: {r['rate']:.3g} for the Table 5.1 run without feedback above"})
     rows.append(des_feedback_row())
+    rows += end_to_end_rows()
     c = _child(_CALIBRATED_CHILD)
     rows.append({"benchmark": "calibrated preset, one Creyssels case (u* = 0.49 m/s, 6 s simulated)", "value": c["wall"],
                  "unit": "s", "target": "seconds (COMSALT: ~8 min a case, published)",
@@ -217,5 +322,7 @@ def run() -> list[dict]:
 
 
 if __name__ == "__main__":
-    for row in run():
+    # python -m benchmarks.bench_saltation [end_to_end | des_feedback]: one group of rows alone
+    which = sys.argv[1] if len(sys.argv) > 1 else "all"
+    for row in {"end_to_end": end_to_end_rows, "des_feedback": lambda: [des_feedback_row()]}.get(which, run)():
         print(row)
