@@ -9,8 +9,8 @@ import trajdb
 from trajdb.flight_path import trajectory_path
 from trajdb.kinematics import ejection_velocity
 from trajdb.physics import Physics, particle_mass
-from trajdb.studies.family_shape import (DAMPING, next_shape, hop_stress, initial_shape, preset_levels,
-                                         self_consistent_family)
+from trajdb.studies.family_shape import (D_START, DAMPING, MIN_WEIGHT, next_shape, hop_stress, initial_shape,
+                                         preset_levels, relaxed_shape, self_consistent_family, start_shape)
 from trajdb.studies.flux_map import QUICK_AXES
 from trajdb.wind import log_levels, profile_from_stress
 
@@ -74,6 +74,34 @@ def test_next_shape_damps_only_a_change_that_turns_back():
     nxt, change2 = next_shape(up, down, change)
     np.testing.assert_allclose(nxt, up + DAMPING * (down - up), rtol=0, atol=1e-15)
     assert 0 < DAMPING < 1 and np.all((nxt > down - 1e-15) & (nxt < up + 1e-15))
+
+
+def test_relaxed_shape_keeps_halving_after_the_first_turn():
+    """Adaptive damping: whole steps until the change turns back; from then on the step's weight stays halved,
+    and is halved again at each further turn, not below MIN_WEIGHT; a fixed ``damping`` overrides it."""
+    s0, up, down = np.array([1.0, 0.6, 0.3]), np.array([1.0, 0.8, 0.4]), np.array([1.0, 0.5, 0.2])
+    nxt, change, w = relaxed_shape(s0, up)
+    assert w == 1.0 and nxt is not None and np.array_equal(nxt, up)  # whole: the new shape itself, to the bit
+    nxt, change, w = relaxed_shape(up, down, change, w)  # turns back: half the step
+    assert w == DAMPING
+    np.testing.assert_allclose(nxt, up + DAMPING * (down - up), rtol=0, atol=1e-15)
+    # the same direction again: still damped (the rule before took this step whole)
+    nxt2, change2, w = relaxed_shape(nxt, nxt - 0.1 * (up - down), change, w)
+    assert w == DAMPING and not np.array_equal(nxt2, nxt - 0.1 * (up - down))
+    np.testing.assert_array_equal(next_shape(nxt, nxt - 0.1 * (up - down), change)[0], nxt - 0.1 * (up - down))
+    weights = []
+    for k in range(5):  # turning back every time: 0.25, 0.125, then the floor
+        nxt2, change2, w = relaxed_shape(nxt2, nxt2 + (-1) ** k * 0.1 * (up - down), change2, w)
+        weights.append(w)
+    assert weights == [DAMPING ** 2, DAMPING ** 3, MIN_WEIGHT, MIN_WEIGHT, MIN_WEIGHT] and MIN_WEIGHT == DAMPING ** 3
+    assert relaxed_shape(s0, up, None, 0.25, damping=0.7)[2] == 0.7
+
+
+def test_start_shape_scales_the_closed_form_with_d():
+    z, _ = log_levels(Z0, 0.5, 32)
+    np.testing.assert_array_equal(start_shape(z, 0.5, D_START), initial_shape(z, 0.5))
+    np.testing.assert_allclose(start_shape(z, 0.6, 5e-4), initial_shape(z, 0.6, scale=5e-4 / D_START), rtol=1e-15)
+    assert np.all(start_shape(z, 0.6, 5e-4)[1:] > initial_shape(z, 0.6)[1:])  # larger grains: stress carried higher
 
 
 def test_initial_shape_is_one_at_the_bed_and_decays():

@@ -5,7 +5,8 @@ runs Algorithm 3 with feedback (:func:`trajdb.simulate.des_feedback.simulate_des
 on the wind family of the preset's (d, u*, z0):
 
 * the family's stress shape is iterated to self-consistency on the DES itself
-  (:func:`trajdb.studies.family_shape.self_consistent_family`): no Algorithm 1
+  (:func:`trajdb.studies.family_shape.self_consistent_family`, adaptive damping), from the closed form
+  scaled to the preset's grain size (:func:`trajdb.studies.family_shape.start_shape`): no Algorithm 1
   run is needed;
 * the families go to a kept cache folder (:func:`default_family_cache`:
   ``$TRAJDB_CACHE_DIR/families``, else ``~/.cache/trajdb/families``), each
@@ -40,7 +41,7 @@ logger = logging.getLogger(__name__)
 
 #: Changes when the iteration's algorithm changes, so that records of an older one are not reused (its
 #: settings and defaults are in the key already).
-SHAPE_RECORD_VERSION = 2
+SHAPE_RECORD_VERSION = 3
 
 
 def default_family_cache() -> Path | None:
@@ -82,6 +83,8 @@ def _iteration_defaults() -> dict[str, Any]:
 
     return {"shape_tol": fs.SHAPE_TOL, "noise_factor": fs.NOISE_FACTOR, "coarse_tol": fs.COARSE_TOL,
             "max_coarse": fs.MAX_COARSE, "max_iter": fs.MAX_ITER, "max_hops": fs.MAX_HOPS,
+            "coarse_hops": fs.COARSE_HOPS, "damping_rule": [fs.DAMPING, fs.MIN_WEIGHT],
+            "start": f"start_shape, heights x d / {fs.D_START:g} m",
             "coarse_side": fs.COARSE_SIDE, "coarse_axes": fs.COARSE_AXES, "axes": lf.MAP_AXES,
             "rtol": lf.FAMILY_RTOL, "state_step": lf.STATE_STEP, "min_state_intervals": fs.MIN_STATE_INTERVALS}
 
@@ -106,7 +109,7 @@ def des_from_preset(config, *, overrides: Mapping[str, Any] | None = None, seeds
     from trajdb.family import FAMILY_MANIFEST, FamilyLookup
     from trajdb.simulate.common import DEFAULT_ROOT_SEED, run_provenance, seed_sequences
     from trajdb.simulate.des_feedback import combine_des_feedback, simulate_des_feedback
-    from trajdb.studies.family_shape import self_consistent_family
+    from trajdb.studies.family_shape import preset_levels, self_consistent_family, start_shape
     from trajdb.studies.lookup_feedback import des_setup_from_saltation
 
     cfg = check_preset(config, overrides)
@@ -131,6 +134,9 @@ def des_from_preset(config, *, overrides: Mapping[str, Any] | None = None, seeds
     reused = doc is not None
     if doc is None:
         entropy = root_seed.entropy if isinstance(root_seed, np.random.SeedSequence) else int(root_seed)
+        if iteration.get("start") is None:
+            lo, hi = cfg.bed.bounds()
+            iteration = {**iteration, "start": start_shape(preset_levels(cfg)[0], ustar, 0.5 * (lo + hi))}
         folder, last, history = self_consistent_family(config, ustar, root, overrides=overrides, seed=entropy,
                                                        des_seed=seqs[0], progress=progress, **iteration)
         doc = {"family": folder.name, "history": history, "converged": int(history[-1]["converged"]),

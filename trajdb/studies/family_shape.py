@@ -17,8 +17,9 @@ that runs on the family:
    (:func:`trajdb.simulate.saltation.kernels.advance`, the same Newmark step
    and dt, the same count of level crossings: every crossing of a level adds
    m vx downward, subtracts it upward) -- :func:`hop_stress`; their
-   tau_p(z_k) / tau_p(0) is s_{k+1} (or, where the change turns back against the last one, the mean of
-   s_k and that: :func:`next_shape`, which damps a period-2 oscillation);
+   tau_p(z_k) / tau_p(0) is s_{k+1}, taken whole until the change first turns back against the last one;
+   from then on every step moves a share w of the change, halved at each turn (:func:`relaxed_shape`,
+   adaptive damping: it damps the period-2 oscillation of 150 um sand and the swings of Mars);
 4. stop when the family gives back its own shape: on the full family
    (the final stage, after a coarse one), max_k |s_{k+1}(z_k) - s_k(z_k)|
    <= max(``shape_tol``, 3 x the Monte Carlo noise of s_{k+1})
@@ -41,8 +42,8 @@ import numpy as np
 from trajdb.physics import DEFAULT_PHYSICS, drag_prefactor, particle_mass
 from trajdb.wind import log_levels
 
-__all__ = ["hop_stress", "initial_shape", "shape_from_flights", "SHAPE_TOL", "NOISE_FACTOR",
-           "MAX_ITER", "MAX_HOPS", "DAMPING", "next_shape",
+__all__ = ["hop_stress", "initial_shape", "start_shape", "D_START", "shape_from_flights", "SHAPE_TOL", "NOISE_FACTOR",
+           "MAX_ITER", "MAX_HOPS", "COARSE_HOPS", "DAMPING", "MIN_WEIGHT", "next_shape", "relaxed_shape",
            "MAX_COARSE", "COARSE_TOL", "COARSE_AXES", "COARSE_SIDE", "self_consistent_family", "preset_levels",
            "NoSaltation", "MIN_STATE_INTERVALS", "state_step_for"]
 
@@ -65,13 +66,20 @@ COARSE_SIDE = 0.5
 COARSE_AXES = {"e1": tuple(float(e) for e in np.geomspace(1e-14, 1e-5, 14)),
                "theta1": (0.25, 1.0, *(float(t) for t in np.arange(5.0, 85.1, 8.0)), 89.0),
                "phi1": tuple(float(p) for p in np.arange(0.0, 180.1, 45.0))}
-#: Weight of the new shape where the iteration turns back on itself (its change reverses: the DES answers a shape
-#: too steep with one too flat and back, a period-2 oscillation, seen for 150 um sand at u* = 0.75-0.8 m/s:
-#: Q 0.148, 0.210, 0.150 kg/m/s and u*_s 0.168, 0, 0.163 m/s in three final iterations): the next shape is the
-#: mean of the two (:func:`next_shape`).
+#: Factor of the step's weight where the iteration turns back on itself (its change reverses: the DES answers a
+#: shape too steep with one too flat and back, a period-2 oscillation, seen for 150 um sand at u* = 0.75-0.8 m/s:
+#: Q 0.148, 0.210, 0.150 kg/m/s and u*_s 0.168, 0, 0.163 m/s in three final iterations): the first turn halves
+#: the step (the next shape is the mean of the two), and the weight stays halved for the steps after it and is
+#: halved again at each further turn (:func:`relaxed_shape`), down to :data:`MIN_WEIGHT`.  Halving only the
+#: turning step (the rule before) let planets/mars swing on (200 um, u* = 1 m/s, see self_consistent_family).
 DAMPING = 0.5
-#: Launches of the window flown for the stress profile at most (a random sample of them).
+#: The smallest weight of a step (three turns).
+MIN_WEIGHT = 0.125
+#: Launches of the window flown for the stress profile at most (a random sample of them) ...
 MAX_HOPS = 20000
+#: ... and in the coarse stage, whose shape only has to come within :data:`COARSE_TOL` (its noise, 3 x which
+#: also ends the stage, is about twice that of :data:`MAX_HOPS` hops).
+COARSE_HOPS = 5000
 #: The fewest u*_s intervals below u* a family's states have by default (:func:`state_step_for`).  At the u* of
 #: Venus and Titan (0.03-0.2 m/s) the step of :data:`trajdb.studies.lookup_feedback.STATE_STEP` (0.1 m/s) left
 #: one or two, the states 0 and u* alone below 0.1 m/s.  Measured (planets/venus, 300 um, u* = 0.08 m/s, half the
@@ -146,6 +154,18 @@ def initial_shape(level_z, ustar: float, scale: float = 1.0) -> np.ndarray:
     return 0.25 * np.exp(-z / h1) + 0.75 * np.exp(-z / h2)
 
 
+#: The grain size the closed form of :func:`initial_shape` was read at [m] (pipelines/feedback/quartz242.toml).
+D_START = 2.42e-4
+
+
+def start_shape(level_z, ustar: float, d: float) -> np.ndarray:
+    """:func:`initial_shape` with its heights scaled by d / :data:`D_START` (a hop's height goes as v^2 / g with
+    lift-off speeds v ~ sqrt(g d), so as d).  Measured: the DES's fixed point for 500 um quartz
+    (pipelines/feedback/quartz500.toml, u* = 0.6 m/s) is within 0.042 of this start at every level (the best
+    scale of the closed form there, 2.1, against d / D_START = 2.07) and 0.17 from the unscaled one."""
+    return initial_shape(level_z, ustar, scale=float(d) / D_START)
+
+
 def shape_from_flights(launches, rng: np.random.Generator, *, wind, ustar: float, z0: float, level_z, dl: float,
                        dt: float, physics=None, max_hops: int = MAX_HOPS) -> tuple[np.ndarray, float, float]:
     """s(z_k) of the window's hops (a random sample of at most ``max_hops``), m vx summed at the bed over every
@@ -171,17 +191,30 @@ def shape_from_flights(launches, rng: np.random.Generator, *, wind, ustar: float
     return np.clip(flux / flux[0], 0.0, 1.0), float(flux[0]) * n / pick.size, noise
 
 
-def next_shape(shape, new, last_change=None, damping: float | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """The shape of the next iteration and this iteration's change ``new - shape``: ``new`` itself, or, where
-    the change points against the last one (``last_change``; negative dot product), ``shape + DAMPING x
-    change`` (:data:`DAMPING`).  With ``damping`` (a number in (0, 1]), always ``shape + damping x change``."""
+def relaxed_shape(shape, new, last_change=None, weight: float = 1.0,
+                  damping: float | None = None) -> tuple[np.ndarray, np.ndarray, float]:
+    """The shape of the next iteration, this iteration's change ``new - shape`` and the step's weight w:
+    where the change points against the last one (``last_change``; negative dot product) the weight is
+    ``weight x DAMPING`` (:data:`DAMPING`, not below :data:`MIN_WEIGHT`), else ``weight``; the next shape is
+    ``new`` itself while w = 1, else ``shape + w x change``.  With ``damping`` (a number in (0, 1]) w is
+    ``damping`` always."""
     shape, new = np.asarray(shape, float), np.asarray(new, float)
     change = new - shape
     if damping is not None:
-        return shape + float(damping) * change, change
-    if last_change is not None and float(np.dot(change, last_change)) < 0:
-        return shape + DAMPING * change, change
-    return new, change
+        w = float(damping)
+    elif last_change is not None and float(np.dot(change, last_change)) < 0:
+        w = max(float(weight) * DAMPING, MIN_WEIGHT)
+    else:
+        w = float(weight)
+    return (new if w == 1.0 else shape + w * change), change, w
+
+
+def next_shape(shape, new, last_change=None, damping: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The shape of the next iteration and this iteration's change, a step of weight 1 before it
+    (:func:`relaxed_shape`): ``new`` itself, or, where the change points against the last one,
+    ``shape + DAMPING x change``.  With ``damping`` (a number in (0, 1]), always ``shape + damping x change``."""
+    nxt, change, _ = relaxed_shape(shape, new, last_change, 1.0, damping)
+    return nxt, change
 
 
 def preset_levels(cfg) -> tuple[np.ndarray, float]:
@@ -240,7 +273,7 @@ def self_consistent_family(config, ustar: float, family_root, *, overrides=None,
                            coarse_axes=None, rtol: float | None = None, state_step: float | None = None,
                            shape_tol: float = SHAPE_TOL, coarse_tol: float = COARSE_TOL, max_coarse: int = MAX_COARSE,
                            max_iter: int = MAX_ITER, max_hops: int = MAX_HOPS, start=None, des_seed=None,
-                           progress: bool = False, damping: float | None = None):
+                           progress: bool = False, damping: float | None = None, coarse_hops: int = COARSE_HOPS):
     """The wind family of an Algorithm 1 feedback preset at u* [m s-1], its shape iterated to self-consistency
     on the DES (see the module docstring); families are kept in ``family_root`` under a digest of what they
     are built from (:func:`trajdb.family.family_folder`) and reused.
@@ -257,10 +290,12 @@ def self_consistent_family(config, ustar: float, family_root, *, overrides=None,
     it, history: one dict per iteration; ``converged`` 1 on the last if the criterion was met, or if no grain
     flew in the window of a final-stage run (``no_saltation`` 1: below the threshold nothing shapes the wind)).
     ``progress``: a callable given one line per iteration, or True to log them at INFO level.  ``damping``: every
-    next shape moves this share of the change (:func:`next_shape`; default: only a change that turns back is
-    halved).  Measured (planets/mars, 200 um, u* = 0.695 m/s, half the preset's times, turbulence off): the
-    default iteration swung between Q = 0.0028 and 0.024 kg/m/s (u*_s 0 <-> 0.14 m/s) and ended unconverged
-    after 6 iterations; ``damping = 0.5`` with ``max_iter = 12`` converged at the 7th.
+    next shape moves this share of the change (default: adaptive, :func:`relaxed_shape`: whole steps until the
+    change first turns back, then halved at each turn and kept so).  Measured (planets/mars, 200 um, u* = 0.695
+    m/s, half the preset's times, turbulence off): the iteration that halved only the turning step swung between
+    Q = 0.0028 and 0.024 kg/m/s (u*_s 0 <-> 0.14 m/s) and ended unconverged after 6 iterations; ``damping = 0.5``
+    with ``max_iter = 12`` converged at the 7th.  ``coarse_hops``: hops flown in a coarse iteration at most
+    (:data:`COARSE_HOPS`).
     """
     from pathlib import Path
 
@@ -287,7 +322,7 @@ def self_consistent_family(config, ustar: float, family_root, *, overrides=None,
     t_final, t_start = cfg.time.t_final, cfg.sampling.t_start
     root = Path(family_root)
     history: list[dict] = []
-    last_change = None
+    last_change, weight = None, 1.0
     folder = ds = None
     for it in range(max_iter):
         # the last iteration allowed is always a final one: the result is on a family over ``axes``
@@ -298,8 +333,8 @@ def self_consistent_family(config, ustar: float, family_root, *, overrides=None,
             over.update({"box.lx": COARSE_SIDE * cfg.box.lx, "box.ly": COARSE_SIDE * cfg.box.ly})
         row, new, folder, ds = _one_iteration(
             cfg, config, ustar, shape, root, coarse_axes if coarse else axes, rtol, state_step, seed, it, over,
-            (0.5 * t_final, 0.5 * t_start) if coarse else (t_final, t_start), max_hops, level_z, dl, stage,
-            None if coarse else des_seed)
+            (0.5 * t_final, 0.5 * t_start) if coarse else (t_final, t_start),
+            min(max_hops, coarse_hops) if coarse else max_hops, level_z, dl, stage, None if coarse else des_seed)
         history.append(row)
         row["damped"] = 0  # 1 where the next shape was damped (next_shape)
         tol = max(shape_tol, NOISE_FACTOR * row["shape_noise"])
@@ -317,8 +352,9 @@ def self_consistent_family(config, ustar: float, family_root, *, overrides=None,
         if coarse and (row["shape_change"] <= max(coarse_tol, NOISE_FACTOR * row["shape_noise"])
                        or row["no_saltation"]):
             max_coarse = it + 1  # settled on the coarse families: go on to the final ones
-        shape, last_change = next_shape(shape, new, last_change, damping)
+        shape, last_change, weight = relaxed_shape(shape, new, last_change, weight, damping)
         row["damped"] = int(not np.array_equal(shape, new))
+        row["weight"] = weight
     if not history[-1]["converged"]:
         logger.warning("self_consistent_family: %s at u* = %g m/s not converged in %d iterations (last shape "
                        "change %.3g > %g)", cfg.name, ustar, max_iter, history[-1]["shape_change"], shape_tol)
