@@ -126,7 +126,7 @@ def build_parser() -> argparse.ArgumentParser:
                                  "$TRAJDB_CACHE_DIR/families, else ~/.cache/trajdb/families)")
             pg.add_argument("--shape-iterations", type=COUNT, default=None, metavar="N",
                             help="with an Algorithm 1 feedback preset: at most N iterations of the family's shape "
-                                 "(default 6; the last one is always on the full family)")
+                                 "(default 10; the last one is always on the full family)")
         pg.set_defaults(func=_cmd_sampler)
 
     pvs = sub.add_parser("validate-sim", help="the validation path: surrogate vs direct integration in a simulation")

@@ -23,7 +23,9 @@ that runs on the family:
 4. stop when the family gives back its own shape: on the full family
    (the final stage, after a coarse one), max_k |s_{k+1}(z_k) - s_k(z_k)|
    <= max(``shape_tol``, 3 x the Monte Carlo noise of s_{k+1})
-   (:data:`SHAPE_TOL`, :data:`NOISE_FACTOR`).  Measured at 242 um: a shape change of 0.06 moved
+   (:data:`SHAPE_TOL`, :data:`NOISE_FACTOR`), in a run that reached a steady state (one still growing, or
+   stopped at ``des.max_particles``, is no fixed point: on planets/mars at u* = 1 m/s a run of 44,600
+   grains, not steady, met the shape test between two swings of Q).  Measured at 242 um: a shape change of 0.06 moved
    the DES's Q by 2.5 %, one of 0.01 by 0.3 %.
 
 No Algorithm 1 run enters; Algorithm 1 is only the check, at held-out cells.
@@ -54,8 +56,9 @@ SHAPE_TOL = 0.03
 #: ... or, where the sample of hops is small (near the threshold), this many times the shape's Monte Carlo
 #: noise (:func:`shape_from_flights`): a change the sample cannot resolve is not asked for.
 NOISE_FACTOR = 3.0
-#: Iterations at most (each: one family build and one DES run).
-MAX_ITER = 6
+#: Iterations at most (each: one family build and one DES run).  Earth's presets converge in 2-3; planets/mars
+#: (200 um, u* = 1 m/s, turbulence off) took 8 with the adaptive damping.
+MAX_ITER = 10
 #: The coarse stage: iterations at most, and the shape change that ends it [1].
 MAX_COARSE = 3
 COARSE_TOL = 0.05
@@ -282,7 +285,8 @@ def self_consistent_family(config, ustar: float, family_root, *, overrides=None,
     DES runs of half the preset's times on a quarter of its bed area (:data:`COARSE_SIDE`), until the shape changes by <= ``coarse_tol``; then iterations on
     families over ``axes`` (:data:`trajdb.studies.lookup_feedback.MAP_AXES`) with the preset's times, until the
     family's own DES gives back its shape within max(``shape_tol``, :data:`NOISE_FACTOR` x its noise) (max
-    over the levels of |s_new - s|) -- the convergence criterion -- or ``max_iter`` iterations in all.  ``state_step``: the
+    over the levels of |s_new - s|) in a steady run -- the convergence criterion -- or ``max_iter`` iterations
+    in all.  ``state_step``: the
     spacing of the u*_s states [m s-1] (default :func:`state_step_for`).  ``start``: the starting shape at the
     preset's levels (default :func:`initial_shape`).  ``seed`` (an int) seeds the coarse DES runs and the
     samples of hops; ``des_seed`` (int or SeedSequence; default: from ``seed``) every final-stage DES run, so
@@ -294,7 +298,11 @@ def self_consistent_family(config, ustar: float, family_root, *, overrides=None,
     change first turns back, then halved at each turn and kept so).  Measured (planets/mars, 200 um, u* = 0.695
     m/s, half the preset's times, turbulence off): the iteration that halved only the turning step swung between
     Q = 0.0028 and 0.024 kg/m/s (u*_s 0 <-> 0.14 m/s) and ended unconverged after 6 iterations; ``damping = 0.5``
-    with ``max_iter = 12`` converged at the 7th.  ``coarse_hops``: hops flown in a coarse iteration at most
+    with ``max_iter = 12`` converged at the 7th.  Measured on the whole preset (u* = 1 m/s, turbulence off, the
+    CLI's default iteration): halving only the turning step swung for 10 iterations (Q between 0.0056 and 0.57
+    kg/m/s, twice past des.max_particles) and ended unconverged; the adaptive damping with the steady-run test
+    converged at the 8th (Q 0.284, 0.0498, 0.0159 kg/m/s in the last three: on Mars the test of the shape within
+    3x its noise is loose, the DES's u*_s sits at 0 and Q follows the shape).  ``coarse_hops``: hops flown in a coarse iteration at most
     (:data:`COARSE_HOPS`).
     """
     from pathlib import Path
@@ -338,7 +346,8 @@ def self_consistent_family(config, ustar: float, family_root, *, overrides=None,
         history.append(row)
         row["damped"] = 0  # 1 where the next shape was damped (next_shape)
         tol = max(shape_tol, NOISE_FACTOR * row["shape_noise"])
-        done = not coarse and (row["shape_change"] <= tol or bool(row["no_saltation"]))
+        # a run that is not steady (still growing, or stopped at des.max_particles) is no fixed point yet
+        done = not coarse and ((row["shape_change"] <= tol and bool(row["steady"])) or bool(row["no_saltation"]))
         row["converged"] = int(done)
         line = (f"wind family shape, iteration {it + 1} ({stage}): Q = {row['Q']:.4g} kg/m/s, mean N = "
                 f"{row['mean_N']:.4g}, u*_s = {row['ustar_surface']:.4g} m/s, shape change {row['shape_change']:.3g} "
