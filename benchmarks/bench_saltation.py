@@ -10,7 +10,11 @@
   ``RUN_REPEATS`` runs, its effective particle-steps/s, and the peak
   resident memory of that whole process, interpreter, numpy, xarray and numba
   included (``VmHWM`` of ``/proc/self/status``; ru_maxrss would carry the
-  parent's peak over fork + exec on Linux).
+  parent's peak over fork + exec on Linux);
+* with feedback: the DES on an Algorithm 1-shaped family against Algorithm 1
+  (:func:`des_feedback_row`), and a new case end to end, ``trajdb des`` with an
+  empty family cache against ``trajdb saltation`` (:func:`end_to_end_rows`;
+  alone: ``python -m benchmarks.bench_saltation end_to_end``).
 """
 
 from __future__ import annotations
