@@ -5,7 +5,10 @@
   saltation height, steady state, wall time, and the profiles q(z), u(z);
 * :func:`impact_threshold`: the lowest u* at which the model sustains
   saltation (bisection; a run *sustains* it when it ends in a steady state
-  with grains still hopping), the model's u*_it;
+  with grains still hopping), the model's u*_it, composed of the steps of
+  :mod:`trajdb.studies.threshold_search`;
+* :func:`run_once`: one Algorithm 1 run summarised (every study's run: the
+  sweeps here, the threshold ladders, the planets' transport points);
 * :func:`preset_for_diameter`: the overrides that move a preset to another
   grain size without refitting anything (bed diameter d, roughness z0 = d/30
   of Eq. 1.15 with k_s = d, and lifted-grain energies scaled by d^3 so they
@@ -23,10 +26,14 @@ import numpy as np
 import xarray as xr
 
 from trajdb.cluster import map_processes
+from trajdb.instruments import Operator, apply_operator
+from trajdb.physics import particle_mass
 from trajdb.setup import load_saltation_config
+from trajdb.studies.threshold_search import Search, bisect, raise_top, sustains
 
-__all__ = ["ustar_sweep", "impact_threshold", "sustains", "preset_for_diameter", "run_summary", "run_cases",
-           "SUMMARY_VARIABLES", "PROFILE_VARIABLES"]
+__all__ = ["ustar_sweep", "impact_threshold", "sustains", "preset_for_diameter", "preset_diameter", "run_summary",
+           "run_once", "run_cases", "window_halves", "layer_zq", "hop_length", "SUMMARY_VARIABLES",
+           "PROFILE_VARIABLES", "ZQ_SHARE"]
 
 logger = logging.getLogger(__name__)
 
@@ -48,6 +55,14 @@ SUMMARY_VARIABLES = {
 
 #: Profiles over the sampling slices z a run summary carries besides q(z) (variables of the run's Dataset).
 PROFILE_VARIABLES = ("concentration", "vx_mean", "vx_std", "n_grains_sampled", "wind_speed")
+#: Share of the sampled flux below the top of the zq fit of :func:`layer_zq`.
+ZQ_SHARE = 0.9
+
+
+def preset_diameter(cfg) -> float:
+    """The bed's grain diameter of a loaded setup [m] (the middle of its bounds)."""
+    lo, hi = cfg.bed.bounds()
+    return 0.5 * (lo + hi)
 
 
 def preset_for_diameter(config, d: float) -> dict[str, Any]:
@@ -59,8 +74,7 @@ def preset_for_diameter(config, d: float) -> dict[str, Any]:
     Nothing else changes (no parameter is refitted).
     """
     cfg = load_saltation_config(config)
-    lo, hi = cfg.bed.bounds()
-    d0 = 0.5 * (lo + hi)
+    d0 = preset_diameter(cfg)
     s = (d / d0) ** 3
     over = {"impact.diameters.model": "dirac", "impact.diameters.d": float(d),
             "entrainment.e1": [cfg.entrainment.e1[0] * s, cfg.entrainment.e1[1] * s]}
@@ -92,13 +106,77 @@ def run_summary(ds: xr.Dataset) -> dict[str, Any]:
     return out
 
 
-def _one_run(config, overrides, seed):
+def window_halves(ds, t_start: float) -> tuple[float, float]:
+    """Mean airborne count of an Algorithm 1 run over the first and the second half of its statistics window
+    (from ``t_start`` [s]); NaN for a window of one sample (the numbers
+    :func:`~trajdb.studies.threshold_search.sustains_saltation` judges)."""
+    n = ds.n_airborne.values[ds.time.values >= t_start]
+    h = n.size // 2
+    return (float(n[:h].mean()), float(n[h:].mean())) if h else (math.nan, math.nan)
+
+
+def hop_length(ds, cfg) -> float:
+    """Mean hop length [m] of an Algorithm 1 run: Q_total / (m x impacts per bed area and time) over the sampling
+    window.  Q_total is the time mean of sum(m vx) / A, i.e. sum over hops of m x_hop / (A T); the impacts counted
+    are every grain-bed impact of the window (rebounds and deposits: one per hop), so for a bed of one diameter
+    the ratio is the mean x_hop of the window's hops (hops that straddle the window's ends aside)."""
+    t0 = cfg.sampling.t_start
+    win = ds.time.values >= t0
+    n_imp = float(ds.n_impacts.values[win].sum()) if "n_impacts" in ds else math.nan
+    T = float(win.sum()) * float(ds.attrs.get("dt_s", cfg.time.dt))
+    m = float(particle_mass(np.array([preset_diameter(cfg)]), cfg.physics)[0])
+    if not n_imp > 0:
+        return math.nan
+    return float(ds.attrs["Q_total"]) * cfg.box.lx * cfg.box.ly * T / (m * n_imp)
+
+
+def layer_zq(z, q) -> tuple[float, float]:
+    """zq [m] and its standard error: ln q fitted on z by :func:`trajdb.instruments.apply_operator` over a span
+    from the bed to the height below which :data:`ZQ_SHARE` of the sampled flux flows (no experiment's span: the
+    planets' layers differ by an order of magnitude in height).  (nan, nan) where fewer than three slices."""
+    z, q = np.asarray(z, float), np.nan_to_num(np.asarray(q, float))
+    if q.sum() <= 0:
+        return math.nan, math.nan
+    dz = float(z[1] - z[0])
+    k = int(np.searchsorted(np.cumsum(q) / q.sum(), ZQ_SHARE))
+    top = float(z[min(max(k, 2), z.size - 1)] + dz / 2)
+    op = Operator(name=f"span 0-{top * 100:.3g} cm", dataset="model", sampling="span", heights=(0.0, top),
+                  Q_method="fit", source="trajdb.studies.flux.layer_zq",
+                  assumption=f"span from the bed to the height holding {ZQ_SHARE:.0%} of the sampled flux")
+    try:
+        r = apply_operator(op, z, q)
+    except ValueError:
+        return math.nan, math.nan
+    return float(r.zq), float(r.zq_se)
+
+
+def run_once(config, overrides: Mapping[str, Any] | None, seed: int) -> dict[str, Any]:
+    """One Algorithm 1 run summarised (the one home of it): :func:`run_summary` (numbers and profiles); the mean
+    airborne count of each half of the statistics window (``n_first``, ``n_second``: :func:`window_halves`), the
+    setup's ``steady_tolerance`` (``tolerance``), ``box_fits_flight`` and ``lid_share`` (the run's
+    ``lid_flight_share``); zq of :func:`layer_zq` (``zq_layer``, ``zq_layer_se``) and :func:`hop_length`;
+    ``seed``, ``ustar``, ``d`` (:func:`preset_diameter`) and ``call_wall_time`` [s] (the whole run's call;
+    ``wall_time`` is the run's own steps)."""
     from trajdb.simulate.saltation import run_saltation
 
     cfg = load_saltation_config(config, overrides)
+    t = time.perf_counter()
     ds = run_saltation(cfg, seed=seed, progress=False)
+    wall = time.perf_counter() - t
     ds.attrs["sampling_t_start"] = cfg.sampling.t_start
-    return run_summary(ds)
+    s = run_summary(ds)
+    s["n_first"], s["n_second"] = window_halves(ds, cfg.sampling.t_start)
+    s["tolerance"] = float(cfg.sampling.steady_tolerance)
+    s["box_fits_flight"] = int(ds.attrs.get("box_fits_flight", 1))
+    s["lid_share"] = float(ds.attrs.get("lid_flight_share", math.nan))
+    s["zq_layer"], s["zq_layer_se"] = layer_zq(s["z"], s["mass_flux"])
+    s["hop_length"] = hop_length(ds, cfg)
+    s.update({"seed": int(seed), "ustar": float(cfg.flow.ustar), "d": preset_diameter(cfg), "call_wall_time": wall})
+    return s
+
+
+#: The run of :func:`run_cases` (a name of its own: tests stand in for it).
+_one_run = run_once
 
 
 def run_cases(config, cases: Sequence[Mapping[str, Any]], seed: int, workers: int, progress: bool) -> list:
@@ -151,11 +229,6 @@ def ustar_sweep(config, ustars, *, seed: int = 0, workers: int = 1, overrides: M
     return ds
 
 
-def sustains(summary: Mapping[str, Any], n_min: float) -> bool:
-    """Whether the run of ``summary`` (:func:`run_summary`) sustains saltation: steady, >= ``n_min`` airborne."""
-    return bool(summary["steady_state"] == 1 and summary["n_airborne"] >= n_min)
-
-
 def impact_threshold(config, lo: float, hi: float, *, tol: float = 0.01, seed: int = 0,
                      overrides: Mapping[str, Any] | None = None, n_min: float = 20.0, workers: int = 1,
                      progress: bool = False, hi_max: float | None = None,
@@ -170,27 +243,17 @@ def impact_threshold(config, lo: float, hi: float, *, tol: float = 0.01, seed: i
     Returns (u*_it, [(u*, summary), ...] of every run).
     """
     over = dict(overrides or {})
-    runs: list[tuple[float, dict]] = []
 
-    def test(u):
-        s = run_cases(config, [{**over, "flow.ustar": float(u)}], seed, 1, False)[0]
-        runs.append((float(u), s))
-        return sustains(s, n_min)
+    def run(us):
+        return run_cases(config, [{**over, "flow.ustar": float(u)} for u in us], seed, workers,
+                         progress and len(us) > 1)
 
-    a, b = run_cases(config, [{**over, "flow.ustar": float(lo)}, {**over, "flow.ustar": float(hi)}], seed,
-                      workers, progress)
-    runs += [(float(lo), a), (float(hi), b)]
-    while hi_max is not None and not sustains(a, n_min) and not sustains(b, n_min) and hi * expand <= hi_max:
-        lo, hi = hi, hi * expand
-        b = run_cases(config, [{**over, "flow.ustar": float(hi)}], seed, 1, False)[0]
-        runs.append((float(hi), b))
-    if sustains(a, n_min) or not sustains(b, n_min):
+    search = Search(run, lambda s: sustains(s, n_min))
+    v_lo, v_hi = search.test(lo, hi)
+    if hi_max is not None and not v_lo:
+        lo, hi, v_hi = raise_top(search, lo, hi, v_hi, up=lambda h: h * expand, top=hi_max)
+    if v_lo or not v_hi:
         raise ValueError(f"impact_threshold: u* = {lo} must not sustain saltation and u* = {hi} must "
-                         f"(got {sustains(a, n_min)} and {sustains(b, n_min)})")
-    while hi - lo > tol:
-        mid = 0.5 * (lo + hi)
-        if test(mid):
-            hi = mid
-        else:
-            lo = mid
-    return hi, runs
+                         f"(got {v_lo} and {v_hi})")
+    lo, hi = bisect(search, lo, hi, tol)
+    return hi, [(u, s) for u, s, *_ in search.runs]

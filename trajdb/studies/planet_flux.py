@@ -37,17 +37,16 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 
 from trajdb.cluster import map_processes
-from trajdb.instruments import Operator, apply_operator
 from trajdb.fluid_thresholds import fluid_threshold
-from trajdb.physics import particle_mass
 from trajdb.setup import load_saltation_config
-from trajdb.studies.flux import run_summary, sustains
-from trajdb.studies.planets import grain_overrides, preset_diameter, sustains_saltation, window_halves
+from trajdb.studies.flux import ZQ_SHARE, hop_length, layer_zq, preset_diameter, run_once
+from trajdb.studies.planets import grain_overrides
+from trajdb.studies.threshold_search import Search, cut, raise_top, sustains_saltation
 from trajdb.studies.thresholds import SPLASH_ONLY, fluid_law
 
 __all__ = ["quick_overrides", "fluid_threshold_of", "sustains_or_grows", "QUICK", "TURBULENCE_OFF", "USTAR_FACTORS",
            "QUICK_USTAR_FACTORS", "DIAMETER_FACTORS", "COMPARE_FACTORS", "ITERATION", "IT_RATIO", "RATIO_TARGET",
-           "CACHE_VERSION", "preset_diameter", "hop_length",
+           "CACHE_VERSION", "POINT_KEYS", "ZQ_SHARE", "preset_diameter", "hop_length",
            "layer_zq", "alg1_point", "run_points", "impact_threshold_scan", "grain_overrides", "flux_sweep",
            "des_point", "compare_paths", "ratio_se"]
 
@@ -74,8 +73,6 @@ ITERATION = {"damping": 0.5, "max_iter": 12}
 RATIO_TARGET = 0.10
 #: Changes when what a cached point holds changes.
 CACHE_VERSION = 2
-#: Share of the sampled flux below the top of the zq fit (:func:`layer_zq`).
-ZQ_SHARE = 0.9
 
 
 def quick_overrides(config, overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
@@ -100,65 +97,24 @@ def sustains_or_grows(run: Mapping[str, Any], n_min: float, tolerance: float) ->
     return sustains_saltation({"tolerance": tolerance, **run}, n_min)[0]
 
 
-def hop_length(ds, cfg) -> float:
-    """Mean hop length [m] of an Algorithm 1 run: Q_total / (m x impacts per bed area and time) over the sampling
-    window.  Q_total is the time mean of sum(m vx) / A, i.e. sum over hops of m x_hop / (A T); the impacts counted
-    are every grain-bed impact of the window (rebounds and deposits: one per hop), so for a bed of one diameter
-    the ratio is the mean x_hop of the window's hops (hops that straddle the window's ends aside)."""
-    t0 = cfg.sampling.t_start
-    win = ds.time.values >= t0
-    n_imp = float(ds.n_impacts.values[win].sum()) if "n_impacts" in ds else math.nan
-    T = float(win.sum()) * float(ds.attrs.get("dt_s", cfg.time.dt))
-    m = float(particle_mass(np.array([preset_diameter(cfg)]), cfg.physics)[0])
-    if not n_imp > 0:
-        return math.nan
-    return float(ds.attrs["Q_total"]) * cfg.box.lx * cfg.box.ly * T / (m * n_imp)
-
-
-def layer_zq(z, q) -> tuple[float, float]:
-    """zq [m] and its standard error: ln q fitted on z by :func:`trajdb.instruments.apply_operator` over a span
-    from the bed to the height below which :data:`ZQ_SHARE` of the sampled flux flows (no experiment's span: the
-    planets' layers differ by an order of magnitude in height).  (nan, nan) where fewer than three slices."""
-    z, q = np.asarray(z, float), np.nan_to_num(np.asarray(q, float))
-    if q.sum() <= 0:
-        return math.nan, math.nan
-    dz = float(z[1] - z[0])
-    k = int(np.searchsorted(np.cumsum(q) / q.sum(), ZQ_SHARE))
-    top = float(z[min(max(k, 2), z.size - 1)] + dz / 2)
-    op = Operator(name=f"span 0-{top * 100:.3g} cm", dataset="model", sampling="span", heights=(0.0, top),
-                  Q_method="fit", source="trajdb.studies.planet_flux.layer_zq",
-                  assumption=f"span from the bed to the height holding {ZQ_SHARE:.0%} of the sampled flux")
-    try:
-        r = apply_operator(op, z, q)
-    except ValueError:
-        return math.nan, math.nan
-    return float(r.zq), float(r.zq_se)
+#: What a point of :func:`alg1_point` keeps of :func:`trajdb.studies.flux.run_once` (JSON: no profiles), by its
+#: own name -> run_once's.
+POINT_KEYS = {"Q": "Q", "Q_profile": "Q_profile", "zq": "zq_layer", "ustar_surface": "ustar_surface",
+              "saltation_height": "saltation_height", "steady_state": "steady_state", "stop_reason": "stop_reason",
+              "n_airborne": "n_airborne", "n_wind": "n_wind", "zq_run": "zq", "zq_se": "zq_layer_se",
+              "hop_length": "hop_length", "lid_share": "lid_share", "box_fits_flight": "box_fits_flight",
+              "n_first": "n_first", "n_second": "n_second", "tolerance": "tolerance", "wall_time": "call_wall_time",
+              "seed": "seed", "ustar": "ustar", "d": "d"}
 
 
 def alg1_point(config, overrides: Mapping[str, Any], seed: int) -> dict[str, Any]:
-    """One Algorithm 1 run summarised: the numbers of :func:`trajdb.studies.flux.run_summary` (no profiles), zq of
-    :func:`layer_zq`, the mean hop length (:func:`hop_length`), the share of the window's grains that left through
-    the lid, the mean airborne count over each half of the sampling window and the wall time."""
-    from trajdb.simulate.saltation import run_saltation
-
-    cfg = load_saltation_config(config, overrides)
-    t = time.perf_counter()
-    ds = run_saltation(cfg, seed=seed, progress=False)
-    wall = time.perf_counter() - t
-    ds.attrs["sampling_t_start"] = cfg.sampling.t_start
-    s = run_summary(ds)
-    zq, zq_se = layer_zq(s["z"], s["mass_flux"])
-    win = ds.time.values >= cfg.sampling.t_start
-    n_imp = float(ds.n_impacts.values[win].sum()) if "n_impacts" in ds else math.nan
-    halves = window_halves(ds, cfg.sampling.t_start)
-    keep = ("Q", "Q_profile", "zq", "ustar_surface", "saltation_height", "steady_state", "stop_reason",
-            "n_airborne", "n_wind")
-    out = {k: s[k] for k in keep}
-    out.update({"zq_run": s["zq"], "zq": zq, "zq_se": zq_se, "hop_length": hop_length(ds, cfg),
-                "lid_share": float(ds.attrs.get("lid_flight_share", math.nan)),
-                "box_fits_flight": float(ds.attrs.get("box_fits_flight", math.nan)),
-                "n_first": halves[0], "n_second": halves[1], "tolerance": float(cfg.sampling.steady_tolerance),
-                "wall_time": wall, "seed": int(seed), "ustar": float(cfg.flow.ustar), "d": preset_diameter(cfg)})
+    """One Algorithm 1 run summarised (:func:`trajdb.studies.flux.run_once`), the numbers of :data:`POINT_KEYS`:
+    those of :func:`trajdb.studies.flux.run_summary` (no profiles; its zq as ``zq_run``), zq of :func:`layer_zq`,
+    the mean hop length (:func:`hop_length`), the share of the window's grains that left through the lid, the
+    mean airborne count over each half of the sampling window and the wall time of the run's call."""
+    s = run_once(config, overrides, seed)
+    out = {k: s[v] for k, v in POINT_KEYS.items()}
+    out["box_fits_flight"] = float(out["box_fits_flight"])
     return out
 
 
@@ -231,38 +187,29 @@ def impact_threshold_scan(config, *, overrides: Mapping[str, Any] | None = None,
     cfg = load_saltation_config(config, over)
     u_ft = fluid_threshold_of(cfg, preset_diameter(cfg))
     law = fluid_law(cfg)
-    runs: list[tuple[float, bool, float]] = []
 
-    def verdicts(us):
-        res = run_points(config, [({**over, "flow.ustar": float(u)}, seed) for u in us], workers=workers,
-                         cache=cache, runner=runner)
-        v = [sustains_or_grows(r, n_min, cfg.sampling.steady_tolerance) for r in res]
-        runs.extend((float(u), ok, float(r["n_airborne"]), float(r.get("wall_time", math.nan)))
-                    for u, ok, r in zip(us, v, res))
-        return v
+    def run(us):
+        return run_points(config, [({**over, "flow.ustar": float(u)}, seed) for u in us], workers=workers,
+                          cache=cache, runner=runner)
+
+    search = Search(run, lambda r: sustains_or_grows(r, n_min, cfg.sampling.steady_tolerance))
+
+    def result(ustar_it, ustar_it_lo, note):
+        runs = [(float(u), ok, float(r["n_airborne"]), float(r.get("wall_time", math.nan)))
+                for u, r, ok, *_ in search.runs]
+        return {"ustar_it": ustar_it, "ustar_it_lo": ustar_it_lo, "ustar_ft": u_ft, "law": law, "runs": runs,
+                "note": note}
 
     lo, hi = lo_factor * u_ft, hi_factor * u_ft
-    v_lo, v_hi = verdicts([lo, hi])
-    note = ""
-    while not v_hi and hi * 1.5 <= hi_max_factor * u_ft * (1 + 1e-9):
-        lo, hi = hi, hi * 1.5
-        (v_hi,) = verdicts([hi])
+    v_lo, v_hi = search.test(lo, hi)
+    lo, hi, v_hi = raise_top(search, lo, hi, v_hi, up=lambda h: h * 1.5, top=hi_max_factor * u_ft * (1 + 1e-9))
     if v_lo:
-        return {"ustar_it": lo, "ustar_it_lo": math.nan, "ustar_ft": u_ft, "law": law, "runs": runs,
-                "note": f"u* = {lo:.4g} m/s ({lo_factor:g} u*_ft) already sustains saltation: u*_it is below it"}
+        return result(lo, math.nan, f"u* = {lo:.4g} m/s ({lo_factor:g} u*_ft) already sustains saltation: u*_it is "
+                                    "below it")
     if not v_hi:
-        return {"ustar_it": math.nan, "ustar_it_lo": hi, "ustar_ft": u_ft, "law": law, "runs": runs,
-                "note": f"nothing up to {hi:.4g} m/s sustains saltation"}
-    k = max(int(per_round or workers), 1)
-    while hi / lo > ratio:
-        us = [lo * (hi / lo) ** ((j + 1) / (k + 1)) for j in range(k)]
-        v = verdicts(us)
-        first = next((j for j, ok in enumerate(v) if ok), None)
-        if first is None:
-            lo = us[-1]
-        else:
-            hi, lo = us[first], (us[first - 1] if first > 0 else lo)
-    return {"ustar_it": hi, "ustar_it_lo": lo, "ustar_ft": u_ft, "law": law, "runs": runs, "note": note}
+        return result(math.nan, hi, f"nothing up to {hi:.4g} m/s sustains saltation")
+    lo, hi = cut(search, lo, hi, ratio=ratio, k=max(int(per_round or workers), 1))
+    return result(hi, lo, "")
 
 
 def flux_sweep(config, ustar_it: Mapping[float, float], *, overrides: Mapping[str, Any] | None = None,

@@ -23,9 +23,11 @@ grain diameters d.  Per (planet, d):
   bracket's geometric middle; the bracket [lo, hi], and u*_0 of N = c (u*^2 -
   u*_0^2) fitted to the runs that sustain a steady layer (not capped, halves
   within the tolerance) up to :data:`FIT_REACH` times the bracket's upper end
-  (:func:`~trajdb.studies.thresholds.fit_zero`; it does not use n_min), with
+  (:func:`~trajdb.studies.threshold_search.fit_u0`; it does not use n_min), with
   up to two more runs above the bracket where those span less than
-  :data:`FIT_SPAN` in u*;
+  :data:`FIT_SPAN` in u*.  Verdict, ladder, bisection and fit are the steps of
+  :mod:`trajdb.studies.threshold_search`; each run is
+  :func:`trajdb.studies.flux.run_once`;
 * at ``bisect_d`` (200 um) the bracket is bisected to ``tol`` u*_ft.
 
 :func:`planet_thresholds` caches each planet's table in a NetCDF file of
@@ -49,8 +51,11 @@ from trajdb.cluster import map_processes
 from trajdb.fluid_thresholds import fluid_threshold
 from trajdb.io import write_netcdf
 from trajdb.setup import load_saltation_config
-from trajdb.studies.flux import run_summary
-from trajdb.studies.thresholds import SPLASH_ONLY, fit_zero, fluid_law
+from trajdb.studies.flux import preset_diameter, run_once, window_halves
+from trajdb.studies import threshold_search as ts
+from trajdb.studies.threshold_search import (FIT_REACH, FIT_SPAN, Search, fit_u0, geometric_middle, lower_bottom,
+                                             raise_top, steady_fit_points, sustains_saltation, widen_fit)
+from trajdb.studies.thresholds import SPLASH_ONLY, fluid_law
 
 __all__ = ["PLANETS", "DIAMETERS", "RUN_OVERRIDES", "QUICK", "MEASURED_PATH", "planet_preset", "preset_diameter", "grain_overrides", "window_halves",
            "PROTOCOL", "FIT_REACH", "FIT_SPAN", "run_once", "sustains_saltation", "impact_ladder",
@@ -88,12 +93,6 @@ def planet_preset(planet: str) -> str:
     return f"planets/{planet}"
 
 
-def preset_diameter(cfg) -> float:
-    """The bed's grain diameter of a loaded setup [m] (the middle of its bounds)."""
-    lo, hi = cfg.bed.bounds()
-    return 0.5 * (lo + hi)
-
-
 def grain_overrides(config, d: float) -> dict[str, Any]:
     """The overrides that move a preset to grains of diameter ``d`` [m] in grain units (:mod:`trajdb.scaling`):
     what the preset writes in SI for its own grains restated in the units that carry over -- the lifted grains'
@@ -120,50 +119,6 @@ def grain_overrides(config, d: float) -> dict[str, Any]:
     return over
 
 
-def window_halves(ds, t_start: float) -> tuple[float, float]:
-    """Mean airborne count of an Algorithm 1 run over the first and the second half of its statistics window
-    (from ``t_start`` [s]); NaN for a window of one sample (the numbers :func:`sustains_saltation` judges)."""
-    n = ds.n_airborne.values[ds.time.values >= t_start]
-    h = n.size // 2
-    return (float(n[:h].mean()), float(n[h:].mean())) if h else (math.nan, math.nan)
-
-
-def run_once(config, overrides: Mapping[str, Any], seed: int) -> dict[str, Any]:
-    """One Algorithm 1 run: :func:`~trajdb.studies.flux.run_summary` and the mean airborne count of each half of
-    the statistics window (``n_first``, ``n_second``), the setup's ``steady_tolerance`` and ``box_fits_flight``."""
-    from trajdb.simulate.saltation import run_saltation
-
-    cfg = load_saltation_config(config, overrides)
-    ds = run_saltation(cfg, seed=seed, progress=False)
-    ds.attrs["sampling_t_start"] = cfg.sampling.t_start
-    s = run_summary(ds)
-    s["n_first"], s["n_second"] = window_halves(ds, cfg.sampling.t_start)
-    s["tolerance"] = float(cfg.sampling.steady_tolerance)
-    s["box_fits_flight"] = int(ds.attrs.get("box_fits_flight", 1))
-    return s
-
-
-def sustains_saltation(s: Mapping[str, Any], n_min: float) -> tuple[bool, bool, bool]:
-    """(sustains, capped, steady) of a :func:`run_once` summary (the verdict of the module docstring)."""
-    if str(s.get("stop_reason", "")) == "particle_cap":
-        return True, True, False
-    n1, n2, tol = s["n_first"], s["n_second"], s["tolerance"]
-    ok = bool(n2 >= n_min and n2 >= (1.0 - tol) * n1)
-    return ok, False, bool(ok and abs(n2 - n1) <= tol * max(n1, n2))
-
-
-#: The u*_0 fit takes the steady runs up to FIT_REACH times the bracket's upper end (N = c (u*^2 - u*_0^2) holds
-#: near the threshold, not over a factor 10 in u*), spanning at least FIT_SPAN in u* (more runs are made if not).
-FIT_REACH, FIT_SPAN = 2.0, 1.25
-
-
-def _fit_points(runs, u_hi: float) -> list[float]:
-    """The u* of the steady runs the u*_0 fit takes (module docstring); none while there is no bracket."""
-    if not np.isfinite(u_hi):
-        return []
-    return sorted({u for u, s, ok, capped, steady in runs if steady and u <= FIT_REACH * u_hi * (1 + 1e-9)})
-
-
 def impact_ladder(config, d: float, *, start: float = 1.0, step: float = 0.6, f_min: float = 0.005,
                   f_max: float = 4.0, n_min: float = 20.0, seed: int = 0, bisect: bool = False, tol: float = 0.02,
                   overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
@@ -182,55 +137,30 @@ def impact_ladder(config, d: float, *, start: float = 1.0, step: float = 0.6, f_
     out: dict[str, Any] = {"ustar_ft": u_ft, "ustar_ft_shao_lu": float(fluid_threshold("shao_lu", d, cfg.physics)),
                            "ustar_ft_iversen_white": float(fluid_threshold("iversen_white_1982", d, cfg.physics)),
                            "note": ""}
-    runs: list[tuple[float, dict, bool, bool, bool]] = []
-
-    def run(f):
-        s = run_once(config, {**over, "flow.ustar": f * u_ft}, seed)
-        runs.append((f * u_ft, s, *sustains_saltation(s, n_min)))
-        return runs[-1][2]
-
-    f = start
-    lo = hi = None
-    if run(f):
-        hi = f
-        while f * step >= f_min:
-            f *= step
-            if not run(f):
-                lo = f
-                break
-            hi = f
-    else:
-        lo = f
-        while f / step <= f_max:
-            f /= step
-            if run(f):
-                hi = f
-                break
-            lo = f
+    search = Search(lambda us: [run_once(config, {**over, "flow.ustar": u}, seed) for u in us],
+                    lambda s: sustains_saltation(s, n_min), scale=u_ft)
+    (v,) = search.test(start)
+    if v:  # down the ladder while saltation sustains itself
+        lo, hi, v_lo = lower_bottom(search, start, start, True, down=lambda f: f * step, bottom=f_min)
+        bracket, note = not v_lo, f"no bracket: sustains down to {f_min:g} u*_ft"
+    else:  # up the ladder while it does not
+        lo, hi, v_hi = raise_top(search, start, start, False, up=lambda f: f / step, top=f_max)
+        bracket, note = v_hi, f"no bracket: nothing sustains up to {f_max:g} u*_ft"
     nan = math.nan
     out.update(ustar_it_lo=nan, ustar_it_hi=nan, ustar_it_bisect=nan)
-    if lo is None or hi is None:
-        out["note"] = (f"no bracket: sustains down to {f_min:g} u*_ft" if lo is None
-                       else f"no bracket: nothing sustains up to {f_max:g} u*_ft")
+    if not bracket:
+        out["note"] = note
     else:
-        mid = math.sqrt(lo * hi)
-        lo, hi = (lo, mid) if run(mid) else (mid, hi)
+        lo, hi = geometric_middle(search, lo, hi)
         out.update(ustar_it_lo=lo * u_ft, ustar_it_hi=hi * u_ft)
         if bisect:
-            while (hi - lo) > tol:
-                mid = 0.5 * (lo + hi)
-                lo, hi = (lo, mid) if run(mid) else (mid, hi)
+            lo, hi = ts.bisect(search, lo, hi, tol)
             out.update(ustar_it_bisect=hi * u_ft, ustar_it_lo=lo * u_ft, ustar_it_hi=hi * u_ft)
-        for k in (1, 2):  # the fit wants steady layers spanning >= FIT_SPAN in u* near the threshold
-            pts = _fit_points(runs, hi * u_ft)
-            if (pts and max(pts) / min(pts) >= FIT_SPAN) or hi / math.sqrt(step) ** k > f_max:
-                break
-            f = hi / math.sqrt(step) ** k  # between the ladder's rungs
-            if all(abs(u / (f * u_ft) - 1) > 0.01 for u, *_ in runs):
-                run(f)
-    fit = [(u, {**s, "steady_state": 1}) for u, s, ok, capped, steady in runs  # steady by this module's verdict
-           if steady and u in _fit_points(runs, out["ustar_it_hi"])]
-    out["ustar_it_fit"] = fit_zero(fit, n_min)
+        widen_fit(search, hi, step=step, x_max=f_max)  # the fit wants steady layers spanning >= FIT_SPAN in u*
+    pts = steady_fit_points(search, out["ustar_it_hi"])
+    out["ustar_it_fit"] = fit_u0([(u, s["n_airborne"]) for u, s, ok, capped, steady in search.runs
+                                  if steady and u in pts and s["n_airborne"] >= n_min])
+    runs = search.runs
     out["runs"] = [(u, float(s["n_airborne"]), float(s["n_first"]), float(s["n_second"]), int(ok), int(capped),
                     int(steady), int(s["box_fits_flight"])) for u, s, ok, capped, steady in runs]
     out["n_runs"] = len(runs)

@@ -25,7 +25,8 @@ itself by splash):
   speeds of saltating grains and splash;
 * a run *sustains* saltation when it ends steady with at least ``n_min``
   grains airborne over its sampling window
-  (:func:`~trajdb.studies.flux.sustains`); bisection between
+  (:func:`~trajdb.studies.flux.sustains`); bisection (the steps of
+  :mod:`trajdb.studies.threshold_search`) between
   ``lo_factor`` u*_ft (must not sustain) and ``hi_factor`` u*_ft (must) to
   ``tol`` (:func:`~trajdb.studies.flux.impact_threshold`); u*_it is the
   upper end of the last bracket;
@@ -56,6 +57,7 @@ from trajdb.measurements import site_thresholds
 from trajdb.physics import threshold_bagnold
 from trajdb.setup import load_saltation_config
 from trajdb.studies.flux import impact_threshold, preset_for_diameter, run_cases, sustains
+from trajdb.studies.threshold_search import fit_u0
 
 __all__ = ["SPLASH_ONLY", "TABLE_VARIABLES", "measured_thresholds", "diameter_threshold", "threshold_table",
            "fluid_law", "fit_zero"]
@@ -117,14 +119,9 @@ def fluid_law(cfg) -> str:
 
 
 def fit_zero(runs: Sequence[tuple[float, Mapping]], n_min: float) -> float:
-    """u*_0 of N = c (u*^2 - u*_0^2), least squares over the sustaining runs (nan with fewer than 2)."""
-    pts = [(u, s["n_airborne"]) for u, s in runs if sustains(s, n_min)]
-    if len({u for u, _ in pts}) < 2:
-        return math.nan
-    u2, n = np.array(pts, float).T
-    u2 = u2 ** 2
-    c, b = np.polyfit(u2, n, 1)  # n = c u^2 + b, b = -c u0^2
-    return math.sqrt(-b / c) if c > 0 and b < 0 else math.nan
+    """u*_0 of N = c (u*^2 - u*_0^2) (:func:`~trajdb.studies.threshold_search.fit_u0`) over the sustaining runs
+    (nan with fewer than 2)."""
+    return fit_u0([(u, s["n_airborne"]) for u, s in runs if sustains(s, n_min)])
 
 
 def diameter_threshold(config, d: float, *, lo_factor: float = 0.4, hi_factor: float = 1.0,
