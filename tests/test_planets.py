@@ -206,3 +206,42 @@ def test_make_planets_quick_writes_tables_figure_and_reads_its_cache_back(monkey
     assert "| venus | iversen_white_1982 |" in md and "Measured" not in md.split("## Venus")[1]
     rep.make_planets(tmp_path, planets=["venus"], quick=True, progress=False, flux=False)
     assert len(calls) == n   # read back from the cache: no run
+
+
+@pytest.mark.parametrize("planet", study.PLANETS)
+def test_the_ladder_remakes_the_committed_table_from_its_own_runs(monkeypatch, planet):
+    """The committed figures/planets/thresholds_<planet>.nc keeps every run of its ladders; handing the ladder those
+    runs back (by their u*, to the bit) must ask for exactly them, in order, and give the table's every column to
+    the bit: the protocol's steps (trajdb.studies.threshold_search) are the ones that made it."""
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "figures" / "planets" / f"thresholds_{planet}.nc"
+    if not path.is_file():
+        pytest.skip(f"{path} not there")
+    with xr.open_dataset(path) as t:
+        t = t.load()
+    tol = float(load_saltation_config(study.planet_preset(planet)).sampling.steady_tolerance)
+    kept = {}
+    for j in range(t.sizes["run"]):
+        r = {k: float(t[f"run_{k}"].values[j]) for k in ("ustar", "n_airborne", "n_first", "n_second", "capped",
+                                                          "box_fits", "sustains", "steady")}
+        kept.setdefault(float(t.run_diameter.values[j]), []).append(r)
+    asked = []
+
+    def run_once(config, overrides, seed):
+        d, u = float(overrides["impact.diameters.d"]), overrides["flow.ustar"]
+        r = kept[d][sum(1 for x in asked if x[0] == d)]
+        asked.append((d, u))
+        assert u == r["ustar"], (d, u, r["ustar"])  # the same u*, to the bit, in the same order
+        return {"n_airborne": r["n_airborne"], "n_first": r["n_first"], "n_second": r["n_second"], "tolerance": tol,
+                "box_fits_flight": int(r["box_fits"]), "stop_reason": "particle_cap" if r["capped"] else "completed"}
+
+    monkeypatch.setattr(study, "run_once", run_once)
+    a = t.attrs
+    new = study.planet_table(planet, t.diameter.values, bisect_d=float(a["bisect_d"]), tol=float(a["tol"]),
+                             n_min=float(a["n_min"]), seed=int(a["seed"]),
+                             overrides=study.json.loads(a["run_overrides"]))
+    assert len(asked) == t.sizes["run"]
+    for k in new.data_vars:
+        if k != "wall_time":
+            np.testing.assert_array_equal(new[k].values, t[k].values, err_msg=k)
