@@ -211,3 +211,19 @@ def test_planet_names_resolve_to_the_planet_presets():
     assert _planet_preset("mars") == _planet_preset("planets/mars") and _planet_preset("mars").stem == "mars"
     with pytest.raises(FileNotFoundError):
         _planet_preset("pluto")
+
+
+def test_a_point_is_the_one_run_summary_under_the_cached_names(monkeypatch):
+    """alg1_point keeps of trajdb.studies.flux.run_once what a kept point holds (CACHE_VERSION 2: the same names and
+    meanings, so the kept points stay valid): zq of the layer fit as zq, the run's own zq as zq_run, the call's wall
+    time, no profiles."""
+    run = {k: float(i) for i, k in enumerate(set(pf.POINT_KEYS.values()))}
+    run.update({"stop_reason": "completed", "box_fits_flight": 1, "z": np.arange(3.0), "mass_flux": np.ones(3)})
+    monkeypatch.setattr(pf, "run_once", lambda config, overrides, seed: dict(run))
+    p = pf.alg1_point(PRESET, {}, 0)
+    assert list(p) == ["Q", "Q_profile", "zq", "ustar_surface", "saltation_height", "steady_state", "stop_reason",
+                       "n_airborne", "n_wind", "zq_run", "zq_se", "hop_length", "lid_share", "box_fits_flight",
+                       "n_first", "n_second", "tolerance", "wall_time", "seed", "ustar", "d"]
+    assert (p["zq"], p["zq_run"], p["zq_se"]) == (run["zq_layer"], run["zq"], run["zq_layer_se"])
+    assert p["wall_time"] == run["call_wall_time"] and p["box_fits_flight"] == 1.0
+    assert isinstance(p["box_fits_flight"], float)

@@ -5,12 +5,12 @@ For one Algorithm 1 feedback preset (a planet: its ``[physics]`` and grain size;
 1. :func:`impact_threshold_scan`: the impact threshold u*_it that emerges from Algorithm 1 at the preset's grain
    size, a quick scan: splash only (:data:`trajdb.studies.thresholds.SPLASH_ONLY`), started by the preset's
    ``initial.n0`` grains; a run *sustains* saltation by the verdict of the planets' threshold study
-   (:func:`sustains_or_grows` = :func:`trajdb.studies.planets.sustains_saltation`: stopped at the particle cap, or
-   at least ``n_min`` grains airborne in the second half of the window and not decaying -- a short run of a planet
-   whose layer settles slowly, or one whose box leaks); the bracket [lo, hi] (first ``lo_factor``,
-   ``hi_factor`` times the fluid threshold of the preset's onset law, :func:`fluid_threshold_of`; hi raised where
-   it does not sustain) is cut at ``per_round`` points log-evenly per round until hi / lo <= :data:`IT_RATIO`;
-   u*_it = hi;
+   (:func:`sustains_or_grows` = :func:`trajdb.studies.threshold_search.sustains_saltation`: stopped at the
+   particle cap, or at least ``n_min`` grains airborne in the second half of the window and not decaying -- a
+   short run of a planet whose layer settles slowly, or one whose box leaks); the bracket [lo, hi] (first
+   ``lo_factor``, ``hi_factor`` times the fluid threshold of the preset's onset law, :func:`fluid_threshold_of`;
+   hi raised where it does not sustain) is cut at ``per_round`` points log-evenly per round until hi / lo <=
+   :data:`IT_RATIO`; u*_it = hi (the steps ``raise_top`` and ``cut`` of :mod:`trajdb.studies.threshold_search`);
 2. :func:`flux_sweep`: Algorithm 1 at :data:`USTAR_FACTORS` x u*_it(d) for each grain size
    :data:`DIAMETER_FACTORS` x d (moved by :func:`grain_overrides`; u*_it scanned at each d): Q (every airborne
    grain), zq (:func:`layer_zq`) and the mean hop length (:func:`hop_length`);
@@ -20,8 +20,10 @@ For one Algorithm 1 feedback preset (a planet: its ``[physics]`` and grain size;
    flights), several seeds each: the ratios of Q and of the mean airborne count N with their Monte Carlo
    standard errors, and the wall times of both paths (the family's build included in the DES's).
 
-Every Algorithm 1 run and every DES point is kept in a cache folder (JSON, under a digest of the whole setup as
-TOML, the seed and what was asked), so an interrupted study resumes where it stopped and a rerun only writes.
+Every Algorithm 1 run is :func:`trajdb.studies.flux.run_once` (:func:`alg1_point` keeps its numbers of
+:data:`POINT_KEYS`).  Every Algorithm 1 run and every DES point is kept in a cache folder (JSON, under a digest
+of the whole setup as TOML, the seed and what was asked), so an interrupted study resumes where it stopped and a
+rerun only writes.
 """
 
 from __future__ import annotations
@@ -91,7 +93,7 @@ def fluid_threshold_of(cfg, d: float) -> float:
 
 
 def sustains_or_grows(run: Mapping[str, Any], n_min: float, tolerance: float) -> bool:
-    """The verdict of :func:`trajdb.studies.planets.sustains_saltation` (a layer that does not decay over the
+    """The verdict of :func:`trajdb.studies.threshold_search.sustains_saltation` (a layer that does not decay over the
     window, or stopped at the particle cap) on a run of :func:`alg1_point`; ``tolerance`` is the setup's
     ``sampling.steady_tolerance`` where the run does not carry it."""
     return sustains_saltation({"tolerance": tolerance, **run}, n_min)[0]
