@@ -208,6 +208,7 @@ def test_make_planets_quick_writes_tables_figure_and_reads_its_cache_back(monkey
     assert len(calls) == n   # read back from the cache: no run
 
 
+@pytest.mark.filterwarnings("ignore::trajdb.scaling.GrainUnitsWarning")  # the tables' own grain moves
 @pytest.mark.parametrize("planet", study.PLANETS)
 def test_the_ladder_remakes_the_committed_table_from_its_own_runs(monkeypatch, planet):
     """The committed figures/planets/thresholds_<planet>.nc keeps every run of its ladders; handing the ladder those
