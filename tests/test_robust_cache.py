@@ -176,17 +176,17 @@ def test_write_netcdf_never_writes_through_links_planted_at_temporary_names(tmp_
 
 
 def test_a_kept_flux_map_run_never_writes_through_planted_links(tmp_path, victim, monkeypatch):
-    from trajdb.studies import flux, flux_map
+    from trajdb.studies import flux_map_tasks
 
-    summary = {"Q": 1.5, "n_airborne": np.arange(3.0), "ustar_surface": 0.4, "steady_state": 1.0,
-               "stop_reason": "t_final", "wall_time": 0.1, "level": 0.0, "tau_p": 0.2}
-    monkeypatch.setattr(flux, "_one_run", lambda config, overrides, seed: dict(summary))
+    summary = {"Q": 1.5, "Q_se": 0.01, "n_airborne": np.arange(3.0), "n_airborne_se": 0.1, "ustar_surface": 0.4,
+               "steady_state": 1.0, "stop_reason": "t_final", "wall_time": 0.1, "level": 0.0, "tau_p": 0.2}
+    monkeypatch.setattr(flux_map_tasks, "run_once", lambda config, overrides, seed: dict(summary))
     kept = tmp_path / "alg1" / "run.npz"
     _plant_links(kept, victim)
-    first = flux_map._alg1_task(None, {}, 0, kept)
+    first = flux_map_tasks.alg1_task(None, {}, 0, kept)
     assert victim.read_bytes() == b"precious, not a table\n"
     assert first["reused"] == 0 and kept.is_file() and not kept.is_symlink()
-    second = flux_map._alg1_task(None, {}, 0, kept)
+    second = flux_map_tasks.alg1_task(None, {}, 0, kept)
     assert second["reused"] == 1 and second["Q"] == 1.5 and second["stop_reason"] == "t_final"
 
 

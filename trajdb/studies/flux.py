@@ -32,7 +32,7 @@ from trajdb.setup import load_saltation_config
 from trajdb.studies.threshold_search import Search, bisect, raise_top, sustains
 
 __all__ = ["ustar_sweep", "impact_threshold", "sustains", "preset_for_diameter", "preset_diameter", "run_summary",
-           "run_once", "run_cases", "window_halves", "layer_zq", "hop_length", "SUMMARY_VARIABLES",
+           "run_once", "batch_mean_se", "run_cases", "window_halves", "layer_zq", "hop_length", "SUMMARY_VARIABLES",
            "PROFILE_VARIABLES", "ZQ_SHARE"]
 
 logger = logging.getLogger(__name__)
@@ -150,13 +150,30 @@ def layer_zq(z, q) -> tuple[float, float]:
     return float(r.zq), float(r.zq_se)
 
 
+#: Batches of a window for :func:`batch_mean_se` (a 3 s window: 0.3 s each).
+N_BATCHES = 10
+
+
+def batch_mean_se(x, n_batches: int = N_BATCHES) -> float:
+    """Standard error of the mean of the series ``x`` by batch means: std of the means of ``n_batches``
+    consecutive equal batches (ddof 1) / sqrt(n_batches); NaN for fewer than 2 values a batch (measured against
+    the number of batches: :mod:`trajdb.studies.flux_map_tasks`)."""
+    x = np.asarray(x, float)
+    m = x.size // int(n_batches)
+    if n_batches < 2 or m < 2:
+        return float("nan")
+    means = x[: m * n_batches].reshape(n_batches, m).mean(axis=1)
+    return float(means.std(ddof=1) / np.sqrt(n_batches))
+
+
 def run_once(config, overrides: Mapping[str, Any] | None, seed: int) -> dict[str, Any]:
     """One Algorithm 1 run summarised (the one home of it): :func:`run_summary` (numbers and profiles); the mean
     airborne count of each half of the statistics window (``n_first``, ``n_second``: :func:`window_halves`), the
     setup's ``steady_tolerance`` (``tolerance``), ``box_fits_flight`` and ``lid_share`` (the run's
     ``lid_flight_share``); zq of :func:`layer_zq` (``zq_layer``, ``zq_layer_se``) and :func:`hop_length`;
     ``seed``, ``ustar``, ``d`` (:func:`preset_diameter`) and ``call_wall_time`` [s] (the whole run's call;
-    ``wall_time`` is the run's own steps)."""
+    ``wall_time`` is the run's own steps); ``Q_se``, ``n_airborne_se``: batch-mean errors (:func:`batch_mean_se`)
+    of Q and of the mean airborne count over the window."""
     from trajdb.simulate.saltation import run_saltation
 
     cfg = load_saltation_config(config, overrides)
@@ -170,6 +187,8 @@ def run_once(config, overrides: Mapping[str, Any] | None, seed: int) -> dict[str
     s["box_fits_flight"] = int(ds.attrs.get("box_fits_flight", 1))
     s["lid_share"] = float(ds.attrs.get("lid_flight_share", math.nan))
     s["zq_layer"], s["zq_layer_se"] = layer_zq(s["z"], s["mass_flux"])
+    win = ds.time.values >= cfg.sampling.t_start - 0.5 * cfg.time.dt  # Monte Carlo errors of the window means
+    s["Q_se"], s["n_airborne_se"] = (batch_mean_se(ds[k].values[win]) for k in ("flux_total", "n_airborne"))
     s["hop_length"] = hop_length(ds, cfg)
     s.update({"seed": int(seed), "ustar": float(cfg.flow.ustar), "d": preset_diameter(cfg), "call_wall_time": wall})
     return s

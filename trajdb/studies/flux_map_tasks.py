@@ -9,7 +9,8 @@ Every task reports its own timeline (``timing``: the worker's process id, start 
 epoch, and the CPU-seconds of the worker process during it), so that a map can say where its workers' time went.
 
 The Monte Carlo standard error of a steady run's window mean comes from batch means
-(:func:`batch_mean_se`): the window is cut into :data:`N_BATCHES` consecutive batches and the standard error is
+(:func:`trajdb.studies.flux.batch_mean_se`): the window is cut into :data:`N_BATCHES` consecutive batches and
+the standard error is
 the standard deviation of their means over sqrt(batches); batches longer than the correlation time of the
 series make it the error of the mean, shorter ones make it too small.  Measured (Algorithm 1, seed 0, u* = 0.5
 m/s, the 3 s window of the preset): 350 um on the preset's box, relative error 1.39 / 1.02 / 0.89 / 0.71 / 0.44 %
@@ -30,25 +31,13 @@ from pathlib import Path
 import numpy as np
 
 from trajdb.io import atomic_path
+from trajdb.studies.flux import N_BATCHES, batch_mean_se, run_once  # noqa: F401 (their home)
 
 __all__ = ["alg1_task", "cell_task", "chain_task", "batch_mean_se", "N_BATCHES", "ALG1_KEEP"]
 
-#: Batches of a window for :func:`batch_mean_se` (a 3 s window: 0.3 s each).
-N_BATCHES = 10
 #: What an Algorithm 1 run of the map keeps (and its cache file holds).
 ALG1_KEEP = ("Q", "Q_se", "n_airborne", "n_airborne_se", "ustar_surface", "steady_state", "stop_reason",
              "wall_time", "level", "tau_p")
-
-
-def batch_mean_se(x, n_batches: int = N_BATCHES) -> float:
-    """Standard error of the mean of the series ``x`` by batch means: std of the means of ``n_batches``
-    consecutive equal batches (ddof 1) / sqrt(n_batches); NaN for fewer than 2 values a batch."""
-    x = np.asarray(x, float)
-    m = x.size // int(n_batches)
-    if n_batches < 2 or m < 2:
-        return float("nan")
-    means = x[: m * n_batches].reshape(n_batches, m).mean(axis=1)
-    return float(means.std(ddof=1) / np.sqrt(n_batches))
 
 
 class _Clock:
@@ -59,22 +48,6 @@ class _Clock:
 
     def timing(self) -> dict:
         return {"pid": os.getpid(), "t0": self.t0, "t1": time.time(), "cpu": time.process_time() - self.c0}
-
-
-def _alg1_run(config, overrides, seed) -> dict:
-    """One Algorithm 1 run: :func:`trajdb.studies.flux.run_summary` and the batch-mean errors of its window."""
-    from trajdb.setup import load_saltation_config
-    from trajdb.simulate.saltation import run_saltation
-    from trajdb.studies.flux import run_summary
-
-    cfg = load_saltation_config(config, overrides)
-    ds = run_saltation(cfg, seed=seed, progress=False)
-    ds.attrs["sampling_t_start"] = cfg.sampling.t_start
-    s = run_summary(ds)
-    win = ds.time.values >= cfg.sampling.t_start - 0.5 * cfg.time.dt
-    s["Q_se"] = batch_mean_se(ds.flux_total.values[win])
-    s["n_airborne_se"] = batch_mean_se(ds.n_airborne.values[win])
-    return s
 
 
 def alg1_task(config, overrides, seed, cache_file):
@@ -92,7 +65,7 @@ def alg1_task(config, overrides, seed, cache_file):
             return out
         except (OSError, ValueError, KeyError):
             pass  # damaged (or from before the errors were kept): run again
-    s = _alg1_run(config, overrides, seed)
+    s = run_once(config, overrides, seed)
     out = {k: s[k] for k in ALG1_KEEP}
     tmp = atomic_path(cache_file)
     try:
