@@ -54,8 +54,8 @@ ratios 0.9425-1.0459, median 1.027 (10 cells; the same to the bit in both codes;
 Then the profile (each task's timeline and CPU-s, ``task_timeline``; ``benchmarks/bench_flux_map.py`` sums it).
 The code before, all 65 cells from scratch (2-worker LocalCluster, this 2-core machine shared with ~7 other
 jobs and, part of the time, this change's tests; load 10-13, warm numba cache): 1050.1 s, 410.0 CPU-s in the
-workers; the held-out Algorithm 1 runs 750 s of the runs' own wall time summed against 1297 s for the chains, the one of 150 um at u* = 0.7 m/s alone
-171.5 s, and the airborne count going as ~1/d^3 (mean N 13744-27854 at 150 um, 239-678 at 500 um).  Now the
+workers; the held-out Algorithm 1 runs 750 s of the runs' own wall time summed against 1297 s for the
+chains, the one of 150 um at u* = 0.7 m/s alone 171.5 s, and the airborne count going as ~1/d^3 (mean N 13744-27854 at 150 um, 239-678 at 500 um).  Now the
 held-out runs below :data:`CHECK_BOX_D` run on a box narrowed to (d / 350 um)^3 of its width (every one
 holding about the 900-2200 grains of the 350 um runs), and the tasks are handed out finest grains and check runs
 first (:func:`_longest_first`).  Measured the same way just before that run (load 9-15): 734.9 s (0.70x), 239.7
