@@ -51,22 +51,21 @@ at this load.  A chain cell starting from the shape extrapolated linearly in u* 
 instead of the shape of the cell above, was tried and dropped: 116 shape iterations instead of 102.  Held-out Q
 ratios 0.9425-1.0459, median 1.027 (10 cells; the same to the bit in both codes; the presets moved since the
 0.998-1.055 above).
-Then the profile (each task's timeline and CPU-s, ``task_timeline``; ``benchmarks/bench_flux_map.py`` sums it).
-The code before, all 65 cells from scratch (2-worker LocalCluster, this 2-core machine shared with ~7 other
-jobs and, part of the time, this change's tests; load 10-13, warm numba cache): 1050.1 s, 410.0 CPU-s in the
-workers; the held-out Algorithm 1 runs 750 s of the runs' own wall time summed against 1297 s for the
-chains, the one of 150 um at u* = 0.7 m/s alone 171.5 s, and the airborne count going as ~1/d^3 (mean N 13744-27854 at 150 um, 239-678 at 500 um).  Now the
-held-out runs below :data:`CHECK_BOX_D` run on a box narrowed to (d / 350 um)^3 of its width (every one
-holding about the 900-2200 grains of the 350 um runs), and the tasks are handed out finest grains and check runs
-first (:func:`_longest_first`).  Measured the same way just before that run (load 9-15): 734.9 s (0.70x), 239.7
-CPU-s in the workers (0.58x): held-out Algorithm 1 runs 61.2 CPU-s (their own wall 336 s summed, the longest
-73 s), the chains 175.9 CPU-s; the two workers busy to within 34 s of each other, the cluster started in 8 s.
-The map's Q and mean N are the same to the bit (only the check changed); the narrowed runs' Q moved by -1.4 %
-to +1.0 % (mean +0.4 %; |z| <= 1.6 against the two runs' batch-mean errors), the 350 and 500 um runs are the
-same runs.  Held-out Q ratios 0.9425-1.0418, median 1.0275, all 10 within 10 %; their standard errors
-0.6-3.3 % (largest at 500 um, u* = 0.5 m/s: 239 grains; the DES's own error there 3.1 %).  The 60 s target is
-missed: the chains alone are ~176 CPU-s (family builds ~60 % of their wall time, DES runs ~26 %, hop flights
-~13 %), more than 2 workers x 60 s.
+Then the profile (each task's timeline and CPU-s, ``task_timeline``; ``benchmarks/bench_flux_map.py`` sums it). The
+code before, all 65 cells from scratch (2-worker LocalCluster, this 2-core machine shared with ~7 other jobs and,
+part of the time, this change's tests; load 10-13, warm numba cache): 1050.1 s, 410.0 CPU-s in the workers; the
+held-out Algorithm 1 runs 750 s of the runs' own wall time summed against 1297 s for the chains, the one of 150 um
+at u* = 0.7 m/s alone 171.5 s, and the airborne count going as ~1/d^3 (mean N 13744-27854 at 150 um, 239-678 at 500
+um). Now the held-out runs below :data:`CHECK_BOX_D` run on a box narrowed to (d / 350 um)^3 of its width (every
+one holding about the 900-2200 grains of the 350 um runs), and the tasks are handed out finest grains and check
+runs first (:func:`_longest_first`). Measured the same way just before that run (load 9-15): 734.9 s (0.70x), 239.7
+CPU-s in the workers (0.58x): held-out Algorithm 1 runs 61.2 CPU-s (their own wall 336 s summed, the longest 73 s),
+the chains 175.9 CPU-s; the two workers busy to within 34 s of each other, the cluster started in 8 s. The map's Q
+and mean N are the same to the bit (only the check changed); the narrowed runs' Q moved by -1.4 % to +1.0 % (mean
++0.4 %; |z| <= 1.6 against the two runs' batch-mean errors), the 350 and 500 um runs are the same runs. Held-out Q
+ratios 0.9425-1.0418, median 1.0275, all 10 within 10 %; their standard errors 0.6-3.3 % (largest at 500 um, u* =
+0.5 m/s: 239 grains; the DES's own error there 3.1 %). The 60 s target is missed: the chains alone are ~176 CPU-s
+(family builds ~60 % of their wall time, DES runs ~26 %, hop flights ~13 %), more than 2 workers x 60 s.
 
 The cell tasks and the Algorithm 1 runs go through
 :func:`trajdb.cluster.make_runner` (serial, threads, a local dask cluster or
