@@ -37,7 +37,8 @@ LAYERS: list[tuple[str, ...]] = [
     # 4: databases, the lookup in them, and what is made from them
     ("trajdb.database_files", "trajdb.database", "trajdb.lookup_args", "trajdb.lookup_fixed", "trajdb.lookup_z0",
      "trajdb.surrogate", "trajdb.validation", "trajdb.family", "trajdb.calibration_data", "trajdb.calibration",
-     "trajdb.stochastic_db", "trajdb.stochastic_lookup", "trajdb.stochastic_validation"),
+     "trajdb.stochastic_db", "trajdb.stochastic_lookup", "trajdb.stochastic_validation",
+     "trajdb.stochastic_family"),
     # 5: the one setup layer
     ("trajdb.setup",),  # trajdb.setup.keys (every key of a setup, from its declarations) included
     # 6: the simulators

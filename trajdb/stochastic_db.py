@@ -48,7 +48,7 @@ from trajdb.trajectory import VARIABLE_ATTRS, Integrator, _integrate, _output_ar
 from trajdb.turbulence import Turbulence
 
 __all__ = ["STOCHASTIC_LAYOUT", "CHANNELS", "OUTPUTS", "StochasticSettings", "load_stochastic", "to_scaled",
-           "from_scaled", "node_statistics", "node_seed", "compute_stochastic_block", "build_stochastic_database",
+           "from_scaled", "node_statistics", "node_seed", "node_realisations", "compute_stochastic_block", "build_stochastic_database",
            "open_stochastic_database", "is_stochastic_grid", "is_stochastic_database", "MAX_REALISATIONS"]
 
 STOCHASTIC_LAYOUT = "trajdb-stochastic-database-1"
@@ -203,13 +203,33 @@ def node_seed(seed: int, index: int) -> np.random.SeedSequence:
     return np.random.SeedSequence(int(seed), spawn_key=(int(index),))
 
 
+def node_realisations(e1, theta1, phi1, d, ustar, z0, settings: StochasticSettings, physics: Physics,
+                      rng: np.random.Generator, wind=None) -> dict:
+    """The statistics of one node: its ``M`` turbulent flights from ``rng`` (in ``wind``, a
+    :class:`~trajdb.wind.TabulatedWind`, or the log law of (ustar, z0) when None), reduced to the quantile
+    functions and ranks of :func:`node_statistics` (NaN quantiles, status 1 where a flight did not land)."""
+    m, nq = int(settings.realisations), int(settings.levels)
+    e1 = np.full(m, float(e1))
+    phi = phi1 if phi1 != 0.0 else PHI_ZERO_FLOWN
+    raw, mass, _, _ = _integrate(e1, theta1, phi, d, ustar, z0, settings.integrator, physics, False, wind,
+                                 settings.turbulence, rng)
+    res = _output_arrays(raw, mass)
+    landed = res["status"] == 0
+    out = {"n_landed": int(landed.sum()), "status": 0, "steps": int(raw[:, 8].sum()),
+           "quantile": np.full((len(CHANNELS), nq), np.nan), "rank": np.zeros((m, len(CHANNELS)), np.int16)}
+    if not landed.all():  # the lookup answers status 1 where a node is not whole
+        out["status"] = 1
+        return out
+    out["quantile"], out["rank"] = node_statistics(to_scaled(res, e1, theta1, d, physics), settings.level_values)
+    return out
+
+
 def compute_stochastic_block(spec: GridSpec, i_d: int, i_u: int, i_z: int, settings: StochasticSettings,
                              physics: Physics) -> dict[str, np.ndarray]:
     """The statistics of every (e1, theta1, phi1) node at d[i_d], ustar[i_u], z0[i_z] (runs on a worker)."""
     t0 = time.perf_counter()
     ne, nt, npf = len(spec.e1), len(spec.theta1), len(spec.phi1)
     m, nq, nc = int(settings.realisations), int(settings.levels), len(CHANNELS)
-    levels, integ = settings.level_values, settings.integrator
     d, us, z0 = spec.d[i_d], spec.ustar[i_u], spec.z0[i_z]
     out = {"quantile": np.full((ne, nt, npf, nc, nq), np.nan), "rank": np.zeros((ne, nt, npf, m, nc), np.int16),
            "n_landed": np.zeros((ne, nt, npf), np.int32), "status": np.zeros((ne, nt, npf), np.int8)}
@@ -219,19 +239,11 @@ def compute_stochastic_block(spec: GridSpec, i_d: int, i_u: int, i_z: int, setti
             for c in range(npf):
                 idx = int(np.ravel_multi_index((a, b, c, i_d, i_u, i_z), spec.shape))
                 rng = np.random.Generator(np.random.PCG64(node_seed(settings.seed, idx)))
-                e1 = np.full(m, spec.e1[a])
-                phi = spec.phi1[c] if spec.phi1[c] != 0.0 else PHI_ZERO_FLOWN
-                raw, mass, _, _ = _integrate(e1, spec.theta1[b], phi, d, us, z0, integ, physics, False,
-                                             None, settings.turbulence, rng)
-                steps += int(raw[:, 8].sum())
-                res = _output_arrays(raw, mass)
-                landed = res["status"] == 0
-                out["n_landed"][a, b, c] = int(landed.sum())
-                if not landed.all():  # the lookup answers status 1 where a node is not whole
-                    out["status"][a, b, c] = 1
-                    continue
-                out["quantile"][a, b, c], out["rank"][a, b, c] = node_statistics(
-                    to_scaled(res, e1, spec.theta1[b], d, physics), levels)
+                node = node_realisations(spec.e1[a], spec.theta1[b], spec.phi1[c], d, us, z0, settings, physics,
+                                         rng)
+                for k in ("quantile", "rank", "n_landed", "status"):
+                    out[k][a, b, c] = node[k]
+                steps += node["steps"]
     out["_total_steps"] = np.int64(steps)
     out["_seconds"] = time.perf_counter() - t0
     return out

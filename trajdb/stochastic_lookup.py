@@ -65,8 +65,7 @@ def _corner(c, idx, wt, lengths, strides):
     return w, node
 
 
-@jit_parallel
-def draw_kernel(q, ax_vals, ax_off, lengths, strides, qtab, ranks, node_bad, cnode, cq, v, out, status):
+def _draw(q, ax_vals, ax_off, lengths, strides, qtab, ranks, node_bad, cnode, cq, v, out, status):
     """Channels ``out`` (n, C) and ``status`` (n,) of the queries ``q`` (6, n; transformed inputs, inside the
     grid) for the uniforms ``v`` (n, 2 + C): steps 2-4 of the module docstring.  ``cnode`` (nodes, C) and
     ``cq`` (n, C): the center's channels at the nodes and at the queries (zeros: no center)."""
@@ -123,6 +122,12 @@ def draw_kernel(q, ax_vals, ax_off, lengths, strides, qtab, ranks, node_bad, cno
                 out[r, i] += w * ((1.0 - frac[i]) * qtab[node, i, jj] + frac[i] * qtab[node, i, jj + 1]
                                   - cnode[node, i])
         status[r] = 0
+
+
+draw_kernel = jit_parallel(_draw)
+#: the same kernel on one thread: a small batch (the DES's slabs) costs less than waking the threads
+draw_kernel_serial = jit(_draw)
+SERIAL_BELOW = 512
 
 
 class StochasticLookup:
@@ -235,7 +240,7 @@ class StochasticLookup:
         if self.center is not None and inside.any():
             cq[inside] = self._center_channels(*(c[inside] for c in (cols[0], cols[1])), q6[2][inside],
                                                *(c[inside] for c in cols[3:])).T
-        draw_kernel(np.ascontiguousarray(q), self._ax_vals, self._ax_off, self._lengths, self._strides, self._qtab,
+        (draw_kernel if n >= SERIAL_BELOW else draw_kernel_serial)(np.ascontiguousarray(q), self._ax_vals, self._ax_off, self._lengths, self._strides, self._qtab,
                     self._ranks, self._bad, self._cnode, cq, v, ch, status)
         status[(status == 0) & ~np.isfinite(ch).all(axis=1)] = 1  # the center did not land there
         status[~inside] = STATUS_OUTSIDE

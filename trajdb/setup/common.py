@@ -254,6 +254,11 @@ def check_trajectory_turbulence(setup) -> None:
         if tr.outside not in ("raise", "nan"):
             raise ValueError(f"trajectory.outside = {tr.outside!r} is not available with trajectory.model = "
                              "'stochastic'; allowed: 'raise', 'nan'")
+    elif t.active and tr.model == "family":  # a stochastic wind family (the factory checks the folder)
+        if tr.outside not in ("raise", "nan"):
+            raise ValueError(f"trajectory.outside = {tr.outside!r} is not available with a stochastic wind family "
+                             "(turbulence.model = 'langevin' with trajectory.model = 'family'); allowed: 'raise', "
+                             "'nan'")
     elif t.active and tr.model != "direct":
         raise ValueError(f"turbulence.model = {t.model!r} with trajectory.model = {tr.model!r}: a deterministic "
                          "database holds one mean-wind flight per ejection; allowed: trajectory.model = "
@@ -345,8 +350,15 @@ def trajectory_model(cfg: TrajectoryConfig, *, database=None, physics=None, mode
         return StochasticLookup(resolve_database(db, f"{cfg.SECTION}.database"), outside=cfg.outside)
     if kind == "family":
         from trajdb.family import FamilyLookup
+        from trajdb.stochastic_family import StochasticFamilyLookup, is_stochastic_family
 
-        return FamilyLookup(database if database is not None else cfg.database, outside=cfg.outside)
+        folder = database if database is not None else cfg.database
+        if is_stochastic_family(folder):  # turbulent flights: its rng is the run's (bind_run_rng)
+            if cfg.outside not in ("raise", "nan"):
+                raise ValueError(f"{cfg.SECTION}.outside = {cfg.outside!r} is not available with the stochastic "
+                                 f"wind family {str(folder)!r}; allowed: 'raise', 'nan'")
+            return StochasticFamilyLookup(folder, outside=cfg.outside)
+        return FamilyLookup(folder, outside=cfg.outside)
     path = resolve_database(database if database is not None else cfg.database, f"{cfg.SECTION}.database")
     from trajdb.stochastic_db import is_stochastic_database
 

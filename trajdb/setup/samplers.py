@@ -139,9 +139,10 @@ class _SamplerSetup:
         if self.flow.feedback != "none" and self.ALGORITHM != "des":
             raise ValueError(f"flow.feedback = {self.flow.feedback!r}: wind feedback is available in Algorithms 1 "
                              f"and 3, not in the {self.ALGORITHM} sampler; allowed here: 'none'")
-        if self.flow.feedback != "none" and self.turbulence.active:
+        if self.flow.feedback != "none" and self.turbulence.active and self.trajectory.model != "family":
             raise ValueError(f"turbulence.model = {self.turbulence.model!r} with flow.feedback = "
-                             f"{self.flow.feedback!r}: the wind families hold mean-wind flights; allowed: 'none'")
+                             f"{self.flow.feedback!r} needs trajectory.model = 'family' (a stochastic wind family, "
+                             f"trajdb.stochastic_family), not {self.trajectory.model!r}")
         check_trajectory_turbulence(self)
 
     def check_model(self, model) -> None:

@@ -47,6 +47,7 @@ import xarray as xr
 from trajdb.checks import check_rng
 from trajdb.physics import DEFAULT_PHYSICS, particle_mass
 from trajdb.setup import DESConfig, check_coverage
+from trajdb.setup.common import bind_run_rng
 from trajdb.signals import deferred_signals
 from trajdb.simulate import des_feedback_kernels as FK
 from trajdb.simulate.feedback import GrainStress, air_ustar, relax_weight, steady_by_halves
@@ -135,7 +136,7 @@ class FeedbackEventLoop:
                             f"trajdb.family.FamilyLookup; got {type(trajectory_model).__name__}")
         check_coverage(setup, trajectory_model)
         self.t_wall = time.perf_counter()
-        self.setup, self.model, self.rng = setup, trajectory_model, rng
+        self.setup, self.model, self.rng = setup, bind_run_rng(trajectory_model, rng), rng
         fb, flow = setup.feedback, setup.flow
         self.phys = getattr(setup, "physics", None) or DEFAULT_PHYSICS  # the family's too (check_coverage)
         self.rho = self.phys.rho_air

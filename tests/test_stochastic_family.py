@@ -1,0 +1,174 @@
+"""Stochastic wind families (trajdb.stochastic_family): build, seeds, lookup, against direct turbulent flights."""
+
+import numpy as np
+import pytest
+
+from tests.feedback_helpers import D, PHYS, USTAR, Z0
+from trajdb.family import WindFamily
+from trajdb.stochastic_db import StochasticSettings, node_realisations, node_seed
+from trajdb.stochastic_family import (FAMILY_SETTINGS, StochasticFamilyLookup, stochastic_family_lookup,
+                                      stochastic_family_tables)
+from trajdb.wind import log_levels
+
+TINY = {"e1": (1e-9, 1e-8), "theta1": (30.0, 60.0), "phi1": (0.0, 90.0)}
+
+
+def _family(states=(0.1, USTAR)):
+    z, dl = log_levels(Z0, 0.5, 64)
+    return WindFamily(d=D, ustar=USTAR, z0=Z0, dl=dl, shape=np.exp(-z / 0.02), states=list(states), physics=PHYS,
+                      source="test")
+
+
+def _settings(m=30):
+    return StochasticSettings.from_mapping({**FAMILY_SETTINGS, "realisations": m})
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("sfam") / "f"
+    lookup, reused = stochastic_family_lookup(_family(), folder, _settings(), **TINY)
+    assert not reused
+    return folder, lookup
+
+
+def test_nodes_are_stochastic_db_nodes_seeded_by_their_stacked_index(tiny):
+    """Each node is stochastic_db's reducer of M flights in its state's wind, seeded by its flat index over
+    (e1, theta1, phi1, d, u*_s, z0): recomputed here for one node of the second state."""
+    folder, lookup = tiny
+    fam, st = lookup.family, lookup.settings
+    ds = lookup._lookup  # the StochasticLookup over the stacked grid
+    assert np.array_equal(ds.axes["ustar"], fam.states)
+    idx = int(np.ravel_multi_index((1, 0, 1, 0, 1, 0), (2, 2, 2, 1, 2, 1)))
+    rng = np.random.Generator(np.random.PCG64(node_seed(st.seed, idx)))
+    node = node_realisations(1e-8, 30.0, 90.0, D, USTAR, Z0, st, PHYS, rng, wind=fam.profile(fam.states[1]))
+    flat = int(np.ravel_multi_index((1, 0, 1, 0, 1, 0), ds._lengths))
+    assert np.array_equal(ds._qtab[flat], node["quantile"])
+    assert np.array_equal(ds._ranks[flat], node["rank"])
+
+
+def test_reopened_file_gives_the_same_tables(tiny):
+    folder, lookup = tiny
+    again = StochasticFamilyLookup(folder)
+    assert np.array_equal(again._lookup._qtab, lookup._lookup._qtab, equal_nan=True)
+    assert np.array_equal(again._lookup._ranks, lookup._lookup._ranks)
+    assert np.array_equal(again._lookup._cnode, lookup._lookup._cnode)
+
+
+@pytest.mark.slow
+def test_workers_give_the_same_tables(tiny):
+    folder, lookup = tiny
+    two, _ = stochastic_family_tables(_family(), _settings(), **TINY, workers=2)
+    flat = np.ascontiguousarray(two["quantile"].transpose("e1", "theta1", "phi1", "d", "ustar", "z0", "channel",
+                                                          "level").values.reshape(lookup._lookup._qtab.shape))
+    assert np.array_equal(flat, lookup._lookup._qtab, equal_nan=True)
+    ranks = two["rank"].transpose("e1", "theta1", "phi1", "d", "ustar", "z0", "realisation", "channel").values
+    assert np.array_equal(ranks.reshape(lookup._lookup._ranks.shape), lookup._lookup._ranks)
+
+
+def test_same_seed_same_draws_whatever_the_batching(tiny):
+    folder, lookup = tiny
+    n = 40
+    rng = np.random.default_rng(3)
+    q = (rng.uniform(1e-9, 1e-8, n), rng.uniform(30, 60, n), rng.uniform(-90, 90, n), np.full(n, D), USTAR, Z0)
+    lookup.set_wind_state(0.2)
+    whole = lookup.impact_arrays(*q, rng=np.random.default_rng(7))
+    for chunk in (1, 7):
+        g = np.random.default_rng(7)
+        parts = [lookup.impact_arrays(*(a[i:i + chunk] for a in q[:4]), USTAR, Z0, rng=g) for i in range(0, n, chunk)]
+        for k in whole:
+            assert np.array_equal(np.concatenate([p[k] for p in parts]), whole[k]), k
+    assert np.all(whole["status"] == 0)
+    # the state moves the draws; set_wind_state clamps to the states
+    lookup.set_wind_state(5.0)
+    assert lookup.ustar_surface == USTAR
+    other = lookup.impact_arrays(*q, rng=np.random.default_rng(7))
+    assert not np.array_equal(other["e0"], whole["e0"])
+
+
+def test_queries_off_the_family_flow_are_refused(tiny):
+    _, lookup = tiny
+    with pytest.raises(ValueError, match="is not the wind family's u\\*"):
+        lookup.impact_arrays([1e-9], [30.0], [0.0], [D], 0.5, Z0, rng=np.random.default_rng(0))
+
+
+def test_setup_refuses_wrong_combinations(tiny, tmp_path):
+    """turbulence with feedback needs trajectory.model = 'family'; a stochastic family needs turbulence on (and
+    the same settings); a deterministic family with turbulence is refused -- one line each."""
+    from tests.feedback_helpers import des_feedback_setup, small_family
+    from trajdb.setup import check_coverage
+
+    folder, _ = tiny
+    with pytest.raises(ValueError, match="needs trajectory.model = 'family'"):
+        des_feedback_setup(folder, 0.2, 0.1, 0.005, **{"turbulence.model": "langevin", "trajectory.model": "lookup"})
+    with pytest.raises(ValueError, match="trajectory.outside = 'integrate' is not available"):
+        des_feedback_setup(folder, 0.2, 0.1, 0.005, **{"turbulence.model": "langevin"})
+    from trajdb.setup.common import trajectory_model
+
+    plain = des_feedback_setup(folder, 0.2, 0.1, 0.005, **{"trajectory.outside": "nan"})
+    model = trajectory_model(plain.trajectory)
+    assert isinstance(model, StochasticFamilyLookup)
+    with pytest.raises(ValueError, match="turbulence.model = 'none' but the trajectory model"):
+        check_coverage(plain, model)
+    turb = des_feedback_setup(folder, 0.2, 0.1, 0.005, **{"turbulence.model": "langevin", "trajectory.outside": "nan",
+                                                        "turbulence.sigma_u": 2.0})
+    with pytest.raises(ValueError, match="turbulence.sigma_u = 2.0 differs"):
+        check_coverage(turb, model)
+    det = small_family(tmp_path / "det")
+    with pytest.raises(ValueError, match="answers one deterministic flight"):
+        check_coverage(des_feedback_setup(det, 0.2, 0.1, 0.005, **{"turbulence.model": "langevin",
+                                                                 "trajectory.outside": "nan"}),
+                       trajectory_model(des_feedback_setup(det, 0.2, 0.1, 0.005).trajectory))
+
+
+@pytest.mark.slow
+def test_des_with_feedback_and_turbulence_runs_and_repeats(tiny):
+    """The DES with feedback takes the stochastic family (the Python slab loop): same seed, same run."""
+    from tests.feedback_helpers import des_feedback_setup
+    from trajdb.simulate.des_feedback import simulate_des_feedback
+
+    folder, lookup = tiny
+    setup = des_feedback_setup(folder, 0.1, 0.05, 0.005, **{"turbulence.model": "langevin",
+                                                            "trajectory.outside": "nan", "des.n0": 20,
+                                                            "entrainment.e1": [1e-9, 5e-9]})
+    a = simulate_des_feedback(setup, lookup, np.random.default_rng(11))
+    b = simulate_des_feedback(setup, StochasticFamilyLookup(folder), np.random.default_rng(11))
+    assert a.attrs["des_feedback_engine"] == "reference"
+    assert a.attrs["n_impacts"] > 0
+    assert np.array_equal(a.N.values, b.N.values, equal_nan=True) and a.attrs["Q"] == b.attrs["Q"]
+    c = simulate_des_feedback(setup, lookup, np.random.default_rng(12))
+    assert not np.array_equal(a.N.values, c.N.values, equal_nan=True)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("m", [100, 250])
+def test_lookup_against_direct_turbulent_flights_in_a_state(tmp_path, m):
+    """Off-node ejections (inside cells in e1, theta1, phi1 and between two states): M lookup draws against 1000
+    direct turbulent flights in the wind of the query's state (the family's profile at that u*_s), two-sample KS
+    per output at alpha = 0.01.  At most one failure among the 4 x 5 tests is allowed (the expected count at
+    alpha 0.01 with an exact lookup is 0.2; the lookup's own interpolation adds to it)."""
+    from scipy.stats import ks_2samp
+
+    from trajdb.trajectory import DirectTrajectories
+
+    fam = _family(states=(0.2, 0.3, USTAR))
+    st = _settings(m)
+    axes = {"e1": (1e-9, 3e-9, 1e-8, 3e-8), "theta1": (30.0, 40.0, 50.0, 60.0), "phi1": (0.0, 45.0)}
+    center = {"e1": tuple(np.geomspace(1e-9, 3e-8, 13)), "theta1": tuple(np.arange(30.0, 60.1, 2.5)),
+              "phi1": (0.0, 15.0, 30.0, 45.0)}
+    lookup, _ = stochastic_family_lookup(fam, tmp_path / "f", st, **axes, center_axes=center)
+    fails, tests = [], 0
+    rng = np.random.default_rng(5)
+    for e1, th, ph, us in [(2e-9, 35.0, 20.0, 0.3), (5e-9, 45.0, 10.0, 0.25), (1.5e-8, 55.0, 30.0, 0.35),
+                           (4e-9, 52.0, 40.0, 0.3)]:
+        lookup.set_wind_state(us)
+        drawn = lookup.impact_arrays(np.full(m, e1), np.full(m, th), np.full(m, ph), np.full(m, D), USTAR, Z0,
+                                     rng=rng)
+        direct = DirectTrajectories(method=st.integrator, physics=PHYS, parallel=False, wind=fam.profile(us),
+                                    turbulence=st.turbulence, rng=np.random.default_rng(9))
+        ref = direct.impact_arrays(np.full(1000, e1), th, ph, D, USTAR, Z0)
+        for k in ("e0", "theta0", "t_impact", "x_impact", "z_max"):
+            tests += 1
+            p = ks_2samp(drawn[k], ref[k]).pvalue
+            if p < 0.01:
+                fails.append((e1, th, ph, us, k, p))
+    assert len(fails) <= 1, fails

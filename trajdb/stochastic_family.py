@@ -1,0 +1,290 @@
+"""Stochastic wind families: the turbulent impacts of every wind state of a family, for the DES with feedback.
+
+A wind family (:class:`trajdb.family.WindFamily`) labels the mean winds of one (d, u*, z0) by the surface
+friction velocity u*_s.  Under the Langevin model (:mod:`trajdb.turbulence`) a grain's impact is random;
+a *stochastic wind family* holds, at every (e1, theta1, phi1) node and every state u*_s, the distribution
+of the impact over ``M`` turbulent flights in that state's tabulated wind
+(:meth:`~trajdb.family.WindFamily.profile`; the fluctuations scaled by the local u* of that profile, as
+:mod:`trajdb.turbulence` does for any tabulated wind), in the form of :mod:`trajdb.stochastic_db`:
+
+* each node is reduced by :func:`trajdb.stochastic_db.node_realisations` (quantile functions of the seven
+  vacuum-scaled channels and their empirical copula), node i of the stacked grid (flat C-order index over
+  (e1, theta1, phi1, d, u*_s, z0)) flying from ``SeedSequence(seed, spawn_key=(i,))``
+  (:func:`~trajdb.stochastic_db.node_seed`): its numbers depend on the seed and its index alone, never on
+  ``workers``;
+* the states are stacked on the ``ustar`` axis of a stochastic database (its values: the u*_s), so the
+  file *is* a stochastic database (layout ``trajdb-stochastic-database-1``) whose u* axis is the state, and
+  :class:`~trajdb.stochastic_lookup.StochasticLookup` interpolates the quantile functions over u*_s exactly
+  as over the other axes (the displacement interpolation of distributions);
+* its ``center`` group is the deterministic family of the same states (:func:`trajdb.family.family_tables`,
+  the mean wind, the same Newmark integrator) on finer axes: the control variate of the lookup's step 4.
+
+:func:`stochastic_family_lookup` builds it in memory and writes it once into a folder (one NetCDF file,
+:data:`STOCHASTIC_FAMILY_FILE`, then the manifest :data:`STOCHASTIC_MANIFEST`: a folder with a manifest is
+complete), or opens the folder's; :class:`StochasticFamilyLookup` draws one impact per (query, Generator)
+at the current state, moved by :meth:`~StochasticFamilyLookup.set_wind_state` like
+:class:`~trajdb.family.FamilyLookup`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from trajdb.family import FamilyLookup, WindFamily, clamp_state, family_folder, family_tables
+from trajdb.grid import AXES, GridSpec
+from trajdb.stochastic_db import (CHANNELS, PHI_ZERO_FLOWN, STOCHASTIC_LAYOUT, StochasticSettings, check_center,
+                                  node_realisations, node_seed)
+
+__all__ = ["STOCHASTIC_FAMILY_FILE", "STOCHASTIC_MANIFEST", "stochastic_family_tables", "stochastic_family_folder",
+           "stochastic_family_lookup", "StochasticFamilyLookup", "is_stochastic_family", "FAMILY_SETTINGS"]
+
+STOCHASTIC_FAMILY_FILE = "stochastic_family.nc"
+STOCHASTIC_MANIFEST = "stochastic_family.json"
+STOCHASTIC_FAMILY_LAYOUT = "trajdb-stochastic-wind-family-1"
+
+#: The default settings of a stochastic family: the stochastic database's Newmark rule
+#: (pipelines/stochastic.toml) with its lower energy edge moved to 1e-12 J (the splash ejects grains far below
+#: the stochastic database's 1e-9 J; a flight of 1e-12 J lasts ~2 ms, 100 steps of 2e-5 s), and M = 250
+#: realisations (chosen by measurement: the module's tests and the README).
+FAMILY_SETTINGS = {"realisations": 250, "levels": 65, "seed": 0, "t_max": 20.0,
+                   "rule": {"e_axis": "log10", "e_min": 1e-12, "e_max": 1e-5, "dt_dmin_emin": 2e-5,
+                            "dt_dmin_emax": 1e-3, "dt_dmax_emin": 2e-6, "dt_dmax_emax": 1e-4}}
+
+
+def _state_nodes(args):
+    """The statistics of every (e1, theta1, phi1) node of state ``s`` (runs in a worker process)."""
+    family, settings, axes, s = args
+    ne, nt, npf = (len(axes[k]) for k in ("e1", "theta1", "phi1"))
+    ns = family.states.size
+    m, nq, nc = int(settings.realisations), int(settings.levels), len(CHANNELS)
+    out = {"quantile": np.full((ne, nt, npf, nc, nq), np.nan), "rank": np.zeros((ne, nt, npf, m, nc), np.int16),
+           "n_landed": np.zeros((ne, nt, npf), np.int32), "status": np.zeros((ne, nt, npf), np.int8), "steps": 0}
+    wind = family.profile(family.states[s])
+    for a in range(ne):
+        for b in range(nt):
+            for c in range(npf):
+                idx = int(np.ravel_multi_index((a, b, c, 0, s, 0), (ne, nt, npf, 1, ns, 1)))
+                rng = np.random.Generator(np.random.PCG64(node_seed(settings.seed, idx)))
+                node = node_realisations(axes["e1"][a], axes["theta1"][b], axes["phi1"][c], family.d, family.ustar,
+                                         family.z0, settings, family.physics, rng, wind=wind)
+                for k in ("quantile", "rank", "n_landed", "status"):
+                    out[k][a, b, c] = node[k]
+                out["steps"] += node["steps"]
+    return out
+
+
+def stochastic_family_tables(family: WindFamily, settings: StochasticSettings, *, e1, theta1, phi1,
+                             center_axes=None, workers: int = 1):
+    """(stochastic tables, center tables) of ``family``: the stochastic database of its states over the
+    (e1 [J], theta1, phi1 [degree]) axes stacked on ``ustar`` (= u*_s), and the deterministic family over
+    ``center_axes`` (default: the same axes) with ``settings``' integrator.  ``workers`` > 1 integrates the
+    states in that many processes (the same numbers)."""
+    import xarray as xr
+
+    from trajdb.physics import particle_mass
+    from trajdb.trajectory import VARIABLE_ATTRS, check_physical, wind_attrs
+
+    axes = {"e1": tuple(float(v) for v in e1), "theta1": tuple(float(v) for v in theta1),
+            "phi1": tuple(float(v) for v in phi1)}
+    center_axes = {k: tuple(float(x) for x in v) for k, v in (center_axes or axes).items()}
+    if not (isinstance(workers, int) and workers >= 1):
+        raise ValueError(f"workers = {workers!r} must be an integer >= 1")
+    spec = GridSpec(**axes, d=(family.d,), ustar=(family.ustar,), z0=(family.z0,), name="stochastic_wind_family")
+    cspec = GridSpec(**center_axes, d=(family.d,), ustar=(family.ustar,), z0=(family.z0,), name="center")
+    check_center(spec, cspec)
+    e, th = np.meshgrid(spec.axis("e1"), spec.axis("theta1"), indexing="ij")
+    check_physical(e, th, np.full(e.shape, family.d), particle_mass(np.full(e.shape, family.d), family.physics),
+                   settings.integrator, family.physics.g)  # every flight >= 10 steps, before any work
+    t0 = time.perf_counter()
+    jobs = [(family, settings, axes, s) for s in range(family.states.size)]
+    if workers > 1:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(min(workers, len(jobs)), mp_context=mp.get_context("fork")) as pool:
+            blocks = list(pool.map(_state_nodes, jobs))
+    else:
+        blocks = [_state_nodes(j) for j in jobs]
+    seconds = time.perf_counter() - t0
+    extra = {"quantile": ("channel", "level"), "rank": ("realisation", "channel")}
+    data = {}
+    for k in ("quantile", "rank", "n_landed", "status"):
+        a = np.stack([b[k] for b in blocks], axis=3)  # (e1, theta1, phi1, state, ...)
+        data[k] = (AXES + extra.get(k, ()), a[:, :, :, None, :, None])
+    coords = {ax: (ax, np.asarray(family.states if ax == "ustar" else spec.axis(ax), np.float64),
+                   VARIABLE_ATTRS[ax]) for ax in AXES}
+    coords["level"] = ("level", settings.level_values, {"units": "1", "long_name": "probability level"})
+    ds = xr.Dataset(data, coords=coords)
+    ds.attrs.update({"trajdb_layout": STOCHASTIC_LAYOUT, "trajdb_family_layout": STOCHASTIC_FAMILY_LAYOUT,
+                     "build_complete": 1, "n_nodes": int(spec.size * family.states.size),
+                     "n_trajectories": int(spec.size * family.states.size * settings.realisations),
+                     "n_nodes_not_landed": int(sum(np.count_nonzero(b["status"]) for b in blocks)),
+                     "total_steps": int(sum(b["steps"] for b in blocks)), "build_seconds": round(seconds, 3),
+                     **settings.attrs(), **family.physics.to_attrs(), **wind_attrs(family.profile(family.states[0])),
+                     "stochastic_seed_rule": "node i (flat C-order index over (e1, theta1, phi1, d, u*_s, z0)) flies "
+                                             "from Generator(PCG64(SeedSequence(stochastic_seed, spawn_key=(i,))))",
+                     "grid_spec_toml": spec.to_toml(), "channels": " ".join(CHANNELS),
+                     "phi1_zero_flown_degree": PHI_ZERO_FLOWN, "center_grid_toml": cspec.to_toml(),
+                     "comment": "a stochastic wind family: the stochastic database of each state u*_s (the ustar "
+                                "coordinate) in its tabulated wind, stacked (trajdb.stochastic_family)"})
+    ds.encoding["source"] = "<in-memory stochastic family>"
+    center = family_tables(family, **center_axes, method="newmark", rule=settings.rule, t_max=float(settings.t_max))
+    return ds, center
+
+
+def stochastic_family_folder(root, family: WindFamily, settings: StochasticSettings, axes, center_axes) -> Path:
+    """Where the stochastic family of ``family`` with ``settings`` over ``axes`` (and its center over
+    ``center_axes``) is kept under ``root``: :func:`trajdb.family.family_folder`'s name and digest, over
+    everything it is built from, with ``_turbulent`` appended."""
+    all_axes = {**axes, **{f"center_{k}": v for k, v in center_axes.items()}}
+    folder = family_folder(root, family, all_axes, settings.to_toml())
+    return folder.with_name(folder.name + "_turbulent")
+
+
+def _write(family: WindFamily, settings: StochasticSettings, tables, center, folder: Path) -> None:
+    from trajdb.io import NETCDF_LOCK, write_netcdf
+
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / STOCHASTIC_FAMILY_FILE
+    enc = {k: {"zlib": True, "complevel": 1, "shuffle": True} for k in tables.data_vars}
+    write_netcdf(tables, path, title="trajdb stochastic wind family", encoding=enc,
+                 extra_attrs={"family_d_m": family.d, "family_ustar": family.ustar, "family_z0_m": family.z0,
+                              "family_source": family.source})
+    with NETCDF_LOCK:
+        center.to_netcdf(path, mode="a", group="center", engine="netcdf4",
+                         encoding={k: {"zlib": True, "complevel": 1} for k in center.data_vars})
+    manifest = folder / STOCHASTIC_MANIFEST
+    tmp = manifest.with_name(f".{manifest.name}.tmp")
+    tmp.write_text(json.dumps({"family": family.to_json(), "stochastic_settings_toml": settings.to_toml()}, indent=1))
+    tmp.replace(manifest)
+
+
+def is_stochastic_family(folder) -> bool:
+    """True for a folder holding a complete stochastic wind family (its manifest)."""
+    return (Path(folder) / STOCHASTIC_MANIFEST).is_file()
+
+
+def stochastic_family_lookup(family: WindFamily, folder, settings: StochasticSettings, *, e1, theta1, phi1,
+                             center_axes=None, workers: int = 1, outside: str = "nan"):
+    """The :class:`StochasticFamilyLookup` of ``family`` and True where ``folder`` held it already (opened from
+    there); otherwise built in memory (:func:`stochastic_family_tables`), written once into ``folder`` and
+    looked up from the tables in memory."""
+    folder = Path(folder)
+    if is_stochastic_family(folder):
+        return StochasticFamilyLookup(folder, outside=outside), True
+    tables, center = stochastic_family_tables(family, settings, e1=e1, theta1=theta1, phi1=phi1,
+                                              center_axes=center_axes, workers=workers)
+    _write(family, settings, tables, center, folder)
+    return StochasticFamilyLookup(folder, outside=outside, tables=(tables, center)), False
+
+
+class StochasticFamilyLookup:
+    """A stochastic :class:`~trajdb.trajectory.TrajectoryModel` over a stochastic wind family, at a state that
+    can move: one random impact per (query, Generator) from
+    :class:`~trajdb.stochastic_lookup.StochasticLookup` (its draw order: one block of uniforms per query) at
+    u*_s = the current state.  Queries must be at the family's d, u* and z0.
+
+    Parameters
+    ----------
+    folder : path
+        Made by :func:`stochastic_family_lookup`.
+    rng : numpy.random.Generator, optional
+        The draws (a simulator binds its run's: :func:`trajdb.setup.common.bind_run_rng`).
+    outside : {"nan", "raise"}
+        Beyond the (e1, theta1, phi1) grid: status 3 and NaN, or ``ValueError``.
+    theta_ceiling : bool
+        True: a launch flatter than the grid's largest theta1 is flown at that edge (as the DES flies a launch
+        steeper than the grid's smallest at its edge), counted in ``n_flattened``; False: ``outside`` applies.
+    """
+
+    #: its answers are random draws
+    stochastic = True
+
+    def __init__(self, folder, rng: np.random.Generator | None = None, outside: str = "nan", tables=None,
+                 theta_ceiling: bool = True):
+        from trajdb.stochastic_lookup import StochasticLookup
+
+        self.path = str(folder)
+        manifest = Path(folder) / STOCHASTIC_MANIFEST
+        if not manifest.is_file():
+            raise FileNotFoundError(f"{self.path!r} holds no stochastic wind family ({STOCHASTIC_MANIFEST} missing)")
+        doc = json.loads(manifest.read_text())
+        self.family = WindFamily.from_json(doc["family"])
+        self.settings = StochasticSettings.from_toml(doc["stochastic_settings_toml"])
+        self.turbulence = self.settings.turbulence
+        if tables is not None:
+            ds, center = tables
+            ds.encoding["source"] = self.path
+            self._lookup = StochasticLookup(ds, outside=outside, center=center)
+        else:
+            self._lookup = StochasticLookup(Path(folder) / STOCHASTIC_FAMILY_FILE, outside=outside)
+        if not np.array_equal(self._lookup.axes["ustar"], self.family.states):
+            raise ValueError(f"{self.path}: its states {self._lookup.axes['ustar'].tolist()} are not the manifest's "
+                             f"{self.family.states.tolist()}")
+        self._lookup.path = self.path
+        if self._lookup.center is not None:
+            # every query at one u*_s: the center would answer a large batch from its pre-interpolated table,
+            # equal to rounding only; the general path keeps the draws the same to the bit whatever the batching
+            self._lookup.center._auto_fixed_min = math.inf
+        self.rng = rng
+        self.theta_ceiling, self.n_flattened = bool(theta_ceiling), 0
+        self.ustar_surface = float(self.family.states[-1])
+
+    @property
+    def physics(self):
+        return self.family.physics
+
+    def set_wind_state(self, ustar_surface: float) -> None:
+        """Fly the next queries in the wind of u*_s [m s-1] (clamped to the family's states)."""
+        self.ustar_surface = float(clamp_state(float(ustar_surface), float(self.family.states[0]),
+                                               float(self.family.states[-1])))
+
+    _check_flow = FamilyLookup._check_flow  # the one rule: queries at the family's u*
+
+    def impact_arrays(self, e1, theta1, phi1, d, ustar, z0, fields=None, rng=None) -> dict[str, np.ndarray]:
+        """One random impact per query at the current wind state (every output, whatever ``fields``)."""
+        self._check_flow(ustar)
+        n = np.size(e1)
+        if self.theta_ceiling:  # a launch flatter than the grid is flown at its edge
+            top = float(self._lookup.axes["theta1"][-1])
+            flat = np.asarray(theta1, float) > top
+            self.n_flattened += int(np.count_nonzero(flat))
+            theta1 = np.where(flat, top, theta1)
+        return self._lookup.impact_arrays(e1, theta1, phi1, d, np.full(n, self.ustar_surface), z0,
+                                          rng=rng if rng is not None else self.rng)
+
+    def impact(self, e1, theta1, phi1, d, ustar, z0, rng=None):
+        import xarray as xr
+
+        res = self.impact_arrays(*(np.atleast_1d(np.asarray(v, float)) for v in (e1, theta1, phi1, d, ustar, z0)),
+                                 rng=rng)
+        ds = xr.Dataset({k: ("trajectory", np.asarray(v)) for k, v in res.items()})
+        ds.attrs.update(self.describe())
+        return ds
+
+    def ranges(self) -> dict[str, tuple[float, float]]:
+        r = self._lookup.ranges()
+        if self.theta_ceiling:
+            r["theta1"] = (r["theta1"][0], 90.0)
+        r["ustar"] = (self.family.ustar, self.family.ustar)  # the state axis is internal
+        return r
+
+    def wind_states(self) -> tuple[float, float]:
+        return float(self.family.states[0]), float(self.family.states[-1])
+
+    def describe(self) -> dict[str, str]:
+        f = self.family
+        return {"trajectory_model": "StochasticFamilyLookup", "trajectory_model_repr": repr(self),
+                "database": self.path, "wind_family_states": ", ".join(f"{v:g}" for v in f.states),
+                "wind_family": f"d = {f.d:g} m, u* = {f.ustar:g} m/s, z0 = {f.z0:g} m; shape from {f.source or '?'}",
+                "stochastic_realisations": str(self.settings.realisations),
+                **{k: str(v) for k, v in self.turbulence.attrs().items()}}
+
+    def __repr__(self):
+        return (f"StochasticFamilyLookup({self.path!r}, {self.family.states.size} states, u*_s = "
+                f"{self.ustar_surface:g}, M = {self.settings.realisations})")
