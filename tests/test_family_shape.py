@@ -110,8 +110,6 @@ def test_iteration_forgets_its_start(tmp_path):
 def test_cli_des_feedback_preset_errors(capsys, tmp_path):
     one_line_error(run(capsys, "des", "--config", PRESET, "--set", "flow.feedback=none"), "flow.feedback = 'none'",
                    "kok2009")
-    one_line_error(run(capsys, "des", "--config", PRESET, "--set", "turbulence.model=langevin"),
-                   "turbulence.model = 'langevin'", "not supported")
     one_line_error(run(capsys, "des", "--config", PRESET, "--set", "flow.ustar=-1"), "flow.ustar")
     one_line_error(run(capsys, "des", "--config", PRESET, "--database", "data/surrogate.nc"), "--database",
                    "does not apply")

@@ -172,3 +172,11 @@ def test_lookup_against_direct_turbulent_flights_in_a_state(tmp_path, m):
             if p < 0.01:
                 fails.append((e1, th, ph, us, k, p))
     assert len(fails) <= 1, fails
+
+
+def test_des_preset_takes_turbulence_now():
+    """`trajdb des --config <preset with turbulence>` is no longer refused: the preset check passes it."""
+    from trajdb.studies.des_preset import check_preset
+
+    cfg = check_preset("pipelines/calibrated/creyssels242.toml")
+    assert cfg.turbulence.model == "langevin" and cfg.flow.feedback == "kok2009"

@@ -17,8 +17,11 @@ on the wind family of the preset's (d, u*, z0):
   iteration (the same stream on the same family), so the result does not depend on whether
   the family was built now or found in the cache.
 
-A preset with turbulence (``turbulence.model = 'langevin'``) is refused: the wind
-families are the mean wind only, and the DES has no turbulent fluctuations yet.
+A preset with turbulence (``turbulence.model = 'langevin'``) runs on a stochastic wind family
+(:mod:`trajdb.stochastic_family`, built at each iteration of the shape by
+:func:`trajdb.studies.stochastic_feedback.iteration_family`) with the DES's Python slab loop (the compiled
+one takes deterministic families only); the shape comes from the recorded launches flown in the mean wind of the
+window's u*_s (:func:`trajdb.studies.family_shape.shape_from_flights`).
 """
 
 from __future__ import annotations
@@ -58,10 +61,9 @@ def check_preset(config, overrides: Mapping[str, Any] | None = None):
     if cfg.flow.feedback != "kok2009":
         raise ValueError(f"{cfg.name}: flow.feedback = {cfg.flow.feedback!r}; the DES with feedback needs an "
                          "Algorithm 1 preset with flow.feedback = 'kok2009' (e.g. pipelines/feedback/quartz242.toml)")
-    if cfg.turbulence.active:
+    if cfg.turbulence.active and cfg.turbulence.model != "langevin":
         raise ValueError(f"{cfg.name}: turbulence.model = {cfg.turbulence.model!r} is not supported by the DES with "
-                         "feedback (its wind families are the mean wind only); set turbulence.model = 'none' or run "
-                         "Algorithm 1 (trajdb saltation)")
+                         "feedback; allowed: 'none' (wind families) or 'langevin' (stochastic wind families)")
     return cfg
 
 
@@ -103,11 +105,12 @@ def des_from_preset(config, *, overrides: Mapping[str, Any] | None = None, seeds
     :func:`~trajdb.simulate.des_feedback.combine_des_feedback`) with the provenance of the setup, the seeds,
     the family and the iteration; written to ``out`` (NetCDF) when given.
     """
-    from trajdb.family import FAMILY_MANIFEST, FamilyLookup
+    from trajdb.family import FAMILY_MANIFEST
+    from trajdb.stochastic_family import STOCHASTIC_MANIFEST
     from trajdb.simulate.common import DEFAULT_ROOT_SEED, run_provenance, seed_sequences
     from trajdb.simulate.des_feedback import combine_des_feedback, simulate_des_feedback
     from trajdb.studies.family_shape import self_consistent_family
-    from trajdb.studies.lookup_feedback import des_setup_from_saltation
+    from trajdb.studies.stochastic_feedback import open_preset_family
 
     cfg = check_preset(config, overrides)
     root_seed = DEFAULT_ROOT_SEED if root_seed is None else root_seed
@@ -123,7 +126,7 @@ def des_from_preset(config, *, overrides: Mapping[str, Any] | None = None, seeds
     if record.is_file() and not rebuild:
         try:
             doc = json.loads(record.read_text())
-            if not (root / doc["family"] / FAMILY_MANIFEST).is_file():
+            if not any((root / doc["family"] / m).is_file() for m in (FAMILY_MANIFEST, STOCHASTIC_MANIFEST)):
                 doc = None
         except (OSError, ValueError, KeyError):
             doc = None  # damaged or its family removed: iterate again
@@ -139,8 +142,7 @@ def des_from_preset(config, *, overrides: Mapping[str, Any] | None = None, seeds
         runs.append(last)
     t_family = time.perf_counter() - t0
     folder = root / doc["family"]
-    model = FamilyLookup(folder)
-    setup = des_setup_from_saltation(config, ustar=ustar, family_folder=folder, overrides=overrides)
+    model, setup = open_preset_family(config, folder, ustar=ustar, overrides=overrides)
     for k, seq in enumerate(seqs[len(runs):], start=len(runs)):
         if callable(progress):
             progress(f"DES with feedback: seed {k + 1} of {len(seqs)}")

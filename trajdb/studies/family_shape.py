@@ -204,12 +204,18 @@ def _one_iteration(cfg, config, ustar, shape, root, axes, rtol, state_step, seed
                      states=family_states(float(ustar), state_step), physics=cfg.physics,
                      source=f"self-consistent DES shape, {cfg.name} at u* = {float(ustar):g} m/s, iteration {it} "
                             f"({stage})")
-    folder = family_folder(root, fam, axes, rtol)
     t = time.perf_counter()
-    lookup, reused = family_lookup(fam, folder, axes, rtol=rtol)  # built here: its tables are not read back
-    wall_family = time.perf_counter() - t
-    setup = des_setup_from_saltation(config, ustar=float(ustar), family_folder=folder, overrides=overrides,
-                                     t_final=des_times[0], t_transient=des_times[1])
+    if cfg.turbulence.active:  # a stochastic family and the DES with turbulence (trajdb.studies.stochastic_feedback)
+        from trajdb.studies.stochastic_feedback import iteration_family
+
+        lookup, reused, folder, setup = iteration_family(config, fam, root, overrides, des_times)
+        wall_family = time.perf_counter() - t
+    else:
+        folder = family_folder(root, fam, axes, rtol)
+        lookup, reused = family_lookup(fam, folder, axes, rtol=rtol)  # built here: its tables are not read back
+        wall_family = time.perf_counter() - t
+        setup = des_setup_from_saltation(config, ustar=float(ustar), family_folder=folder, overrides=overrides,
+                                         t_final=des_times[0], t_transient=des_times[1])
     loop = FeedbackEventLoop(setup, lookup,
                              np.random.default_rng([seed, it] if des_seed is None else des_seed), record_launches=True)
     loop.run()

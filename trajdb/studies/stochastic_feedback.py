@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 __all__ = ["turbulent_des_setup", "stochastic_settings_for", "turbulent_family", "compare_turbulent",
+           "iteration_family", "open_preset_family", "ITERATION_REALISATIONS",
            "FAMILY_AXES_TURBULENT", "CENTER_AXES_TURBULENT"]
 
 #: (e1 [J], theta1, phi1 [degree]) axes of a stochastic family.  e1 from 1e-11 J (3 cm/s at 242 um: below it a
@@ -93,6 +94,41 @@ def turbulent_family(cfg, ustar: float, level, tau_p, root, *, realisations: int
     return lookup, reused, time.perf_counter() - t
 
 
+#: Realisations per node of the families the shape iteration builds with turbulence on (as the validation's M).
+ITERATION_REALISATIONS = 100
+
+
+def iteration_family(config, family, root, overrides, des_times, realisations: int = ITERATION_REALISATIONS):
+    """(lookup, reused, folder, DES setup) of one iteration of :mod:`trajdb.studies.family_shape` with turbulence
+    on: the stochastic family of ``family`` (built or reused under ``root``) and the turbulent DES setup of
+    ``des_times`` = (t_final, t_transient) [s]."""
+    from trajdb.setup import load_saltation_config
+    from trajdb.stochastic_family import stochastic_family_folder, stochastic_family_lookup
+
+    cfg = load_saltation_config(config, overrides)
+    settings = stochastic_settings_for(cfg, realisations)
+    folder = stochastic_family_folder(root, family, settings, FAMILY_AXES_TURBULENT, CENTER_AXES_TURBULENT)
+    lookup, reused = stochastic_family_lookup(family, folder, settings, **FAMILY_AXES_TURBULENT,
+                                              center_axes=CENTER_AXES_TURBULENT)
+    setup = turbulent_des_setup(config, ustar=family.ustar, family_folder=folder, overrides=overrides,
+                                t_final=des_times[0], t_transient=des_times[1])
+    return lookup, reused, folder, setup
+
+
+def open_preset_family(config, folder, *, ustar: float, overrides=None):
+    """(lookup, DES setup) of a kept family folder for a preset at u*: a stochastic family with the turbulent
+    DES setup, or a wind family with the plain one."""
+    from trajdb.family import FamilyLookup
+    from trajdb.stochastic_family import StochasticFamilyLookup, is_stochastic_family
+    from trajdb.studies.lookup_feedback import des_setup_from_saltation
+
+    if is_stochastic_family(folder):
+        return StochasticFamilyLookup(folder), turbulent_des_setup(config, ustar=ustar, family_folder=folder,
+                                                                   overrides=overrides)
+    return FamilyLookup(folder), des_setup_from_saltation(config, ustar=ustar, family_folder=folder,
+                                                          overrides=overrides)
+
+
 def _mean_se(v):
     v = np.asarray(v, float)
     return float(v.mean()), (float(v.std(ddof=1) / math.sqrt(v.size)) if v.size > 1 else float("nan"))
@@ -144,10 +180,12 @@ def compare_turbulent(config, ustars, family_root, *, seeds: int = 3, seed: int 
     return rows
 
 
-if __name__ == "__main__":  # pragma: no cover - the validation run
+if __name__ == "__main__":  # pragma: no cover - the validation run: OUT_PREFIX SEEDS M BOX_SIDE_FACTOR u* ...
     import sys
 
-    out, us = sys.argv[1], [float(x) for x in sys.argv[2:]]
-    res = compare_turbulent("pipelines/calibrated/creyssels242.toml", us, "/tmp/stochfam_families", seeds=3,
-                            progress=lambda s: print(s, flush=True))
-    Path(out).write_text(json.dumps(res, indent=1))
+    prefix, n_seeds, m, side = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), float(sys.argv[4])
+    box = {"box.lx": 0.05 * side, "box.ly": 0.05 * side}  # both paths on the same bed (Q is per width)
+    for u in (float(x) for x in sys.argv[5:]):
+        res = compare_turbulent("pipelines/calibrated/creyssels242.toml", [u], prefix + "_families", seeds=n_seeds,
+                                realisations=m, overrides=box, progress=lambda s: print(s, flush=True))
+        Path(f"{prefix}_u{u:.5f}.json").write_text(json.dumps(res[0], indent=1))
