@@ -180,3 +180,36 @@ def test_des_preset_takes_turbulence_now():
 
     cfg = check_preset("pipelines/calibrated/creyssels242.toml")
     assert cfg.turbulence.model == "langevin" and cfg.flow.feedback == "kok2009"
+
+
+@pytest.mark.slow
+def test_des_with_feedback_and_turbulence_against_algorithm1_at_one_ustar(tmp_path):
+    """The issue's target at one Creyssels u* (0.41234 m/s), one seed a side, both on half the preset's bed
+    sides (Q is per width; mean N is compared on the same bed): Q and mean N of the DES with feedback and
+    turbulence on a stochastic family (M = 50, Algorithm 1's shape) within 10 % of Algorithm 1 with both."""
+    from trajdb.studies.stochastic_feedback import compare_turbulent
+
+    row = compare_turbulent("pipelines/calibrated/creyssels242.toml", [0.41234], tmp_path, seeds=1,
+                            realisations=50, overrides={"box.lx": 0.025, "box.ly": 0.025}, progress=None)[0]
+    assert row["engine"] == "reference"
+    assert abs(row["Q_ratio"] - 1) <= 0.10, row
+    assert abs(row["N_ratio"] - 1) <= 0.10, row
+
+
+@pytest.mark.slow
+def test_shape_iteration_runs_on_a_stochastic_family(tmp_path, monkeypatch):
+    """family_shape with turbulence on: each iteration builds a stochastic family and runs the turbulent DES
+    (small axes, M = 20, short times: that it runs and records its iterations, not its accuracy)."""
+    import trajdb.studies.stochastic_feedback as sf
+    from trajdb.studies.family_shape import self_consistent_family
+
+    small = {"e1": tuple(np.geomspace(1e-11, 3e-6, 6)), "theta1": (10.0, 30.0, 50.0, 70.0, 85.0),
+             "phi1": (0.0, 90.0, 180.0)}
+    monkeypatch.setattr(sf, "FAMILY_AXES_TURBULENT", small)
+    monkeypatch.setattr(sf, "CENTER_AXES_TURBULENT", small)
+    monkeypatch.setattr(sf, "ITERATION_REALISATIONS", 20)
+    over = {"time.t_final": 1.0, "sampling.t_start": 0.5, "box.lx": 0.025, "box.ly": 0.025}
+    folder, ds, hist = self_consistent_family("pipelines/calibrated/creyssels242.toml", 0.41234, tmp_path,
+                                              overrides=over, max_iter=2, max_coarse=0, state_step=0.2)
+    assert folder.name.endswith("_turbulent") and len(hist) >= 1
+    assert ds.attrs["des_feedback_engine"] == "reference" and ds.attrs["Q"] > 0

@@ -98,7 +98,7 @@ def turbulent_family(cfg, ustar: float, level, tau_p, root, *, realisations: int
 ITERATION_REALISATIONS = 100
 
 
-def iteration_family(config, family, root, overrides, des_times, realisations: int = ITERATION_REALISATIONS):
+def iteration_family(config, family, root, overrides, des_times, realisations: int | None = None):
     """(lookup, reused, folder, DES setup) of one iteration of :mod:`trajdb.studies.family_shape` with turbulence
     on: the stochastic family of ``family`` (built or reused under ``root``) and the turbulent DES setup of
     ``des_times`` = (t_final, t_transient) [s]."""
@@ -106,7 +106,7 @@ def iteration_family(config, family, root, overrides, des_times, realisations: i
     from trajdb.stochastic_family import stochastic_family_folder, stochastic_family_lookup
 
     cfg = load_saltation_config(config, overrides)
-    settings = stochastic_settings_for(cfg, realisations)
+    settings = stochastic_settings_for(cfg, ITERATION_REALISATIONS if realisations is None else realisations)
     folder = stochastic_family_folder(root, family, settings, FAMILY_AXES_TURBULENT, CENTER_AXES_TURBULENT)
     lookup, reused = stochastic_family_lookup(family, folder, settings, **FAMILY_AXES_TURBULENT,
                                               center_axes=CENTER_AXES_TURBULENT)
