@@ -79,11 +79,12 @@ def _state_nodes(args):
 
 
 def stochastic_family_tables(family: WindFamily, settings: StochasticSettings, *, e1, theta1, phi1,
-                             center_axes=None, workers: int = 1):
+                             center_axes=None, workers: int = 1, center_states: int = 2):
     """(stochastic tables, center tables) of ``family``: the stochastic database of its states over the
     (e1 [J], theta1, phi1 [degree]) axes stacked on ``ustar`` (= u*_s), and the deterministic family over
-    ``center_axes`` (default: the same axes) with ``settings``' integrator.  ``workers`` > 1 integrates the
-    states in that many processes (the same numbers)."""
+    ``center_axes`` (default: the same axes) with ``settings``' integrator, on the family's states with every
+    interval cut into ``center_states`` (:func:`center_family`).  ``workers`` > 1 integrates the states in that
+    many processes (the same numbers)."""
     import xarray as xr
 
     from trajdb.physics import particle_mass
@@ -130,11 +131,27 @@ def stochastic_family_tables(family: WindFamily, settings: StochasticSettings, *
                                              "from Generator(PCG64(SeedSequence(stochastic_seed, spawn_key=(i,))))",
                      "grid_spec_toml": spec.to_toml(), "channels": " ".join(CHANNELS),
                      "phi1_zero_flown_degree": PHI_ZERO_FLOWN, "center_grid_toml": cspec.to_toml(),
+                     "center_state_refinement": int(center_states),
                      "comment": "a stochastic wind family: the stochastic database of each state u*_s (the ustar "
                                 "coordinate) in its tabulated wind, stacked (trajdb.stochastic_family)"})
     ds.encoding["source"] = "<in-memory stochastic family>"
-    center = family_tables(family, **center_axes, method="newmark", rule=settings.rule, t_max=float(settings.t_max))
+    center = family_tables(center_family(family, center_states), **center_axes, method="newmark", rule=settings.rule,
+                           t_max=float(settings.t_max))
     return ds, center
+
+
+def center_family(family: WindFamily, refine: int) -> WindFamily:
+    """``family`` with every interval between its states cut into ``refine``: the center's states.  The
+    quantile functions are interpolated linearly in u*_s between the family's states, and the impact is not
+    linear in u*_s (measured, 242 um, u* = 0.4 m/s, states 0.2 / 0.3 / 0.4, e1 = 5e-9 J, theta1 = 45, phi1 =
+    10 degree, 2000 draws against 1000 direct flights at u*_s = 0.25: the mean theta0 0.40 degree and e0 2.1 %
+    low with the center on the family's own states, both within 1 SE at the states themselves); a center
+    on finer states carries that curvature as it carries the curvature over the other axes."""
+    import dataclasses
+
+    st = family.states
+    fine = np.concatenate([np.linspace(a, b, int(refine) + 1)[:-1] for a, b in zip(st[:-1], st[1:])] + [st[-1:]])
+    return dataclasses.replace(family, states=fine)
 
 
 def stochastic_family_folder(root, family: WindFamily, settings: StochasticSettings, axes, center_axes) -> Path:
