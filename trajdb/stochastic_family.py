@@ -49,9 +49,14 @@ STOCHASTIC_FAMILY_LAYOUT = "trajdb-stochastic-wind-family-1"
 
 #: The default settings of a stochastic family: the stochastic database's Newmark rule
 #: (pipelines/stochastic.toml) with its lower energy edge moved to 1e-12 J (the splash ejects grains far below
-#: the stochastic database's 1e-9 J; a flight of 1e-12 J lasts ~2 ms, 100 steps of 2e-5 s), and M = 250
-#: realisations (chosen by measurement: the module's tests and the README).
-FAMILY_SETTINGS = {"realisations": 250, "levels": 65, "seed": 0, "t_max": 20.0,
+#: the stochastic database's 1e-9 J; a flight of 1e-12 J lasts ~2 ms, 100 steps of 2e-5 s), and M = 100
+#: realisations.  M measured (242 um, u* = 0.4 m/s, states 0.2 / 0.3 / 0.4, a 4 x 4 x 2 grid over 1e-9-3e-8 J,
+#: 30-60 and 0-45 degree with its center; 10 random off-node ejections and states, 1000 lookup draws against 1000
+#: direct turbulent flights, 7 outputs, two-sample KS at alpha 0.01): pass rate 0.61 / 0.66 / 0.80 at M = 50 /
+#: 100 / 250 (the stochastic database: 0.80 / 0.87 at M = 100 / 250 on its grid), mean e0 -0.8 / -0.5 / -0.5 %
+#: of direct: a node's M flights are its table's only sample, so a small M fails a test of 1000 draws at a node
+#: while the means the DES sums over many nodes move by well under 1 %.  The build cost is linear in M.
+FAMILY_SETTINGS = {"realisations": 100, "levels": 65, "seed": 0, "t_max": 20.0,
                    "rule": {"e_axis": "log10", "e_min": 1e-12, "e_max": 1e-5, "dt_dmin_emin": 2e-5,
                             "dt_dmin_emax": 1e-3, "dt_dmax_emin": 2e-6, "dt_dmax_emax": 1e-4}}
 

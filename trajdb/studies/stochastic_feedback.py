@@ -97,8 +97,8 @@ def turbulent_family(cfg, ustar: float, level, tau_p, root, *, realisations: int
     return lookup, reused, time.perf_counter() - t
 
 
-#: Realisations per node of the families the shape iteration builds with turbulence on (as the validation's M).
-ITERATION_REALISATIONS = 100
+#: Realisations per node of the families the shape iteration builds with turbulence on.
+ITERATION_REALISATIONS = 100  # trajdb.stochastic_family.FAMILY_SETTINGS's (its measurement is there)
 
 
 def iteration_family(config, family, root, overrides, des_times, realisations: int | None = None):
