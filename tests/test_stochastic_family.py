@@ -200,7 +200,7 @@ def test_des_with_feedback_and_turbulence_against_algorithm1_at_one_ustar(tmp_pa
 def test_shape_iteration_runs_on_a_stochastic_family(tmp_path, monkeypatch):
     """family_shape with turbulence on: each iteration builds a stochastic family and runs the turbulent DES
     (small axes, M = 20, short times: that it runs and records its iterations, not its accuracy)."""
-    import trajdb.studies.stochastic_feedback as sf
+    import trajdb.studies.turbulent_family as sf
     from trajdb.studies.family_shape import self_consistent_family
 
     small = {"e1": tuple(np.geomspace(1e-11, 3e-6, 6)), "theta1": (10.0, 30.0, 50.0, 70.0, 85.0),

@@ -19,7 +19,7 @@ on the wind family of the preset's (d, u*, z0):
 
 A preset with turbulence (``turbulence.model = 'langevin'``) runs on a stochastic wind family
 (:mod:`trajdb.stochastic_family`, built at each iteration of the shape by
-:func:`trajdb.studies.stochastic_feedback.iteration_family`) with the DES's Python slab loop (the compiled
+:func:`trajdb.studies.turbulent_family.iteration_family`) with the DES's Python slab loop (the compiled
 one takes deterministic families only); the shape comes from the recorded launches flown in the mean wind of the
 window's u*_s (:func:`trajdb.studies.family_shape.shape_from_flights`).
 """
@@ -110,7 +110,7 @@ def des_from_preset(config, *, overrides: Mapping[str, Any] | None = None, seeds
     from trajdb.simulate.common import DEFAULT_ROOT_SEED, run_provenance, seed_sequences
     from trajdb.simulate.des_feedback import combine_des_feedback, simulate_des_feedback
     from trajdb.studies.family_shape import self_consistent_family
-    from trajdb.studies.stochastic_feedback import open_preset_family
+    from trajdb.studies.turbulent_family import open_preset_family
 
     cfg = check_preset(config, overrides)
     root_seed = DEFAULT_ROOT_SEED if root_seed is None else root_seed

@@ -205,8 +205,8 @@ def _one_iteration(cfg, config, ustar, shape, root, axes, rtol, state_step, seed
                      source=f"self-consistent DES shape, {cfg.name} at u* = {float(ustar):g} m/s, iteration {it} "
                             f"({stage})")
     t = time.perf_counter()
-    if cfg.turbulence.active:  # a stochastic family and the DES with turbulence (trajdb.studies.stochastic_feedback)
-        from trajdb.studies.stochastic_feedback import iteration_family
+    if cfg.turbulence.active:  # a stochastic family and the DES with turbulence (trajdb.studies.turbulent_family)
+        from trajdb.studies.turbulent_family import iteration_family
 
         lookup, reused, folder, setup = iteration_family(config, fam, root, overrides, des_times)
         wall_family = time.perf_counter() - t
