@@ -16,8 +16,11 @@ of the impact over ``M`` turbulent flights in that state's tabulated wind
   file *is* a stochastic database (layout ``trajdb-stochastic-database-1``) whose u* axis is the state, and
   :class:`~trajdb.stochastic_lookup.StochasticLookup` interpolates the quantile functions over u*_s exactly
   as over the other axes (the displacement interpolation of distributions);
-* its ``center`` group is the deterministic family of the same states (:func:`trajdb.family.family_tables`,
-  the mean wind, the same Newmark integrator) on finer axes: the control variate of the lookup's step 4.
+* its ``center`` group is the deterministic family (:func:`trajdb.family.family_tables`, the mean wind,
+  adaptive flights) on finer axes and twice as many states (:func:`center_family`): the control variate of
+  the lookup's step 4;
+* nodes whose flight the settings' rule would resolve too coarsely fly with :data:`FINE_RULE`
+  (:func:`node_settings`).
 
 :func:`stochastic_family_lookup` builds it in memory and writes it once into a folder (one NetCDF file,
 :data:`STOCHASTIC_FAMILY_FILE`, then the manifest :data:`STOCHASTIC_MANIFEST`: a folder with a manifest is
@@ -43,6 +46,8 @@ from trajdb.stochastic_db import (CHANNELS, PHI_ZERO_FLOWN, STOCHASTIC_LAYOUT, S
 __all__ = ["STOCHASTIC_FAMILY_FILE", "STOCHASTIC_MANIFEST", "stochastic_family_tables", "stochastic_family_folder",
            "stochastic_family_lookup", "StochasticFamilyLookup", "is_stochastic_family", "FAMILY_SETTINGS"]
 
+#: Relative tolerance of the center's adaptive flights (trajdb.studies.lookup_feedback.FAMILY_RTOL's value).
+CENTER_RTOL = 1e-6
 STOCHASTIC_FAMILY_FILE = "stochastic_family.nc"
 STOCHASTIC_MANIFEST = "stochastic_family.json"
 STOCHASTIC_FAMILY_LAYOUT = "trajdb-stochastic-wind-family-1"
@@ -61,6 +66,31 @@ FAMILY_SETTINGS = {"realisations": 100, "levels": 65, "seed": 0, "t_max": 20.0,
                             "dt_dmin_emax": 1e-3, "dt_dmax_emin": 2e-6, "dt_dmax_emax": 1e-4}}
 
 
+#: A node whose drag-free flight is shorter than :data:`MIN_NODE_STEPS` steps of the settings' rule flies with
+#: :data:`FINE_RULE`: the rule of ``settings``, linear in log10(e1), gives a slow grazing hop (4e-9 J at 88
+#: degree: 5 ms) fewer than the 10 steps a flight needs, and 16 % of the launches of the DES at 242 um, u* = 0.41
+#: m/s are flatter than 85 degree (flown at 85 without such nodes, the DES's Q was 1.11-1.17x Algorithm 1's at
+#: three u*).  Linear in e1, it gives every flight up to 89.5 degree from 1e-11 J up >= 10 steps; the flights it
+#: takes are short, so it costs little.
+MIN_NODE_STEPS = 20
+FINE_RULE = {"e_axis": "linear", "e_min": 1e-11, "e_max": 1e-7, "dt_dmin_emin": 5e-6, "dt_dmin_emax": 5e-4,
+             "dt_dmax_emin": 5e-7, "dt_dmax_emax": 5e-5}
+
+
+def node_settings(settings: StochasticSettings, e1: float, theta1: float, d: float, physics) -> StochasticSettings:
+    """The settings a node (e1 [J], theta1 [degree], d [m]) flies with: ``settings``, or, where its drag-free
+    flight lasts under :data:`MIN_NODE_STEPS` steps of their rule, the same with :data:`FINE_RULE`."""
+    import dataclasses
+
+    from trajdb.integrators.newmark import TimeStepRule
+    from trajdb.stochastic_db import vacuum_scales
+
+    tvac = float(vacuum_scales(e1, theta1, d, physics)[0])
+    if tvac >= MIN_NODE_STEPS * float(settings.rule(d, e1)):
+        return settings
+    return dataclasses.replace(settings, rule=TimeStepRule(**FINE_RULE))
+
+
 def _state_nodes(args):
     """The statistics of every (e1, theta1, phi1) node of state ``s`` (runs in a worker process)."""
     family, settings, axes, s = args
@@ -72,11 +102,12 @@ def _state_nodes(args):
     wind = family.profile(family.states[s])
     for a in range(ne):
         for b in range(nt):
+            node_st = node_settings(settings, axes["e1"][a], axes["theta1"][b], family.d, family.physics)
             for c in range(npf):
                 idx = int(np.ravel_multi_index((a, b, c, 0, s, 0), (ne, nt, npf, 1, ns, 1)))
                 rng = np.random.Generator(np.random.PCG64(node_seed(settings.seed, idx)))
                 node = node_realisations(axes["e1"][a], axes["theta1"][b], axes["phi1"][c], family.d, family.ustar,
-                                         family.z0, settings, family.physics, rng, wind=wind)
+                                         family.z0, node_st, family.physics, rng, wind=wind)
                 for k in ("quantile", "rank", "n_landed", "status"):
                     out[k][a, b, c] = node[k]
                 out["steps"] += node["steps"]
@@ -136,12 +167,14 @@ def stochastic_family_tables(family: WindFamily, settings: StochasticSettings, *
                                              "from Generator(PCG64(SeedSequence(stochastic_seed, spawn_key=(i,))))",
                      "grid_spec_toml": spec.to_toml(), "channels": " ".join(CHANNELS),
                      "phi1_zero_flown_degree": PHI_ZERO_FLOWN, "center_grid_toml": cspec.to_toml(),
-                     "center_state_refinement": int(center_states),
+                     "center_state_refinement": int(center_states), "center_integrator": f"adaptive, rtol {CENTER_RTOL}",
+                     "fine_rule_below_steps": MIN_NODE_STEPS, "fine_rule": json.dumps(FINE_RULE),
                      "comment": "a stochastic wind family: the stochastic database of each state u*_s (the ustar "
                                 "coordinate) in its tabulated wind, stacked (trajdb.stochastic_family)"})
     ds.encoding["source"] = "<in-memory stochastic family>"
-    center = family_tables(center_family(family, center_states), **center_axes, method="newmark", rule=settings.rule,
-                           t_max=float(settings.t_max))
+    # the center: adaptive mean-wind flights (its interpolation error is what the lookup uses; Newmark's rule
+    # cannot fly its grazing nodes)
+    center = family_tables(center_family(family, center_states), **center_axes, rtol=CENTER_RTOL)
     return ds, center
 
 
@@ -164,7 +197,9 @@ def stochastic_family_folder(root, family: WindFamily, settings: StochasticSetti
     ``center_axes``) is kept under ``root``: :func:`trajdb.family.family_folder`'s name and digest, over
     everything it is built from, with ``_turbulent`` appended."""
     all_axes = {**axes, **{f"center_{k}": v for k, v in center_axes.items()}}
-    folder = family_folder(root, family, all_axes, settings.to_toml())
+    how = json.dumps({"settings": settings.to_toml(), "fine_rule": [MIN_NODE_STEPS, FINE_RULE],
+                      "center_rtol": CENTER_RTOL})
+    folder = family_folder(root, family, all_axes, how)
     return folder.with_name(folder.name + "_turbulent")
 
 

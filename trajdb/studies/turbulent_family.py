@@ -21,15 +21,15 @@ __all__ = ["FAMILY_AXES_TURBULENT", "CENTER_AXES_TURBULENT", "stochastic_setting
 #: grain settles, the DES's energy floor) to 3e-6 J (17 m/s); theta1 from 10 degree (the DES flies a steeper launch
 #: at 10, as it does at any grid's edge: the channel x_impact / L_vac grows as 1 / sin theta1 towards the vertical,
 #: and a node at 0.25 degree made the interpolated hops of a cell [0.25, 30] degree ~8x too long -- measured: the
-#: DES's Q 8.5x Algorithm 1's with it, 1.38x without it on a coarse test family) to 85 degree (a flatter launch is
-#: flown at 85: with the Newmark rule of :data:`trajdb.stochastic_family.FAMILY_SETTINGS` a slow grazing hop has
-#: fewer than the 10 steps a flight needs); phi1 every 45 degree (the center carries the finer variation).
+#: DES's Q 8.5x Algorithm 1's with it, 1.38x without it on a coarse test family) to 89.5 degree (the short
+#: grazing flights fly with :data:`trajdb.stochastic_family.FINE_RULE`; a flatter launch is flown at 89.5); phi1 every
+#: 45 degree (the center carries the finer variation).
 FAMILY_AXES_TURBULENT = {"e1": tuple(float(e) for e in np.geomspace(1e-11, 3e-6, 12)),
-                         "theta1": (10.0, 20.0, 30.0, 40.0, 50.0, 60.0, 70.0, 77.5, 85.0),
+                         "theta1": (10.0, 20.0, 30.0, 40.0, 50.0, 60.0, 70.0, 77.5, 85.0, 88.0, 89.5),
                          "phi1": (0.0, 45.0, 90.0, 180.0)}
 #: The center's (deterministic, mean-wind) axes: twice as dense in e1, 5-degree theta1, 30-degree phi1.
 CENTER_AXES_TURBULENT = {"e1": tuple(float(e) for e in np.geomspace(1e-11, 3e-6, 23)),
-                         "theta1": tuple(float(t) for t in np.arange(10.0, 85.1, 5.0)),
+                         "theta1": (*(float(t) for t in np.arange(10.0, 85.1, 5.0)), 87.0, 88.0, 89.0, 89.5),
                          "phi1": tuple(float(p) for p in np.arange(0.0, 180.1, 30.0))}
 
 
