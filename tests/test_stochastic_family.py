@@ -213,3 +213,17 @@ def test_shape_iteration_runs_on_a_stochastic_family(tmp_path, monkeypatch):
                                               overrides=over, max_iter=2, max_coarse=0, state_step=0.2)
     assert folder.name.endswith("_turbulent") and len(hist) >= 1
     assert ds.attrs["des_feedback_engine"] == "reference" and ds.attrs["Q"] > 0
+
+
+def test_grazing_and_slow_nodes_fly_with_the_fine_rule_and_land():
+    """A node whose drag-free flight lasts under MIN_NODE_STEPS steps of the settings' rule (slow, grazing) takes
+    FINE_RULE; every node down to 1e-11 J and up to 89.5 degree then lands in all its realisations."""
+    from trajdb.stochastic_family import FINE_RULE, node_settings
+
+    st = _settings(20)
+    assert node_settings(st, 1e-8, 45.0, D, PHYS) is st
+    fine = node_settings(st, 4e-9, 88.0, D, PHYS)
+    assert fine.rule.e_axis == FINE_RULE["e_axis"] and fine.turbulence == st.turbulence and fine.seed == st.seed
+    ds, center = stochastic_family_tables(_family(), st, e1=(1e-11, 1e-9), theta1=(85.0, 89.5), phi1=(0.0,))
+    assert np.all(ds["status"].values == 0) and np.all(ds["n_landed"].values == 20)
+    assert np.all(center["status"].values == 0)
