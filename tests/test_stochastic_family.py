@@ -227,3 +227,24 @@ def test_grazing_and_slow_nodes_fly_with_the_fine_rule_and_land():
     ds, center = stochastic_family_tables(_family(), st, e1=(1e-11, 1e-9), theta1=(85.0, 89.5), phi1=(0.0,))
     assert np.all(ds["status"].values == 0) and np.all(ds["n_landed"].values == 20)
     assert np.all(center["status"].values == 0)
+
+
+@pytest.mark.slow
+def test_hop_stress_flies_turbulent_hops_when_asked():
+    """The shape iteration with turbulence on flies the window's hops with the Langevin fluctuations (Algorithm 1's
+    kernels and draws): same rng, same stress; another from the mean-wind count, which is unchanged without it."""
+    from trajdb.studies.family_shape import hop_stress
+    from trajdb.turbulence import Turbulence
+
+    fam = _family()
+    z, dl = log_levels(Z0, 0.5, 64)
+    g = np.random.default_rng(0)
+    n = 200
+    hops = (g.uniform(1e-9, 1e-8, n), g.uniform(30, 70, n), g.uniform(-30, 30, n), np.full(n, D))
+    kw = dict(wind=fam.profile(0.2), ustar=USTAR, z0=Z0, level_z=z, dl=dl, dt=1e-3, physics=PHYS)
+    mean = hop_stress(*hops, **kw)
+    assert np.array_equal(mean, hop_stress(*hops, **kw, turbulence=Turbulence(), rng=np.random.default_rng(1)))
+    t1 = hop_stress(*hops, **kw, turbulence=Turbulence(model="langevin"), rng=np.random.default_rng(1))
+    t2 = hop_stress(*hops, **kw, turbulence=Turbulence(model="langevin"), rng=np.random.default_rng(1))
+    assert np.array_equal(t1, t2) and not np.array_equal(t1, mean)
+    assert 0.5 < t1[0] / mean[0] < 2.0  # the same hops, the same order of stress at the bed

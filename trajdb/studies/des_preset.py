@@ -20,8 +20,10 @@ on the wind family of the preset's (d, u*, z0):
 A preset with turbulence (``turbulence.model = 'langevin'``) runs on a stochastic wind family
 (:mod:`trajdb.stochastic_family`, built at each iteration of the shape by
 :func:`trajdb.studies.turbulent_family.iteration_family`) with the DES's Python slab loop (the compiled
-one takes deterministic families only); the shape comes from the recorded launches flown in the mean wind of the
-window's u*_s (:func:`trajdb.studies.family_shape.shape_from_flights`).
+one takes deterministic families only); the shape comes from the recorded launches flown with the Langevin
+fluctuations in the wind of the window's u*_s (:func:`trajdb.studies.family_shape.shape_from_flights`).  Both
+stages of the iteration build their families over
+:data:`trajdb.studies.turbulent_family.FAMILY_AXES_TURBULENT` (``axes`` / ``coarse_axes`` apply to wind families).
 """
 
 from __future__ import annotations

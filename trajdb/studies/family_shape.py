@@ -96,12 +96,13 @@ class NoSaltation(ValueError):
 
 
 def hop_stress(e1, theta1, phi1, d, *, wind, ustar: float, z0: float, level_z, dl: float, dt: float,
-               physics=None, t_max: float = 20.0) -> np.ndarray:
+               physics=None, t_max: float = 20.0, turbulence=None, rng=None) -> np.ndarray:
     """m vx summed over every crossing of the levels z_k by the hops launched at the bed with (e1 [J],
     theta1, phi1 [degree], d [m]) [kg m s-1]: downward +, upward - (Algorithm 1's count).
 
     Each grain flies once, from z = 0 to its impact, in ``wind`` (a :class:`trajdb.wind.TabulatedWind`)
-    with Algorithm 1's kernels and time step ``dt`` [s].
+    with Algorithm 1's kernels and time step ``dt`` [s]; with an active ``turbulence`` their Langevin
+    fluctuations too, drawn from ``rng`` as Algorithm 1 draws them (a fresh pair at launch, one a row a step).
     """
     from trajdb.kinematics import ejection_velocity
     from trajdb.simulate.saltation.feedback import level_array
@@ -120,13 +121,17 @@ def hop_stress(e1, theta1, phi1, d, *, wind, ustar: float, z0: float, level_z, d
     S[:, X] = S[:, Y] = S[:, Z] = 0.0
     S[:, D], S[:, KD], S[:, FRAC], S[:, EID], S[:, TEJ] = d, drag_prefactor(d, ph), 1.0, -1.0, 0.0
     S[:, AU] = S[:, AW] = 0.0
+    tp = turbulence.kernel_array() if turbulence is not None and turbulence.active else None
+    if tp is not None:
+        S[:, AU:AW + 1] = rng.standard_normal((n, 2))
     p = (float(ustar), float(z0), wind.kernel_array(), ph.nu_air, ph.kappa, ph.g)
-    init_acceleration(S, 0, n, *p)
+    init_acceleration(S, 0, n, *p, tp)
     launch(S, 0, n, lev, flux, ph.rho_sand)
     imp = np.empty((n, NIMP))
     alive, steps = n, 0
     while alive > 0 and steps * dt < t_max:
-        alive, _, _ = advance(S, alive, dt, steps * dt, *p, 1.0, 1.0, math.inf, imp, lev, flux, ph.rho_sand)
+        extra = () if tp is None else (tp, rng.standard_normal((alive, 2)))
+        alive, _, _ = advance(S, alive, dt, steps * dt, *p, 1.0, 1.0, math.inf, imp, lev, flux, ph.rho_sand, *extra)
         steps += 1
     if alive:
         logger.warning("hop_stress: %d of %d grains still airborne after %g s (not counted further)", alive, n, t_max)
@@ -147,7 +152,8 @@ def initial_shape(level_z, ustar: float, scale: float = 1.0) -> np.ndarray:
 
 
 def shape_from_flights(launches, rng: np.random.Generator, *, wind, ustar: float, z0: float, level_z, dl: float,
-                       dt: float, physics=None, max_hops: int = MAX_HOPS) -> tuple[np.ndarray, float, float]:
+                       dt: float, physics=None, max_hops: int = MAX_HOPS,
+                       turbulence=None) -> tuple[np.ndarray, float, float]:
     """s(z_k) of the window's hops (a random sample of at most ``max_hops``), m vx summed at the bed over every
     launch of the window (scaled from the sample) [kg m s-1], and the Monte Carlo noise of s: the sample is
     flown as two random halves a and b, and the noise is max_k |s_a(z_k) - s_b(z_k)| / 2 (the standard error
@@ -162,7 +168,7 @@ def shape_from_flights(launches, rng: np.random.Generator, *, wind, ustar: float
     for part in np.array_split(pick, 2):
         part = np.sort(part)
         halves.append(hop_stress(e1[part], th[part], ph[part], d[part], wind=wind, ustar=ustar, z0=z0,
-                                 level_z=level_z, dl=dl, dt=dt, physics=physics))
+                                 level_z=level_z, dl=dl, dt=dt, physics=physics, turbulence=turbulence, rng=rng))
     flux = halves[0] + halves[1]
     if not (flux[0] > 0 and halves[0][0] > 0 and halves[1][0] > 0):
         raise NoSaltation(f"shape_from_flights: the hops carry no stress to the bed (tau_p(0) sums "
@@ -226,7 +232,7 @@ def _one_iteration(cfg, config, ustar, shape, root, axes, rtol, state_step, seed
         new, tau0, noise = shape_from_flights(loop.launches(), np.random.default_rng([seed, it, 1]),
                                               wind=fam.profile(a["ustar_surface"]), ustar=float(ustar),
                                               z0=cfg.flow.z0, level_z=level_z, dl=dl, dt=cfg.time.dt,
-                                              physics=cfg.physics, max_hops=max_hops)
+                                              physics=cfg.physics, max_hops=max_hops, turbulence=cfg.turbulence)
         none = 0
     except NoSaltation:  # below the threshold: nothing shapes the wind, any shape is the same run
         new, tau0, noise, none = fam.shape, 0.0, 0.0, 1
