@@ -15,7 +15,30 @@ For each u* of an Algorithm 1 preset with ``flow.feedback = "kok2009"`` and ``[t
 
 and :func:`compare_turbulent` tabulates Q and mean N of both paths (mean +- standard error over seeds), their
 ratios with the standard error of the ratio, and the wall times (the family build included).
-``python -m trajdb.studies.stochastic_feedback OUT.json u* ...`` runs it.
+``python -m trajdb.studies.stochastic_feedback PREFIX SEEDS M SIDE u* ...`` runs it (SIDE: the bed's sides as a
+fraction of the preset's, both paths).
+
+Measured (pipelines/calibrated/creyssels242.toml, turbulence on, the six Creyssels u*, 2 seeds a side, M = 50,
+both paths on half the preset's bed sides (0.025 m; Q per width), shape from Algorithm 1; a 2-core machine shared
+at a load of 11-17, nice 10, so walls compare only within a row (one process ran a row's Algorithm 1 runs, then
+the family, then the DES runs)):
+
+======== ============== ============== ================= =========== ========= ===========
+u* [m/s] Q DES / Alg 1  N DES / Alg 1  Q [kg/m/s] DES/A1 family [s]  DES [s]   Alg 1 [s]
+======== ============== ============== ================= =========== ========= ===========
+0.24151  0.923 +- 0.015 0.941 +- 0.015 0.0028 / 0.0030   82.0        16.2      24.9
+0.32694  0.974 +- 0.014 0.965 +- 0.002 0.0101 / 0.0104   42.5        11.3      13.9
+0.41234  0.993 +- 0.015 0.995 +- 0.008 0.0213 / 0.0215   140.0       40.7      64.3
+0.49282  1.022 +- 0.007 1.000 +- 0.002 0.0367 / 0.0359   124.6       41.1      53.7
+0.57483  1.010 +- 0.010 0.996 +- 0.002 0.0560 / 0.0555   146.0       42.4      58.8
+0.68982  1.013 +- 0.007 0.998 +- 0.001 0.0943 / 0.0931   155.8       55.2      112.5
+======== ============== ============== ================= =========== ========= ===========
+
+(ratio +- its standard error over the seeds; walls: the family build, medians of the runs.)  Q and mean N within
+10 % at all six.  Before the families covered grazing launches (theta1 to 85 degree, flatter ones flown at 85; 16 %
+of the launches are flatter at 0.41 m/s) the same runs gave Q ratios 1.168, 1.149, 1.109 at 0.24, 0.41, 0.69 m/s.
+The DES's Python slab loop is only 1.3-2x faster than Algorithm 1 with turbulence, and the family costs 2-3
+Algorithm 1 runs: with turbulence the fast path does not yet pay for one new case.
 """
 
 from __future__ import annotations
