@@ -37,7 +37,7 @@ u* [m/s] Q DES / Alg 1  N DES / Alg 1  Q [kg/m/s] DES/A1 family [s]  DES [s]   A
 (ratio +- its standard error over the seeds; walls: the family build, medians of the runs.)  Q and mean N within
 10 % at all six.  Before the families covered grazing launches (theta1 to 85 degree, flatter ones flown at 85; 16 %
 of the launches are flatter at 0.41 m/s) the same runs gave Q ratios 1.168, 1.149, 1.109 at 0.24, 0.41, 0.69 m/s.
-The DES's Python slab loop is only 1.3-2x faster than Algorithm 1 with turbulence, and the family costs 2-3
+The DES's Python slab loop is only 1.2-2.0x faster than Algorithm 1 with turbulence, and the family costs 1.4-3.3
 Algorithm 1 runs: with turbulence the fast path does not yet pay for one new case.
 """
 
