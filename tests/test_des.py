@@ -346,3 +346,40 @@ def test_sort_of_a_growth_with_many_events_per_root_is_lexsort():
         r = rng.integers(0, k, m)
         t = np.round(rng.random(m), digits)
         np.testing.assert_array_equal(K.sort_by_root_then_time(r, t, k), np.lexsort((t, r)))
+
+
+@pytest.mark.parametrize("case", ["plain", "budget", "outside"])
+def test_compiled_growth_gives_the_run_of_one_call_per_generation(table53, lookup, monkeypatch, case):
+    """A pool's growth in one compiled call, the lookup's own kernel flying each generation
+    (:func:`~trajdb.simulate.des_growth.grow_generations`), and the loop of one lookup call and one
+    generation kernel per generation it replaced: the same run to the bit, when a growth stops at the
+    budget, and when the kernel finds launches outside its grid and hands them back to the trajectory model
+    (here a grid narrowed to e1 <= 2e-7 J, answered by the lookup's full table)."""
+    from trajdb.lookup_fixed import FixedLookup
+    from trajdb.lookup_layout import AX_E1, FP_HI
+
+    overrides = {"des.t_final": 0.6, "des.t_transient": 0.3, "des.n0": 3}
+    if case == "budget":
+        overrides.update({"des.pool_budget": 150, "des.pool_roots": 32})
+    s = table53.replace(overrides)
+    asked = []
+    flights = des_module._Engine.flights
+    monkeypatch.setattr(des_module._Engine, "flights", lambda eng, uf: asked.append(uf.shape[1]) or flights(eng, uf))
+    if case == "outside":
+        grid_of = FixedLookup.kernel_grid
+
+        def narrow(self):
+            g = grid_of(self)
+            fp = g[2].copy()
+            fp[FP_HI + AX_E1] = 2e-7
+            return g[:2] + (fp,) + g[3:]
+
+        monkeypatch.setattr(FixedLookup, "kernel_grid", narrow)
+    compiled = simulate_des(s, lookup, np.random.default_rng(12))
+    n_handed_back = len(asked)
+    monkeypatch.setattr(des_module, "_compiled_flights", lambda fixed, fused: None)
+    asked.clear()
+    per_generation = simulate_des(s, lookup, np.random.default_rng(12))
+    xr.testing.assert_identical(compiled, per_generation)
+    assert compiled.attrs["n_events"] > 1000 and len(asked) > 0
+    assert (n_handed_back > 0) == (case == "outside")

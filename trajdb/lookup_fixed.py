@@ -74,6 +74,16 @@ class FixedLookup:
             return self.lookup._run(self.lookup, e1, theta1, phi1, consts, consts, rows, names)
         return self.lookup._run(self._spec, e1, theta1, phi1, consts, consts, rows, names)
 
+    def kernel_grid(self):
+        """What a compiled caller of the lookup's kernel (:func:`trajdb.lookup_kernels.lookup`, queries at the
+        fixed (d, u*, z0) as length-1 arrays, steps (1, 1, 1, 0, 0, 0)) needs: (phi mirror, the packed grid and
+        table, active axes), as :meth:`impact_arrays` passes them; None outside the grid (no table).  A query
+        the kernel finds outside the grid is :meth:`impact_arrays`'s to answer (the ``outside`` policy)."""
+        sp = self._spec
+        if sp is None:
+            return None
+        return (bool(self.lookup._phi_mirror), sp._ip, sp._fp, sp._axis, sp._bins, sp._table, sp._act)
+
     def impact(self, e1, theta1, phi1, d=None, ustar=None, z0=None) -> xr.Dataset:
         """Like :meth:`TrajectoryLookup.impact` at the fixed (d, u*, z0)."""
         d = self.d if d is None else d

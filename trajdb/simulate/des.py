@@ -119,6 +119,22 @@ def _fixed_lookup(model, setup, ent):
     return fixed(d, setup.flow.ustar, setup.flow.z0)
 
 
+def _compiled_flights(fixed, fused):
+    """What :func:`~trajdb.simulate.des_growth.grow_generations` needs to fly a growth's grains with the
+    lookup's own kernel (the fixed lookup's ``kernel_grid()``, the outputs' rows, (d, u*, z0) as length-1
+    arrays), for a fixed lookup with a table and an impact model with compiled kernels; else None (each
+    generation is then a call of the trajectory model)."""
+    grid_of = getattr(fixed, "kernel_grid", None)
+    grid = grid_of() if fused is not None and callable(grid_of) else None
+    if grid is None:
+        return None
+    from trajdb.lookup_args import _field_rows
+
+    rows, names = _field_rows(_FLIGHT_FIELDS)
+    which = np.array([names.index(k) for k in _FLIGHT_FIELDS], np.int64)
+    return (grid, rows, which, np.array([fixed.d]), np.array([fixed.ustar]), np.array([fixed.z0]))
+
+
 def _fused_impact(impact):
     """(kinds, parameters) of the impact model's compiled kernels (its ``kernel_spec()``, composed by
     :func:`~trajdb.simulate.des_growth.launch_impacts`), else None (the impact model is then called as it
@@ -174,6 +190,7 @@ class _Engine:
         self.budget = p.pool_budget
         self.target = min(_GROW_TARGET, self.budget)
         self.fixed = _fixed_lookup(trajectory_model, setup, ent)
+        self.compiled = _compiled_flights(self.fixed, self.fused)
         self.life = life
         self.si = np.zeros(K.N_I, np.int64)
         self.si[K.I_POOL] = -1

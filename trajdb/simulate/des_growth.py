@@ -7,6 +7,9 @@
   model's own kernels, :func:`trajdb.impact.kernels.impact_grains`, drawing
   from the Generator's bit generator: the same stream as ``rng.random()``),
   all in one call (:func:`generation`);
+* for a lookup pre-interpolated at the run's (d, u*, z0) (``FixedLookup.kernel_grid``), a growth's
+  generations one after another, the flights by the lookup's own kernel
+  (:func:`trajdb.lookup_kernels.lookup`), in one call (:func:`grow_generations`);
 * the end of a growth (:func:`finish_growth`): its events in (root, time)
   order appended to the streams, waiting roots queued
   (:func:`~trajdb.simulate.des_queue.append_streams`), the rest kept back.
@@ -20,6 +23,7 @@ import numpy as np
 
 from trajdb._jit import jit
 from trajdb.impact.kernels import impact_grains
+from trajdb.lookup_kernels import lookup
 from trajdb.simulate.des_queue import append_streams
 
 
@@ -149,6 +153,87 @@ def generation(fe0, fth0, fph0, ft, fst, ui, uf, horizon, bound, pi_, pf, kinds,
         ev_t[count + a] = s_f[0, a]
         ev_n[count + a] = n_ej[a]
     return pend[0], pend[1], h, li, lf
+
+
+#: what :func:`grow_generations` returns: the growth is over (no impact left before the bounds), it stopped at
+#: the budget, or a batch of launches needs the trajectory model in Python (a query outside the lookup's grid)
+GROWN = 0
+GROWN_BUDGET = 1
+NEED_FLIGHTS = 2
+
+
+@jit
+def _wider_events(ev_r, ev_t, ev_n, count, n):
+    """The growth's event arrays with room for ``n`` events, the first ``count`` kept (as ``_Engine.room_events``:
+    twice the room, at least ``n``)."""
+    if n <= ev_t.size:
+        return ev_r, ev_t, ev_n
+    m = max(n, 2 * ev_t.size)
+    r = np.zeros(m, np.int64)
+    t = np.zeros(m)
+    k = np.zeros(m, np.int64)
+    r[:count] = ev_r[:count]
+    t[:count] = ev_t[:count]
+    k[:count] = ev_n[:count]
+    return r, t, k
+
+
+@jit
+def grow_generations(ui, uf, pi_, pf, horizon, bound, budget, calls, fl, fst, given, kinds, pars, nd, st, ev_r,
+                     ev_t, ev_n, count, grid, rows, which, d, us, z0):
+    """The generations of one growth (the loop of ``Pool.grow``), flights and impacts compiled.
+
+    Each generation flies the launches ``ui``/``uf`` with the lookup's kernel
+    (:func:`trajdb.lookup_kernels.lookup` on ``grid`` = (phi mirror, packed
+    grid and table, active axes) at the one (d, u*, z0) ``d``, ``us``, ``z0``,
+    the outputs ``rows``, ``which`` their rows in the order e0, theta0, phi0,
+    t_impact), then lands them and impacts what lands within the bounds
+    (:func:`generation`), until no impact is left (``GROWN``), or the flights
+    would pass ``budget`` (``GROWN_BUDGET``, the launches not flown), or a
+    launch lies outside the grid (``NEED_FLIGHTS``: the caller flies the batch
+    with the trajectory model and calls again with its flights ``fl`` (rows
+    e0, theta0, phi0, t_impact), ``fst`` and ``given`` true).  ``calls``: the
+    flights so far.  Returns (code, launches: roots, rows, in flight: roots,
+    rows, events, flights, ev_r, ev_t, ev_n).
+    """
+    mirror, ip, fp, axis, bins, table, act = grid
+    steps = np.array([1, 1, 1, 0, 0, 0], np.int64)
+    e0 = fl[0]
+    th0 = fl[1]
+    ph0 = fl[2]
+    ti = fl[3]
+    st0 = fst
+    while True:
+        n = ui.size
+        if n and not given:
+            if calls and calls + n > budget:
+                return GROWN_BUDGET, ui, uf, pi_, pf, count, calls, ev_r, ev_t, ev_n
+            out = np.empty((which.size, n))
+            st0 = np.empty(n, np.int8)
+            e1 = uf[1].copy()
+            th1 = uf[2].copy()
+            ph1 = uf[3].copy()
+            if lookup(e1, th1, ph1, d, us, z0, steps, mirror, ip, fp, axis, bins, table, rows, out, st0, 0, n,
+                      act):
+                return NEED_FLIGHTS, ui, uf, pi_, pf, count, calls, ev_r, ev_t, ev_n
+            e0 = out[which[0]]
+            th0 = out[which[1]]
+            ph0 = out[which[2]]
+            ti = out[which[3]]
+        elif not n:
+            e0 = np.empty(0)
+            th0 = np.empty(0)
+            ph0 = np.empty(0)
+            ti = np.empty(0)
+            st0 = np.empty(0, np.int8)
+        given = False
+        calls += n
+        ev_r, ev_t, ev_n = _wider_events(ev_r, ev_t, ev_n, count, count + pi_.size + n)
+        pi_, pf, hits, ui, uf = generation(e0, th0, ph0, ti, st0, ui, uf, horizon, bound, pi_, pf, kinds, pars,
+                                           nd, st, ev_r, ev_t, ev_n, count)
+        if not hits:
+            return GROWN, ui, uf, pi_, pf, count, calls, ev_r, ev_t, ev_n
+        count += hits
 
 
 # --------------------------------------------------------------------------

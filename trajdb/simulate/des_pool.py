@@ -21,6 +21,7 @@ MAX_SLAB = 1.0
 _EMPTY_F = np.empty(0)
 _EMPTY_I = np.empty(0, np.int64)
 _EMPTY_S = np.empty(0, np.int8)
+_EMPTY_F4 = np.empty((4, 0))
 _EMPTY_F5 = np.empty((5, 0))
 _NO_FLIGHTS = (_EMPTY_F, _EMPTY_F, _EMPTY_F, _EMPTY_F, _EMPTY_S)
 
@@ -69,7 +70,19 @@ class Pool:
         pi_, pf = self.p
         calls = 0
         budget, fused = eng.budget, eng.fused
-        while True:
+        if eng.compiled is not None:  # the whole loop below in one call, the lookup's kernel flying the grains
+            fl, fst, given = _EMPTY_F4, _EMPTY_S, False
+            while True:
+                code, ui, uf, pi_, pf, count, calls, eng.ev_r, eng.ev_t, eng.ev_n = K.grow_generations(
+                    ui, uf, pi_, pf, horizon, bound, budget, calls, fl, fst, given, *fused, *eng.rng_ptr, eng.ev_r,
+                    eng.ev_t, eng.ev_n, count, *eng.compiled)
+                if code != K.NEED_FLIGHTS:
+                    break
+                *f, fst = eng.flights(uf)  # a launch outside the grid: the trajectory model's outside policy
+                fl, fst, given = np.stack(f), np.ascontiguousarray(fst, np.int8), True
+            if code == K.GROWN_BUDGET:
+                logger.debug("des: pool growth stopped at pool_budget = %d flights", budget)
+        while eng.compiled is None:
             if ui.size:
                 if calls and calls + ui.size > budget:
                     logger.debug("des: pool growth stopped at pool_budget = %d flights", budget)
