@@ -383,3 +383,59 @@ def test_compiled_growth_gives_the_run_of_one_call_per_generation(table53, looku
     xr.testing.assert_identical(compiled, per_generation)
     assert compiled.attrs["n_events"] > 1000 and len(asked) > 0
     assert (n_handed_back > 0) == (case == "outside")
+
+
+def _summary_by_numpy(times, n_in, n_out, N_after, n0, t_transient, t_end):
+    """The window sums of Table 5.4 in numpy (the formulas the compiled ones replaced)."""
+    width = t_end - t_transient
+    sel = (times >= t_transient) & (times <= t_end)
+    inputs = sel & (n_in > 0)
+    n_inputs = int(inputs.sum())
+    i0 = int(np.searchsorted(times, t_transient, side="left"))
+    N_start = float(N_after[i0 - 1]) if i0 > 0 else float(n0)
+    edges = np.concatenate([[t_transient], times[sel], [t_end]])
+    levels = np.concatenate([[N_start], N_after[sel]])
+    return {"f_in": n_inputs / width, "N_in": float(n_in[inputs].sum() / n_inputs) if n_inputs else math.nan,
+            "f_out": float(n_out[sel].sum()) / width, "mean_N": float(np.sum(levels * np.diff(edges)) / width)}
+
+
+def test_event_columns_and_summary_are_numpys_to_the_bit():
+    """The compiled event columns, sampled N(t) and window sums of des_summary / des_dataset against numpy's
+    formulas: ties in time, events on the window's edges, windows before, across and after the events."""
+    from trajdb.simulate import des_events as E
+
+    rng = np.random.default_rng(3)
+    m = 5000
+    times = np.sort(np.round(rng.uniform(0.0, 3.0, m), 3))  # many ties
+    codes = rng.choice([-1, 0, 1, 2, 3, 7], m)
+    kind, n_in, n_out, N_after, n_fluid = E._columns(codes, 4)
+    assert np.array_equal(n_in, np.where(codes < 0, 1, np.maximum(codes - 1, 0)))
+    assert np.array_equal(n_out, np.where(codes < 0, 0, codes == 0)) and n_fluid == (codes < 0).sum()
+    assert np.array_equal(kind, np.where(codes < 0, EVENT_FLUID, EVENT_IMPACT)) and kind.dtype == np.int8
+    assert np.array_equal(N_after, 4 + np.cumsum(n_in - n_out))
+    tgrid = np.arange(3001) * 1e-3
+    idx = np.searchsorted(times, tgrid, side="right")
+    want = np.where(idx > 0, N_after[np.maximum(idx - 1, 0)], 4).astype(float)
+    want[tgrid > 2.5] = np.nan
+    np.testing.assert_array_equal(E._sampled_n(times, N_after, 4, tgrid, 2.5), want)
+    for t0, t1 in [(1.5, 3.0), (times[100], times[4000]), (0.0, 0.0005), (-1.0, 5.0), (3.5, 4.0)]:
+        got = des_summary(times, kind, n_in, n_out, N_after, 4, t0, t1, True, 0.05)
+        for k, v in _summary_by_numpy(times, n_in, n_out, N_after, 4, t0, t1).items():
+            assert got[k] == v or (math.isnan(v) and math.isnan(got[k])), (k, t0, t1)
+
+
+def test_des_dataset_is_put_together_as_the_constructor_makes_it(tmp_path):
+    """des_dataset's direct assembly and xr.Dataset(...) of the same variables: identical, in the same order,
+    with the same index, and the same bytes in a NetCDF file."""
+    from trajdb.simulate.des_events import _dataset
+
+    tgrid = np.arange(11) * 0.1
+    data = {"N": ("time", np.arange(11.0), {"units": "1"}), "event_time": ("event", np.array([0.2, 0.5]), {}),
+            "mean_N": ((), np.float64(2.5), {"units": "1"}), "steady_state": ((), np.int32(1), {})}
+    a = _dataset(data, "time", tgrid, {"units": "s", "long_name": "time"})
+    b = xr.Dataset(data, coords={"time": ("time", tgrid, {"units": "s", "long_name": "time"})})
+    xr.testing.assert_identical(a, b)
+    assert list(a.variables) == list(b.variables) and a.xindexes["time"].equals(b.xindexes["time"])
+    a.to_netcdf(tmp_path / "a.nc")
+    b.to_netcdf(tmp_path / "b.nc")
+    assert (tmp_path / "a.nc").read_bytes() == (tmp_path / "b.nc").read_bytes()

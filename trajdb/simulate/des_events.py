@@ -15,6 +15,8 @@ import math
 import numpy as np
 import xarray as xr
 
+from trajdb._jit import jit
+
 __all__ = ["EVENT_IMPACT", "EVENT_FLUID", "lifetimes", "event_columns", "des_summary", "des_dataset",
            "combine_des"]
 
@@ -40,12 +42,89 @@ def lifetimes(ent, ustar, lo, hi) -> list:
         return ent.lifetime(np.arange(lo, hi, dtype=float), ustar=ustar).tolist()
 
 
+@jit
+def _columns(codes, n0):
+    """(kind, n_in, n_out, N just after each event, number of fluid events) of the event codes (-1: a fluid
+    event, else the impact's N_ej), N starting at n0."""
+    m = codes.size
+    kind = np.empty(m, np.int8)
+    n_in = np.empty(m, np.int64)
+    n_out = np.empty(m, np.int64)
+    n_after = np.empty(m, np.int64)
+    n = n0
+    n_fluid = 0
+    for i in range(m):
+        c = codes[i]
+        if c < 0:
+            kind[i] = EVENT_FLUID
+            a = 1
+            b = 0
+            n_fluid += 1
+        else:
+            kind[i] = EVENT_IMPACT
+            a = c - 1 if c > 1 else 0
+            b = 1 if c == 0 else 0
+        n_in[i] = a
+        n_out[i] = b
+        n += a - b
+        n_after[i] = n
+    return kind, n_in, n_out, n_after, n_fluid
+
+
+@jit
+def _sampled_n(times, n_after, n0, tgrid, t_end):
+    """N after the last event at or before each time of ``tgrid`` (``times`` non-decreasing; n0 before the
+    first), NaN past t_end."""
+    out = np.empty(tgrid.size)
+    j = 0
+    m = times.size
+    for g in range(tgrid.size):
+        tg = tgrid[g]
+        while j < m and times[j] <= tg:
+            j += 1
+        out[g] = float(n_after[j - 1]) if j > 0 else float(n0)
+        if tg > t_end:
+            out[g] = np.nan
+    return out
+
+
+@jit
+def _window(times, n_in, n_out, n_after, n0, t_transient, t_end):
+    """Over the events in [t_transient, t_end] (``times`` non-decreasing): (input events, grains they bring,
+    output events, the terms N dt of the time average of N(t) from t_transient to t_end, in order)."""
+    i0 = np.searchsorted(times, t_transient)
+    n_start = float(n_after[i0 - 1]) if i0 > 0 else float(n0)
+    m = times.size
+    n_sel = 0
+    for i in range(m):
+        if times[i] >= t_transient and times[i] <= t_end:
+            n_sel += 1
+    terms = np.empty(n_sel + 1)
+    n_inputs = 0
+    grains = 0
+    outputs = 0
+    level = n_start
+    last = t_transient
+    k = 0
+    for i in range(m):
+        t = times[i]
+        if t >= t_transient and t <= t_end:
+            if n_in[i] > 0:
+                n_inputs += 1
+                grains += n_in[i]
+            outputs += n_out[i]
+            terms[k] = level * (t - last)
+            k += 1
+            level = float(n_after[i])
+            last = t
+    terms[k] = level * (t_end - last)
+    return n_inputs, grains, outputs, terms
+
+
 def event_columns(codes):
-    fluid = codes < 0
-    n_in = np.where(fluid, 1, np.maximum(codes - 1, 0))
-    n_out = np.where(fluid, 0, (codes == 0).astype(np.int64))
-    kind = np.where(fluid, EVENT_FLUID, EVENT_IMPACT).astype(np.int8)
-    return kind, n_in.astype(np.int64), n_out.astype(np.int64)
+    """(kind, n_in, n_out) of the event codes (-1: a fluid event, else the impact's N_ej)."""
+    kind, n_in, n_out, _, _ = _columns(np.asarray(codes, np.int64), 0)
+    return kind, n_in, n_out
 
 
 def des_summary(times, kind, n_in, n_out, N_after, n0: int, t_transient: float, t_end: float,
@@ -103,20 +182,14 @@ def des_summary(times, kind, n_in, n_out, N_after, n0: int, t_transient: float, 
     if not width > 0:
         return {"mean_N": nan, "N_in": nan, "f_in": nan, "f_out": nan, "balance": nan, "imbalance": nan,
                 "steady_state": 0}
-    sel = (times >= t_transient) & (times <= t_end)
-    inputs = sel & (n_in > 0)
-    n_inputs = int(inputs.sum())
+    n_inputs, grains, outputs, terms = _window(np.asarray(times, float), np.asarray(n_in, np.int64),
+                                               np.asarray(n_out, np.int64), np.asarray(N_after, np.int64),
+                                               int(n0), float(t_transient), float(t_end))
     f_in = n_inputs / width
-    N_in = float(n_in[inputs].sum() / n_inputs) if n_inputs else nan
-    f_out = float(n_out[sel].sum()) / width
-    # time average of the piecewise-constant N(t)
-    i0 = int(np.searchsorted(times, t_transient, side="left"))
-    N_start = float(N_after[i0 - 1]) if i0 > 0 else float(n0)
-    t_sel = times[sel]
-    N_sel = N_after[sel]
-    edges = np.concatenate([[t_transient], t_sel, [t_end]])
-    levels = np.concatenate([[N_start], N_sel])
-    mean_N = float(np.sum(levels * np.diff(edges)) / width)
+    N_in = float(np.int64(grains) / n_inputs) if n_inputs else nan
+    f_out = float(outputs) / width
+    # time average of the piecewise-constant N(t): numpy's sum of its terms N dt
+    mean_N = float(np.sum(terms) / width)
     balance = N_in * f_in if n_inputs else 0.0
     imbalance = (balance - f_out) / f_out if f_out > 0 else nan
     steady = int(bool(reached_t_final) and f_out > 0 and abs(imbalance) <= tolerance)
@@ -124,15 +197,29 @@ def des_summary(times, kind, n_in, n_out, N_after, n0: int, t_transient: float, 
             "imbalance": imbalance, "steady_state": steady}
 
 
+def _dataset(data, dim, coord, coord_attrs) -> xr.Dataset:
+    """``xr.Dataset(data, coords={dim: (dim, coord, coord_attrs)})``, the variables (``data``: name -> (dims,
+    values, attrs)) and the coordinate's index made as that makes them, put together directly (xarray's
+    ``Dataset._construct_direct``, without the merge and alignment of variables that cannot conflict: a
+    quarter of the time, most of a short run's fixed cost); the constructor where that is missing."""
+    direct = getattr(xr.Dataset, "_construct_direct", None)
+    if direct is None:  # pragma: no cover - an xarray without it
+        return xr.Dataset(data, coords={dim: (dim, coord, coord_attrs)})
+    from xarray.indexes import PandasIndex
+
+    variables = {k: xr.Variable(*v) for k, v in data.items()}
+    c = xr.Variable(dim, coord, coord_attrs)
+    index = PandasIndex.from_variables({dim: c}, options={})
+    variables.update(index.create_variables({dim: c}))
+    return direct(variables, {dim}, None, None, {dim: index})
+
+
 def des_dataset(setup, times, codes, stop_reason, t_end, flights, record_events) -> xr.Dataset:
     p = setup.des
-    kind, n_in, n_out = event_columns(codes)
-    N_after = p.n0 + np.cumsum(n_in - n_out)
+    kind, n_in, n_out, N_after, n_fluid = _columns(np.asarray(codes, np.int64), int(p.n0))
     n_grid = int(math.floor(p.t_final / p.record_dt + 1e-9)) + 1
     tgrid = np.arange(n_grid) * p.record_dt
-    idx = np.searchsorted(times, tgrid, side="right")
-    N_grid = np.where(idx > 0, N_after[np.maximum(idx - 1, 0)] if N_after.size else p.n0, p.n0).astype(float)
-    N_grid[tgrid > t_end] = np.nan
+    N_grid = _sampled_n(times, N_after, int(p.n0), tgrid, float(t_end))
     summ = des_summary(times, kind, n_in, n_out, N_after, p.n0, p.t_transient, t_end,
                        stop_reason == "t_final", p.steady_tolerance)
     data = {"N": ("time", N_grid, {"units": "1", "long_name": "number of grains N(t)"})}
@@ -152,11 +239,11 @@ def des_dataset(setup, times, codes, stop_reason, t_end, flights, record_events)
         u, ln = _SUMMARY_ATTRS[k]
         data[k] = ((), np.int32(summ[k]) if k == "steady_state" else np.float64(summ[k]),
                    {"units": u, "long_name": ln})
-    ds = xr.Dataset(data, coords={"time": ("time", tgrid, {"units": "s", "long_name": "time"})})
+    ds = _dataset(data, "time", tgrid, {"units": "s", "long_name": "time"})
     ds.attrs.update({"algorithm": "discrete-event simulation (Algorithm 3 of the reference thesis)",
                      **summ, "stop_reason": stop_reason, "t_end": float(t_end), "t_transient": p.t_transient,
-                     "n_events": int(times.size), "n_impacts": int((kind == EVENT_IMPACT).sum()),
-                     "n_fluid": int((kind == EVENT_FLUID).sum()),
+                     "n_events": int(times.size), "n_impacts": int(times.size - n_fluid),
+                     "n_fluid": int(n_fluid),
                      "N_final": int(N_after[-1]) if N_after.size else p.n0, "flights": int(flights)})
     return ds
 
