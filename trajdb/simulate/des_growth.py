@@ -9,7 +9,8 @@
   all in one call (:func:`generation`);
 * for a lookup pre-interpolated at the run's (d, u*, z0) (``FixedLookup.kernel_grid``), a growth's
   generations one after another, the flights by the lookup's own kernel
-  (:func:`trajdb.lookup_kernels.lookup`), in one call (:func:`grow_generations`);
+  (:func:`trajdb.lookup_kernels.lookup`) (:func:`grow_generations`), and the whole growth, its window,
+  generations and end, in one call (:func:`grow_pool`);
 * the end of a growth (:func:`finish_growth`): its events in (root, time)
   order appended to the streams, waiting roots queued
   (:func:`~trajdb.simulate.des_queue.append_streams`), the rest kept back.
@@ -24,7 +25,7 @@ import numpy as np
 from trajdb._jit import jit
 from trajdb.impact.kernels import impact_grains
 from trajdb.lookup_kernels import lookup
-from trajdb.simulate.des_queue import append_streams
+from trajdb.simulate.des_queue import I_STORE, append_streams
 
 
 # --------------------------------------------------------------------------
@@ -358,3 +359,41 @@ def valid_until(rf, pi, p):
         if x < v:
             v = x
     return v
+
+
+@jit
+def grow_pool(si, rf, ri, pi, s_t, s_i, h_t, h_i, pid, t_next, min_life, t_final, need, slab, resume, horizon,
+              bound, staged_r, staged_t, staged_n, ui, uf, pi_, pf, budget, calls, count, fl, fst, kinds, pars, nd,
+              st, ev_r, ev_t, ev_n, grid, rows, which, d, us, z0):
+    """One growth of pool ``pid`` in one call (``Pool.grow`` with the lookup's kernel): its window
+    (:func:`growth_window`), the events kept back (``staged_*``) first, its generations
+    (:func:`grow_generations`), its end (:func:`finish_growth`, the store made larger as needed).  Where a
+    batch needs the trajectory model (``NEED_FLIGHTS``) the call returns in the middle, and the next one
+    (``resume`` true, with the window, events and flights it returned and the batch's flights ``fl``,
+    ``fst``) goes on.  Returns (code, horizon, bound, events, flights, launches: roots, rows, in flight:
+    roots, rows, kept back: roots, times, N_ej, ev_r, ev_t, ev_n, s_t, s_i)."""
+    if not resume:
+        g0 = pi[2, pid]
+        horizon, bound = growth_window(rf, g0, pi[3, pid], pi[1, pid], t_next, min_life, t_final, need, slab)
+        count = staged_r.size
+        ev_r, ev_t, ev_n = _wider_events(ev_r, ev_t, ev_n, 0, count)
+        ev_r[:count] = staged_r
+        ev_t[:count] = staged_t
+        ev_n[:count] = staged_n
+    code, ui, uf, pi_, pf, count, calls, ev_r, ev_t, ev_n = grow_generations(
+        ui, uf, pi_, pf, horizon, bound, budget, calls, fl, fst, resume, kinds, pars, nd, st, ev_r, ev_t, ev_n,
+        count, grid, rows, which, d, us, z0)
+    if code == NEED_FLIGHTS:
+        return (code, horizon, bound, count, calls, ui, uf, pi_, pf, np.empty(0, np.int64), np.empty(0),
+                np.empty(0, np.int64), ev_r, ev_t, ev_n, s_t, s_i)
+    used = si[I_STORE] + count
+    if used > s_t.size:  # as _Engine.finish: twice the room, at least what is needed
+        m = max(used, 2 * s_t.size)
+        t2 = np.zeros(m)
+        i2 = np.full((m, 2), -1, np.int64)
+        t2[:s_t.size] = s_t
+        i2[:s_t.size] = s_i
+        s_t, s_i = t2, i2
+    (kr, kt, kn), (ki, kf) = finish_growth(si, pi[2, pid], pi[3, pid], ev_r, ev_t, ev_n, count, bound, horizon, ui,
+                                           uf[0], pi_, pf, rf, ri, s_t, s_i, h_t, h_i)
+    return code, horizon, bound, count, calls, ui, uf, ki, kf, kr, kt, kn, ev_r, ev_t, ev_n, s_t, s_i

@@ -28,14 +28,14 @@ from __future__ import annotations
 from trajdb._jit import jit
 from trajdb.impact.kernels import rng_pointers
 from trajdb.simulate.des_growth import (GROWN, GROWN_BUDGET, NEED_FLIGHTS, finish_growth, generation,
-                                        grow_generations, growth_window, land_select, launch_impacts,
+                                        grow_generations, grow_pool, growth_window, land_select, launch_impacts,
                                         sort_by_root_then_time, valid_until)
 from trajdb.simulate.des_queue import (F_CHECK, F_FLUID, F_TEND, I_HEAP, I_N, I_NEV, I_NEXT, I_NREC, I_POOL,
                                        I_SEQ, I_STOP, I_STORE, N_F, N_I, _sift_down, append_streams, heap_push,
                                        start_roots)
 
 __all__ = ["run_events", "DONE", "NEED_GROW", "NEED_POOL", "NEED_LIFE", "NEED_SPACE", "STOP_T_FINAL",
-           "STOP_PARTICLE_CAP", "STOP_EVENT_CAP", "rng_pointers", "finish_growth", "generation", "grow_generations",
+           "STOP_PARTICLE_CAP", "STOP_EVENT_CAP", "rng_pointers", "finish_growth", "generation", "grow_generations", "grow_pool",
            "GROWN", "GROWN_BUDGET", "NEED_FLIGHTS", "growth_window",
            "land_select", "launch_impacts", "sort_by_root_then_time", "valid_until", "append_streams", "heap_push",
            "start_roots", "F_CHECK", "F_FLUID", "F_TEND", "I_HEAP", "I_N", "I_NEV", "I_NEXT", "I_NREC", "I_POOL",

@@ -62,6 +62,46 @@ class Pool:
         (:func:`~trajdb.simulate.des_kernels.finish_growth`), which queues the
         roots that were waiting for them.
         """
+        if eng.compiled is not None:
+            calls = self._grow_compiled(eng, float(need), float(t_next))
+        else:
+            calls = self._grow_generations(eng, need, t_next)
+        self.flights += calls
+        if not self.u[0].size and not self.p[0].size and not self.staged[0].size:
+            self.done = True
+            eng.pi[0, self.pid] = 1
+        if calls < eng.target // 4:
+            self.slab = min(2.0 * self.slab, MAX_SLAB)
+        elif calls > eng.target:
+            self.slab *= 0.5
+
+    def _grow_compiled(self, eng, need, t_next):
+        """The growth in one compiled call (:func:`~trajdb.simulate.des_growth.grow_pool`), the lookup's
+        kernel flying the grains; a batch with a launch outside its grid is flown by the trajectory model
+        (its ``outside`` policy) in between.  Returns the flights."""
+        (ui, uf), (pi_, pf), (sr, st_, sn) = self.u, self.p, self.staged
+        fl, fst, resume = _EMPTY_F4, _EMPTY_S, False
+        horizon = bound = _EMPTY_F
+        count = calls = 0
+        while True:
+            (code, horizon, bound, count, calls, ui, uf, pi_, pf, sr, st_, sn, eng.ev_r, eng.ev_t, eng.ev_n,
+             eng.s_t, eng.s_i) = K.grow_pool(
+                eng.si, eng.rf, eng.ri, eng.pi, eng.s_t, eng.s_i, eng.h_t, eng.h_i, self.pid, t_next, eng.min_life,
+                float(self.t_final), need, float(self.slab), resume, horizon, bound, sr, st_, sn, ui, uf, pi_, pf,
+                eng.budget, calls, count, fl, fst, *eng.fused, *eng.rng_ptr, eng.ev_r, eng.ev_t, eng.ev_n,
+                *eng.compiled)
+            if code != K.NEED_FLIGHTS:
+                break
+            *f, fst = eng.flights(uf)
+            fl, fst, resume = np.stack(f), np.ascontiguousarray(fst, np.int8), True
+        if code == K.GROWN_BUDGET:
+            logger.debug("des: pool growth stopped at pool_budget = %d flights", eng.budget)
+        self.u, self.p, self.staged = (ui, uf), (pi_, pf), (sr, st_, sn)
+        return calls
+
+    def _grow_generations(self, eng, need, t_next):
+        """The growth with one call of the trajectory model and one of the generation kernel (or the impact
+        model) per generation; returns the flights."""
         k, s, g0 = self.k, int(eng.pi[1, self.pid]), self.g0
         horizon, bound = K.growth_window(eng.rf, g0, k, s, float(t_next), eng.min_life, float(self.t_final),
                                          float(need), float(self.slab))
@@ -70,19 +110,7 @@ class Pool:
         pi_, pf = self.p
         calls = 0
         budget, fused = eng.budget, eng.fused
-        if eng.compiled is not None:  # the whole loop below in one call, the lookup's kernel flying the grains
-            fl, fst, given = _EMPTY_F4, _EMPTY_S, False
-            while True:
-                code, ui, uf, pi_, pf, count, calls, eng.ev_r, eng.ev_t, eng.ev_n = K.grow_generations(
-                    ui, uf, pi_, pf, horizon, bound, budget, calls, fl, fst, given, *fused, *eng.rng_ptr, eng.ev_r,
-                    eng.ev_t, eng.ev_n, count, *eng.compiled)
-                if code != K.NEED_FLIGHTS:
-                    break
-                *f, fst = eng.flights(uf)  # a launch outside the grid: the trajectory model's outside policy
-                fl, fst, given = np.stack(f), np.ascontiguousarray(fst, np.int8), True
-            if code == K.GROWN_BUDGET:
-                logger.debug("des: pool growth stopped at pool_budget = %d flights", budget)
-        while eng.compiled is None:
+        while True:
             if ui.size:
                 if calls and calls + ui.size > budget:
                     logger.debug("des: pool growth stopped at pool_budget = %d flights", budget)
@@ -109,11 +137,5 @@ class Pool:
             uf = np.stack([s_f[0][res.parent], res.e1, res.theta1, res.phi1, res.d])
         self.staged, self.p = eng.finish(g0, k, count, bound, horizon, ui, uf[0], pi_, pf)
         self.u = (ui, uf)
-        self.flights += calls
-        if not ui.size and not self.p[0].size and not self.staged[0].size:
-            self.done = True
-            eng.pi[0, self.pid] = 1
-        if calls < eng.target // 4:
-            self.slab = min(2.0 * self.slab, MAX_SLAB)
-        elif calls > eng.target:
-            self.slab *= 0.5
+        return calls
+
