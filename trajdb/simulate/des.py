@@ -38,14 +38,23 @@ Compiled: the event loop, the queue (a binary heap in arrays), the streams
 (linked lists in one flat store), a growth's bookkeeping and, for an impact
 model with compiled kernels (its ``kernel_spec()``, e.g. the thesis's), each
 generation's landing and impacts run in numba (:mod:`trajdb.simulate.des_kernels`,
-composing the impact model's own kernels, :mod:`trajdb.impact.kernels`);
-Python keeps the schedule (when to grow which pool, when to draw the next
-pool, :mod:`trajdb.simulate.des_pool`), the trajectory model's call (one
-batch per generation; a lookup is asked at the run's one (d, u*, z0) through
-``TrajectoryLookup.fixed`` when every grain has one diameter) and any other
-impact model's.  About 0.37 us per event on one core over a 30 s run of
-Table 5.3, a third of it the lookup (1.6 us in the pure-Python loop it
-replaced, whose runs it reproduces bit for bit, ``tests/test_des.py``).
+composing the impact model's own kernels, :mod:`trajdb.impact.kernels`), and
+so do the event log's columns, N(t) and the sums of Table 5.4
+(:mod:`trajdb.simulate.des_events`).  When every grain has one diameter the
+lookup is asked at the run's one (d, u*, z0) (``TrajectoryLookup.fixed``); with
+such a lookup and compiled impact kernels a pool's whole growth (window,
+generations, end) is one call, the lookup's own kernel flying each generation
+(:func:`~trajdb.simulate.des_growth.grow_pool`; a launch outside its grid goes
+back to the lookup's ``outside`` policy in Python), else one trajectory-model
+call per generation.  Python keeps the schedule (when to grow which pool, when
+to draw the next pool, :mod:`trajdb.simulate.des_pool`) and any other impact
+model's calls.  Where the time goes (Table 5.3, one core, profiled): about half
+of a growth is the lookup's kernel (~0.15-0.25 us a flight), the rest the
+landing and the impacts; then the event loop (~0.09 us an event) and the ends
+of the growths (sort and streams, ~0.05 us an event); a run's fixed cost
+(setup checks, the fluid grains' draws, the output Dataset) is ~1.5 ms of the
+3 s run's ~4.5 ms.  {SPEED}  The runs are the ones of the pure-Python loop the
+engine replaced, bit for bit (``tests/test_des.py``).
 
 Each pool draws from the run's Generator in a fixed order, so the same seed
 gives the same run; the pool size is part of the setup (``des`` section)
