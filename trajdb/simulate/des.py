@@ -52,9 +52,14 @@ model's calls.  Where the time goes (Table 5.3, one core, profiled): about half
 of a growth is the lookup's kernel (~0.15-0.25 us a flight), the rest the
 landing and the impacts; then the event loop (~0.09 us an event) and the ends
 of the growths (sort and streams, ~0.05 us an event); a run's fixed cost
-(setup checks, the fluid grains' draws, the output Dataset) is ~1.5 ms of the
-3 s run's ~4.5 ms.  {SPEED}  The runs are the ones of the pure-Python loop the
-engine replaced, bit for bit (``tests/test_des.py``).
+(setup checks, the fluid grains' draws, the output Dataset) is ~1.6 ms of a
+3 s run's ~6 ms.  Measured on 2 shared cores (AMD EPYC, load 11-15; CPU time
+of the process, medians, interleaved with the engine before it: one lookup
+call per generation, the event columns in numpy): a 3 s run 6.3 ms against 9.6 ms (1.3e6 against 0.83e6 events per
+CPU second), a 30 s run 51 ms against 78 ms (1.65e6 against 1.08e6); the
+wall-clock rows are ``make bench``'s (``benchmarks/results.md``).  The runs
+are the ones of the pure-Python loop the engine replaced, bit for bit
+(``tests/test_des.py``).
 
 Each pool draws from the run's Generator in a fixed order, so the same seed
 gives the same run; the pool size is part of the setup (``des`` section)
