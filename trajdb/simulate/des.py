@@ -38,14 +38,28 @@ Compiled: the event loop, the queue (a binary heap in arrays), the streams
 (linked lists in one flat store), a growth's bookkeeping and, for an impact
 model with compiled kernels (its ``kernel_spec()``, e.g. the thesis's), each
 generation's landing and impacts run in numba (:mod:`trajdb.simulate.des_kernels`,
-composing the impact model's own kernels, :mod:`trajdb.impact.kernels`);
-Python keeps the schedule (when to grow which pool, when to draw the next
-pool, :mod:`trajdb.simulate.des_pool`), the trajectory model's call (one
-batch per generation; a lookup is asked at the run's one (d, u*, z0) through
-``TrajectoryLookup.fixed`` when every grain has one diameter) and any other
-impact model's.  About 0.37 us per event on one core over a 30 s run of
-Table 5.3, a third of it the lookup (1.6 us in the pure-Python loop it
-replaced, whose runs it reproduces bit for bit, ``tests/test_des.py``).
+composing the impact model's own kernels, :mod:`trajdb.impact.kernels`), and
+so do the event log's columns, N(t) and the sums of Table 5.4
+(:mod:`trajdb.simulate.des_events`).  When every grain has one diameter the
+lookup is asked at the run's one (d, u*, z0) (``TrajectoryLookup.fixed``); with
+such a lookup and compiled impact kernels a pool's whole growth (window,
+generations, end) is one call, the lookup's own kernel flying each generation
+(:func:`~trajdb.simulate.des_growth.grow_pool`; a launch outside its grid goes
+back to the lookup's ``outside`` policy in Python), else one trajectory-model
+call per generation.  Python keeps the schedule (when to grow which pool, when
+to draw the next pool, :mod:`trajdb.simulate.des_pool`) and any other impact
+model's calls.  Where the time goes (Table 5.3, one core, profiled): about half
+of a growth is the lookup's kernel (~0.15-0.25 us a flight), the rest the
+landing and the impacts; then the event loop (~0.09 us an event) and the ends
+of the growths (sort and streams, ~0.05 us an event); a run's fixed cost
+(setup checks, the fluid grains' draws, the output Dataset) is ~1.6 ms of a
+3 s run's ~6 ms.  Measured on 2 shared cores (AMD EPYC, load 11-15; CPU time
+of the process, medians, interleaved with the engine before it: one lookup
+call per generation, the event columns in numpy): a 3 s run 6.3 ms against 9.6 ms (1.3e6 against 0.83e6 events per
+CPU second), a 30 s run 51 ms against 78 ms (1.65e6 against 1.08e6); the
+wall-clock rows are ``make bench``'s (``benchmarks/results.md``).  The runs
+are the ones of the pure-Python loop the engine replaced, bit for bit
+(``tests/test_des.py``).
 
 Each pool draws from the run's Generator in a fixed order, so the same seed
 gives the same run; the pool size is part of the setup (``des`` section)
@@ -119,6 +133,22 @@ def _fixed_lookup(model, setup, ent):
     return fixed(d, setup.flow.ustar, setup.flow.z0)
 
 
+def _compiled_flights(fixed, fused):
+    """What :func:`~trajdb.simulate.des_growth.grow_generations` needs to fly a growth's grains with the
+    lookup's own kernel (the fixed lookup's ``kernel_grid()``, the outputs' rows, (d, u*, z0) as length-1
+    arrays), for a fixed lookup with a table and an impact model with compiled kernels; else None (each
+    generation is then a call of the trajectory model)."""
+    grid_of = getattr(fixed, "kernel_grid", None)
+    grid = grid_of() if fused is not None and callable(grid_of) else None
+    if grid is None:
+        return None
+    from trajdb.lookup_args import _field_rows
+
+    rows, names = _field_rows(_FLIGHT_FIELDS)
+    which = np.array([names.index(k) for k in _FLIGHT_FIELDS], np.int64)
+    return (grid, rows, which, np.array([fixed.d]), np.array([fixed.ustar]), np.array([fixed.z0]))
+
+
 def _fused_impact(impact):
     """(kinds, parameters) of the impact model's compiled kernels (its ``kernel_spec()``, composed by
     :func:`~trajdb.simulate.des_growth.launch_impacts`), else None (the impact model is then called as it
@@ -174,6 +204,7 @@ class _Engine:
         self.budget = p.pool_budget
         self.target = min(_GROW_TARGET, self.budget)
         self.fixed = _fixed_lookup(trajectory_model, setup, ent)
+        self.compiled = _compiled_flights(self.fixed, self.fused)
         self.life = life
         self.si = np.zeros(K.N_I, np.int64)
         self.si[K.I_POOL] = -1

@@ -7,6 +7,10 @@
   model's own kernels, :func:`trajdb.impact.kernels.impact_grains`, drawing
   from the Generator's bit generator: the same stream as ``rng.random()``),
   all in one call (:func:`generation`);
+* for a lookup pre-interpolated at the run's (d, u*, z0) (``FixedLookup.kernel_grid``), a growth's
+  generations one after another, the flights by the lookup's own kernel
+  (:func:`trajdb.lookup_kernels.lookup`) (:func:`grow_generations`), and the whole growth, its window,
+  generations and end, in one call (:func:`grow_pool`);
 * the end of a growth (:func:`finish_growth`): its events in (root, time)
   order appended to the streams, waiting roots queued
   (:func:`~trajdb.simulate.des_queue.append_streams`), the rest kept back.
@@ -20,7 +24,8 @@ import numpy as np
 
 from trajdb._jit import jit
 from trajdb.impact.kernels import impact_grains
-from trajdb.simulate.des_queue import append_streams
+from trajdb.lookup_kernels import lookup
+from trajdb.simulate.des_queue import I_STORE, append_streams
 
 
 # --------------------------------------------------------------------------
@@ -151,6 +156,87 @@ def generation(fe0, fth0, fph0, ft, fst, ui, uf, horizon, bound, pi_, pf, kinds,
     return pend[0], pend[1], h, li, lf
 
 
+#: what :func:`grow_generations` returns: the growth is over (no impact left before the bounds), it stopped at
+#: the budget, or a batch of launches needs the trajectory model in Python (a query outside the lookup's grid)
+GROWN = 0
+GROWN_BUDGET = 1
+NEED_FLIGHTS = 2
+
+
+@jit
+def _wider_events(ev_r, ev_t, ev_n, count, n):
+    """The growth's event arrays with room for ``n`` events, the first ``count`` kept (as ``_Engine.room_events``:
+    twice the room, at least ``n``)."""
+    if n <= ev_t.size:
+        return ev_r, ev_t, ev_n
+    m = max(n, 2 * ev_t.size)
+    r = np.zeros(m, np.int64)
+    t = np.zeros(m)
+    k = np.zeros(m, np.int64)
+    r[:count] = ev_r[:count]
+    t[:count] = ev_t[:count]
+    k[:count] = ev_n[:count]
+    return r, t, k
+
+
+@jit
+def grow_generations(ui, uf, pi_, pf, horizon, bound, budget, calls, fl, fst, given, kinds, pars, nd, st, ev_r,
+                     ev_t, ev_n, count, grid, rows, which, d, us, z0):
+    """The generations of one growth (the loop of ``Pool.grow``), flights and impacts compiled.
+
+    Each generation flies the launches ``ui``/``uf`` with the lookup's kernel
+    (:func:`trajdb.lookup_kernels.lookup` on ``grid`` = (phi mirror, packed
+    grid and table, active axes) at the one (d, u*, z0) ``d``, ``us``, ``z0``,
+    the outputs ``rows``, ``which`` their rows in the order e0, theta0, phi0,
+    t_impact), then lands them and impacts what lands within the bounds
+    (:func:`generation`), until no impact is left (``GROWN``), or the flights
+    would pass ``budget`` (``GROWN_BUDGET``, the launches not flown), or a
+    launch lies outside the grid (``NEED_FLIGHTS``: the caller flies the batch
+    with the trajectory model and calls again with its flights ``fl`` (rows
+    e0, theta0, phi0, t_impact), ``fst`` and ``given`` true).  ``calls``: the
+    flights so far.  Returns (code, launches: roots, rows, in flight: roots,
+    rows, events, flights, ev_r, ev_t, ev_n).
+    """
+    mirror, ip, fp, axis, bins, table, act = grid
+    steps = np.array([1, 1, 1, 0, 0, 0], np.int64)
+    e0 = fl[0]
+    th0 = fl[1]
+    ph0 = fl[2]
+    ti = fl[3]
+    st0 = fst
+    while True:
+        n = ui.size
+        if n and not given:
+            if calls and calls + n > budget:
+                return GROWN_BUDGET, ui, uf, pi_, pf, count, calls, ev_r, ev_t, ev_n
+            out = np.empty((which.size, n))
+            st0 = np.empty(n, np.int8)
+            e1 = uf[1].copy()
+            th1 = uf[2].copy()
+            ph1 = uf[3].copy()
+            if lookup(e1, th1, ph1, d, us, z0, steps, mirror, ip, fp, axis, bins, table, rows, out, st0, 0, n,
+                      act):
+                return NEED_FLIGHTS, ui, uf, pi_, pf, count, calls, ev_r, ev_t, ev_n
+            e0 = out[which[0]]
+            th0 = out[which[1]]
+            ph0 = out[which[2]]
+            ti = out[which[3]]
+        elif not n:
+            e0 = np.empty(0)
+            th0 = np.empty(0)
+            ph0 = np.empty(0)
+            ti = np.empty(0)
+            st0 = np.empty(0, np.int8)
+        given = False
+        calls += n
+        ev_r, ev_t, ev_n = _wider_events(ev_r, ev_t, ev_n, count, count + pi_.size + n)
+        pi_, pf, hits, ui, uf = generation(e0, th0, ph0, ti, st0, ui, uf, horizon, bound, pi_, pf, kinds, pars,
+                                           nd, st, ev_r, ev_t, ev_n, count)
+        if not hits:
+            return GROWN, ui, uf, pi_, pf, count, calls, ev_r, ev_t, ev_n
+        count += hits
+
+
 # --------------------------------------------------------------------------
 # The end of a growth
 # --------------------------------------------------------------------------
@@ -273,3 +359,41 @@ def valid_until(rf, pi, p):
         if x < v:
             v = x
     return v
+
+
+@jit
+def grow_pool(si, rf, ri, pi, s_t, s_i, h_t, h_i, pid, t_next, min_life, t_final, need, slab, resume, horizon,
+              bound, staged_r, staged_t, staged_n, ui, uf, pi_, pf, budget, calls, count, fl, fst, kinds, pars, nd,
+              st, ev_r, ev_t, ev_n, grid, rows, which, d, us, z0):
+    """One growth of pool ``pid`` in one call (``Pool.grow`` with the lookup's kernel): its window
+    (:func:`growth_window`), the events kept back (``staged_*``) first, its generations
+    (:func:`grow_generations`), its end (:func:`finish_growth`, the store made larger as needed).  Where a
+    batch needs the trajectory model (``NEED_FLIGHTS``) the call returns in the middle, and the next one
+    (``resume`` true, with the window, events and flights it returned and the batch's flights ``fl``,
+    ``fst``) goes on.  Returns (code, horizon, bound, events, flights, launches: roots, rows, in flight:
+    roots, rows, kept back: roots, times, N_ej, ev_r, ev_t, ev_n, s_t, s_i)."""
+    if not resume:
+        g0 = pi[2, pid]
+        horizon, bound = growth_window(rf, g0, pi[3, pid], pi[1, pid], t_next, min_life, t_final, need, slab)
+        count = staged_r.size
+        ev_r, ev_t, ev_n = _wider_events(ev_r, ev_t, ev_n, 0, count)
+        ev_r[:count] = staged_r
+        ev_t[:count] = staged_t
+        ev_n[:count] = staged_n
+    code, ui, uf, pi_, pf, count, calls, ev_r, ev_t, ev_n = grow_generations(
+        ui, uf, pi_, pf, horizon, bound, budget, calls, fl, fst, resume, kinds, pars, nd, st, ev_r, ev_t, ev_n,
+        count, grid, rows, which, d, us, z0)
+    if code == NEED_FLIGHTS:
+        return (code, horizon, bound, count, calls, ui, uf, pi_, pf, np.empty(0, np.int64), np.empty(0),
+                np.empty(0, np.int64), ev_r, ev_t, ev_n, s_t, s_i)
+    used = si[I_STORE] + count
+    if used > s_t.size:  # as _Engine.finish: twice the room, at least what is needed
+        m = max(used, 2 * s_t.size)
+        t2 = np.zeros(m)
+        i2 = np.full((m, 2), -1, np.int64)
+        t2[:s_t.size] = s_t
+        i2[:s_t.size] = s_i
+        s_t, s_i = t2, i2
+    (kr, kt, kn), (ki, kf) = finish_growth(si, pi[2, pid], pi[3, pid], ev_r, ev_t, ev_n, count, bound, horizon, ui,
+                                           uf[0], pi_, pf, rf, ri, s_t, s_i, h_t, h_i)
+    return code, horizon, bound, count, calls, ui, uf, ki, kf, kr, kt, kn, ev_r, ev_t, ev_n, s_t, s_i
