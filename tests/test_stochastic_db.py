@@ -64,6 +64,29 @@ def test_node_statistics_follow_from_the_seed_and_node_index_alone(built):
     np.testing.assert_array_equal(ds["rank"].values[a, b, c, 0, j, 0], r)
 
 
+def test_a_node_draws_the_mean_of_its_own_realisations(built):
+    """The node's form (Q levels with the sample minimum and maximum as end levels, the jittered ranks) keeps
+    the mean of its M realisations (re-flown from the node's seed): per channel the draws' mean is within 4
+    Monte Carlo standard errors of the draws (sd / sqrt(n)) of the realisations' mean.  The gap between the
+    realisations and the model itself (the sampling error of M flights, sd / sqrt(M), shared by every run on
+    the database) is not part of this: that is what M sets."""
+    a, b, c, j = 1, 0, 1, 1
+    idx = int(np.ravel_multi_index((a, b, c, 0, j, 0), SPEC.shape))
+    e1, th, d = SPEC.e1[a], SPEC.theta1[b], SPEC.d[0]
+    rng = np.random.Generator(np.random.PCG64(node_seed(7, idx)))
+    raw, m, _, _ = _integrate(np.full(200, e1), th, SPEC.phi1[c], d, SPEC.ustar[j], SPEC.z0[0],
+                              SETTINGS.integrator, DEFAULT_PHYSICS, False, None, SETTINGS.turbulence, rng)
+    own = to_scaled(_output_arrays(raw, m), e1, th, d, DEFAULT_PHYSICS)
+    n = 20_000
+    res = StochasticLookup(built).impact_arrays(np.full(n, e1), np.full(n, th), np.full(n, SPEC.phi1[c]),
+                                                np.full(n, d), np.full(n, SPEC.ustar[j]), np.full(n, SPEC.z0[0]),
+                                                rng=np.random.default_rng(3))
+    drawn = to_scaled(res, e1, th, d, DEFAULT_PHYSICS)
+    se = drawn.std(axis=1) / np.sqrt(n)
+    assert (se > 0).all()
+    np.testing.assert_array_less(np.abs(drawn.mean(axis=1) - own.mean(axis=1)), 4 * se)
+
+
 def test_resume_uses_the_parts_and_a_changed_setup_is_refused(built, tmp_path):
     import shutil
 
