@@ -203,8 +203,11 @@ STOCH_DB = ROOT / "data" / "stochastic.nc"
 @pytest.mark.skipif(not STOCH_DB.exists(), reason="data/stochastic.nc not built (make stochastic)")
 @pytest.mark.parametrize("kind", [
     pytest.param("des", marks=pytest.mark.xfail(strict=True, reason=(
-        "measured, a missed target: root 2, 100 runs, lookup above direct by 3.1 % in mean_N (z = +2.39) and "
-        "5.0 % in f_in (z = +2.91); met at root 3 (100 runs) and root 1 (30); README"))),
+        "measured, missed at this root: root 2, 100 runs, lookup above direct by 3.1 % in mean_N (z = +2.39) and "
+        "5.0 % in f_in (z = +2.91); 400 runs: root 2 +1.7 % / +2.3 % (z = +2.72 / +2.84), met at roots 3 "
+        "(-0.3 % / -0.3 %, z = -0.53 / -0.36) and 4 (+0.1 % / -0.3 %, z = +0.09 / -0.38); the three roots' 1,200 "
+        "runs pooled: +0.46 % / +0.55 % (z = +1.29 / +1.19), within 2 se; single flights at the DES's own "
+        "ejections (210,865 pairs): t_impact +0.04 %, log e0 +0.013 % (z = +1.95 / +0.51); README"))),
     "genealogy"])
 def test_validate_sim_with_turbulence_on_the_stochastic_database(kind):
     """The issue's validation path: N (every generation / mean N), f_in and f_out, lookup against direct
