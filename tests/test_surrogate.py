@@ -311,6 +311,7 @@ def test_fields_selection(lookup, rng):
 
 
 def test_sorted_batches_and_parallel_equal_the_plain_path(local_db, lookup, rng, monkeypatch):
+    import trajdb.lookup_args as A
     import trajdb.surrogate as S
 
     pts = _random_points(rng, 5000)
@@ -323,14 +324,24 @@ def test_sorted_batches_and_parallel_equal_the_plain_path(local_db, lookup, rng,
     plain_small = lookup.impact_arrays(**small)
     monkeypatch.setattr(S, "_SORT_MIN", 10)
     monkeypatch.setattr(S, "_SORT_TABLE_BYTES", 0)
-    for lk in (lookup, TrajectoryLookup(local_db, parallel=True)):
-        got = lk.impact_arrays(**pts)
-        got_small = lk.impact_arrays(**small)  # reuses the work arrays of the larger call
-        for v in OUT + ("status",):
-            np.testing.assert_array_equal(got[v], plain[v], err_msg=v)
-            np.testing.assert_array_equal(got_small[v], plain_small[v], err_msg=v)
+    # in one piece, and in pieces of 1,000 and 999 queries (the last piece short): every piece size gives
+    # the results of the plain path, bit for bit
+    lookups = (lookup, TrajectoryLookup(local_db, parallel=True))
+    for piece in (1 << 18, 1000, 999):
+        monkeypatch.setattr(A, "SORT_PIECE", piece)
+        S.release_scratch()
+        for lk in lookups:
+            got = lk.impact_arrays(**pts)
+            got_small = lk.impact_arrays(**small)  # reuses the work arrays of the larger call
+            for v in OUT + ("status",):
+                np.testing.assert_array_equal(got[v], plain[v], err_msg=f"{v}, pieces of {piece}")
+                np.testing.assert_array_equal(got_small[v], plain_small[v], err_msg=f"{v}, pieces of {piece}")
+        assert A._scratch.n <= max(piece, 700) * 1.25  # the work arrays of one piece, not of the batch
     S.release_scratch()
     np.testing.assert_array_equal(lookup.impact_arrays(**small)["e0"], plain_small["e0"])
+    A.reserve_scratch()  # what a lookup of a table larger than the caches does when opened: one whole piece
+    assert A._scratch.n == 999 and A._scratch.rows.size >= 999 * 8
+    S.release_scratch()
 
 
 def test_cell_index_equals_binary_search(rng):

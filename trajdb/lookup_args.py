@@ -17,12 +17,12 @@ _scratch = threading.local()
 
 
 def _sort_scratch(n: int):
-    """The sorted path's work arrays for n queries, reused between calls of this thread (fresh arrays of
-    this size cost the kernel's zeroing of ~120 bytes a query, 17 % of a 1e6-query call): sorted inputs
-    (6, n), positions (n), rows (n, 8) on 64-byte lines, status (n).  :func:`release_scratch` frees them."""
+    """The sorted path's work arrays for n queries (a piece of a batch, at most :data:`SORT_PIECE`), reused
+    between calls of this thread: sorted inputs (6, n), positions (n), rows (n, 8) on 64-byte lines, status
+    (n).  :func:`release_scratch` frees them."""
     have = getattr(_scratch, "n", 0)
     if have < n:
-        cap = max(n, int(have * 1.25))
+        cap = max(n, min(int(have * 1.25), SORT_PIECE))
         _scratch.q = np.empty(6 * cap)
         _scratch.where = np.empty(cap, dtype=np.int64)
         _scratch.rows = K.aligned_empty((cap * K.N_CHANNELS,))
@@ -30,6 +30,41 @@ def _sort_scratch(n: int):
         _scratch.n = cap
     return (_scratch.q[:6 * n].reshape(6, n), _scratch.where[:n], _scratch.rows[:n * K.N_CHANNELS].reshape(n, -1),
             _scratch.status[:n])
+
+
+#: a sorted batch is taken in pieces of this many queries, each sorted, interpolated and gathered back in
+#: turn (:func:`run_sorted`)
+SORT_PIECE = 1 << 18
+
+
+def run_sorted(kernel, q, steps, mirror, grid, out, status) -> int:
+    """The sorted path: the batch ``q`` (its six input columns; those of step 0 one value) in pieces of
+    :data:`SORT_PIECE` queries, each sorted by cell (:func:`~trajdb.lookup_cells.sort_queries`), interpolated
+    by ``kernel(q_sorted, rows_sorted.T, status_sorted, m)`` (returns its number of queries outside) and
+    gathered back into ``out[:, piece]`` and ``status[piece]``.  Each query's result does not depend on the
+    piece it is in (the kernel answers each query alone), so every piece size gives the same results, bit for
+    bit.  The work arrays are those of one piece (~120 bytes a query, 7.5 MiB), reused: a batch of any size
+    touches no fresh memory beyond its outputs.  Returns the number of queries outside the grid."""
+    n = status.shape[0]
+    n_out = 0
+    for a in range(0, n, SORT_PIECE):
+        b = min(n, a + SORT_PIECE)
+        piece = [q[k][a:b] if k < 3 or steps[k] else q[k] for k in range(6)]
+        sorted_q, where, rows_sorted, status_sorted = _sort_scratch(b - a)
+        K.sort_queries(*piece, steps, mirror, grid._ip, grid._fp, grid._bins, sorted_q, where)
+        piece = [sorted_q[k] if k < 3 or steps[k] else piece[k] for k in range(6)]
+        n_out += kernel(piece, rows_sorted.T, status_sorted, b - a)
+        K.unsort_results(rows_sorted, status_sorted, where, out, status, a)
+    return n_out
+
+
+def reserve_scratch() -> None:
+    """Set up this thread's work arrays for a whole piece now and touch them, so that a first large call
+    writes no fresh memory but its outputs (see :func:`run_sorted`)."""
+    if getattr(_scratch, "n", 0) < SORT_PIECE:
+        _sort_scratch(SORT_PIECE)
+        for k in ("q", "where", "rows", "status"):
+            getattr(_scratch, k).fill(0)
 
 
 def release_scratch() -> None:

@@ -125,8 +125,9 @@ def sort_queries(e1, th, ph, d, us, z0, steps, mirror, ip, fp, bins, sorted_q, w
 
 
 @jit
-def unsort_results(rows_sorted, status_sorted, where, out, status):
-    """``out[:, i] = rows_sorted[where[i], :]`` (one cache line a query), ``status[i] = status_sorted[where[i]]``."""
+def unsort_results(rows_sorted, status_sorted, where, out, status, start):
+    """``out[:, start + i] = rows_sorted[where[i], :]`` (one cache line a query), ``status[start + i] =
+    status_sorted[where[i]]``: a piece of a batch, from its ``start``-th query on, gathered back."""
     n = where.shape[0]
     m = out.shape[0]
     flat = rows_sorted.reshape(-1)
@@ -136,8 +137,8 @@ def unsort_results(rows_sorted, status_sorted, where, out, status):
             prefetch(flat, where[i + 64] * stride)
         p = where[i]
         for r in range(m):
-            out[r, i] = rows_sorted[p, r]
-        status[i] = status_sorted[p]
+            out[r, start + i] = rows_sorted[p, r]
+        status[start + i] = status_sorted[p]
 
 
 @jit

@@ -69,7 +69,7 @@ import xarray as xr
 from trajdb import lookup_kernels as K
 from trajdb.grid import AXES
 from trajdb.lookup_args import (LOOKUP_FIELDS, _STEPS, _column, _columns, _field_rows, _single_value,
-                               _sort_scratch, release_scratch)
+                               release_scratch, reserve_scratch, run_sorted)
 from trajdb.lookup_fixed import FixedLookup, _FixedSpec
 from trajdb.lookup_z0 import answer_by_z0, z0_index
 from trajdb.physics import Physics, particle_mass
@@ -267,6 +267,7 @@ class TrajectoryLookup:
         rows, names = _field_rows(None)
         self.impact_arrays(*(np.repeat(c, 2) for c in q))  # the plain path, and the constant-column check
         if self._table.nbytes >= _SORT_TABLE_BYTES:
+            reserve_scratch()
             self._run(self, *q[:3], consts, consts, rows, names, sort=True)
         spec = self._fixed_spec(*consts)
         self._fixed_cache.clear()
@@ -389,11 +390,8 @@ class TrajectoryLookup:
         if sort if sort is not None else (n >= _SORT_MIN and grid._table.nbytes >= _SORT_TABLE_BYTES):
             # a large batch on a table larger than the caches: taken in the order of its cells, the results
             # gathered back from rows of one cache line a query
-            sorted_q, where, rows_sorted, status_sorted = _sort_scratch(n)
-            K.sort_queries(*q, steps, self._phi_mirror, grid._ip, grid._fp, grid._bins, sorted_q, where)
-            q = [sorted_q[k] if k < 3 or steps[k] else q[k] for k in range(6)]
-            n_out = self._kernel(grid, q, steps, rows, rows_sorted.T, status_sorted, n)
-            K.unsort_results(rows_sorted, status_sorted, where, out, status)
+            n_out = run_sorted(lambda qs, o, st, m: self._kernel(grid, qs, steps, rows, o, st, m), q, steps,
+                               self._phi_mirror, grid, out, status)
         else:
             n_out = self._kernel(grid, q, steps, rows, out, status, n)
         res = dict(zip(names, out))
