@@ -33,8 +33,11 @@ def _sort_scratch(n: int):
 
 
 #: a sorted batch is taken in pieces of this many queries, each sorted, interpolated and gathered back in
-#: turn (:func:`run_sorted`)
-SORT_PIECE = 1 << 18
+#: turn (:func:`run_sorted`).  Smaller pieces read the table once per piece: with pieces of 2^18 a batch of 1e6
+#: random queries on ``data/surrogate.nc`` took 6-17 % longer than in one piece (measured), so a piece holds
+#: 2^20 queries and its work arrays (~127 MiB) are set up when a lookup of a large table opens
+#: (:func:`reserve_scratch`)
+SORT_PIECE = 1 << 20
 
 
 def run_sorted(kernel, q, steps, mirror, grid, out, status) -> int:
@@ -43,8 +46,9 @@ def run_sorted(kernel, q, steps, mirror, grid, out, status) -> int:
     by ``kernel(q_sorted, rows_sorted.T, status_sorted, m)`` (returns its number of queries outside) and
     gathered back into ``out[:, piece]`` and ``status[piece]``.  Each query's result does not depend on the
     piece it is in (the kernel answers each query alone), so every piece size gives the same results, bit for
-    bit.  The work arrays are those of one piece (~120 bytes a query, 7.5 MiB), reused: a batch of any size
-    touches no fresh memory beyond its outputs.  Returns the number of queries outside the grid."""
+    bit.  The work arrays are those of one piece at most (~121 bytes a query), kept for later calls: a batch
+    of any size needs no more, and once they are set up (:func:`reserve_scratch`) touches no fresh memory but
+    its outputs.  Returns the number of queries outside the grid."""
     n = status.shape[0]
     n_out = 0
     for a in range(0, n, SORT_PIECE):
@@ -59,8 +63,11 @@ def run_sorted(kernel, q, steps, mirror, grid, out, status) -> int:
 
 
 def reserve_scratch() -> None:
-    """Set up this thread's work arrays for a whole piece now and touch them, so that a first large call
-    writes no fresh memory but its outputs (see :func:`run_sorted`)."""
+    """Set up this thread's work arrays for a whole piece now (~127 MiB; once per thread) and touch them, so
+    that a first large call writes no fresh memory but its outputs (:func:`run_sorted`).  Fresh memory is
+    what a first call paid for: on the shared machine of ``benchmarks/results.md`` (a virtual machine whose
+    free memory is handed back to its host) touching fresh transparent huge pages cost 2.5-5.5 ms/MiB of
+    system time, memory the process had used before 0.1-0.15 ms/MiB.  :func:`release_scratch` frees them."""
     if getattr(_scratch, "n", 0) < SORT_PIECE:
         _sort_scratch(SORT_PIECE)
         for k in ("q", "where", "rows", "status"):

@@ -52,9 +52,12 @@ multilinear interpolation with glibc's exp, log, atan2, sin and cos).
 First call: every packed table is read-only (built, cached or
 pre-interpolated), so each kernel has one signature per path, and a lookup
 loads (once per installation: compiles) its paths' kernels when it is opened
-(:meth:`TrajectoryLookup._warm`): a first large call costs what a later one
-does.  Before, a table of another writability (built in memory: cache off,
-or the first open after a build) recompiled the kernel in the first call.
+(:meth:`TrajectoryLookup._warm`), and where the sorted path is taken sets up
+its work arrays (:func:`~trajdb.lookup_args.reserve_scratch`: a batch is
+sorted in pieces of 2^20 queries, ~127 MiB a thread): a first large call
+costs what a later one does.  Before, a table of another writability
+recompiled the kernel in the first call; then the work arrays, fresh memory,
+cost a first call 0.3-0.7 s of system time on the benchmark machine.
 """
 
 from __future__ import annotations
@@ -260,8 +263,8 @@ class TrajectoryLookup:
     def _warm(self):
         """Run each path this lookup's calls take (the plain and the sorted general path, the pre-interpolated
         table's; on all cores where ``parallel``) once on a query at the first node, so that numba loads
-        their kernels from its cache now (~15 ms) -- or compiles them, once per installation -- and a first
-        large call costs what a later one does."""
+        their kernels from its cache now (~15 ms) -- or compiles them, once per installation --, sets up the
+        sorted path's work arrays, and a first large call costs what a later one does."""
         q = [np.array([v[0]]) for v in self.axes.values()]
         consts = tuple(float(c[0]) for c in q[3:])
         rows, names = _field_rows(None)
