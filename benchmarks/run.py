@@ -410,7 +410,7 @@ def bench_lookup(R, table21_path):
 
 
 _FIRST_CALL_CODE = """
-import sys, time
+import resource, sys, time
 import numpy as np
 from trajdb.surrogate import TrajectoryLookup
 t = time.perf_counter()
@@ -422,12 +422,13 @@ n = 1_000_000
 q = dict(e1=np.exp(rng.uniform(*np.log(r["e1"]), n)), theta1=rng.uniform(*r["theta1"], n),
          phi1=rng.uniform(*r["phi1"], n), d=rng.uniform(*r["d"], n), ustar=rng.uniform(*r["ustar"], n),
          z0=np.full(n, r["z0"][1]))
-out = [t_open]
+out, sys_time = [t_open], []
 for _ in range(2):
-    t, c = time.perf_counter(), time.thread_time()
+    t, c, s = time.perf_counter(), time.thread_time(), resource.getrusage(resource.RUSAGE_SELF).ru_stime
     lk.impact_arrays(**q)
     out += [time.perf_counter() - t, time.thread_time() - c]
-print(*out)
+    sys_time.append(resource.getrusage(resource.RUSAGE_SELF).ru_stime - s)
+print(*out, *sys_time)
 """
 
 
@@ -448,25 +449,31 @@ def bench_first_call(path, repeat):
                                      capture_output=True, text=True, cwd=ROOT).stdout.split()
                 runs.append([float(x) for x in out])
             runs = runs[-repeat:]
-            m = [statistics.median(r[k] for r in runs) for k in range(5)]
+            m = [statistics.median(r[k] for r in runs) for k in range(7)]
             rows.append((label, m, [r[2] / r[4] for r in runs]))
     L = ["First call (target: cold <= 2x warm).  A fresh process per run (median of "
          f"{repeat}): open `{Path(path).name}`, then the first `impact_arrays` of 1e6 random queries over the "
          "whole domain (at z0 = 1e-3 m) against the second, warm call of the same process; CPU time of the "
-         "thread (wall beside).  Before: 5.7 s cold against 0.4 s warm with `TRAJDB_CACHE_DIR=none`, up to "
-         "8.6 s after a build: a table of another writability (built in memory rather than read from the cache, "
-         "or the sorted path's output layout) was another kernel signature, compiled in the first call.  Now every "
-         "table is read-only and the lookup loads its kernels when opened.  What is left of the first call's extra "
-         "time is the operating system's: the sorted path's work arrays (~120 bytes a query, kept for later calls) "
-         "are fresh memory, and their first touch cost 0.3-0.4 s of kernel (sys) time with transparent huge pages "
-         "(defrag = madvise) where the process had freed none before (the cache-read case; measured: 0.03 s after "
-         "allocating and freeing 240 MB first).\n",
-         "| case | open [s, wall] | first call CPU [s] | warm call CPU [s] | first / warm, CPU (runs) | "
-         "first / warm, wall | target |", "|---|---|---|---|---|---|---|"]
-    for label, (t_open, w1, c1, w2, c2), ratios in rows:
+         "thread (user + system; wall beside).  Before: 5.7 s cold against 0.4 s warm with "
+         "`TRAJDB_CACHE_DIR=none`, up to 8.6 s after a build: a table of another writability was another kernel "
+         "signature, compiled in the first call; now every table is read-only and the lookup loads its kernels "
+         "when opened.  Then the first call's extra time was the operating system's: the sorted path's work "
+         "arrays (~121 bytes a query) were fresh memory, and on this machine (a virtual machine whose free "
+         "memory is reported back to its host, `page_reporting`) touching fresh transparent huge pages cost "
+         "2.5-5.5 ms/MiB of system time against 0.1-0.15 ms/MiB for memory the process had used before: "
+         "0.3-0.7 s for the 120 MB of work arrays and the 57 MB of outputs, where the process had freed "
+         "nothing before (the cache-read case; opening with the cache off or writing it frees the table's "
+         "temporaries, which the first call reuses).  Now a batch is sorted in pieces of 2^20 queries whose "
+         "work arrays (~127 MiB a thread) are set up when a lookup of a large table opens; what is left is the "
+         "first touch of the first call's outputs (57 MB, ~0.1-0.3 s of system time here).  Smaller pieces "
+         "would need no set-up but read the table once per piece: pieces of 2^18 made the warm call 6-17 % "
+         "slower.\n",
+         "| case | open [s, wall] | first call CPU [s] | warm call CPU [s] | of which system, first / warm [s] | "
+         "first / warm, CPU (runs) | first / warm, wall | target |", "|---|---|---|---|---|---|---|---|"]
+    for label, (t_open, w1, c1, w2, c2, s1, s2), ratios in rows:
         ratio = c1 / c2
-        L.append(f"| {label} | {t_open:.2f} | {c1:.3f} | {c2:.3f} | {ratio:.2f} ({', '.join(f'{x:.2f}' for x in ratios)}) "
-                 f"| {w1 / w2:.2f} | <= 2: {'met' if ratio <= 2 else 'MISSED'} |")
+        L.append(f"| {label} | {t_open:.2f} | {c1:.3f} | {c2:.3f} | {s1:.3f} / {s2:.3f} | {ratio:.2f} "
+                 f"({', '.join(f'{x:.2f}' for x in ratios)}) | {w1 / w2:.2f} | <= 2: {'met' if ratio <= 2 else 'MISSED'} |")
     L.append("")
     return L
 
