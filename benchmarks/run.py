@@ -295,8 +295,9 @@ _LOOKUP_RANDOM_NOTE = (
     "Random queries against RGI (profiled): the whole-domain query reads 32 corners, one 64-byte line "
     "each, of a 99 MB table.  Measured on 1e6 queries (profiled, one core): the kernel ~160 ns a query, the sort by "
     "cell ~40 ms and the gather back ~29 ms a call; fresh work arrays cost the kernel's page zeroing of ~120 bytes "
-    "a query (17 %), now reused between calls (one piece of 2^20 queries, set up when the lookup opens); a constant-column check scanned every query (16 ms), now stops at "
-    "the first difference; the sort key now holds the phi1 cell too (+6 % on 200,000 queries).  Together 14-15x "
+    "a query (17 %), now reused between calls (one piece of 2^20 queries, set up when the lookup opens); a "
+    "constant-column check scanned every query (16 ms), now stops at the first difference; the sort key now "
+    "holds the phi1 cell too (+6 % on 200,000 queries).  Together 14-15x "
     "-> 16-17x RGI: the 20x target stays missed.  Tried without gain: four accumulators for the corner sum, a "
     "branch-free zero-weight skip; the table is on huge pages already (numpy's madvise).\n")
 
@@ -472,8 +473,9 @@ def bench_first_call(path, repeat):
          "first / warm, CPU (runs) | first / warm, wall | target |", "|---|---|---|---|---|---|---|---|"]
     for label, (t_open, w1, c1, w2, c2, s1, s2), ratios in rows:
         ratio = c1 / c2
+        verdict = "met" if ratio <= 2 else "MISSED"
         L.append(f"| {label} | {t_open:.2f} | {c1:.3f} | {c2:.3f} | {s1:.3f} / {s2:.3f} | {ratio:.2f} "
-                 f"({', '.join(f'{x:.2f}' for x in ratios)}) | {w1 / w2:.2f} | <= 2: {'met' if ratio <= 2 else 'MISSED'} |")
+                 f"({', '.join(f'{x:.2f}' for x in ratios)}) | {w1 / w2:.2f} | <= 2: {verdict} |")
     L.append("")
     return L
 
