@@ -465,10 +465,11 @@ def bench_first_call(path, repeat):
          "0.3-0.7 s for the 120 MB of work arrays and the 57 MB of outputs, where the process had freed "
          "nothing before (the cache-read case; opening with the cache off or writing it frees the table's "
          "temporaries, which the first call reuses).  Now a batch is sorted in pieces of 2^20 queries whose "
-         "work arrays (~127 MiB a thread) are set up when a lookup of a large table opens; what is left is the "
-         "first touch of the first call's outputs (57 MB, ~0.1-0.3 s of system time here).  Smaller pieces "
-         "would need no set-up but read the table once per piece: pieces of 2^18 made the warm call 6-17 % "
-         "slower.\n",
+         "work arrays (~127 MiB a thread) are set up when a lookup of a large table opens (which moves 0.1-0.5 s "
+         "of system time into the open: measured alone in fresh processes); what is left is the first touch "
+         "of the first call's outputs (57 MB, ~0.1-0.3 s of system time here) and ~0.1 s more user time than "
+         "the warm call's.  Smaller pieces would need no set-up but read the table once per piece: pieces of "
+         "2^18 made the warm call 6-17 % slower.\n",
          "| case | open [s, wall] | first call CPU [s] | warm call CPU [s] | of which system, first / warm [s] | "
          "first / warm, CPU (runs) | first / warm, wall | target |", "|---|---|---|---|---|---|---|---|"]
     for label, (t_open, w1, c1, w2, c2, s1, s2), ratios in rows:
