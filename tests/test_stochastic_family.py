@@ -248,3 +248,20 @@ def test_hop_stress_flies_turbulent_hops_when_asked():
     t2 = hop_stress(*hops, **kw, turbulence=Turbulence(model="langevin"), rng=np.random.default_rng(1))
     assert np.array_equal(t1, t2) and not np.array_equal(t1, mean)
     assert 0.5 < t1[0] / mean[0] < 2.0  # the same hops, the same order of stress at the bed
+
+
+def test_threaded_and_single_thread_draws_are_the_same(tiny):
+    """A batch of SERIAL_BELOW or more draws on the threaded kernel, a smaller one on the single-thread one: the
+    same numbers."""
+    from trajdb.stochastic_lookup import SERIAL_BELOW
+
+    _, lookup = tiny
+    n = SERIAL_BELOW + 88
+    rng = np.random.default_rng(4)
+    q = (rng.uniform(1e-9, 1e-8, n), rng.uniform(30, 60, n), rng.uniform(-90, 90, n), np.full(n, D))
+    lookup.set_wind_state(0.3)
+    whole = lookup.impact_arrays(*q, USTAR, Z0, rng=np.random.default_rng(8))
+    g = np.random.default_rng(8)
+    parts = [lookup.impact_arrays(*(a[i:i + 100] for a in q), USTAR, Z0, rng=g) for i in range(0, n, 100)]
+    for k in whole:
+        assert np.array_equal(np.concatenate([p[k] for p in parts]), whole[k]), k

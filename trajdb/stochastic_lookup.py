@@ -240,8 +240,9 @@ class StochasticLookup:
         if self.center is not None and inside.any():
             cq[inside] = self._center_channels(*(c[inside] for c in (cols[0], cols[1])), q6[2][inside],
                                                *(c[inside] for c in cols[3:])).T
-        (draw_kernel if n >= SERIAL_BELOW else draw_kernel_serial)(np.ascontiguousarray(q), self._ax_vals, self._ax_off, self._lengths, self._strides, self._qtab,
-                    self._ranks, self._bad, self._cnode, cq, v, ch, status)
+        kernel = draw_kernel if n >= SERIAL_BELOW else draw_kernel_serial  # the same numbers
+        kernel(np.ascontiguousarray(q), self._ax_vals, self._ax_off, self._lengths, self._strides, self._qtab,
+               self._ranks, self._bad, self._cnode, cq, v, ch, status)
         status[(status == 0) & ~np.isfinite(ch).all(axis=1)] = 1  # the center did not land there
         status[~inside] = STATUS_OUTSIDE
         ch[~inside] = np.nan
