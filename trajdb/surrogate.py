@@ -52,9 +52,12 @@ multilinear interpolation with glibc's exp, log, atan2, sin and cos).
 First call: every packed table is read-only (built, cached or
 pre-interpolated), so each kernel has one signature per path, and a lookup
 loads (once per installation: compiles) its paths' kernels when it is opened
-(:meth:`TrajectoryLookup._warm`): a first large call costs what a later one
-does.  Before, a table of another writability (built in memory: cache off,
-or the first open after a build) recompiled the kernel in the first call.
+(:meth:`TrajectoryLookup._warm`), and where the sorted path is taken sets up
+its work arrays (:func:`~trajdb.lookup_args.reserve_scratch`: a batch is
+sorted in pieces of 2^20 queries, ~127 MiB a thread): a first large call
+costs what a later one does.  Before, a table of another writability
+recompiled the kernel in the first call; then the work arrays, fresh memory,
+cost a first call 0.3-0.7 s of system time on the benchmark machine.
 """
 
 from __future__ import annotations
@@ -69,7 +72,7 @@ import xarray as xr
 from trajdb import lookup_kernels as K
 from trajdb.grid import AXES
 from trajdb.lookup_args import (LOOKUP_FIELDS, _STEPS, _column, _columns, _field_rows, _single_value,
-                               _sort_scratch, release_scratch)
+                               release_scratch, reserve_scratch, run_sorted)
 from trajdb.lookup_fixed import FixedLookup, _FixedSpec
 from trajdb.lookup_z0 import answer_by_z0, z0_index
 from trajdb.physics import Physics, particle_mass
@@ -260,13 +263,14 @@ class TrajectoryLookup:
     def _warm(self):
         """Run each path this lookup's calls take (the plain and the sorted general path, the pre-interpolated
         table's; on all cores where ``parallel``) once on a query at the first node, so that numba loads
-        their kernels from its cache now (~15 ms) -- or compiles them, once per installation -- and a first
-        large call costs what a later one does."""
+        their kernels from its cache now (~15 ms) -- or compiles them, once per installation --, sets up the
+        sorted path's work arrays, and a first large call costs what a later one does."""
         q = [np.array([v[0]]) for v in self.axes.values()]
         consts = tuple(float(c[0]) for c in q[3:])
         rows, names = _field_rows(None)
         self.impact_arrays(*(np.repeat(c, 2) for c in q))  # the plain path, and the constant-column check
         if self._table.nbytes >= _SORT_TABLE_BYTES:
+            reserve_scratch()
             self._run(self, *q[:3], consts, consts, rows, names, sort=True)
         spec = self._fixed_spec(*consts)
         self._fixed_cache.clear()
@@ -389,11 +393,8 @@ class TrajectoryLookup:
         if sort if sort is not None else (n >= _SORT_MIN and grid._table.nbytes >= _SORT_TABLE_BYTES):
             # a large batch on a table larger than the caches: taken in the order of its cells, the results
             # gathered back from rows of one cache line a query
-            sorted_q, where, rows_sorted, status_sorted = _sort_scratch(n)
-            K.sort_queries(*q, steps, self._phi_mirror, grid._ip, grid._fp, grid._bins, sorted_q, where)
-            q = [sorted_q[k] if k < 3 or steps[k] else q[k] for k in range(6)]
-            n_out = self._kernel(grid, q, steps, rows, rows_sorted.T, status_sorted, n)
-            K.unsort_results(rows_sorted, status_sorted, where, out, status)
+            n_out = run_sorted(lambda qs, o, st, m: self._kernel(grid, qs, steps, rows, o, st, m), q, steps,
+                               self._phi_mirror, grid, out, status)
         else:
             n_out = self._kernel(grid, q, steps, rows, out, status, n)
         res = dict(zip(names, out))

@@ -1,0 +1,138 @@
+"""The DES with wind feedback and turbulence against Algorithm 1 with both (issue: the fast path keeps up).
+
+For each u* of an Algorithm 1 preset with ``flow.feedback = "kok2009"`` and ``[turbulence] model =
+"langevin"`` (e.g. pipelines/calibrated/creyssels242.toml):
+
+1. Algorithm 1 runs with feedback and turbulence over ``seeds`` seeds (:func:`trajdb.studies.flux.ustar_sweep`,
+   seed k), their mean steady tau_p(z) gives the family's stress shape
+   (:func:`trajdb.studies.lookup_feedback.family_from_saltation`, as the deterministic validation path does);
+2. the stochastic wind family of that shape (:func:`trajdb.stochastic_family.stochastic_family_lookup`, the
+   preset's own turbulence settings, states every :func:`~trajdb.studies.family_shape.state_step_for`) is
+   built (timed, written once, reused from ``family_root``);
+3. the DES with feedback (:mod:`trajdb.simulate.des_feedback`, its Python slab loop: the compiled one takes
+   deterministic families only) runs on it with the same turbulence (:func:`trajdb.studies.turbulent_family.turbulent_des_setup`), run k from
+   ``SeedSequence(seed).spawn(seeds)[k]``;
+
+and :func:`compare_turbulent` tabulates Q and mean N of both paths (mean +- standard error over seeds), their
+ratios with the standard error of the ratio, and the wall times (the family build included).
+``python -m trajdb.studies.stochastic_feedback PREFIX SEEDS M SIDE u* ...`` runs it (SIDE: the bed's sides as a
+fraction of the preset's, both paths).
+
+Measured (pipelines/calibrated/creyssels242.toml, turbulence on, the six Creyssels u*, 2 seeds a side, M = 50,
+both paths on half the preset's bed sides (0.025 m; Q per width), shape from Algorithm 1; a 2-core machine shared
+at a load of 11-17, nice 10, so walls compare only within a row (one process ran a row's Algorithm 1 runs, then
+the family, then the DES runs)):
+
+======== ============== ============== ================= =========== ========= ===========
+u* [m/s] Q DES / Alg 1  N DES / Alg 1  Q [kg/m/s] DES/A1 family [s]  DES [s]   Alg 1 [s]
+======== ============== ============== ================= =========== ========= ===========
+0.24151  0.923 +- 0.015 0.941 +- 0.015 0.0028 / 0.0030   82.0        16.2      24.9
+0.32694  0.974 +- 0.014 0.965 +- 0.002 0.0101 / 0.0104   42.5        11.3      13.9
+0.41234  0.993 +- 0.015 0.995 +- 0.008 0.0213 / 0.0215   140.0       40.7      64.3
+0.49282  1.022 +- 0.007 1.000 +- 0.002 0.0367 / 0.0359   124.6       41.1      53.7
+0.57483  1.010 +- 0.010 0.996 +- 0.002 0.0560 / 0.0555   146.0       42.4      58.8
+0.68982  1.013 +- 0.007 0.998 +- 0.001 0.0943 / 0.0931   155.8       55.2      112.5
+======== ============== ============== ================= =========== ========= ===========
+
+(ratio +- its standard error over the seeds; walls: the family build, medians of the runs.)  Q and mean N within
+10 % at all six.  Before the families covered grazing launches (theta1 to 85 degree, flatter ones flown at 85; 16 %
+of the launches are flatter at 0.41 m/s) the same runs gave Q ratios 1.168, 1.149, 1.109 at 0.24, 0.41, 0.69 m/s.
+The DES's Python slab loop is only 1.2-2.0x faster than Algorithm 1 with turbulence, and the family costs 1.4-3.3
+Algorithm 1 runs: with turbulence the fast path does not yet pay for one new case.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["turbulent_family", "compare_turbulent"]
+
+def turbulent_family(cfg, ustar: float, level, tau_p, root, *, realisations: int, workers: int = 1,
+                     axes=None, center_axes=None):
+    """(lookup, reused, build seconds) of the stochastic family of Algorithm 1's tau_p(z) at its ``level``."""
+    from trajdb.stochastic_family import stochastic_family_folder, stochastic_family_lookup
+    from trajdb.studies.family_shape import state_step_for
+    from trajdb.studies.lookup_feedback import family_from_saltation, family_states
+    from trajdb.studies.turbulent_family import (CENTER_AXES_TURBULENT, FAMILY_AXES_TURBULENT,
+                                                 stochastic_settings_for)
+
+    axes = axes or FAMILY_AXES_TURBULENT
+    center_axes = center_axes or CENTER_AXES_TURBULENT
+    lo, hi = cfg.bed.bounds()
+    fam = family_from_saltation(level, tau_p, d=0.5 * (lo + hi), ustar=float(ustar), z0=cfg.flow.z0,
+                                physics=cfg.physics, states=family_states(float(ustar), state_step_for(ustar)),
+                                source=f"Algorithm 1 {cfg.name} (turbulence on) at u* = {float(ustar):g} m/s")
+    settings = stochastic_settings_for(cfg, realisations)
+    folder = stochastic_family_folder(root, fam, settings, axes, center_axes)
+    t = time.perf_counter()
+    lookup, reused = stochastic_family_lookup(fam, folder, settings, **axes, center_axes=center_axes,
+                                              workers=workers)
+    return lookup, reused, time.perf_counter() - t
+
+
+def _mean_se(v):
+    v = np.asarray(v, float)
+    return float(v.mean()), (float(v.std(ddof=1) / math.sqrt(v.size)) if v.size > 1 else float("nan"))
+
+
+def _ratio(a, sa, b, sb):
+    r = a / b
+    return r, abs(r) * math.sqrt((sa / a) ** 2 + (sb / b) ** 2) if a and b else float("nan")
+
+
+def compare_turbulent(config, ustars, family_root, *, seeds: int = 3, seed: int = 0, realisations: int = 100,
+                      overrides=None, workers: int = 1, progress=print) -> list[dict]:
+    """One row per u* (module docstring): Q and mean N of both paths over ``seeds`` seeds, ratios +- SE, walls."""
+    from trajdb.setup import load_saltation_config
+    from trajdb.simulate.des_feedback import simulate_des_feedback
+    from trajdb.studies.flux import ustar_sweep
+    from trajdb.studies.turbulent_family import turbulent_des_setup
+
+    cfg = load_saltation_config(config, overrides)
+    if not (cfg.turbulence.active and cfg.flow.feedback == "kok2009"):
+        raise ValueError(f"{cfg.name}: needs flow.feedback = 'kok2009' and turbulence.model = 'langevin'")
+    rows = []
+    seqs = np.random.SeedSequence(seed).spawn(seeds)
+    for u in ustars:
+        u = float(u)
+        sweeps = [ustar_sweep(config, [u], seed=seed + k, overrides=overrides, progress=False) for k in range(seeds)]
+        tau = np.mean([s.tau_p.values[0] for s in sweeps], axis=0)
+        lookup, reused, t_family = turbulent_family(cfg, u, sweeps[0].level.values, tau, family_root,
+                                                    realisations=realisations, workers=workers)
+        setup = turbulent_des_setup(config, ustar=u, family_folder=lookup.path, overrides=overrides)
+        runs = [simulate_des_feedback(setup, lookup, np.random.default_rng(s)) for s in seqs]
+        row = {"ustar": u, "seeds": seeds, "realisations": realisations, "family_reused": int(reused),
+               "wall_family_s": t_family, "wall_des_s": [float(r.attrs["wall_time_s"]) for r in runs],
+               "wall_alg1_s": [float(s.wall_time.values[0]) for s in sweeps],
+               "Q_des": [float(r.attrs["Q"]) for r in runs], "N_des": [float(r.attrs["mean_N"]) for r in runs],
+               "Q_alg1": [float(s.Q.values[0]) for s in sweeps], "N_alg1": [float(s.n_airborne.values[0]) for s in sweeps],
+               "ustar_surface_des": [float(r.attrs["ustar_surface"]) for r in runs],
+               "ustar_surface_alg1": [float(s.ustar_surface.values[0]) for s in sweeps],
+               "steady_des": [int(r.attrs["steady_state"]) for r in runs],
+               "steady_alg1": [int(s.steady_state.values[0]) for s in sweeps], "engine": runs[0].attrs["des_feedback_engine"]}
+        for k in ("Q", "N"):
+            a, sa = _mean_se(row[f"{k}_des"])
+            b, sb = _mean_se(row[f"{k}_alg1"])
+            row[f"{k}_ratio"], row[f"{k}_ratio_se"] = _ratio(a, sa, b, sb)
+        rows.append(row)
+        if progress:
+            progress(f"u* = {u:g}: Q ratio {row['Q_ratio']:.3f} +- {row['Q_ratio_se']:.3f}, N ratio "
+                     f"{row['N_ratio']:.3f} +- {row['N_ratio_se']:.3f}; family {t_family:.1f} s, DES "
+                     f"{np.median(row['wall_des_s']):.1f} s, Algorithm 1 {np.median(row['wall_alg1_s']):.1f} s (medians)")
+    return rows
+
+
+if __name__ == "__main__":  # pragma: no cover - the validation run: OUT_PREFIX SEEDS M BOX_SIDE_FACTOR u* ...
+    import sys
+
+    prefix, n_seeds, m, side = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), float(sys.argv[4])
+    box = {"box.lx": 0.05 * side, "box.ly": 0.05 * side}  # both paths on the same bed (Q is per width)
+    for u in (float(x) for x in sys.argv[5:]):
+        res = compare_turbulent("pipelines/calibrated/creyssels242.toml", [u], prefix + "_families", seeds=n_seeds,
+                                realisations=m, overrides=box, progress=lambda s: print(s, flush=True))
+        Path(f"{prefix}_u{u:.5f}.json").write_text(json.dumps(res[0], indent=1))
