@@ -65,7 +65,10 @@ and mean N are the same to the bit (only the check changed); the narrowed runs' 
 +0.4 %; |z| <= 1.6 against the two runs' batch-mean errors), the 350 and 500 um runs are the same runs. Held-out Q
 ratios 0.9425-1.0418, median 1.0275, all 10 within 10 %; their standard errors 0.6-3.3 % (largest at 500 um, u* =
 0.5 m/s: 239 grains; the DES's own error there 3.1 %). The 60 s target is missed: the chains alone are ~176 CPU-s
-(family builds ~60 % of their wall time, DES runs ~26 %, hop flights ~13 %), more than 2 workers x 60 s.
+(family builds ~60 % of their wall time, DES runs ~26 %, hop flights ~13 %), more than 2 workers x 60 s. With
+main's cheaper family shapes merged (118 shape iterations), a later pair of pairs at a load of 4-5, alternating:
+main 266.2 and 342.0 s (297.3, 353.8 CPU-s), this code 199.2 and 216.8 s (184.9, 236.9 CPU-s): medians 304.1
+against 208.0 s (0.68x); held-out Q ratios 0.9425-1.059, median 1.033.
 
 The cell tasks and the Algorithm 1 runs go through
 :func:`trajdb.cluster.make_runner` (serial, threads, a local dask cluster or
