@@ -39,7 +39,7 @@ from trajdb.params import Params, array, number, part, text
 from trajdb.physics import DEFAULT_PHYSICS, Physics
 from trajdb.wind import TabulatedWind, profile_from_stress
 
-__all__ = ["WindFamily", "build_family", "FamilyLookup", "FAMILY_MANIFEST", "FAMILY_FILE", "family_folder",
+__all__ = ["WindFamily", "build_family", "FamilyLookup", "FamilyStates", "FAMILY_MANIFEST", "FAMILY_FILE", "family_folder",
            "ensure_family", "family_lookup", "family_tables"]
 
 log = logging.getLogger(__name__)
@@ -256,7 +256,52 @@ def clamp_state(ustar_surface, lo, hi):
     return min(max(ustar_surface, lo), hi)
 
 
-class FamilyLookup:
+class FamilyStates:
+    """What every lookup over a wind family shares (:class:`FamilyLookup`, and the stochastic one of
+    :mod:`trajdb.stochastic_family`): its physics, the moving state u*_s, the one check that queries are at the
+    family's u*, the Dataset form of a query and the family's part of the provenance.  A subclass sets
+    ``self.family`` (a :class:`WindFamily`), ``self.path`` and ``self.ustar_surface`` and defines
+    ``impact_arrays``."""
+
+    @property
+    def physics(self):
+        """The :class:`~trajdb.physics.Physics` the family was built with (a setup must have the same one,
+        :func:`trajdb.setup.common.check_physics`)."""
+        return self.family.physics
+
+    def set_wind_state(self, ustar_surface: float) -> None:
+        """Fly the next queries in the wind of u*_s [m s-1] (clamped to the family's states)."""
+        self.ustar_surface = float(clamp_state(float(ustar_surface), float(self.family.states[0]),
+                                               float(self.family.states[-1])))
+
+    def _check_flow(self, ustar) -> None:
+        u = np.ravel(np.asarray(ustar, float))
+        if u.size and not (abs(u[0] - self.family.ustar) <= 1e-9 * self.family.ustar
+                           and abs(u[-1] - self.family.ustar) <= 1e-9 * self.family.ustar):
+            raise ValueError(f"ustar = {float(u[0])!r} m s-1 is not the wind family's u* = "
+                             f"{self.family.ustar!r} m s-1")
+
+    def impact(self, e1, theta1, phi1, d, ustar, z0, **kwargs):
+        """:meth:`impact_arrays` as an xarray Dataset over ``trajectory``, with :meth:`describe` as attributes."""
+        import xarray as xr
+
+        res = self.impact_arrays(*(np.atleast_1d(np.asarray(v, float)) for v in (e1, theta1, phi1, d, ustar, z0)),
+                                 **kwargs)
+        ds = xr.Dataset({k: ("trajectory", np.asarray(v)) for k, v in res.items()})
+        ds.attrs.update(self.describe())
+        return ds
+
+    def wind_states(self) -> tuple[float, float]:
+        return float(self.family.states[0]), float(self.family.states[-1])
+
+    def _family_attrs(self, model: str) -> dict[str, str]:
+        f = self.family
+        return {"trajectory_model": model, "trajectory_model_repr": repr(self), "database": self.path,
+                "wind_family_states": ", ".join(f"{v:g}" for v in f.states),
+                "wind_family": f"d = {f.d:g} m, u* = {f.ustar:g} m/s, z0 = {f.z0:g} m; shape from {f.source or '?'}"}
+
+
+class FamilyLookup(FamilyStates):
     """A :class:`~trajdb.trajectory.TrajectoryModel` over a wind family, at a state that can move.
 
     The family's databases are stacked into one table with the state u*_s as
@@ -302,17 +347,6 @@ class FamilyLookup:
         self._lookup = TrajectoryLookup(stacked, outside=outside, direct=direct)
         self._lookup.path = self.path
 
-    @property
-    def physics(self):
-        """The :class:`~trajdb.physics.Physics` the family was built with (a setup must have the same one,
-        :func:`trajdb.setup.common.check_physics`)."""
-        return self.family.physics
-
-    def set_wind_state(self, ustar_surface: float) -> None:
-        """Fly the next queries in the wind of u*_s [m s-1] (clamped to the family's states)."""
-        self.ustar_surface = float(clamp_state(float(ustar_surface), float(self.family.states[0]),
-                                               float(self.family.states[-1])))
-
     def kernel_grid(self, ustar):
         """What the compiled lookup of a query at the current state needs (queries at the family's u*
         [m s-1], checked here): (phi mirror, the packed grid and table, active axes, the batch size from
@@ -325,40 +359,19 @@ class FamilyLookup:
         return (lk._phi_mirror, lk._ip, lk._fp, lk._axis, lk._bins, lk._table, lk._act, float(lk._auto_fixed_min),
                 float(self.family.states[0]), float(self.family.states[-1]))
 
-    def _check_flow(self, ustar) -> None:
-        u = np.ravel(np.asarray(ustar, float))
-        if u.size and not (abs(u[0] - self.family.ustar) <= 1e-9 * self.family.ustar
-                           and abs(u[-1] - self.family.ustar) <= 1e-9 * self.family.ustar):
-            raise ValueError(f"ustar = {float(u[0])!r} m s-1 is not the wind family's u* = "
-                             f"{self.family.ustar!r} m s-1")
-
     def impact_arrays(self, e1, theta1, phi1, d, ustar, z0, fields=None) -> dict[str, np.ndarray]:
         """Like :meth:`trajdb.surrogate.TrajectoryLookup.impact_arrays` (``fields``: the outputs to compute),
         at the current wind state."""
         self._check_flow(ustar)
         return self._lookup.impact_arrays(e1, theta1, phi1, d, self.ustar_surface, z0, fields=fields)
 
-    def impact(self, e1, theta1, phi1, d, ustar, z0):
-        import xarray as xr
-
-        res = self.impact_arrays(*(np.atleast_1d(np.asarray(v, float)) for v in (e1, theta1, phi1, d, ustar, z0)))
-        ds = xr.Dataset({k: ("trajectory", np.asarray(v)) for k, v in res.items()})
-        ds.attrs.update(self.describe())
-        return ds
-
     def ranges(self) -> dict[str, tuple[float, float]]:
         r = self._lookup.ranges()
         r["ustar"] = (self.family.ustar, self.family.ustar)  # the state axis is internal
         return r
 
-    def wind_states(self) -> tuple[float, float]:
-        return float(self.family.states[0]), float(self.family.states[-1])
-
     def describe(self) -> dict[str, str]:
-        f = self.family
-        return {"trajectory_model": "FamilyLookup", "trajectory_model_repr": repr(self), "database": self.path,
-                "wind_family_states": ", ".join(f"{v:g}" for v in f.states),
-                "wind_family": f"d = {f.d:g} m, u* = {f.ustar:g} m/s, z0 = {f.z0:g} m; shape from {f.source or '?'}"}
+        return self._family_attrs("FamilyLookup")
 
     def __repr__(self):
         return f"FamilyLookup({self.path!r}, {self.family.states.size} states, u*_s = {self.ustar_surface:g})"

@@ -38,7 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
-from trajdb.family import FamilyLookup, WindFamily, clamp_state, family_folder, family_tables
+from trajdb.family import FamilyStates, WindFamily, family_folder, family_tables
 from trajdb.grid import AXES, GridSpec
 from trajdb.stochastic_db import (CHANNELS, PHI_ZERO_FLOWN, STOCHASTIC_LAYOUT, StochasticSettings, check_center,
                                   node_realisations, node_seed)
@@ -240,7 +240,7 @@ def stochastic_family_lookup(family: WindFamily, folder, settings: StochasticSet
     return StochasticFamilyLookup(folder, outside=outside, tables=(tables, center)), False
 
 
-class StochasticFamilyLookup:
+class StochasticFamilyLookup(FamilyStates):
     """A stochastic :class:`~trajdb.trajectory.TrajectoryModel` over a stochastic wind family, at a state that
     can move: one random impact per (query, Generator) from
     :class:`~trajdb.stochastic_lookup.StochasticLookup` (its draw order: one block of uniforms per query) at
@@ -292,17 +292,6 @@ class StochasticFamilyLookup:
         self.theta_ceiling, self.n_flattened = bool(theta_ceiling), 0
         self.ustar_surface = float(self.family.states[-1])
 
-    @property
-    def physics(self):
-        return self.family.physics
-
-    def set_wind_state(self, ustar_surface: float) -> None:
-        """Fly the next queries in the wind of u*_s [m s-1] (clamped to the family's states)."""
-        self.ustar_surface = float(clamp_state(float(ustar_surface), float(self.family.states[0]),
-                                               float(self.family.states[-1])))
-
-    _check_flow = FamilyLookup._check_flow  # the one rule: queries at the family's u*
-
     def impact_arrays(self, e1, theta1, phi1, d, ustar, z0, fields=None, rng=None) -> dict[str, np.ndarray]:
         """One random impact per query at the current wind state (every output, whatever ``fields``)."""
         self._check_flow(ustar)
@@ -316,13 +305,7 @@ class StochasticFamilyLookup:
                                           rng=rng if rng is not None else self.rng)
 
     def impact(self, e1, theta1, phi1, d, ustar, z0, rng=None):
-        import xarray as xr
-
-        res = self.impact_arrays(*(np.atleast_1d(np.asarray(v, float)) for v in (e1, theta1, phi1, d, ustar, z0)),
-                                 rng=rng)
-        ds = xr.Dataset({k: ("trajectory", np.asarray(v)) for k, v in res.items()})
-        ds.attrs.update(self.describe())
-        return ds
+        return super().impact(e1, theta1, phi1, d, ustar, z0, rng=rng)
 
     def ranges(self) -> dict[str, tuple[float, float]]:
         r = self._lookup.ranges()
@@ -331,14 +314,8 @@ class StochasticFamilyLookup:
         r["ustar"] = (self.family.ustar, self.family.ustar)  # the state axis is internal
         return r
 
-    def wind_states(self) -> tuple[float, float]:
-        return float(self.family.states[0]), float(self.family.states[-1])
-
     def describe(self) -> dict[str, str]:
-        f = self.family
-        return {"trajectory_model": "StochasticFamilyLookup", "trajectory_model_repr": repr(self),
-                "database": self.path, "wind_family_states": ", ".join(f"{v:g}" for v in f.states),
-                "wind_family": f"d = {f.d:g} m, u* = {f.ustar:g} m/s, z0 = {f.z0:g} m; shape from {f.source or '?'}",
+        return {**self._family_attrs("StochasticFamilyLookup"),
                 "stochastic_realisations": str(self.settings.realisations),
                 **{k: str(v) for k, v in self.turbulence.attrs().items()}}
 
