@@ -50,7 +50,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["turbulent_family", "compare_turbulent"]
+__all__ = ["turbulent_family", "compare_turbulent", "compare_turbulent_held_out", "held_out_cells"]
 
 def turbulent_family(cfg, ustar: float, level, tau_p, root, *, realisations: int, workers: int = 1,
                      axes=None, center_axes=None):
@@ -127,9 +127,63 @@ def compare_turbulent(config, ustars, family_root, *, seeds: int = 3, seed: int 
     return rows
 
 
-if __name__ == "__main__":  # pragma: no cover - the validation run: OUT_PREFIX SEEDS M BOX_SIDE_FACTOR u* ...
+def held_out_cells(diameters=None, ustars=None) -> list[tuple[float, float]]:
+    """The flux map's held-out cells (d [m], u* [m/s]): :data:`~trajdb.studies.flux_map.DEFAULT_D` x
+    :data:`~trajdb.studies.flux_map.CHECK_USTAR` unless given."""
+    from trajdb.studies.flux_map import CHECK_USTAR, DEFAULT_D
+
+    return [(float(d), float(u)) for d in (DEFAULT_D if diameters is None else diameters)
+            for u in (CHECK_USTAR if ustars is None else ustars)]
+
+
+def compare_turbulent_held_out(family_root, cells=None, *, config="feedback/quartz242", seeds: int = 2,
+                               realisations: int = 50, check_box_d="map", seed: int = 0, workers: int = 1,
+                               on_row=None, progress=print) -> list[dict]:
+    """:func:`compare_turbulent` at the flux map's held-out cells (:func:`held_out_cells`), the map's preset moved
+    to each d as the map moves it (:func:`trajdb.studies.flux.preset_for_diameter`) with ``turbulence.model =
+    "langevin"``, both paths on the map's check box (box.ly x :func:`~trajdb.studies.flux_map.check_box_factor`,
+    ``check_box_d = "map"``: the map's :data:`~trajdb.studies.flux_map.CHECK_BOX_D`; None: the preset's box).
+    Every cell's setup is checked before work; ``on_row(row)`` is called as each cell finishes."""
+    from trajdb.setup import load_saltation_config
+    from trajdb.studies.flux import preset_for_diameter
+    from trajdb.studies.flux_map import CHECK_BOX_D, check_box_factor
+
+    box_d = CHECK_BOX_D if check_box_d == "map" else check_box_d
+    cells = held_out_cells() if cells is None else [(float(d), float(u)) for d, u in cells]
+    over = {}
+    for d, _ in cells:  # checked before work
+        o = {**preset_for_diameter(config, d), "turbulence.model": "langevin"}
+        ly = load_saltation_config(config, o).box.ly
+        if check_box_factor(d, box_d) != 1.0:
+            o["box.ly"] = check_box_factor(d, box_d) * ly
+        load_saltation_config(config, o)
+        over[d] = o
+    rows = []
+    for d, u in cells:
+        row = compare_turbulent(config, [u], family_root, seeds=seeds, seed=seed, realisations=realisations,
+                                overrides=over[d], workers=workers, progress=progress)[0]
+        row.update(d=d, box_ly=float(load_saltation_config(config, over[d]).box.ly), config=str(config))
+        rows.append(row)
+        if on_row:
+            on_row(row)
+    return rows
+
+
+if __name__ == "__main__":  # pragma: no cover - the validation runs
+    # Creyssels: OUT_PREFIX SEEDS M BOX_SIDE_FACTOR u* ...;  the flux map's held-out cells: held-out OUT_PREFIX
+    # SEEDS M d:u* ... (none: all ten)
     import sys
 
+    if sys.argv[1] == "held-out":
+        prefix, n_seeds, m = sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
+        chosen = [tuple(float(x) for x in c.split(":")) for c in sys.argv[5:]] or None
+
+        def write(row):
+            Path(f"{prefix}_d{row['d'] * 1e6:.0f}_u{row['ustar']:.3f}.json").write_text(json.dumps(row, indent=1))
+
+        compare_turbulent_held_out(prefix + "_families", chosen, seeds=n_seeds, realisations=m, on_row=write,
+                                   progress=lambda s: print(s, flush=True))
+        sys.exit(0)
     prefix, n_seeds, m, side = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), float(sys.argv[4])
     box = {"box.lx": 0.05 * side, "box.ly": 0.05 * side}  # both paths on the same bed (Q is per width)
     for u in (float(x) for x in sys.argv[5:]):
