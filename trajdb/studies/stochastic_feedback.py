@@ -39,6 +39,42 @@ u* [m/s] Q DES / Alg 1  N DES / Alg 1  Q [kg/m/s] DES/A1 family [s]  DES [s]   A
 of the launches are flatter at 0.41 m/s) the same runs gave Q ratios 1.168, 1.149, 1.109 at 0.24, 0.41, 0.69 m/s.
 The DES's Python slab loop is only 1.2-2.0x faster than Algorithm 1 with turbulence, and the family costs 1.4-3.3
 Algorithm 1 runs: with turbulence the fast path does not yet pay for one new case.
+
+At the flux map's held-out cells (:func:`compare_turbulent_held_out`: pipelines/feedback/quartz242.toml moved to
+each d of :data:`~trajdb.studies.flux_map.DEFAULT_D` by :func:`~trajdb.studies.flux.preset_for_diameter`, with
+``turbulence.model = "langevin"`` (default factors), u* in :data:`~trajdb.studies.flux_map.CHECK_USTAR`, both paths
+on the map's check box (0.05 m x box.ly, box.ly x :func:`~trajdb.studies.flux_map.check_box_factor`), 2 seeds a
+side, M = 50, seed 0, the families' default axes; two processes at once (five cells each, coarsest first), nice 10,
+on this 2-core machine at a load of 4-6):
+
+====== ======== ============== ============== ================= =========== ========== ======= =========
+d [um] u* [m/s] Q DES / Alg 1  N DES / Alg 1  Q [kg/m/s] DES/A1 box.ly [m]  family [s] DES [s] Alg 1 [s]
+====== ======== ============== ============== ================= =========== ========== ======= =========
+150    0.5      1.029 +- 0.005 0.999 +- 0.001 0.0513 / 0.0498   0.0039      35.3       7.1     9.0
+150    0.7      1.023 +- 0.007 1.003 +- 0.003 0.1201 / 0.1174   0.0039      48.5       8.3     12.1
+200    0.5      1.013 +- 0.004 0.995 +- 0.003 0.0565 / 0.0558   0.0093      31.9       4.6     15.9
+200    0.7      1.030 +- 0.001 1.006 +- 0.004 0.1351 / 0.1312   0.0093      41.6       5.8     21.3
+250    0.5      0.995 +- 0.016 1.003 +- 0.002 0.0589 / 0.0591   0.0182      37.9       8.0     14.8
+250    0.7      1.003 +- 0.010 0.992 +- 0.005 0.1439 / 0.1435   0.0182      53.3       11.2    22.6
+350    0.5      1.020 +- 0.008 0.964 +- 0.009 0.0615 / 0.0603   0.05        38.5       7.2     11.7
+350    0.7      1.056 +- 0.007 0.979 +- 0.003 0.1655 / 0.1567   0.05        50.4       10.6    18.2
+500    0.5      0.899 +- 0.022 0.931 +- 0.017 0.0433 / 0.0482   0.05        99.4       11.1    34.3
+500    0.7      0.838 +- 0.010 0.890 +- 0.004 0.1352 / 0.1614   0.05        95.3       11.6    36.9
+====== ======== ============== ============== ================= =========== ========== ======= =========
+
+(mean N: 236-2286 grains in every run.)  Q and mean N within 10 % at 8 of the 10 cells; missed at 500 um (Q
+0.899 and 0.838, N 0.931 and 0.890; the DES's u*_s 0.36 against 0.33 at 0.7 m/s: too few grains).  Why (measured,
+the DES of the first seed at 500 um, u* = 0.7 m/s, rerun on its family with a counter; the same Q): 1393 of its
+39704 lookups (3.5 %) came back without an impact and their grains were dropped (:mod:`trajdb.simulate.des_feedback`
+flies only status 0): 569 with e1 above the axes' 3e-6 J (5.9 m/s at 500 um; the highest launch 1.1e-5 J), 824 in
+a cell with a node of which a realisation did not land; at 350 um, 0.7 m/s 2412 of 144690 (1.7 %; 39 above the axes).  Algorithm 1 at 500 um flew 13-21 % of Q_total above
+sampling.z_max = 0.3 m (Q_total counts every grain; "the box does not fit" warnings, also 10 % at 350 um, 0.7 m/s).
+The walls of the two 500 um cells (each process's first) include the numba compilation (Algorithm 1's first seed
+58 and 61 s, its second 10 and 12 s).  The same two cells on families whose e1 axes reach 3e-5 J (14 and 27
+log-spaced values from 1e-11 J, the same spacing; ``axes``/``center_axes`` of :func:`compare_turbulent_held_out`),
+the same Algorithm 1 runs (the same Q to the bit), load 3-5: Q 1.018 +- 0.030 and 1.060 +- 0.024, N 0.974 +- 0.013
+and 1.005 +- 0.001 (u* = 0.5, 0.7 m/s), within 10 %; family 28.7 and 35.9 s, DES 2.0 and 1.5 s, Algorithm 1 3.5 and
+4.9 s.
 """
 
 from __future__ import annotations
@@ -86,8 +122,9 @@ def _ratio(a, sa, b, sb):
 
 
 def compare_turbulent(config, ustars, family_root, *, seeds: int = 3, seed: int = 0, realisations: int = 100,
-                      overrides=None, workers: int = 1, progress=print) -> list[dict]:
-    """One row per u* (module docstring): Q and mean N of both paths over ``seeds`` seeds, ratios +- SE, walls."""
+                      overrides=None, workers: int = 1, axes=None, center_axes=None, progress=print) -> list[dict]:
+    """One row per u* (module docstring): Q and mean N of both paths over ``seeds`` seeds, ratios +- SE, walls
+    (``axes``, ``center_axes``: the family's, :func:`turbulent_family`)."""
     from trajdb.setup import load_saltation_config
     from trajdb.simulate.des_feedback import simulate_des_feedback
     from trajdb.studies.flux import ustar_sweep
@@ -103,7 +140,8 @@ def compare_turbulent(config, ustars, family_root, *, seeds: int = 3, seed: int 
         sweeps = [ustar_sweep(config, [u], seed=seed + k, overrides=overrides, progress=False) for k in range(seeds)]
         tau = np.mean([s.tau_p.values[0] for s in sweeps], axis=0)
         lookup, reused, t_family = turbulent_family(cfg, u, sweeps[0].level.values, tau, family_root,
-                                                    realisations=realisations, workers=workers)
+                                                    realisations=realisations, workers=workers, axes=axes,
+                                                    center_axes=center_axes)
         setup = turbulent_des_setup(config, ustar=u, family_folder=lookup.path, overrides=overrides)
         runs = [simulate_des_feedback(setup, lookup, np.random.default_rng(s)) for s in seqs]
         row = {"ustar": u, "seeds": seeds, "realisations": realisations, "family_reused": int(reused),
@@ -138,7 +176,7 @@ def held_out_cells(diameters=None, ustars=None) -> list[tuple[float, float]]:
 
 def compare_turbulent_held_out(family_root, cells=None, *, config="feedback/quartz242", seeds: int = 2,
                                realisations: int = 50, check_box_d="map", seed: int = 0, workers: int = 1,
-                               on_row=None, progress=print) -> list[dict]:
+                               axes=None, center_axes=None, on_row=None, progress=print) -> list[dict]:
     """:func:`compare_turbulent` at the flux map's held-out cells (:func:`held_out_cells`), the map's preset moved
     to each d as the map moves it (:func:`trajdb.studies.flux.preset_for_diameter`) with ``turbulence.model =
     "langevin"``, both paths on the map's check box (box.ly x :func:`~trajdb.studies.flux_map.check_box_factor`,
@@ -161,7 +199,8 @@ def compare_turbulent_held_out(family_root, cells=None, *, config="feedback/quar
     rows = []
     for d, u in cells:
         row = compare_turbulent(config, [u], family_root, seeds=seeds, seed=seed, realisations=realisations,
-                                overrides=over[d], workers=workers, progress=progress)[0]
+                                overrides=over[d], workers=workers, axes=axes, center_axes=center_axes,
+                                progress=progress)[0]
         row.update(d=d, box_ly=float(load_saltation_config(config, over[d]).box.ly), config=str(config))
         rows.append(row)
         if on_row:
