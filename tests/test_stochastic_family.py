@@ -197,6 +197,19 @@ def test_des_with_feedback_and_turbulence_against_algorithm1_at_one_ustar(tmp_pa
 
 
 @pytest.mark.slow
+def test_turbulent_des_keeps_up_at_a_held_out_cell_of_the_flux_map(tmp_path):
+    """The issue's target at one of the flux map's held-out cells (200 um, u* = 0.5 m/s), one seed a side: the map's
+    preset moved to d with turbulence on, both paths on the map's narrowed check box; Q and mean N within 10 %."""
+    from trajdb.studies.flux_map import check_box_factor
+    from trajdb.studies.stochastic_feedback import compare_turbulent_held_out, held_out_cells
+
+    assert len(held_out_cells()) == 10 and (2e-4, 0.5) in held_out_cells()
+    row = compare_turbulent_held_out(tmp_path, [(2e-4, 0.5)], seeds=1, progress=None)[0]
+    assert row["box_ly"] == pytest.approx(0.05 * check_box_factor(2e-4)) and row["d"] == 2e-4
+    assert abs(row["Q_ratio"] - 1) <= 0.10, row
+    assert abs(row["N_ratio"] - 1) <= 0.10, row
+
+@pytest.mark.slow
 def test_shape_iteration_runs_on_a_stochastic_family(tmp_path, monkeypatch):
     """family_shape with turbulence on: each iteration builds a stochastic family and runs the turbulent DES
     (small axes, M = 20, short times: that it runs and records its iterations, not its accuracy)."""

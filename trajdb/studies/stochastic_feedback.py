@@ -67,14 +67,34 @@ d [um] u* [m/s] Q DES / Alg 1  N DES / Alg 1  Q [kg/m/s] DES/A1 box.ly [m]  fami
 the DES of the first seed at 500 um, u* = 0.7 m/s, rerun on its family with a counter; the same Q): 1393 of its
 39704 lookups (3.5 %) came back without an impact and their grains were dropped (:mod:`trajdb.simulate.des_feedback`
 flies only status 0): 569 with e1 above the axes' 3e-6 J (5.9 m/s at 500 um; the highest launch 1.1e-5 J), 824 in
-a cell with a node of which a realisation did not land; at 350 um, 0.7 m/s 2412 of 144690 (1.7 %; 39 above the axes).  Algorithm 1 at 500 um flew 13-21 % of Q_total above
-sampling.z_max = 0.3 m (Q_total counts every grain; "the box does not fit" warnings, also 10 % at 350 um, 0.7 m/s).
+a cell with a node of which a realisation did not land; at 350 um, 0.7 m/s 2412 of 144690 (1.7 %; 39 above the
+axes).  Algorithm 1 at 500 um flew 13-21 % of Q_total above sampling.z_max = 0.3 m (Q_total counts every grain;
+"the box does not fit" warnings, also 10 % at 350 um, 0.7 m/s).
 The walls of the two 500 um cells (each process's first) include the numba compilation (Algorithm 1's first seed
-58 and 61 s, its second 10 and 12 s).  The same two cells on families whose e1 axes reach 3e-5 J (14 and 27
+58 and 61 s, its second 10 and 12 s).  Then all ten again on families whose e1 axes reach 3e-5 J (14 and 27
 log-spaced values from 1e-11 J, the same spacing; ``axes``/``center_axes`` of :func:`compare_turbulent_held_out`),
-the same Algorithm 1 runs (the same Q to the bit), load 3-5: Q 1.018 +- 0.030 and 1.060 +- 0.024, N 0.974 +- 0.013
-and 1.005 +- 0.001 (u* = 0.5, 0.7 m/s), within 10 %; family 28.7 and 35.9 s, DES 2.0 and 1.5 s, Algorithm 1 3.5 and
-4.9 s.
+the same Algorithm 1 runs (their Q the same to the bit), two processes, load 3-5:
+
+====== ======== ============== ============== ================= ========== ======= =========
+d [um] u* [m/s] Q DES / Alg 1  N DES / Alg 1  Q [kg/m/s] DES/A1 family [s] DES [s] Alg 1 [s]
+====== ======== ============== ============== ================= ========== ======= =========
+150    0.5      1.014 +- 0.007 0.993 +- 0.002 0.0505 / 0.0498   70.0       6.0     9.5
+150    0.7      1.036 +- 0.008 1.018 +- 0.005 0.1217 / 0.1174   87.7       5.6     15.0
+200    0.5      0.991 +- 0.015 0.991 +- 0.007 0.0553 / 0.0558   38.8       5.2     8.0
+200    0.7      1.023 +- 0.006 1.000 +- 0.003 0.1343 / 0.1312   53.8       7.3     11.9
+250    0.5      0.999 +- 0.015 1.007 +- 0.002 0.0591 / 0.0591   41.8       5.4     7.6
+250    0.7      1.006 +- 0.008 1.003 +- 0.005 0.1444 / 0.1435   54.2       8.1     14.9
+350    0.5      1.015 +- 0.009 0.954 +- 0.011 0.0612 / 0.0603   42.7       5.7     11.7
+350    0.7      1.052 +- 0.013 0.982 +- 0.011 0.1649 / 0.1567   59.4       7.5     16.7
+500    0.5      1.018 +- 0.030 0.974 +- 0.013 0.0491 / 0.0482   28.7       2.0     3.5
+500    0.7      1.060 +- 0.024 1.005 +- 0.001 0.1710 / 0.1614   35.9       1.5     4.9
+====== ======== ============== ============== ================= ========== ======= =========
+
+Q and mean N within 10 % at all ten (Q ratios 0.991-1.060, median 1.0165).  The 500 um DES of the first seed at 0.7
+m/s, counted as above: 788 of 39007 lookups (2.0 %) dropped, none above the axes.  The default axes
+(:data:`~trajdb.studies.turbulent_family.FAMILY_AXES_TURBULENT`, to 3e-6 J) are too short for coarse sand with
+turbulence; a top scaled with the grain mass would keep the same launch speeds.  The DES is 1.4-3.3x faster than
+Algorithm 1 here (medians of two), and the family costs 3.6-8.2 Algorithm 1 runs.
 """
 
 from __future__ import annotations
