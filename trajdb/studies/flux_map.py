@@ -62,7 +62,7 @@ runs first (:func:`_longest_first`). Measured the same way just before that run 
 CPU-s in the workers (0.58x): held-out Algorithm 1 runs 61.2 CPU-s (their own wall 336 s summed, the longest 73 s),
 the chains 175.9 CPU-s; the two workers busy to within 34 s of each other, the cluster started in 8 s. The map's Q
 and mean N are the same to the bit (only the check changed); the narrowed runs' Q moved by -1.4 % to +1.0 % (mean
-+0.4 %; |z| <= 1.6 against the two runs' batch-mean errors), the 350 and 500 um runs are the same runs. Held-out Q
++0.4 %; abs(z) <= 1.6 against the two runs' batch-mean errors), the 350 and 500 um runs are the same runs. Held-out Q
 ratios 0.9425-1.0418, median 1.0275, all 10 within 10 %; their standard errors 0.6-3.3 % (largest at 500 um, u* =
 0.5 m/s: 239 grains; the DES's own error there 3.1 %). The 60 s target is missed: the chains alone are ~176 CPU-s
 (family builds ~60 % of their wall time, DES runs ~26 %, hop flights ~13 %), more than 2 workers x 60 s. With
