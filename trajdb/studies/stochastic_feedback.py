@@ -39,6 +39,62 @@ u* [m/s] Q DES / Alg 1  N DES / Alg 1  Q [kg/m/s] DES/A1 family [s]  DES [s]   A
 of the launches are flatter at 0.41 m/s) the same runs gave Q ratios 1.168, 1.149, 1.109 at 0.24, 0.41, 0.69 m/s.
 The DES's Python slab loop is only 1.2-2.0x faster than Algorithm 1 with turbulence, and the family costs 1.4-3.3
 Algorithm 1 runs: with turbulence the fast path does not yet pay for one new case.
+
+At the flux map's held-out cells (:func:`compare_turbulent_held_out`: pipelines/feedback/quartz242.toml moved to
+each d of :data:`~trajdb.studies.flux_map.DEFAULT_D` by :func:`~trajdb.studies.flux.preset_for_diameter`, with
+``turbulence.model = "langevin"`` (default factors), u* in :data:`~trajdb.studies.flux_map.CHECK_USTAR`, both paths
+on the map's check box (0.05 m x box.ly, box.ly x :func:`~trajdb.studies.flux_map.check_box_factor`), 2 seeds a
+side, M = 50, seed 0, the families' default axes; two processes at once (five cells each, coarsest first), nice 10,
+on this 2-core machine at a load of 4-6):
+
+====== ======== ============== ============== ================= =========== ========== ======= =========
+d [um] u* [m/s] Q DES / Alg 1  N DES / Alg 1  Q [kg/m/s] DES/A1 box.ly [m]  family [s] DES [s] Alg 1 [s]
+====== ======== ============== ============== ================= =========== ========== ======= =========
+150    0.5      1.029 +- 0.005 0.999 +- 0.001 0.0513 / 0.0498   0.0039      35.3       7.1     9.0
+150    0.7      1.023 +- 0.007 1.003 +- 0.003 0.1201 / 0.1174   0.0039      48.5       8.3     12.1
+200    0.5      1.013 +- 0.004 0.995 +- 0.003 0.0565 / 0.0558   0.0093      31.9       4.6     15.9
+200    0.7      1.030 +- 0.001 1.006 +- 0.004 0.1351 / 0.1312   0.0093      41.6       5.8     21.3
+250    0.5      0.995 +- 0.016 1.003 +- 0.002 0.0589 / 0.0591   0.0182      37.9       8.0     14.8
+250    0.7      1.003 +- 0.010 0.992 +- 0.005 0.1439 / 0.1435   0.0182      53.3       11.2    22.6
+350    0.5      1.020 +- 0.008 0.964 +- 0.009 0.0615 / 0.0603   0.05        38.5       7.2     11.7
+350    0.7      1.056 +- 0.007 0.979 +- 0.003 0.1655 / 0.1567   0.05        50.4       10.6    18.2
+500    0.5      0.899 +- 0.022 0.931 +- 0.017 0.0433 / 0.0482   0.05        99.4       11.1    34.3
+500    0.7      0.838 +- 0.010 0.890 +- 0.004 0.1352 / 0.1614   0.05        95.3       11.6    36.9
+====== ======== ============== ============== ================= =========== ========== ======= =========
+
+(mean N: 236-2286 grains in every run.)  Q and mean N within 10 % at 8 of the 10 cells; missed at 500 um (Q
+0.899 and 0.838, N 0.931 and 0.890; the DES's u*_s 0.36 against 0.33 at 0.7 m/s: too few grains).  Why (measured,
+the DES of the first seed at 500 um, u* = 0.7 m/s, rerun on its family with a counter; the same Q): 1393 of its
+39704 lookups (3.5 %) came back without an impact and their grains were dropped (:mod:`trajdb.simulate.des_feedback`
+flies only status 0): 569 with e1 above the axes' 3e-6 J (5.9 m/s at 500 um; the highest launch 1.1e-5 J), 824 in
+a cell with a node of which a realisation did not land; at 350 um, 0.7 m/s 2412 of 144690 (1.7 %; 39 above the
+axes).  Algorithm 1 at 500 um flew 13-21 % of Q_total above sampling.z_max = 0.3 m (Q_total counts every grain;
+"the box does not fit" warnings, also 10 % at 350 um, 0.7 m/s).
+The walls of the two 500 um cells (each process's first) include the numba compilation (Algorithm 1's first seed
+58 and 61 s, its second 10 and 12 s).  Then all ten again on families whose e1 axes reach 3e-5 J (14 and 27
+log-spaced values from 1e-11 J, the same spacing; ``axes``/``center_axes`` of :func:`compare_turbulent_held_out`),
+the same Algorithm 1 runs (their Q the same to the bit), two processes, load 3-5:
+
+====== ======== ============== ============== ================= ========== ======= =========
+d [um] u* [m/s] Q DES / Alg 1  N DES / Alg 1  Q [kg/m/s] DES/A1 family [s] DES [s] Alg 1 [s]
+====== ======== ============== ============== ================= ========== ======= =========
+150    0.5      1.014 +- 0.007 0.993 +- 0.002 0.0505 / 0.0498   70.0       6.0     9.5
+150    0.7      1.036 +- 0.008 1.018 +- 0.005 0.1217 / 0.1174   87.7       5.6     15.0
+200    0.5      0.991 +- 0.015 0.991 +- 0.007 0.0553 / 0.0558   38.8       5.2     8.0
+200    0.7      1.023 +- 0.006 1.000 +- 0.003 0.1343 / 0.1312   53.8       7.3     11.9
+250    0.5      0.999 +- 0.015 1.007 +- 0.002 0.0591 / 0.0591   41.8       5.4     7.6
+250    0.7      1.006 +- 0.008 1.003 +- 0.005 0.1444 / 0.1435   54.2       8.1     14.9
+350    0.5      1.015 +- 0.009 0.954 +- 0.011 0.0612 / 0.0603   42.7       5.7     11.7
+350    0.7      1.052 +- 0.013 0.982 +- 0.011 0.1649 / 0.1567   59.4       7.5     16.7
+500    0.5      1.018 +- 0.030 0.974 +- 0.013 0.0491 / 0.0482   28.7       2.0     3.5
+500    0.7      1.060 +- 0.024 1.005 +- 0.001 0.1710 / 0.1614   35.9       1.5     4.9
+====== ======== ============== ============== ================= ========== ======= =========
+
+Q and mean N within 10 % at all ten (Q ratios 0.991-1.060, median 1.0165).  The 500 um DES of the first seed at 0.7
+m/s, counted as above: 788 of 39007 lookups (2.0 %) dropped, none above the axes.  The default axes
+(:data:`~trajdb.studies.turbulent_family.FAMILY_AXES_TURBULENT`, to 3e-6 J) are too short for coarse sand with
+turbulence; a top scaled with the grain mass would keep the same launch speeds.  The DES is 1.4-3.3x faster than
+Algorithm 1 here (medians of two), and the family costs 3.6-8.2 Algorithm 1 runs.
 """
 
 from __future__ import annotations
@@ -50,7 +106,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["turbulent_family", "compare_turbulent"]
+__all__ = ["turbulent_family", "compare_turbulent", "compare_turbulent_held_out", "held_out_cells"]
 
 def turbulent_family(cfg, ustar: float, level, tau_p, root, *, realisations: int, workers: int = 1,
                      axes=None, center_axes=None):
@@ -86,8 +142,9 @@ def _ratio(a, sa, b, sb):
 
 
 def compare_turbulent(config, ustars, family_root, *, seeds: int = 3, seed: int = 0, realisations: int = 100,
-                      overrides=None, workers: int = 1, progress=print) -> list[dict]:
-    """One row per u* (module docstring): Q and mean N of both paths over ``seeds`` seeds, ratios +- SE, walls."""
+                      overrides=None, workers: int = 1, axes=None, center_axes=None, progress=print) -> list[dict]:
+    """One row per u* (module docstring): Q and mean N of both paths over ``seeds`` seeds, ratios +- SE, walls
+    (``axes``, ``center_axes``: the family's, :func:`turbulent_family`)."""
     from trajdb.setup import load_saltation_config
     from trajdb.simulate.des_feedback import simulate_des_feedback
     from trajdb.studies.flux import ustar_sweep
@@ -103,7 +160,8 @@ def compare_turbulent(config, ustars, family_root, *, seeds: int = 3, seed: int 
         sweeps = [ustar_sweep(config, [u], seed=seed + k, overrides=overrides, progress=False) for k in range(seeds)]
         tau = np.mean([s.tau_p.values[0] for s in sweeps], axis=0)
         lookup, reused, t_family = turbulent_family(cfg, u, sweeps[0].level.values, tau, family_root,
-                                                    realisations=realisations, workers=workers)
+                                                    realisations=realisations, workers=workers, axes=axes,
+                                                    center_axes=center_axes)
         setup = turbulent_des_setup(config, ustar=u, family_folder=lookup.path, overrides=overrides)
         runs = [simulate_des_feedback(setup, lookup, np.random.default_rng(s)) for s in seqs]
         row = {"ustar": u, "seeds": seeds, "realisations": realisations, "family_reused": int(reused),
@@ -127,9 +185,64 @@ def compare_turbulent(config, ustars, family_root, *, seeds: int = 3, seed: int 
     return rows
 
 
-if __name__ == "__main__":  # pragma: no cover - the validation run: OUT_PREFIX SEEDS M BOX_SIDE_FACTOR u* ...
+def held_out_cells(diameters=None, ustars=None) -> list[tuple[float, float]]:
+    """The flux map's held-out cells (d [m], u* [m/s]): :data:`~trajdb.studies.flux_map.DEFAULT_D` x
+    :data:`~trajdb.studies.flux_map.CHECK_USTAR` unless given."""
+    from trajdb.studies.flux_map import CHECK_USTAR, DEFAULT_D
+
+    return [(float(d), float(u)) for d in (DEFAULT_D if diameters is None else diameters)
+            for u in (CHECK_USTAR if ustars is None else ustars)]
+
+
+def compare_turbulent_held_out(family_root, cells=None, *, config="feedback/quartz242", seeds: int = 2,
+                               realisations: int = 50, check_box_d="map", seed: int = 0, workers: int = 1,
+                               axes=None, center_axes=None, on_row=None, progress=print) -> list[dict]:
+    """:func:`compare_turbulent` at the flux map's held-out cells (:func:`held_out_cells`), the map's preset moved
+    to each d as the map moves it (:func:`trajdb.studies.flux.preset_for_diameter`) with ``turbulence.model =
+    "langevin"``, both paths on the map's check box (box.ly x :func:`~trajdb.studies.flux_map.check_box_factor`,
+    ``check_box_d = "map"``: the map's :data:`~trajdb.studies.flux_map.CHECK_BOX_D`; None: the preset's box).
+    Every cell's setup is checked before work; ``on_row(row)`` is called as each cell finishes."""
+    from trajdb.setup import load_saltation_config
+    from trajdb.studies.flux import preset_for_diameter
+    from trajdb.studies.flux_map import CHECK_BOX_D, check_box_factor
+
+    box_d = CHECK_BOX_D if check_box_d == "map" else check_box_d
+    cells = held_out_cells() if cells is None else [(float(d), float(u)) for d, u in cells]
+    over = {}
+    for d, _ in cells:  # checked before work
+        o = {**preset_for_diameter(config, d), "turbulence.model": "langevin"}
+        ly = load_saltation_config(config, o).box.ly
+        if check_box_factor(d, box_d) != 1.0:
+            o["box.ly"] = check_box_factor(d, box_d) * ly
+        load_saltation_config(config, o)
+        over[d] = o
+    rows = []
+    for d, u in cells:
+        row = compare_turbulent(config, [u], family_root, seeds=seeds, seed=seed, realisations=realisations,
+                                overrides=over[d], workers=workers, axes=axes, center_axes=center_axes,
+                                progress=progress)[0]
+        row.update(d=d, box_ly=float(load_saltation_config(config, over[d]).box.ly), config=str(config))
+        rows.append(row)
+        if on_row:
+            on_row(row)
+    return rows
+
+
+if __name__ == "__main__":  # pragma: no cover - the validation runs
+    # Creyssels: OUT_PREFIX SEEDS M BOX_SIDE_FACTOR u* ...;  the flux map's held-out cells: held-out OUT_PREFIX
+    # SEEDS M d:u* ... (none: all ten)
     import sys
 
+    if sys.argv[1] == "held-out":
+        prefix, n_seeds, m = sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
+        chosen = [tuple(float(x) for x in c.split(":")) for c in sys.argv[5:]] or None
+
+        def write(row):
+            Path(f"{prefix}_d{row['d'] * 1e6:.0f}_u{row['ustar']:.3f}.json").write_text(json.dumps(row, indent=1))
+
+        compare_turbulent_held_out(prefix + "_families", chosen, seeds=n_seeds, realisations=m, on_row=write,
+                                   progress=lambda s: print(s, flush=True))
+        sys.exit(0)
     prefix, n_seeds, m, side = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), float(sys.argv[4])
     box = {"box.lx": 0.05 * side, "box.ly": 0.05 * side}  # both paths on the same bed (Q is per width)
     for u in (float(x) for x in sys.argv[5:]):
