@@ -31,7 +31,7 @@ def _assert_same_run(a, b):
     for k in ("N", "ustar_surface", "tau_p_surface"):
         np.testing.assert_array_equal(a[k].values, b[k].values)
     for k in ("Q", "mean_N", "tau_p_surface", "ustar_surface", "n_impacts", "n_fluid", "n_settled_below_energy_range",
-              "stop_reason", "t_end", "steady_state"):
+              "n_without_impact", "stop_reason", "t_end", "steady_state"):
         np.testing.assert_equal(a.attrs[k], b.attrs[k], err_msg=k)  # (NaN equals NaN)
 
 
@@ -171,3 +171,32 @@ def test_fluid_draws_are_numpys_uniform_draws():
     again = np.random.default_rng(8)
     fluid_draws(again, 50, 1e-9, 1e-8, 30.0, 80.0, -80.0, 80.0)
     assert again.random() == rng.random()  # the Generator left in the same state
+
+
+class _SomeWithoutImpact:
+    """A family lookup that answers every launch above e1_cut with no impact (status 3), counting them."""
+
+    def __init__(self, folder, e1_cut):
+        self._lk, self.e1_cut, self.n_refused = FamilyLookup(folder), e1_cut, 0
+
+    def __getattr__(self, name):
+        if name == "kernel_grid":  # not the compiled engine's table: its launches come through impact_arrays
+            raise AttributeError(name)
+        return getattr(self._lk, name)
+
+    def impact_arrays(self, e1, theta1, phi1, d, ustar, z0, fields=None):
+        res = dict(self._lk.impact_arrays(e1, theta1, phi1, d, ustar, z0))
+        cut = np.asarray(e1) > self.e1_cut
+        res["status"] = np.where(cut, 3, np.asarray(res["status"]))
+        self.n_refused += int(cut.sum())
+        return res
+
+
+def test_grains_given_no_impact_are_counted(family_folder):
+    """Launches the model answers with no impact are not flown further, and the run says how many."""
+    setup = _setup(family_folder)
+    plain = simulate_des_feedback(setup, FamilyLookup(family_folder), np.random.default_rng(5))
+    assert plain.attrs["n_without_impact"] == 0
+    model = _SomeWithoutImpact(family_folder, 3e-8)
+    run = simulate_des_feedback(setup, model, np.random.default_rng(5), engine="reference")
+    assert model.n_refused > 0 and run.attrs["n_without_impact"] == model.n_refused

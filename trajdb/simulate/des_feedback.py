@@ -157,7 +157,7 @@ class FeedbackEventLoop:
         self.air = _Airborne()
         self.u_s = flow.ustar  # no grains yet: the air carries all the stress
         self.t_fluid = 0.0  # time of the next fluid entrainment
-        self.settled = 0  # grains below the model's energy range, not flown
+        self.settled = self.no_impact = 0  # not flown: below the model's energy range; given no impact by it
         self.win_q = 0.0  # m x_hop of the hops landing in the window [kg m]
         self.n_impacts = self.n_fluid = 0
         self.times = np.arange(1, self.n_slabs + 1) * self.dt
@@ -232,6 +232,7 @@ class FeedbackEventLoop:
         flow = self.setup.flow
         res = self.model.impact_arrays(e1, th1, ph1, d, flow.ustar, flow.z0)
         ok = (np.asarray(res["status"]) == 0) & np.isfinite(res["e0"]) & np.isfinite(res["t_impact"])
+        self.no_impact += int(ok.size - np.count_nonzero(ok))
         e0 = np.asarray(res["e0"])[ok]
         th0 = np.clip(np.asarray(res["theta0"])[ok], 0.0, 90.0)
         ph0 = np.asarray(res["phi0"])[ok]
@@ -351,7 +352,8 @@ class FeedbackEventLoop:
         si, sf = kr["si"], kr["sf"]
         st.window_time = float(sf[FK.F_WTIME])
         self.rec_N, self.rec_us, self.rec_tau = kr["rec"]
-        self.n_impacts, self.n_fluid, self.settled = (int(si[k]) for k in (FK.I_NIMP, FK.I_NFLUID, FK.I_SETTLED))
+        self.n_impacts, self.n_fluid, self.settled, self.no_impact = (
+            int(si[k]) for k in (FK.I_NIMP, FK.I_NFLUID, FK.I_SETTLED, FK.I_NOIMPACT))
         self.win_q, self.t_fluid, self.u_s = float(sf[FK.F_WINQ]), float(sf[FK.F_TFLUID]), float(sf[FK.F_US])
         self.model.set_wind_state(self.u_s)
         if int(si[FK.I_STOP]) != FK.STOP_T_FINAL:
@@ -433,9 +435,9 @@ class FeedbackEventLoop:
             **{k: v[0] for k, v in summary.items()},
             "steady_state": int(self.is_steady()), "stop_reason": self.stop_reason, "t_end": self.t_end,
             "t_transient": p.t_transient, "n_impacts": int(self.n_impacts), "n_fluid": int(self.n_fluid),
-            "n_settled_below_energy_range": int(self.settled), "des_feedback_engine": self.engine,
-            "bed_area_m2": st.area, "slab_dt_s": self.dt, "relax_time_s": st.relax_time,
-            "wall_time_s": time.perf_counter() - self.t_wall})
+            "n_settled_below_energy_range": int(self.settled), "n_without_impact": int(self.no_impact),
+            "des_feedback_engine": self.engine, "bed_area_m2": st.area, "slab_dt_s": self.dt,
+            "relax_time_s": st.relax_time, "wall_time_s": time.perf_counter() - self.t_wall})
         return ds
 
 

@@ -53,8 +53,8 @@ SLABS_DONE = 0
 NEED_FLIGHTS = 1
 
 # si: integer state
-I_NAIR, I_NIMP, I_NFLUID, I_SETTLED, I_PHASE, I_SLAB, I_STOP, I_NFREE, I_REC, I_NREC = range(10)
-N_I = 10
+I_NAIR, I_NIMP, I_NFLUID, I_SETTLED, I_PHASE, I_SLAB, I_STOP, I_NFREE, I_REC, I_NREC, I_NOIMPACT = range(11)
+N_I = 11
 # sf: float state
 F_TFLUID, F_WINQ, F_FPEND, F_US, F_STATE, F_WTIME, F_TEND = range(7)
 N_F = 7
@@ -238,6 +238,8 @@ def append_flights(si, air, ln, bk, pf, t0, e0, theta0, phi0, t_impact, x_impact
             bk[1, k] = q
             bk[2, k] += 1
             si[I_NAIR] += 1
+        else:  # no impact (outside the model's grid, or a flight that did not land): not flown further
+            si[I_NOIMPACT] += 1
 
 
 @jit
