@@ -32,7 +32,8 @@ from trajdb.setup import load_saltation_config
 from trajdb.studies.threshold_search import Search, bisect, raise_top, sustains
 
 __all__ = ["ustar_sweep", "impact_threshold", "sustains", "preset_for_diameter", "preset_diameter", "run_summary",
-           "run_once", "batch_mean_se", "run_cases", "window_halves", "layer_zq", "hop_length", "SUMMARY_VARIABLES",
+           "run_once", "batch_mean_se", "mean_se", "ratio_se", "run_cases", "window_halves", "layer_zq", "hop_length",
+           "SUMMARY_VARIABLES",
            "PROFILE_VARIABLES", "ZQ_SHARE"]
 
 logger = logging.getLogger(__name__)
@@ -164,6 +165,23 @@ def batch_mean_se(x, n_batches: int = N_BATCHES) -> float:
         return float("nan")
     means = x[: m * n_batches].reshape(n_batches, m).mean(axis=1)
     return float(means.std(ddof=1) / np.sqrt(n_batches))
+
+
+def mean_se(v) -> tuple[float, float]:
+    """(mean, standard error of the mean) of the finite values of ``v`` over seeds (ddof 1); NaN where there
+    are none, the error NaN for one value."""
+    v = np.asarray(v, float)
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return math.nan, math.nan
+    return float(v.mean()), (float(v.std(ddof=1) / math.sqrt(v.size)) if v.size > 1 else math.nan)
+
+
+def ratio_se(a: float, a_se: float, b: float, b_se: float) -> tuple[float, float]:
+    """a / b and its standard error from the two independent standard errors (first order); the error NaN
+    where a or b is 0."""
+    r = a / b
+    return r, (abs(r) * math.sqrt((a_se / a) ** 2 + (b_se / b) ** 2) if a and b else math.nan)
 
 
 def run_once(config, overrides: Mapping[str, Any] | None, seed: int) -> dict[str, Any]:

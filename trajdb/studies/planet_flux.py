@@ -41,7 +41,7 @@ import numpy as np
 from trajdb.cluster import map_processes
 from trajdb.fluid_thresholds import fluid_threshold
 from trajdb.setup import load_saltation_config
-from trajdb.studies.flux import ZQ_SHARE, hop_length, layer_zq, preset_diameter, run_once
+from trajdb.studies.flux import ZQ_SHARE, hop_length, layer_zq, mean_se, preset_diameter, ratio_se, run_once
 from trajdb.studies.planets import grain_overrides
 from trajdb.studies.threshold_search import Search, cut, raise_top, sustains_saltation
 from trajdb.studies.thresholds import SPLASH_ONLY, fluid_law
@@ -266,20 +266,6 @@ def des_point(config, overrides: Mapping[str, Any], *, seeds: int, family_cache=
     return out
 
 
-def _mean_se(v) -> tuple[float, float]:
-    v = np.asarray(v, float)
-    v = v[np.isfinite(v)]
-    if v.size == 0:
-        return math.nan, math.nan
-    return float(v.mean()), (float(v.std(ddof=1) / math.sqrt(v.size)) if v.size > 1 else math.nan)
-
-
-def ratio_se(a: float, a_se: float, b: float, b_se: float) -> tuple[float, float]:
-    """a / b and its standard error from the two independent standard errors (first order)."""
-    r = a / b
-    return r, abs(r) * math.sqrt((a_se / a) ** 2 + (b_se / b) ** 2)
-
-
 def compare_paths(config, ustars: Sequence[float], *, overrides: Mapping[str, Any] | None = None, seeds: int = 3,
                   workers: int = 1, cache=None, family_cache=None, iteration: Mapping[str, Any] | None = None,
                   runner: Callable | None = None, des_runner: Callable | None = None) -> list[dict[str, Any]]:
@@ -294,14 +280,14 @@ def compare_paths(config, ustars: Sequence[float], *, overrides: Mapping[str, An
     rows = []
     for i, u in enumerate(ustars):
         a = alg[i * seeds:(i + 1) * seeds]
-        q, q_se = _mean_se([r["Q"] for r in a])
-        n, n_se = _mean_se([r["n_airborne"] for r in a])
+        q, q_se = mean_se([r["Q"] for r in a])
+        n, n_se = mean_se([r["n_airborne"] for r in a])
         d = des_point(config, {**over, "flow.ustar": float(u)}, seeds=seeds, family_cache=family_cache, cache=cache,
                       iteration=iteration, runner=des_runner)
         rq, rq_se = ratio_se(d["Q"], d["Q_se"], q, q_se)
         rn, rn_se = ratio_se(d["N"], d["N_se"], n, n_se)
         rows.append({"ustar": float(u), "Q_alg1": q, "Q_alg1_se": q_se, "N_alg1": n, "N_alg1_se": n_se,
-                     "ustar_surface_alg1": _mean_se([r["ustar_surface"] for r in a])[0],
+                     "ustar_surface_alg1": mean_se([r["ustar_surface"] for r in a])[0],
                      "steady_alg1": int(all(r["steady_state"] == 1 for r in a)),
                      "wall_alg1": float(sum(r["wall_time"] for r in a)),
                      "Q_des": d["Q"], "Q_des_se": d["Q_se"], "N_des": d["N"], "N_des_se": d["N_se"],

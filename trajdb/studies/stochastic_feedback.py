@@ -100,7 +100,6 @@ Algorithm 1 here (medians of two), and the family costs 3.6-8.2 Algorithm 1 runs
 from __future__ import annotations
 
 import json
-import math
 import time
 from pathlib import Path
 
@@ -131,23 +130,13 @@ def turbulent_family(cfg, ustar: float, level, tau_p, root, *, realisations: int
     return lookup, reused, time.perf_counter() - t
 
 
-def _mean_se(v):
-    v = np.asarray(v, float)
-    return float(v.mean()), (float(v.std(ddof=1) / math.sqrt(v.size)) if v.size > 1 else float("nan"))
-
-
-def _ratio(a, sa, b, sb):
-    r = a / b
-    return r, abs(r) * math.sqrt((sa / a) ** 2 + (sb / b) ** 2) if a and b else float("nan")
-
-
 def compare_turbulent(config, ustars, family_root, *, seeds: int = 3, seed: int = 0, realisations: int = 100,
                       overrides=None, workers: int = 1, axes=None, center_axes=None, progress=print) -> list[dict]:
     """One row per u* (module docstring): Q and mean N of both paths over ``seeds`` seeds, ratios +- SE, walls
     (``axes``, ``center_axes``: the family's, :func:`turbulent_family`)."""
     from trajdb.setup import load_saltation_config
     from trajdb.simulate.des_feedback import simulate_des_feedback
-    from trajdb.studies.flux import ustar_sweep
+    from trajdb.studies.flux import mean_se, ratio_se, ustar_sweep
     from trajdb.studies.turbulent_family import turbulent_des_setup
 
     cfg = load_saltation_config(config, overrides)
@@ -174,9 +163,9 @@ def compare_turbulent(config, ustars, family_root, *, seeds: int = 3, seed: int 
                "steady_des": [int(r.attrs["steady_state"]) for r in runs],
                "steady_alg1": [int(s.steady_state.values[0]) for s in sweeps], "engine": runs[0].attrs["des_feedback_engine"]}
         for k in ("Q", "N"):
-            a, sa = _mean_se(row[f"{k}_des"])
-            b, sb = _mean_se(row[f"{k}_alg1"])
-            row[f"{k}_ratio"], row[f"{k}_ratio_se"] = _ratio(a, sa, b, sb)
+            a, sa = mean_se(row[f"{k}_des"])
+            b, sb = mean_se(row[f"{k}_alg1"])
+            row[f"{k}_ratio"], row[f"{k}_ratio_se"] = ratio_se(a, sa, b, sb)
         rows.append(row)
         if progress:
             progress(f"u* = {u:g}: Q ratio {row['Q_ratio']:.3f} +- {row['Q_ratio_se']:.3f}, N ratio "
