@@ -30,7 +30,7 @@ LAYERS: list[tuple[str, ...]] = [
      "trajdb.fluxlaws", "trajdb.measurements", "trajdb.instruments", "trajdb.scaling"),
     # 2: compiled kernels and wind profiles
     ("trajdb.integrators", "trajdb.wind", "trajdb.turbulence", "trajdb.lookup_layout", "trajdb.lookup_ir", "trajdb.lookup_vmath",
-     "trajdb.lookup_cells", "trajdb.lookup_kernels"),
+     "trajdb.lookup_cells", "trajdb.lookup_kernels", "trajdb.stochastic_kernels"),
     # 3: trajectories, grids and impact models
     ("trajdb.trajectory", "trajdb.flight_path", "trajdb.reference", "trajdb.grid", "trajdb.impact",
      "trajdb.entrainment"),

@@ -122,7 +122,7 @@ def test_setup_refuses_wrong_combinations(tiny, tmp_path):
 
 @pytest.mark.slow
 def test_des_with_feedback_and_turbulence_runs_and_repeats(tiny):
-    """The DES with feedback takes the stochastic family (the Python slab loop): same seed, same run."""
+    """The DES with feedback takes the stochastic family (the compiled slab loop): same seed, same run."""
     from tests.feedback_helpers import des_feedback_setup
     from trajdb.simulate.des_feedback import simulate_des_feedback
 
@@ -132,7 +132,7 @@ def test_des_with_feedback_and_turbulence_runs_and_repeats(tiny):
                                                             "entrainment.e1": [1e-9, 5e-9]})
     a = simulate_des_feedback(setup, lookup, np.random.default_rng(11))
     b = simulate_des_feedback(setup, StochasticFamilyLookup(folder), np.random.default_rng(11))
-    assert a.attrs["des_feedback_engine"] == "reference"
+    assert a.attrs["des_feedback_engine"] == "compiled"
     assert a.attrs["n_impacts"] > 0
     assert np.array_equal(a.N.values, b.N.values, equal_nan=True) and a.attrs["Q"] == b.attrs["Q"]
     c = simulate_des_feedback(setup, lookup, np.random.default_rng(12))
@@ -191,7 +191,7 @@ def test_des_with_feedback_and_turbulence_against_algorithm1_at_one_ustar(tmp_pa
 
     row = compare_turbulent("pipelines/calibrated/creyssels242.toml", [0.41234], tmp_path, seeds=1,
                             realisations=50, overrides={"box.lx": 0.025, "box.ly": 0.025}, progress=None)[0]
-    assert row["engine"] == "reference"
+    assert row["engine"] == "compiled"
     assert abs(row["Q_ratio"] - 1) <= 0.10, row
     assert abs(row["N_ratio"] - 1) <= 0.10, row
 
@@ -225,7 +225,7 @@ def test_shape_iteration_runs_on_a_stochastic_family(tmp_path, monkeypatch):
     folder, ds, hist = self_consistent_family("pipelines/calibrated/creyssels242.toml", 0.41234, tmp_path,
                                               overrides=over, max_iter=2, max_coarse=0, state_step=0.2)
     assert folder.name.endswith("_turbulent") and len(hist) >= 1
-    assert ds.attrs["des_feedback_engine"] == "reference" and ds.attrs["Q"] > 0
+    assert ds.attrs["des_feedback_engine"] == "compiled" and ds.attrs["Q"] > 0
 
 
 def test_grazing_and_slow_nodes_fly_with_the_fine_rule_and_land():

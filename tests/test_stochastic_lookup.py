@@ -50,7 +50,7 @@ def channels(res, e1):
 def test_quantile_interpolation_is_exact_between_two_normal_nodes():
     """At weight w the interpolated quantile function of two normals is the normal of mean (1-w) m0 + w m1 and
     standard deviation (1-w) s0 + w s1: drawn at levels that are stored levels, to rounding."""
-    from trajdb.stochastic_lookup import draw_kernel
+    from trajdb.stochastic_kernels import draw_kernel
 
     m = 64
     ranks = np.repeat(np.arange(m)[None, :, None], 7, axis=2).repeat(2, axis=0)  # comonotone: rank j everywhere

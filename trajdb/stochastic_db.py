@@ -36,6 +36,7 @@ from typing import Any
 import numpy as np
 
 from trajdb.database import BuildPlan, run_blocks
+from trajdb.stochastic_kernels import CHANNELS, OUTPUTS, from_scaled, to_scaled, vacuum_scales
 from trajdb.database_files import _build_lock, _DatabaseFile
 from trajdb.grid import AXES, GridSpec, grid_physics
 from trajdb.integrators.newmark import TimeStepRule
@@ -52,9 +53,6 @@ __all__ = ["STOCHASTIC_LAYOUT", "CHANNELS", "OUTPUTS", "StochasticSettings", "lo
            "open_stochastic_database", "is_stochastic_grid", "is_stochastic_database", "MAX_REALISATIONS"]
 
 STOCHASTIC_LAYOUT = "trajdb-stochastic-database-1"
-#: The seven channels (scaled outputs) and the output each one carries.
-CHANNELS = ("log_gain", "theta0", "phi0", "t_over_tvac", "x_over_lvac", "y_over_lvac", "zmax_over_hvac")
-OUTPUTS = ("e0", "theta0", "phi0", "t_impact", "x_impact", "y_impact", "z_max")
 _VARIABLES = ("quantile", "rank", "n_landed", "status")
 #: A node at phi1 = 0 flies at this phi1 [degree]: at phi1 = 0 exactly y_impact and phi0 are 0 in every
 #: realisation (the Langevin model has no crosswind fluctuation), so their ranks would carry no copula; at
@@ -166,29 +164,6 @@ def check_center(spec: GridSpec, center: GridSpec) -> None:
 # --------------------------------------------------------------------------
 # Scaled variables, node statistics
 # --------------------------------------------------------------------------
-
-def vacuum_scales(e1, theta1, d, physics: Physics):
-    """(T [s], L [m], H [m]): time, horizontal range and apex of the drag-free flight of the ejection."""
-    v = np.sqrt(2.0 * np.asarray(e1, float) / particle_mass(np.asarray(d, float), physics))
-    th = np.deg2rad(theta1)
-    tvac = 2.0 * v * np.cos(th) / physics.g
-    return tvac, v * np.sin(th) * tvac, (v * np.cos(th)) ** 2 / (2.0 * physics.g)
-
-
-def to_scaled(out: dict, e1, theta1, d, physics: Physics) -> np.ndarray:
-    """The channels (:data:`CHANNELS`, first axis) of the outputs ``out`` of ejections (e1, theta1, d)."""
-    tvac, lvac, hvac = vacuum_scales(e1, theta1, d, physics)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return np.stack([np.log(out["e0"] / e1), out["theta0"], out["phi0"], out["t_impact"] / tvac,
-                         out["x_impact"] / lvac, out["y_impact"] / lvac, out["z_max"] / hvac])
-
-
-def from_scaled(ch: np.ndarray, e1, theta1, d, physics: Physics) -> dict[str, np.ndarray]:
-    """The outputs of channels ``ch`` (:data:`CHANNELS` on the first axis): the inverse of :func:`to_scaled`."""
-    tvac, lvac, hvac = vacuum_scales(e1, theta1, d, physics)
-    return {"e0": np.exp(ch[0]) * e1, "theta0": ch[1], "phi0": ch[2], "t_impact": ch[3] * tvac,
-            "x_impact": ch[4] * lvac, "y_impact": ch[5] * lvac, "z_max": ch[6] * hvac}
-
 
 def node_statistics(ch: np.ndarray, levels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Quantiles (C, Q) at ``levels`` and the ranks (M, C; 0 .. M-1, ties in realisation order) of the

@@ -307,6 +307,23 @@ class StochasticFamilyLookup(FamilyStates):
     def impact(self, e1, theta1, phi1, d, ustar, z0, rng=None):
         return super().impact(e1, theta1, phi1, d, ustar, z0, rng=rng)
 
+    def kernel_grid(self, ustar):
+        """The center's packed grid as :meth:`trajdb.family.FamilyLookup.kernel_grid` gives a family's (the
+        compiled DES with feedback composes the draws with it, :meth:`stochastic_kernel_tables`); None
+        without a center or where the center's table is not one packed grid."""
+        self._check_flow(ustar)
+        c = self._lookup.center
+        if c is None or getattr(c, "_parts", None) is not None:
+            return None
+        return (c._phi_mirror, c._ip, c._fp, c._axis, c._bins, c._table, c._act, math.inf,
+                float(self.family.states[0]), float(self.family.states[-1]))
+
+    def stochastic_kernel_tables(self):
+        """(the stochastic table as :func:`trajdb.stochastic_kernels.draw_at_state` takes it, the largest theta1
+        [degree] a launch is flown at: the grid's edge with ``theta_ceiling``, else 90)."""
+        top = float(self._lookup.axes["theta1"][-1]) if self.theta_ceiling else 90.0
+        return self._lookup.kernel_tables(), top
+
     def ranges(self) -> dict[str, tuple[float, float]]:
         r = self._lookup.ranges()
         if self.theta_ceiling:

@@ -33,100 +33,21 @@ from pathlib import Path
 
 import numpy as np
 import xarray as xr
-from numba import prange
 
-from trajdb._jit import jit, jit_parallel
+from trajdb import stochastic_kernels as SK
 from trajdb.checks import check_rng
 from trajdb.grid import AXES
-from trajdb.physics import Physics
+from trajdb.physics import Physics, particle_mass
 from trajdb.surrogate import TrajectoryLookup
-from trajdb.stochastic_db import (CHANNELS, OUTPUTS, StochasticSettings, from_scaled, open_center,
-                                  open_stochastic_database, to_scaled)
+from trajdb.stochastic_db import CHANNELS, OUTPUTS, StochasticSettings, open_center, open_stochastic_database, to_scaled
 from trajdb.trajectory import STATUS_ATTRS, VARIABLE_ATTRS, check_inputs, result_dims
 
-__all__ = ["StochasticLookup", "draw_kernel"]
+__all__ = ["StochasticLookup"]
 
-_LOG_AXES = (True, False, False, True, False, True)
+_LOG_AXES = SK.LOG_AXES
 _EXACT_RTOL = 1e-9
-STATUS_OUTSIDE = 3
-
-
-@jit
-def _corner(c, idx, wt, lengths, strides):
-    """Weight and flat node index of corner ``c`` (bit k: upper node on axis k) of a query's cell."""
-    w = 1.0
-    node = 0
-    for k in range(6):
-        hi = (c >> k) & 1
-        if lengths[k] == 1 and hi:
-            return 0.0, 0
-        w *= wt[k] if hi else 1.0 - wt[k]
-        node += (idx[k] + hi) * strides[k]
-    return w, node
-
-
-def _draw(q, ax_vals, ax_off, lengths, strides, qtab, ranks, node_bad, cnode, cq, v, out, status):
-    """Channels ``out`` (n, C) and ``status`` (n,) of the queries ``q`` (6, n; transformed inputs, inside the
-    grid) for the uniforms ``v`` (n, 2 + C): steps 2-4 of the module docstring.  ``cnode`` (nodes, C) and
-    ``cq`` (n, C): the center's channels at the nodes and at the queries (zeros: no center)."""
-    n, nc = cq.shape
-    nq = qtab.shape[2]
-    m = ranks.shape[1]
-    for r in prange(n):
-        idx = np.zeros(6, np.int64)
-        wt = np.zeros(6)
-        for k in range(6):
-            L = lengths[k]
-            if L == 1:
-                continue
-            a = ax_vals[ax_off[k]:ax_off[k] + L]
-            i = min(max(np.searchsorted(a, q[k, r], side="right") - 1, 0), L - 2)
-            idx[k] = i
-            wt[k] = min(max((q[k, r] - a[i]) / (a[i + 1] - a[i]), 0.0), 1.0)
-        bad = False
-        cum = 0.0
-        sel = -1
-        for c in range(64):
-            w, node = _corner(c, idx, wt, lengths, strides)
-            if w == 0.0:
-                continue
-            if node_bad[node]:
-                bad = True
-                break
-            cum += w
-            if sel < 0 and v[r, 0] < cum:
-                sel = node
-            last = node
-        if bad:
-            status[r] = 1
-            for i in range(nc):
-                out[r, i] = np.nan
-            continue
-        if sel < 0:  # v0 above the rounded sum of the weights
-            sel = last
-        j = min(int(v[r, 1] * m), m - 1)
-        pos = np.empty(nc, np.int64)
-        frac = np.empty(nc)
-        for i in range(nc):
-            s = (ranks[sel, j, i] + v[r, 2 + i]) / m * (nq - 1)
-            jj = min(int(s), nq - 2)
-            pos[i] = jj
-            frac[i] = s - jj
-            out[r, i] = cq[r, i]
-        for c in range(64):
-            w, node = _corner(c, idx, wt, lengths, strides)
-            if w == 0.0:
-                continue
-            for i in range(nc):
-                jj = pos[i]
-                out[r, i] += w * ((1.0 - frac[i]) * qtab[node, i, jj] + frac[i] * qtab[node, i, jj + 1]
-                                  - cnode[node, i])
-        status[r] = 0
-
-
-draw_kernel = jit_parallel(_draw)
-#: the same kernel on one thread: a small batch (the DES's slabs) costs less than waking the threads
-draw_kernel_serial = jit(_draw)
+STATUS_OUTSIDE = SK.STATUS_OUTSIDE
+#: below this many queries a batch is drawn on one thread (the same numbers)
 SERIAL_BELOW = 512
 
 
@@ -210,45 +131,58 @@ class StochasticLookup:
             r["phi1"] = (-r["phi1"][1], r["phi1"][1])
         return r
 
-    def impact_arrays(self, e1, theta1, phi1, d, ustar, z0, fields=None, rng=None) -> dict[str, np.ndarray]:
-        """One random impact per query (1-D arrays), as a dict of arrays (every output, whatever ``fields``)."""
-        rng = rng if rng is not None else self.rng
-        check_rng(rng)
-        cols = [np.ascontiguousarray(np.broadcast_to(np.asarray(a, float), np.shape(e1))).ravel()
-                for a in (e1, theta1, phi1, d, ustar, z0)]
-        n = cols[0].size
-        v = rng.random((n, 2 + len(CHANNELS)))  # the draw order: one block per query, in query order
-        ph = (cols[2] + 180.0) % 360.0 - 180.0
-        mirror = (ph < 0.0) if self._phi_mirror else np.zeros(n, bool)
-        q6 = [cols[0], cols[1], np.where(mirror, -ph, ph), cols[3], cols[4], cols[5]]
-        inside = np.ones(n, bool)
+    def _bounds(self):
+        """(lo, hi, tol): each axis's first and last node and the tolerance of the inside test."""
+        lo = np.array([self.axes[ax][0] for ax in AXES])
+        hi = np.array([self.axes[ax][-1] for ax in AXES])
+        tol = np.array([_EXACT_RTOL * abs(a[0]) if len(a) == 1 else 1e-12 * (a[-1] - a[0])
+                        for a in (self.axes[ax] for ax in AXES)])
+        return lo, hi, tol
+
+    def kernel_tables(self):
+        """The stochastic table as :func:`trajdb.stochastic_kernels.draw_at_state` takes it (``sto``)."""
+        return (self._ax_vals, self._ax_off, self._lengths, self._strides, *self._bounds(), self._phi_mirror,
+                self._qtab, self._ranks, self._bad, self._cnode)
+
+    def _raise_outside(self, cols, q6) -> None:
+        lo, hi, tol = self._bounds()
         for k, ax in enumerate(AXES):
-            a = self.axes[ax]
-            tol = _EXACT_RTOL * abs(a[0]) if len(a) == 1 else 1e-12 * (a[-1] - a[0])
-            ok = (q6[k] >= a[0] - tol) & (q6[k] <= a[-1] + tol)
-            if not ok.all() and self.outside == "raise":
-                lo, hi = self.ranges()[ax]
-                what = f"= {lo!r}" if lo == hi else f"range [{lo!r}, {hi!r}]"
+            ok = (q6[k] >= lo[k] - tol[k]) & (q6[k] <= hi[k] + tol[k])
+            if not ok.all():
+                a, b = self.ranges()[ax]
+                what = f"= {a!r}" if a == b else f"range [{a!r}, {b!r}]"
                 raise ValueError(f"{ax} = {float(cols[k][~ok][0])!r} {VARIABLE_ATTRS[ax]['units']} is outside the "
                                  f"stochastic database grid ({ax} {what})")
-            inside &= ok
-        q = np.stack([np.log(np.where(inside, v, a[0])) if lg else np.where(inside, v, a[0])
-                      for v, lg, a in zip(q6, _LOG_AXES, (self.axes[ax] for ax in AXES))])
+
+    def impact_arrays(self, e1, theta1, phi1, d, ustar, z0, fields=None, rng=None) -> dict[str, np.ndarray]:
+        """One random impact per query (1-D arrays), as a dict of arrays (every output, whatever ``fields``):
+        the kernels of :mod:`trajdb.stochastic_kernels`, the center's channels from its own lookup."""
+        rng = rng if rng is not None else self.rng
+        check_rng(rng)
+        cols = np.stack([np.ascontiguousarray(np.broadcast_to(np.asarray(a, float), np.shape(e1))).ravel()
+                         for a in (e1, theta1, phi1, d, ustar, z0)])
+        n = cols.shape[1]
+        v = rng.random((n, SK.N_UNIFORMS))  # the draw order: one block per query, in query order
+        q = np.empty((6, n))
+        inside, mirror = np.empty(n, bool), np.empty(n, bool)
+        SK.prepare_queries(cols, *self._bounds(), self._phi_mirror, q, inside, mirror)
+        if not inside.all() and self.outside == "raise":
+            self._raise_outside(cols, [cols[0], cols[1], np.abs((cols[2] + 180.0) % 360.0 - 180.0)
+                                       if self._phi_mirror else (cols[2] + 180.0) % 360.0 - 180.0, *cols[3:]])
         ch = np.empty((n, len(CHANNELS)))
         status = np.empty(n, np.int8)
         cq = np.zeros((n, len(CHANNELS)))
         if self.center is not None and inside.any():
-            cq[inside] = self._center_channels(*(c[inside] for c in (cols[0], cols[1])), q6[2][inside],
+            # q[2]: phi1 wrapped and mirrored (not a log axis)
+            cq[inside] = self._center_channels(cols[0][inside], cols[1][inside], q[2][inside],
                                                *(c[inside] for c in cols[3:])).T
-        kernel = draw_kernel if n >= SERIAL_BELOW else draw_kernel_serial  # the same numbers
-        kernel(np.ascontiguousarray(q), self._ax_vals, self._ax_off, self._lengths, self._strides, self._qtab,
-               self._ranks, self._bad, self._cnode, cq, v, ch, status)
-        status[(status == 0) & ~np.isfinite(ch).all(axis=1)] = 1  # the center did not land there
-        status[~inside] = STATUS_OUTSIDE
-        ch[~inside] = np.nan
-        ch[mirror, 2] *= -1.0
-        ch[mirror, 5] *= -1.0
-        res = from_scaled(ch.T, cols[0], cols[1], cols[3], self.physics)
+        kernel = SK.draw_kernel if n >= SERIAL_BELOW else SK.draw_kernel_serial  # the same numbers
+        kernel(q, self._ax_vals, self._ax_off, self._lengths, self._strides, self._qtab, self._ranks, self._bad,
+               self._cnode, cq, v, ch, status)
+        out = np.empty((len(OUTPUTS), n))
+        SK.finish_rows(ch, status, inside, mirror, cols[0], cols[1], particle_mass(cols[3], self.physics),
+                       self.physics.g, out)
+        res = dict(zip(OUTPUTS, out))
         res["status"] = status
         return res
 

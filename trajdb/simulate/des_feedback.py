@@ -25,14 +25,12 @@ within the slab are handled in further passes), and the wind state moves
 between slabs.  N(t) is exact at the slab ends; the state lags the stress by
 at most one slab, far below the relaxation time.
 
-Compiled: for the Kok & Renno splash on a bed of one diameter and a wind family's lookup
-(``engine="compiled"``, the default where it applies) the whole slab loop runs in numba
-(:mod:`trajdb.simulate.des_feedback_kernels`, composing the splash's, the lookup's and the feedback rules'
-own kernels), with the same batches and draws as this module's Python loop (``engine="reference"``, kept as
-its reference and for other models): the same seed gives the same run to the bit.  At the benchmark's
-case (quartz 242 um, u* = 0.5 m/s, 6 s simulated, 2.8e5 impacts; ``benchmarks/bench_saltation.py``) the
-compiled loop is ~9x faster than the Python loop and ~43x faster than Algorithm 1 with feedback in the
-same run (medians of 3 runs interleaved on a shared 2-core machine: 0.14 s, 1.25 s, 6.15 s; 2e6 impacts/s).
+Compiled: for the Kok & Renno splash on a bed of one diameter and a wind family's lookup, deterministic
+(:class:`~trajdb.family.FamilyLookup`) or stochastic (:class:`~trajdb.stochastic_family.StochasticFamilyLookup`,
+its draws by :mod:`trajdb.stochastic_kernels` from the run's Generator), the whole slab loop runs in numba
+(``engine="compiled"``, the default where it applies; :mod:`trajdb.simulate.des_feedback_kernels`), with the
+same batches and draws as this module's Python loop (``engine="reference"``): the same run to the bit.
+Measured: ``benchmarks/results.md`` (against Algorithm 1 with feedback, with and without turbulence).
 """
 
 from __future__ import annotations
@@ -60,8 +58,7 @@ logger = logging.getLogger(__name__)
 ENGINES = ("auto", "compiled", "reference")
 #: the outputs of the trajectory model a launch uses, in the order of the compiled engine's ``which``
 _FLIGHT_FIELDS = ("e0", "theta0", "phi0", "t_impact", "x_impact")
-#: first room for grains in flight (it grows as needed)
-_AIR_ROOM = 4096
+_AIR_ROOM = 4096  # first room for grains in flight (it grows as needed)
 
 #: Summary numbers of a run (global attributes) that runs over seeds average: units, long name.
 SUMMARY_UNITS = {"Q": ("kg m-1 s-1", "total horizontal mass flux Q over the sampling window"),
@@ -72,8 +69,7 @@ SUMMARY_UNITS = {"Q": ("kg m-1 s-1", "total horizontal mass flux Q over the samp
 
 
 def _horizontal_speed(e, theta, phi, m):
-    """Velocity along the wind [m s-1] of grains of energy e [J], angles theta (from the vertical), phi [degree],
-    mass m [kg] (:func:`trajdb.simulate.des_feedback_kernels.horizontal_speeds`)."""
+    """Velocity along the wind [m s-1] (:func:`trajdb.simulate.des_feedback_kernels.horizontal_speeds`)."""
     c = np.ascontiguousarray
     return FK.horizontal_speeds(c(e, float), c(theta, float), c(phi, float), c(m, float))
 
@@ -115,10 +111,9 @@ class FeedbackEventLoop:
     rng : numpy.random.Generator
         The only source of randomness.
     engine : {"auto", "compiled", "reference"}
-        "compiled": the numba slab loop (:mod:`trajdb.simulate.des_feedback_kernels`), for the Kok & Renno
-        splash on a bed of one diameter (lifted grains of that diameter) and a model with ``kernel_grid``
-        (:class:`~trajdb.family.FamilyLookup`); "reference": this class's Python loop; "auto": compiled
-        where it applies.  Both give the same run to the bit.
+        "compiled": the numba slab loop (module docstring), for the Kok & Renno splash on a bed of one
+        diameter (lifted grains of that diameter) and a model with ``kernel_grid`` (a family's lookup);
+        "reference": this class's Python loop; "auto": compiled where it applies.  The same run to the bit.
     record_launches : bool
         Keep the (e1, theta1, phi1, d) of every grain flown from a launch in the sampling window, in launch
         order (:meth:`launches`); both engines keep the same.
@@ -169,7 +164,7 @@ class FeedbackEventLoop:
         self.kernel = self._kernel_setup() if engine != "reference" else None
         if engine == "compiled" and self.kernel is None:
             raise ValueError("engine = 'compiled' needs the kok_renno_2009 splash on a bed of one diameter (lifted "
-                             "grains of that diameter) and a trajectory model with kernel_grid (a FamilyLookup)")
+                             "grains of that diameter) and a trajectory model with kernel_grid (a family's lookup)")
         self.engine = "compiled" if self.kernel is not None else "reference"
 
     def _kernel_setup(self):
@@ -187,29 +182,32 @@ class FeedbackEventLoop:
                 or beds[0].d != beds[1].d:
             return None
         from trajdb.lookup_args import _field_rows
+        from trajdb.stochastic_kernels import OUTPUTS
 
         mirror, ip, fp, axis, bins, table, act, fixed_min, s_lo, s_hi = grid
-        rows, names = _field_rows(_FLIGHT_FIELDS)
-        which = np.array([names.index(k) for k in _FLIGHT_FIELDS], np.int64)
+        sto = getattr(self.model, "stochastic_kernel_tables", None)  # a stochastic family: the grid is its center
+        rows, names = _field_rows(None if sto else _FLIGHT_FIELDS)
+        which = np.array([names.index(k) for k in (OUTPUTS if sto else _FLIGHT_FIELDS)], np.int64)
         d = float(beds[0].d)
         ej = self.ent.ejection
         pf = np.zeros(FK.N_P)
         pf[[FK.P_F0, FK.P_NINF, FK.P_E1LO, FK.P_E1HI, FK.P_THLO, FK.P_THHI, FK.P_PHLO, FK.P_PHHI]] = (
             self.ent.f0, self.ent.n_inf, *ej.e1, *ej.theta, *ej.phi)
-        pf[FK.P_D] = d
-        pf[FK.P_M] = float(particle_mass(np.array([d]), self.phys)[0])
-        pf[FK.P_M0] = float(particle_mass(np.array([d]), self.phys)[0])
+        pf[FK.P_D], pf[FK.P_G] = d, self.phys.g
+        pf[FK.P_M] = pf[FK.P_M0] = float(particle_mass(np.array([d]), self.phys)[0])
         pf[FK.P_E1FLOOR], pf[FK.P_THFLOOR], pf[FK.P_Z0], pf[FK.P_FIXEDMIN] = (self.e1_floor, self.theta_floor,
                                                                               flow.z0, fixed_min)
         pf[FK.P_DT], pf[FK.P_TTRANS], pf[FK.P_TAU], pf[FK.P_RHO] = self.dt, p.t_transient, self.tau, self.rho
         pf[FK.P_UFT], pf[FK.P_AREA], pf[FK.P_W] = self.u_ft, self.stress.area, relax_weight(self.dt, fb.relax_time)
         pf[FK.P_SLO], pf[FK.P_SHI], pf[FK.P_MAXP], pf[FK.P_MAXE] = s_lo, s_hi, p.max_particles, p.max_events
+        tables, pf[FK.P_THTOP] = sto() if sto else (FK.no_stochastic_tables(), 90.0)
+        pf[FK.P_STOCH] = 1.0 if sto else 0.0
         si = np.zeros(FK.N_I, np.int64)
         si[FK.I_NFREE], si[FK.I_REC] = _AIR_ROOM, int(self.record)
         air, ln, bk = FK.new_store(_AIR_ROOM, self.n_slabs)
         return {"pf": pf, "pack": pack, "si": si, "sf": np.zeros(FK.N_F), "air": air, "ln": ln, "bk": bk,
                 "rec": np.full((3, self.n_slabs), np.nan), "lrec": np.empty((4, _AIR_ROOM if self.record else 0)),
-                "grid": (mirror, ip, fp, axis, bins, table, rows, which, act)}
+                "grid": (mirror, ip, fp, axis, bins, table, rows, which, act), "sto": tables}
 
     # -- events --------------------------------------------------------------
     def launch(self, t0, e1, th1, ph1, d) -> None:
@@ -335,12 +333,12 @@ class FeedbackEventLoop:
         if p.n0:
             g = self.ent.entrain(self.rng, p.n0)
             pend = FK.launch_grains(si, sf, kr["air"], kr["ln"], kr["bk"], np.zeros(p.n0), g.e1, g.theta1, g.phi1,
-                                    g.d, pf, st.flux, *kr["grid"], kr["lrec"])
+                                    g.d, pf, st.flux, *kr["grid"], kr["lrec"], self.rng, kr["sto"])
             if pend.shape[1]:
                 self._fly(pend)
         while True:
             code, pend = FK.run_slabs(si, sf, kr["air"], kr["ln"], kr["bk"], kr["rec"], self.n_slabs, pf, kr["pack"],
-                                      self.rng, st.flux, st.tau_p, st.window_sum, *kr["grid"], kr["lrec"])
+                                      self.rng, st.flux, st.tau_p, st.window_sum, *kr["grid"], kr["lrec"], kr["sto"])
             if code == FK.SLABS_DONE:
                 self._drain()
                 break
@@ -356,6 +354,8 @@ class FeedbackEventLoop:
             int(si[k]) for k in (FK.I_NIMP, FK.I_NFLUID, FK.I_SETTLED, FK.I_NOIMPACT))
         self.win_q, self.t_fluid, self.u_s = float(sf[FK.F_WINQ]), float(sf[FK.F_TFLUID]), float(sf[FK.F_US])
         self.model.set_wind_state(self.u_s)
+        if hasattr(self.model, "n_flattened"):
+            self.model.n_flattened += int(si[FK.I_NFLAT])
         if int(si[FK.I_STOP]) != FK.STOP_T_FINAL:
             self.stop_reason = "particle_cap" if int(si[FK.I_STOP]) == FK.STOP_PARTICLE_CAP else "event_cap"
             self.t_end = float(sf[FK.F_TEND])

@@ -11,7 +11,9 @@ same schedule, the same batches and the same random draws in the same order as i
 * then the impacts before t1 in passes: the grains in flight that land before t1, in the order they were
   launched, go through the splash in one call (:func:`trajdb.impact.kokrenno.impact_dirac_arrays`, the
   model's own kernel), their grains through the lookup in one call (:func:`trajdb.lookup_kernels.lookup`,
-  the lookup's own kernel, at the family's current state), until no grain lands before t1;
+  the lookup's own kernel, at the family's current state; on a stochastic family
+  :func:`trajdb.stochastic_kernels.draw_at_state`, the stochastic lookup's own steps, drawing from the run's
+  Generator as :class:`~trajdb.stochastic_family.StochasticFamilyLookup` does), until no grain lands before t1;
 * at the slab end the stress rules of :mod:`trajdb.simulate.feedback` (:func:`fold_interval`), the
   surface friction velocity (:func:`trajdb.wind.air_ustar`) and the family's state
   (:func:`trajdb.family.clamp_state`), then the caps.
@@ -44,6 +46,7 @@ from trajdb.family import clamp_state
 from trajdb.impact.kokrenno import impact_dirac_arrays
 from trajdb.lookup_kernels import lookup
 from trajdb.simulate.feedback import fold_interval
+from trajdb.stochastic_kernels import draw_at_state
 from trajdb.wind import air_ustar
 
 __all__ = ["run_slabs", "launch_grains", "records_launch", "append_flights", "pop_slab", "slab_of", "new_store",
@@ -53,8 +56,8 @@ SLABS_DONE = 0
 NEED_FLIGHTS = 1
 
 # si: integer state
-I_NAIR, I_NIMP, I_NFLUID, I_SETTLED, I_PHASE, I_SLAB, I_STOP, I_NFREE, I_REC, I_NREC, I_NOIMPACT = range(11)
-N_I = 11
+I_NAIR, I_NIMP, I_NFLUID, I_SETTLED, I_PHASE, I_SLAB, I_STOP, I_NFREE, I_REC, I_NREC, I_NOIMPACT, I_NFLAT = range(12)
+N_I = 12
 # sf: float state
 F_TFLUID, F_WINQ, F_FPEND, F_US, F_STATE, F_WTIME, F_TEND = range(7)
 N_F = 7
@@ -63,8 +66,9 @@ A_T, A_E0, A_TH0, A_PH0, A_D, A_MX, A_PIMP = range(7)
 N_A = 7
 # pf: constants of a run
 (P_F0, P_NINF, P_E1LO, P_E1HI, P_THLO, P_THHI, P_PHLO, P_PHHI, P_D, P_M, P_M0, P_E1FLOOR, P_THFLOOR, P_Z0,
- P_FIXEDMIN, P_DT, P_TTRANS, P_TAU, P_RHO, P_UFT, P_AREA, P_W, P_SLO, P_SHI, P_MAXP, P_MAXE) = range(26)
-N_P = 26
+ P_FIXEDMIN, P_DT, P_TTRANS, P_TAU, P_RHO, P_UFT, P_AREA, P_W, P_SLO, P_SHI, P_MAXP, P_MAXE, P_STOCH, P_THTOP,
+ P_G) = range(29)
+N_P = 29
 # phases within a slab
 PH_FLUID, PH_FLUID_PENDING, PH_IMPACTS, PH_IMPACTS_PENDING = range(4)
 # stop reasons
@@ -161,6 +165,13 @@ def horizontal_speeds(e, theta, phi, m):
 # --------------------------------------------------------------------------
 # ln (2 x capacity): the next slot of a slot's list; the free slots (a stack of si[I_NFREE])
 # bk (3 x slabs + 1): head, tail, count of the list of each slab (the last: beyond t_final)
+
+def no_stochastic_tables():
+    """The ``sto`` argument of the kernels on a deterministic family (typed as a stochastic table, unused)."""
+    return (np.zeros(1), np.zeros(6, np.int64), np.ones(6, np.int64), np.zeros(6, np.int64), np.zeros(6),
+            np.zeros(6), np.zeros(6), False, np.zeros((1, 7, 2)), np.zeros((1, 1, 7), np.int16), np.zeros(1, np.bool_),
+            np.zeros((1, 7)))
+
 
 def new_store(capacity, n_slabs):
     """(air, ln, bk) of an empty store; ``si[I_NFREE]`` must be set to ``capacity``."""
@@ -271,12 +282,27 @@ def records_launch(si, pf):
 
 
 @jit
+def _record(si, lrec, q, k, rec):
+    """The launch's rows e1, theta1, phi1, d into ``lrec`` where it is recorded."""
+    if rec:
+        r0 = si[I_NREC]
+        for i in range(k):
+            for r in range(4):
+                lrec[r, r0 + i] = q[r + 1, i]
+        si[I_NREC] = r0 + k
+
+
+@jit
 def launch_grains(si, sf, air, ln, bk, t0, e1, th1, ph1, d, pf, flux, mirror, ip, fp, axis, bins, table, rows,
-                  which, act, lrec):
+                  which, act, lrec, rng, sto):
     """New grains leave the bed (as ``FeedbackEventLoop.launch``): their momentum leaves the count, those
     below the model's energy range settle, the others are flown by the lookup (and recorded in ``lrec``,
     :func:`records_launch`); returns the rows (t0, e1, theta1, phi1, d) of a launch left to Python, or an
-    empty array."""
+    empty array.  On a stochastic family (``pf[P_STOCH]``) the lookup is
+    :func:`trajdb.stochastic_kernels.draw_at_state` (the stochastic table ``sto``, its center the grid
+    arguments, ``which`` the rows of its outputs) drawing from ``rng``, a launch flatter than ``pf[P_THTOP]``
+    flown at that edge (counted in ``si[I_NFLAT]``), as :class:`trajdb.stochastic_family.StochasticFamilyLookup`
+    flies it."""
     n = e1.size
     m = pf[P_M]
     mv = np.empty(n)
@@ -302,6 +328,20 @@ def launch_grains(si, sf, air, ln, bk, t0, e1, th1, ph1, d, pf, flux, mirror, ip
     rec = records_launch(si, pf)
     if k >= pf[P_FIXEDMIN] or si[I_NFREE] < k or (rec and si[I_NREC] + k > lrec.shape[1]):
         return q[:, :k].copy()
+    if pf[P_STOCH] > 0.0:
+        top = pf[P_THTOP]
+        thq = q[2, :k].copy()
+        for i in range(k):
+            if thq[i] > top:
+                thq[i] = top
+                si[I_NFLAT] += 1
+        res = np.empty((7, k))
+        status = np.empty(k, np.int8)
+        draw_at_state(rng, q[1, :k].copy(), thq, q[3, :k].copy(), pf[P_D], sf[F_STATE], pf[P_Z0], m, pf[P_G], sto,
+                      (True, mirror, ip, fp, axis, bins, table, rows, which, act), res, status)
+        _record(si, lrec, q, k, rec)
+        append_flights(si, air, ln, bk, pf, q[0, :k], res[0], res[1], res[2], res[3], res[4], status, q[4, :k], m)
+        return q[:, :0]
     out = np.empty((5, k))
     status = np.empty(k, np.int8)
     steps = np.array([1, 1, 1, 0, 0, 0], np.int64)
@@ -315,12 +355,7 @@ def launch_grains(si, sf, air, ln, bk, t0, e1, th1, ph1, d, pf, flux, mirror, ip
                    act)
     if n_out > 0:
         return q[:, :k].copy()
-    if rec:
-        r0 = si[I_NREC]
-        for i in range(k):
-            for r in range(4):
-                lrec[r, r0 + i] = q[r + 1, i]
-        si[I_NREC] = r0 + k
+    _record(si, lrec, q, k, rec)
     append_flights(si, air, ln, bk, pf, q[0, :k], out[which[0]], out[which[1]], out[which[2]], out[which[3]],
                    out[which[4]], status, q[4, :k], m)
     return q[:, :0]
@@ -328,7 +363,7 @@ def launch_grains(si, sf, air, ln, bk, t0, e1, th1, ph1, d, pf, flux, mirror, ip
 
 @jit
 def run_slabs(si, sf, air, ln, bk, rec, n_slabs, pf, splash, rng, flux, tau_p, window_sum, mirror, ip, fp, axis,
-              bins, table, rows, which, act, lrec):
+              bins, table, rows, which, act, lrec, sto):
     """Run slabs from ``si[I_SLAB]`` to ``n_slabs`` or a cap (see the module docstring); returns
     (``SLABS_DONE``, empty) or (``NEED_FLIGHTS``, rows t0, e1, theta1, phi1, d of the launch to fly)."""
     dt = pf[P_DT]
@@ -357,7 +392,7 @@ def run_slabs(si, sf, air, ln, bk, rec, n_slabs, pf, splash, rng, flux, tau_p, w
                                                pf[P_PHHI])
                     pend = launch_grains(si, sf, air, ln, bk, np.array([max(sf[F_TFLUID], t0)]), e1, th1, ph1,
                                          np.array([pf[P_D]]), pf, flux, mirror, ip, fp, axis, bins, table, rows,
-                                         which, act, lrec)
+                                         which, act, lrec, rng, sto)
                     if pend.shape[1]:
                         sf[F_FPEND] = f
                         si[I_PHASE] = PH_FLUID_PENDING
@@ -381,7 +416,7 @@ def run_slabs(si, sf, air, ln, bk, rec, n_slabs, pf, splash, rng, flux, tau_p, w
                 for g in range(parent.size):
                     tl[g] = b[A_T, parent[g]]
                 pend = launch_grains(si, sf, air, ln, bk, tl, e1, theta, phi, d, pf, flux, mirror, ip, fp, axis, bins,
-                                     table, rows, which, act, lrec)
+                                     table, rows, which, act, lrec, rng, sto)
                 if pend.shape[1]:
                     si[I_PHASE] = PH_IMPACTS_PENDING
                     return NEED_FLIGHTS, pend
