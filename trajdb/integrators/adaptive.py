@@ -24,7 +24,7 @@ import math
 import numpy as np
 from numba import prange
 
-from trajdb._jit import jit, jit_parallel
+from trajdb._jit import jit, jit_parallel, jit_serial_twin
 from trajdb.physics import acceleration_kernel
 
 __all__ = ["adaptive_batch", "adaptive_batch_serial", "adaptive_path", "DEFAULT_RTOL", "DEFAULT_ATOL"]
@@ -304,7 +304,7 @@ def _batch(state, d, ustar, z0, wind, kdrag, nu, kappa, g, t_max, rtol, atol, ma
 #: Parallel batch over trajectories; same layout as the Newmark batch.
 adaptive_batch = jit_parallel(_batch)
 #: The same, serial, for use inside dask tasks.
-adaptive_batch_serial = jit(_batch)
+adaptive_batch_serial = jit_serial_twin(_batch)
 
 
 @jit

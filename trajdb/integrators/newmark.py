@@ -32,7 +32,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from numba import prange
 
-from trajdb._jit import jit, jit_parallel
+from trajdb._jit import jit, jit_parallel, jit_serial_twin
 from trajdb.integrators.newmark_step import hermite_apex, impact_in_step, newmark_step
 from trajdb.params import Params, choice, number
 from trajdb.physics import acceleration_kernel
@@ -167,7 +167,7 @@ def _batch(state, d, ustar, z0, wind, dt, kdrag, nu, kappa, g, t_max, max_steps)
 #: x, y, z, vx, vy, vz; the others are length-n arrays; returns (n, 9).
 newmark_batch = jit_parallel(_batch)
 #: The same, serial: for use inside dask tasks, which parallelise themselves.
-newmark_batch_serial = jit(_batch)
+newmark_batch_serial = jit_serial_twin(_batch)
 
 #: Most points a recorded path may hold (about 0.2 GB).
 PATH_CAP = 1 << 22
