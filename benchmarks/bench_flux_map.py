@@ -10,7 +10,8 @@ and after, where the workers' time went (sums over the cells of the family build
 held-out Algorithm 1 runs), the held-out Q ratios with their standard errors and the map's Q (``--nc``: the
 map's NetCDF, to compare two versions at the same seed); the time to start the cluster; from the map's task
 timeline, per worker process its busy time, CPU-s, first start and last end, and every task's (every chain
-cell's) start, end and CPU-s (``--check-box-d none``: the held-out runs on the preset's box, as before).  Not part
+cell's) start, end and CPU-s (``--check-box-d none``: the held-out runs on the preset's box, as before;
+``--family-rtol 1e-6 --chain-hops 20000``: the chains as before MAP_RTOL and CHAIN_HOPS, the same map to the bit).  Not part
 of ``make bench``: it takes minutes.
 """
 
@@ -65,7 +66,7 @@ def timeline_summary(ds) -> dict:
             "timeline": rows}
 
 
-def one_map(workers: int, seed: int, nc: str | None, check_box_d="default") -> dict:
+def one_map(workers: int, seed: int, nc: str | None, check_box_d="default", **map_kw) -> dict:
     import psutil
 
     from trajdb.cluster import local_cluster
@@ -83,7 +84,7 @@ def one_map(workers: int, seed: int, nc: str | None, check_box_d="default") -> d
             t = time.perf_counter()
             ds = fm.flux_map("feedback/quartz242", family_root=tmp, shape="des", seed=seed, scheduler=address,
                              progress=False,
-                             **({} if check_box_d == "default" else {"check_box_d": check_box_d}))
+                             **({} if check_box_d == "default" else {"check_box_d": check_box_d}), **map_kw)
             wall = time.perf_counter() - t
             cpu_kids = _cpu_of(kids) - cpu_kids0
     cpu_self = _cpu_of([me]) - cpu_self0
@@ -119,11 +120,16 @@ def main(argv=None) -> int:
     ap.add_argument("--nc", default=None, help="write the (last) map's NetCDF here")
     ap.add_argument("--check-box-d", default="default", help="the held-out Algorithm 1 runs' check_box_d [m] "
                     "(trajdb.studies.flux_map.CHECK_BOX_D by default; 'none': the preset's box at every d)")
+    ap.add_argument("--family-rtol", type=float, default=None, help="the families' rtol (default: "
+                    "trajdb.studies.flux_map.MAP_RTOL; 1e-6: the map before it)")
+    ap.add_argument("--chain-hops", type=int, default=None, help="launches flown for each next shape (default: "
+                    "trajdb.studies.flux_map.CHAIN_HOPS; 20000: the map before it)")
     a = ap.parse_args(argv)
+    map_kw = {k: v for k, v in (("family_rtol", a.family_rtol), ("chain_hops", a.chain_hops)) if v is not None}
     runs = []
     for r in range(a.repeat):
         runs.append(one_map(a.workers, a.seed, a.nc, a.check_box_d if a.check_box_d == "default"
-                            else None if a.check_box_d == "none" else float(a.check_box_d)))
+                            else None if a.check_box_d == "none" else float(a.check_box_d), **map_kw))
         print(json.dumps(runs[-1]), flush=True)
     summary = {"machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
                "workers": a.workers, "runs": runs,

@@ -48,6 +48,7 @@ def test_each_cell_is_the_des_run_on_its_family_and_alg1_the_run_of_its_override
     assert m["Q"].dims == ("d", "ustar") and m["Q"].shape == (1, 2)
     over = {**preset_for_diameter(PRESET, 3.0e-4), **SMALL["overrides"]}
     folders = json.loads(m.attrs["family_folders"])
+    assert json.loads(m.attrs["des_box_ly"]) == {f"{3e-4:g}": 0.05}  # the DES on the preset's box (DES_BOX_D)
     for j, u in enumerate(SMALL["ustars"]):
         folder = root / folders[f"{3e-4:g},{u:g}"]
         setup = des_setup_from_saltation(PRESET, ustar=u, family_folder=folder, overrides=over, t_final=1.2,
@@ -64,6 +65,26 @@ def test_each_cell_is_the_des_run_on_its_family_and_alg1_the_run_of_its_override
     # role: the reference run shapes the families, the other is held out
     assert dict(zip(m["ustar_alg1"].values.tolist(), m["role_alg1"].values.tolist())) == {0.45: 1, 0.6: 0}
     assert m.attrs["alg1_tasks"] == 2 and m.attrs["cell_tasks"] == 2 and m.attrs["cell_tasks_per_second"] > 0
+
+
+def test_des_box_d_narrows_the_des_runs_only_and_reuses_the_families_and_alg1_runs(small_map):
+    from trajdb.family import FamilyLookup
+    from trajdb.simulate.des_feedback import simulate_des_feedback
+    from trajdb.studies.flux import preset_for_diameter
+    from trajdb.studies.lookup_feedback import des_setup_from_saltation
+
+    m, root = small_map
+    narrow = flux_map(PRESET, family_root=root, **{**SMALL, "des_box_d": 3.5e-4})
+    ly = 0.05 * (3 / 3.5) ** 3
+    assert json.loads(narrow.attrs["des_box_ly"]) == {f"{3e-4:g}": pytest.approx(ly, rel=1e-12)}
+    assert narrow.attrs["families_reused"] == 2 and narrow.attrs["alg1_reused"] == 2  # the box is not in them
+    np.testing.assert_array_equal(narrow["Q_alg1"].values, m["Q_alg1"].values)
+    over = {**preset_for_diameter(PRESET, 3.0e-4), **SMALL["overrides"], "box.ly": ly}
+    folder = root / json.loads(narrow.attrs["family_folders"])[f"{3e-4:g},{0.6:g}"]
+    setup = des_setup_from_saltation(PRESET, ustar=0.6, family_folder=folder, overrides=over, t_final=1.2,
+                                     t_transient=0.6)
+    one = simulate_des_feedback(setup, FamilyLookup(folder), np.random.default_rng([3, 0, 1]))
+    assert narrow["Q"].sel(ustar=0.6).item() == one.attrs["Q"] != m["Q"].sel(ustar=0.6).item()
 
 
 def test_family_records_the_interpolated_shape_and_states(small_map):
@@ -100,7 +121,8 @@ def test_a_changed_shape_never_reuses_a_family(small_map, tmp_path):
 
 @pytest.mark.parametrize("field, value", [("diameters", (-1e-4,)), ("ustars", ()), ("ustars", (0.4, 0.4)),
                                           ("reference_ustar", (float("nan"),)), ("family_rtol", 0.0),
-                                          ("check_box_d", -1.0), ("check_box_d", "350 um")])
+                                          ("check_box_d", -1.0), ("check_box_d", "350 um"),
+                                          ("des_box_d", 0.0), ("chain_hops", 1), ("chain_hops", 2.5)])
 def test_bad_axes_are_refused_before_work(tmp_path, field, value):
     with pytest.raises(ValueError, match=field):
         flux_map(PRESET, family_root=tmp_path / "f", **{**SMALL, field: value})
@@ -197,9 +219,13 @@ def test_des_shaped_map_cells_are_their_own_iterations_and_alg1_only_checks(tmp_
     assert ds.sizes["ustar_alg1"] == 1 and float(ds.ustar_alg1[0]) == 0.45 and int(ds.role_alg1[0]) == 1
     assert ds.attrs["reference_cells"] == 0 and "self-consistency" in ds.attrs["family_shape"]
     # the first cell of the chain (the highest u*) is the iteration of that cell alone, same seeds
+    from trajdb.studies.flux_map import CHAIN_HOPS, MAP_RTOL
+
+    # the map's tolerance and hops
     over = {**preset_for_diameter(PRESET, 3.0e-4), **SMALL["overrides"]}
     folder, alone, hist = self_consistent_family(PRESET, 0.6, tmp_path / "g", overrides=over, seed=3,
-                                                 axes=QUICK_AXES, state_step=0.3, des_seed=[3, 0, 1])
+                                                 axes=QUICK_AXES, state_step=0.3, des_seed=[3, 0, 1],
+                                                 rtol=MAP_RTOL, max_hops=CHAIN_HOPS)
     assert ds.Q.sel(ustar=0.6).item() == alone.attrs["Q"] and ds.shape_iterations.sel(ustar=0.6).item() == len(hist)
     assert np.isfinite(ds.Q_ratio.values).all()
 

@@ -95,7 +95,7 @@ from trajdb.studies.lookup_feedback import FAMILY_RTOL, MAP_AXES, STATE_STEP  # 
 
 __all__ = ["flux_map", "DEFAULT_D", "DEFAULT_USTAR", "REFERENCE_USTAR", "CHECK_USTAR", "MAP_AXES", "STATE_STEP",
            "FAMILY_RTOL",
-           "QUICK_AXES", "interpolate_shape", "CHECK_BOX_D", "check_box_factor"]
+           "QUICK_AXES", "interpolate_shape", "CHECK_BOX_D", "check_box_factor", "DES_BOX_D", "MAP_RTOL", "CHAIN_HOPS"]
 
 logger = logging.getLogger(__name__)
 
@@ -112,6 +112,20 @@ CHECK_USTAR = (0.5, 0.7)
 #: at u* = 0.5 and 0.7 m/s), so every held-out run holds about the grains of the 350 um run (~900-2200), and the
 #: finest sand's runs cost what that one does instead of up to 23 times more.
 CHECK_BOX_D = 3.5e-4
+#: Grain diameter [m] below which the map's DES runs (cells and chains) run on a box narrowed the same way,
+#: box.ly x (d / des_box_d)^3 (:func:`check_box_factor`); None (the default): the preset's box.  At 150 um the
+#: preset's box holds 14,000-28,000 airborne grains, the DES's Q has a batch-mean error of 0.1-0.3 % and the DES
+#: runs were about half of the 150 um chain's time.  Tried and rejected: 3.5e-4 m (every DES run holding about the
+#: grains of the 350 um one) on the 150 um chain, seed 0: Q at u* = 0.8 m/s -6.0 % (z = -8.5 against both runs'
+#: batch-mean errors), the other cells above the threshold -1.8 % to +3.0 %, and the chain's CPU 1.08x instead of
+#: less: the cells at u* = 0.75-0.8 m/s (where 150 um sand's iteration swings) took 8 shape iterations each, not 1-4.
+DES_BOX_D = None
+#: Relative tolerance of the adaptive integration of the map's families (the ``family_rtol`` default; the
+#: families of ``trajdb des`` keep :data:`trajdb.studies.lookup_feedback.FAMILY_RTOL`).
+MAP_RTOL = 1e-4
+#: Launches flown for each next shape of a chain's cells at most (``chain_hops`` default; ``trajdb des`` keeps
+#: :data:`trajdb.studies.family_shape.MAX_HOPS`).
+CHAIN_HOPS = 10000
 #: Coarse axes of the ``quick`` smoke test (not a map to read).
 QUICK_AXES = {"e1": tuple(float(e) for e in np.geomspace(1e-14, 1e-5, 12)),
               "theta1": (0.25, 5.0, 15.0, 30.0, 45.0, 60.0, 75.0, 89.0),
@@ -177,10 +191,11 @@ def _run_tasks(tasks, runner, stop, desc: str, progress: bool, keep_phase: bool 
 
 def flux_map(config="feedback/quartz242", diameters=DEFAULT_D, ustars=DEFAULT_USTAR, *, family_root,
              reference_ustar=REFERENCE_USTAR, check_ustar=CHECK_USTAR, seed: int = 0, axes=None,
-             state_step: float = STATE_STEP, family_rtol: float = FAMILY_RTOL,
+             state_step: float = STATE_STEP, family_rtol: float = MAP_RTOL,
              overrides: Mapping[str, Any] | None = None, shape: str = "alg1",
              des_times: tuple[float | None, float | None] = (None, None), scheduler="synchronous",
-             workers: int | None = None, progress: bool = True, check_box_d: float | None = CHECK_BOX_D) -> xr.Dataset:
+             workers: int | None = None, progress: bool = True, check_box_d: float | None = CHECK_BOX_D,
+             des_box_d: float | None = DES_BOX_D, chain_hops: int = CHAIN_HOPS) -> xr.Dataset:
     """Q over (d, u*) on the DES path with feedback, validated against Algorithm 1 (see the module docstring).
 
     ``config`` is an Algorithm 1 feedback preset (moved to each d by
@@ -195,7 +210,9 @@ def flux_map(config="feedback/quartz242", diameters=DEFAULT_D, ustars=DEFAULT_US
     (d, ustar_alg1) the Algorithm 1 runs (``Q_alg1``, ``steady_alg1``,
     ``role_alg1``: reference or held out) with ``Q_ratio`` = DES / Algorithm 1
     at those cells; the phases' wall times and tasks/s as attributes.  ``check_box_d`` [m]: below it the held-out
-    Algorithm 1 runs' box width is scaled by (d / check_box_d)^3 (:func:`check_box_factor`; None: the preset's box).
+    Algorithm 1 runs' box width is scaled by (d / check_box_d)^3 (:func:`check_box_factor`; None: the preset's box);
+    ``des_box_d`` [m] the same for the DES runs of the cells and chains.  ``chain_hops``: launches flown for each
+    next shape of a chain's cell at most (``shape = "des"``).
     ``Q_se``, ``Q_se_alg1``, ``Q_ratio_se``: Monte Carlo standard errors (batch means,
     :mod:`trajdb.studies.flux_map_tasks`); ``task_timeline``: every task's worker, start, end and CPU-s.
     """
@@ -229,12 +246,21 @@ def flux_map(config="feedback/quartz242", diameters=DEFAULT_D, ustars=DEFAULT_US
     over = dict(overrides or {})
     per_d = {d: {**preset_for_diameter(config, d), **over} for d in diameters}
     cfgs = {d: load_saltation_config(config, per_d[d]) for d in diameters}  # every setup checked before work
-    if check_box_d is not None and not (isinstance(check_box_d, (int, float)) and 0 < check_box_d < math.inf):
-        raise ValueError(f"flux_map: check_box_d = {check_box_d!r} m must be a positive finite diameter or None")
-    check_over = {d: ({} if check_box_factor(d, check_box_d) == 1.0
-                      else {"box.ly": check_box_factor(d, check_box_d) * cfgs[d].box.ly}) for d in diameters}
+    for name, v in (("check_box_d", check_box_d), ("des_box_d", des_box_d)):
+        if v is not None and not (isinstance(v, (int, float)) and 0 < v < math.inf):
+            raise ValueError(f"flux_map: {name} = {v!r} m must be a positive finite diameter or None")
+    if not (isinstance(chain_hops, int) and chain_hops >= 2):
+        raise ValueError(f"flux_map: chain_hops = {chain_hops!r} must be an integer >= 2")
+
+    def narrowed(box_d):
+        return {d: ({} if check_box_factor(d, box_d) == 1.0
+                    else {"box.ly": check_box_factor(d, box_d) * cfgs[d].box.ly}) for d in diameters}
+
+    check_over, des_over = narrowed(check_box_d), narrowed(des_box_d)
     for d in diameters:  # checked before work
         load_saltation_config(config, {**per_d[d], **check_over[d]})
+        load_saltation_config(config, {**per_d[d], **des_over[d]})
+    des_d = {d: {**per_d[d], **des_over[d]} for d in diameters}  # the DES runs' overrides
     root = Path(family_root)
     root.mkdir(parents=True, exist_ok=True)
     refs, checks = tuple(float(u) for u in reference_ustar), tuple(float(u) for u in check_ustar)
@@ -251,8 +277,9 @@ def flux_map(config="feedback/quartz242", diameters=DEFAULT_D, ustars=DEFAULT_US
                        for i, d in enumerate(diameters) for j, u in enumerate(alg1_u)]
             c_tasks, fams = [], {}
             if shape == "des":  # no shape needs Algorithm 1: its held-out runs share one pool with the chains
-                d_tasks = [(("chain", i), chain_task, (config, per_d[d], ustars, str(root), axes, family_rtol,
-                                                         state_step, seed, i)) for i, d in enumerate(diameters)]
+                d_tasks = [(("chain", i), chain_task, (config, des_d[d], ustars, str(root), axes, family_rtol,
+                                                         state_step, seed, i, None, chain_hops))
+                           for i, d in enumerate(diameters)]
                 both, wall_alg1 = _run_tasks(_longest_first(d_tasks + a_tasks, diameters, alg1_u), runner, stop,
                                              "DES chains (one per d) and held-out Algorithm 1 runs", progress,
                                              keep_phase=True)
@@ -279,7 +306,7 @@ def flux_map(config="feedback/quartz242", diameters=DEFAULT_D, ustars=DEFAULT_US
                                f"from Algorithm 1 at u* = {[alg1_u[k] for k in ok]} m/s")
                     folder = family_folder(root, fam, axes, family_rtol)
                     fams[(i, j)] = folder
-                    c_tasks.append((("cell", i, j), cell_task, (config, per_d[d], u, fam.to_json(), str(folder), axes,
+                    c_tasks.append((("cell", i, j), cell_task, (config, des_d[d], u, fam.to_json(), str(folder), axes,
                                                          family_rtol, (int(seed), i, j), tuple(des_times))))
             if shape == "alg1":
                 cells, wall_cells = _run_tasks(c_tasks, runner, stop, "DES cells", progress)
@@ -290,6 +317,8 @@ def flux_map(config="feedback/quartz242", diameters=DEFAULT_D, ustars=DEFAULT_US
     out.attrs["task_timeline"] = _timeline(t_map, diameters, ustars, alg1_u, alg1, cells, chained=shape == "des")
     out.attrs["family_rtol"] = float(family_rtol)
     out.attrs["check_box_ly"] = json.dumps({f"{d:g}": check_over[d].get("box.ly", cfgs[d].box.ly) for d in diameters})
+    out.attrs["des_box_ly"] = json.dumps({f"{d:g}": des_over[d].get("box.ly", cfgs[d].box.ly) for d in diameters})
+    out.attrs["chain_hops"] = int(chain_hops)
     out.attrs["family_shape"] = ("Algorithm 1's steady tau_p at the reference u*, interpolated in u*" if shape == "alg1"
                                  else "iterated to self-consistency on each cell's DES (no Algorithm 1; "
                                       "trajdb.studies.family_shape), every Algorithm 1 run held out")

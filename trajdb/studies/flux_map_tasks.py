@@ -109,12 +109,13 @@ def cell_task(config, overrides, ustar, family_doc, folder, axes, rtol, seed_key
     return {**_des_summary(ds), "wall_family": wall_family, "family_reused": int(reused), "timing": clock.timing()}
 
 
-def chain_task(config, overrides, ustars, root, axes, rtol, state_step, seed, i, order=None):
+def chain_task(config, overrides, ustars, root, axes, rtol, state_step, seed, i, order=None, max_hops=None):
     """``shape = "des"``: the cells of one d (index ``i``) along u*, from the highest down (or in ``order``, a
     list of u* indices), each cell's shape iterated to self-consistency on its own DES, starting from the
     converged shape of the cell before it (the first cell: the closed-form start, with the coarse stage);
-    {j: summary}."""
-    from trajdb.studies.family_shape import MAX_COARSE, self_consistent_family
+    ``max_hops``: the launches flown for each next shape at most (default
+    :data:`trajdb.studies.family_shape.MAX_HOPS`); {j: summary}."""
+    from trajdb.studies.family_shape import MAX_COARSE, MAX_HOPS, self_consistent_family
 
     out, start = {}, None
     for j in (sorted(range(len(ustars)), key=lambda k: -ustars[k]) if order is None else order):
@@ -123,7 +124,8 @@ def chain_task(config, overrides, ustars, root, axes, rtol, state_step, seed, i,
         folder, ds, hist = self_consistent_family(config, ustars[j], root, overrides=overrides, seed=int(seed),
                                                   axes=axes, rtol=rtol, state_step=state_step, start=start,
                                                   max_coarse=MAX_COARSE if start is None else 0,
-                                                  des_seed=[int(seed), i, j])
+                                                  des_seed=[int(seed), i, j],
+                                                  max_hops=MAX_HOPS if max_hops is None else int(max_hops))
         s = _des_summary(ds)
         out[j] = {**s, "wall_family": time.perf_counter() - t - s["wall_des"],
                   "family_reused": int(all(h["family_reused"] for h in hist)), "folder": str(folder),
