@@ -219,13 +219,14 @@ def test_des_shaped_map_cells_are_their_own_iterations_and_alg1_only_checks(tmp_
     assert ds.sizes["ustar_alg1"] == 1 and float(ds.ustar_alg1[0]) == 0.45 and int(ds.role_alg1[0]) == 1
     assert ds.attrs["reference_cells"] == 0 and "self-consistency" in ds.attrs["family_shape"]
     # the first cell of the chain (the highest u*) is the iteration of that cell alone, same seeds
+    from trajdb.studies.family_shape import MAX_HOPS
     from trajdb.studies.flux_map import CHAIN_HOPS, MAP_RTOL
 
     # the map's tolerance and hops
     over = {**preset_for_diameter(PRESET, 3.0e-4), **SMALL["overrides"]}
     folder, alone, hist = self_consistent_family(PRESET, 0.6, tmp_path / "g", overrides=over, seed=3,
                                                  axes=QUICK_AXES, state_step=0.3, des_seed=[3, 0, 1],
-                                                 rtol=MAP_RTOL, max_hops=CHAIN_HOPS)
+                                                 rtol=MAP_RTOL, max_hops=CHAIN_HOPS or MAX_HOPS)
     assert ds.Q.sel(ustar=0.6).item() == alone.attrs["Q"] and ds.shape_iterations.sel(ustar=0.6).item() == len(hist)
     assert np.isfinite(ds.Q_ratio.values).all()
 

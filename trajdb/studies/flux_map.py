@@ -70,6 +70,29 @@ main's cheaper family shapes merged (118 shape iterations), a later pair of pair
 main 266.2 and 342.0 s (297.3, 353.8 CPU-s), this code 199.2 and 216.8 s (184.9, 236.9 CPU-s): medians 304.1
 against 208.0 s (0.68x); held-out Q ratios 0.9425-1.059, median 1.033.
 
+Then the chains' levers, each first on single chains (seed 0, the 13 u* of a d, against the map's own cells, which
+a chain alone reproduces to the bit) and then on the whole map from scratch, two maps side by side (same seed, the
+same 2-core machine, 4 workers on it, load 5-12).  Profile (one process): a family build of 6 states x 3059 nodes
+integrates in ~0.5 CPU-s, ~85 % of the build (the NetCDF write most of the rest); the 150 um chain, 44 CPU-s alone,
+splits about 43 % family builds, 45 % DES runs (14,000-28,000 grains), 12 % hop flights; the 500 um chain ~14 CPU-s,
+nearly all family builds.  Cells near their threshold iterate up to 7-10 times (every shape change within 3x its
+noise, the runs not steady: 250 um at 0.2 m/s, 500 um at 0.35 m/s).  Levers (see :data:`MAP_RTOL`,
+:data:`CHAIN_HOPS`, :data:`DES_BOX_D`): rtol 1e-4, 10,000 hops, the DES box narrowed as the held-out runs'.  The map
+with rtol 1e-4 and 10,000 hops against the map before (the same to the bit as before, with
+``--family-rtol 1e-6 --chain-hops 20000``): 738.9 s against 730.4 s, 282.4 against 280.1 worker CPU-s (the chains
+207.3 against 208.9, the held-out runs 71.3 against 67.7): no saving, 139 shape iterations instead of 118 and 3 cells
+unconverged; Q above the fluid threshold (53 cells) moved by a median -0.02 %, 95th percentile 4.7 %, at most
+11.5 % (500 um at 0.4 m/s, z = -0.7; 500 um at 0.5 m/s +6.5 %); held-out ratios 1.004-1.0586, median 1.0315 (before
+0.9425-1.059, 1.0326).  Kept: rtol 1e-4 alone (:data:`MAP_RTOL`; 20,000 hops), run alone on the machine
+(load 3-5), alternating with the map before: 220.1 and 212.3 s, 223.4 and 222.6 worker CPU-s (the same map to
+the bit both times), against 274.7 s, 247.4 CPU-s before (0.79x wall, 0.90x CPU; the chains 161.3 against 181.1
+CPU-s, the held-out Algorithm 1 runs 57.4 against 62.5); 127 shape iterations, all 65 converged; Q above the fluid
+threshold moved by a median +0.1 %, 95th percentile 5.9 %, per d at most 1.6 % (150 um), 2.5 % (200), 3.2 % (250),
+9.3 % (350 um at 0.35 m/s, z = 2.8), 11.9 % (500 um at 0.5 m/s, z = 2.7: the cell whose held-out ratio was the
+low 0.9425; 10,000 hops alone moved it +9.5 % too); held-out ratios 0.9911-1.0544, median 1.0311, standard errors
+0.6-3.4 %, all 10 within 10 %.  The 60 s target stays missed: ~223 worker CPU-s, the chains ~161 of them, the
+held-out runs ~57 (target ~120 in all).
+
 The cell tasks and the Algorithm 1 runs go through
 :func:`trajdb.cluster.make_runner` (serial, threads, a local dask cluster or
 ``tcp://``); each DES is seeded by (seed, d index, u* index), so the map is
@@ -121,11 +144,25 @@ CHECK_BOX_D = 3.5e-4
 #: less: the cells at u* = 0.75-0.8 m/s (where 150 um sand's iteration swings) took 8 shape iterations each, not 1-4.
 DES_BOX_D = None
 #: Relative tolerance of the adaptive integration of the map's families (the ``family_rtol`` default; the
-#: families of ``trajdb des`` keep :data:`trajdb.studies.lookup_feedback.FAMILY_RTOL`).
+#: families of ``trajdb des`` keep :data:`trajdb.studies.lookup_feedback.FAMILY_RTOL`, 1e-6).  Measured against
+#: 1e-8 (250 um, u* = 0.5 m/s, the closed-form start shape, 6 states x 3059 nodes): the integration 0.36 CPU-s
+#: against 0.51 at 1e-6 (0.70x); e0 within 1.8e-4 (median) and 6.9e-3 (99th percentile) of 1e-8's (1e-6: 1.8e-6
+#: and 5.9e-5), x_impact within 1.8e-4 at the 99th percentile.  On the chain of 250 um (seed 0, the 13 u*, against
+#: 1e-6): its CPU 0.76x, Q above the fluid threshold -3.2 % to +1.9 %; 150 um: 0.94x (two cells took more
+#: iterations), Q -1.6 % to +1.0 %.  These changes are the size of the chains' own slack: a shape accepted
+#: within :data:`trajdb.studies.family_shape.SHAPE_TOL` of its fixed point moves Q by ~1 %, so two codes whose
+#: iterations stop one step apart differ by that much (|z| up to ~4-9 against the batch-mean errors of Q alone).
+#: On the whole map from scratch see the module docstring (worker CPU 0.90x, wall 0.79x; held-out ratios
+#: 0.9911-1.0544).
 MAP_RTOL = 1e-4
-#: Launches flown for each next shape of a chain's cells at most (``chain_hops`` default; ``trajdb des`` keeps
-#: :data:`trajdb.studies.family_shape.MAX_HOPS`).
-CHAIN_HOPS = 10000
+#: Launches flown for each next shape of a chain's cells at most (``chain_hops`` default; None:
+#: :data:`trajdb.studies.family_shape.MAX_HOPS`, 20000, as ``trajdb des``).  Tried and rejected: 10000.  On single
+#: chains (seed 0, the 13 u*, against 20000) it cut the chain's CPU (250 um 0.87x, 150 um 0.83x, Q above the fluid
+#: threshold within -2.1 % to +1.7 %); on the whole map from scratch, with MAP_RTOL, it saved nothing (282.4
+#: against 280.1 worker CPU-s, the two maps run side by side): 139 shape iterations instead of 118, three cells near
+#: their threshold stopped unconverged at the 10th (250 um at 0.2 m/s, 500 um at 0.35 and 0.4 m/s), their runs not
+#: steady; the shape's noise grows as 1/sqrt(hops) and so does the iteration's wandering where the runs never settle.
+CHAIN_HOPS = None
 #: Coarse axes of the ``quick`` smoke test (not a map to read).
 QUICK_AXES = {"e1": tuple(float(e) for e in np.geomspace(1e-14, 1e-5, 12)),
               "theta1": (0.25, 5.0, 15.0, 30.0, 45.0, 60.0, 75.0, 89.0),
@@ -195,7 +232,7 @@ def flux_map(config="feedback/quartz242", diameters=DEFAULT_D, ustars=DEFAULT_US
              overrides: Mapping[str, Any] | None = None, shape: str = "alg1",
              des_times: tuple[float | None, float | None] = (None, None), scheduler="synchronous",
              workers: int | None = None, progress: bool = True, check_box_d: float | None = CHECK_BOX_D,
-             des_box_d: float | None = DES_BOX_D, chain_hops: int = CHAIN_HOPS) -> xr.Dataset:
+             des_box_d: float | None = DES_BOX_D, chain_hops: int | None = CHAIN_HOPS) -> xr.Dataset:
     """Q over (d, u*) on the DES path with feedback, validated against Algorithm 1 (see the module docstring).
 
     ``config`` is an Algorithm 1 feedback preset (moved to each d by
@@ -211,8 +248,8 @@ def flux_map(config="feedback/quartz242", diameters=DEFAULT_D, ustars=DEFAULT_US
     ``role_alg1``: reference or held out) with ``Q_ratio`` = DES / Algorithm 1
     at those cells; the phases' wall times and tasks/s as attributes.  ``check_box_d`` [m]: below it the held-out
     Algorithm 1 runs' box width is scaled by (d / check_box_d)^3 (:func:`check_box_factor`; None: the preset's box);
-    ``des_box_d`` [m] the same for the DES runs of the cells and chains.  ``chain_hops``: launches flown for each
-    next shape of a chain's cell at most (``shape = "des"``).
+    ``des_box_d`` [m] the same for the DES runs of the cells and chains (None: the preset's box).  ``chain_hops``:
+    launches flown for each next shape of a chain's cell at most (``shape = "des"``; None: family_shape.MAX_HOPS).
     ``Q_se``, ``Q_se_alg1``, ``Q_ratio_se``: Monte Carlo standard errors (batch means,
     :mod:`trajdb.studies.flux_map_tasks`); ``task_timeline``: every task's worker, start, end and CPU-s.
     """
@@ -249,7 +286,7 @@ def flux_map(config="feedback/quartz242", diameters=DEFAULT_D, ustars=DEFAULT_US
     for name, v in (("check_box_d", check_box_d), ("des_box_d", des_box_d)):
         if v is not None and not (isinstance(v, (int, float)) and 0 < v < math.inf):
             raise ValueError(f"flux_map: {name} = {v!r} m must be a positive finite diameter or None")
-    if not (isinstance(chain_hops, int) and chain_hops >= 2):
+    if chain_hops is not None and not (isinstance(chain_hops, int) and chain_hops >= 2):
         raise ValueError(f"flux_map: chain_hops = {chain_hops!r} must be an integer >= 2")
 
     def narrowed(box_d):
@@ -318,7 +355,7 @@ def flux_map(config="feedback/quartz242", diameters=DEFAULT_D, ustars=DEFAULT_US
     out.attrs["family_rtol"] = float(family_rtol)
     out.attrs["check_box_ly"] = json.dumps({f"{d:g}": check_over[d].get("box.ly", cfgs[d].box.ly) for d in diameters})
     out.attrs["des_box_ly"] = json.dumps({f"{d:g}": des_over[d].get("box.ly", cfgs[d].box.ly) for d in diameters})
-    out.attrs["chain_hops"] = int(chain_hops)
+    out.attrs["chain_hops"] = -1 if chain_hops is None else int(chain_hops)  # -1: family_shape.MAX_HOPS
     out.attrs["family_shape"] = ("Algorithm 1's steady tau_p at the reference u*, interpolated in u*" if shape == "alg1"
                                  else "iterated to self-consistency on each cell's DES (no Algorithm 1; "
                                       "trajdb.studies.family_shape), every Algorithm 1 run held out")
