@@ -218,8 +218,7 @@ def test_shape_iteration_runs_on_a_stochastic_family(tmp_path, monkeypatch):
 
     small = {"e1": tuple(np.geomspace(1e-11, 3e-6, 6)), "theta1": (10.0, 30.0, 50.0, 70.0, 85.0),
              "phi1": (0.0, 90.0, 180.0)}
-    monkeypatch.setattr(sf, "FAMILY_AXES_TURBULENT", small)
-    monkeypatch.setattr(sf, "CENTER_AXES_TURBULENT", small)
+    monkeypatch.setattr(sf, "turbulent_family_axes", lambda d, physics: (small, small))
     monkeypatch.setattr(sf, "ITERATION_REALISATIONS", 20)
     over = {"time.t_final": 1.0, "sampling.t_start": 0.5, "box.lx": 0.025, "box.ly": 0.025}
     folder, ds, hist = self_consistent_family("pipelines/calibrated/creyssels242.toml", 0.41234, tmp_path,

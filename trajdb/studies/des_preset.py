@@ -24,7 +24,8 @@ A preset with turbulence (``turbulence.model = 'langevin'``) runs on a stochasti
 one takes deterministic families only); the shape comes from the recorded launches flown with the Langevin
 fluctuations in the wind of the window's u*_s (:func:`trajdb.studies.family_shape.shape_from_flights`).  Both
 stages of the iteration build their families over
-:data:`trajdb.studies.turbulent_family.FAMILY_AXES_TURBULENT` (``axes`` / ``coarse_axes`` apply to wind families).
+:func:`trajdb.studies.turbulent_family.turbulent_family_axes` of the preset's grain (``axes`` / ``coarse_axes``
+apply to wind families).
 """
 
 from __future__ import annotations

@@ -109,19 +109,20 @@ __all__ = ["turbulent_family", "compare_turbulent", "compare_turbulent_held_out"
 
 def turbulent_family(cfg, ustar: float, level, tau_p, root, *, realisations: int, workers: int = 1,
                      axes=None, center_axes=None):
-    """(lookup, reused, build seconds) of the stochastic family of Algorithm 1's tau_p(z) at its ``level``."""
+    """(lookup, reused, build seconds) of the stochastic family of Algorithm 1's tau_p(z) at its ``level`` (over
+    ``axes`` / ``center_axes``; default: :func:`~trajdb.studies.turbulent_family.turbulent_family_axes` of the
+    preset's grain)."""
     from trajdb.stochastic_family import stochastic_family_folder, stochastic_family_lookup
     from trajdb.studies.family_shape import state_step_for
     from trajdb.studies.lookup_feedback import family_from_saltation, family_states
-    from trajdb.studies.turbulent_family import (CENTER_AXES_TURBULENT, FAMILY_AXES_TURBULENT,
-                                                 stochastic_settings_for)
+    from trajdb.studies.turbulent_family import stochastic_settings_for, turbulent_family_axes
 
-    axes = axes or FAMILY_AXES_TURBULENT
-    center_axes = center_axes or CENTER_AXES_TURBULENT
     lo, hi = cfg.bed.bounds()
     fam = family_from_saltation(level, tau_p, d=0.5 * (lo + hi), ustar=float(ustar), z0=cfg.flow.z0,
                                 physics=cfg.physics, states=family_states(float(ustar), state_step_for(ustar)),
                                 source=f"Algorithm 1 {cfg.name} (turbulence on) at u* = {float(ustar):g} m/s")
+    default_axes, default_center = turbulent_family_axes(fam.d, fam.physics)
+    axes, center_axes = axes or default_axes, center_axes or default_center
     settings = stochastic_settings_for(cfg, realisations)
     folder = stochastic_family_folder(root, fam, settings, axes, center_axes)
     t = time.perf_counter()

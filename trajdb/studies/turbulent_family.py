@@ -3,34 +3,98 @@
 Shared by the family's shape iteration (:mod:`trajdb.studies.family_shape`, turbulence on), ``trajdb des
 --config`` on a preset with turbulence (:mod:`trajdb.studies.des_preset`) and the validation against
 Algorithm 1 (:mod:`trajdb.studies.stochastic_feedback`): the axes of the stochastic families
-(:data:`FAMILY_AXES_TURBULENT`, :data:`CENTER_AXES_TURBULENT`), their settings with the preset's turbulence
+(:func:`turbulent_family_axes`: launch speeds turned into energies with the grain's mass), their settings with the preset's turbulence
 (:func:`stochastic_settings_for`), the turbulent DES setup matching the preset (:func:`turbulent_des_setup`).
 """
 
 from __future__ import annotations
 
+import math
 import tomllib
 from dataclasses import asdict
 
 import numpy as np
 
-__all__ = ["FAMILY_AXES_TURBULENT", "CENTER_AXES_TURBULENT", "stochastic_settings_for", "turbulent_des_setup",
+__all__ = ["FAMILY_AXES_TURBULENT", "CENTER_AXES_TURBULENT", "turbulent_family_axes", "launch_speed_scale",
+           "REFERENCE_D", "REFERENCE_E1", "REFERENCE_RHO_SAND", "reference_physics", "stochastic_settings_for", "turbulent_des_setup",
            "iteration_family", "open_preset_family", "ITERATION_REALISATIONS"]
 
-#: (e1 [J], theta1, phi1 [degree]) axes of a stochastic family.  e1 from 1e-11 J (3 cm/s at 242 um: below it a
-#: grain settles, the DES's energy floor) to 3e-6 J (17 m/s); theta1 from 10 degree (the DES flies a steeper launch
-#: at 10, as it does at any grid's edge: the channel x_impact / L_vac grows as 1 / sin theta1 towards the vertical,
-#: and a node at 0.25 degree made the interpolated hops of a cell [0.25, 30] degree ~8x too long -- measured: the
-#: DES's Q 8.5x Algorithm 1's with it, 1.38x without it on a coarse test family) to 89.5 degree (the short
-#: grazing flights fly with :data:`trajdb.stochastic_family.FINE_RULE`; a flatter launch is flown at 89.5); phi1 every
-#: 45 degree (the center carries the finer variation).
-FAMILY_AXES_TURBULENT = {"e1": tuple(float(e) for e in np.geomspace(1e-11, 3e-6, 12)),
-                         "theta1": (10.0, 20.0, 30.0, 40.0, 50.0, 60.0, 70.0, 77.5, 85.0, 88.0, 89.5),
-                         "phi1": (0.0, 45.0, 90.0, 180.0)}
-#: The center's (deterministic, mean-wind) axes: twice as dense in e1, 5-degree theta1, 30-degree phi1.
-CENTER_AXES_TURBULENT = {"e1": tuple(float(e) for e in np.geomspace(1e-11, 3e-6, 23)),
-                         "theta1": (*(float(t) for t in np.arange(10.0, 85.1, 5.0)), 87.0, 88.0, 89.0, 89.5),
-                         "phi1": tuple(float(p) for p in np.arange(0.0, 180.1, 30.0))}
+#: The grain the turbulent families' e1 axis was first laid out for: quartz (2650 kg m-3) of 242 um in the default
+#: air (the physics of pipelines/calibrated/creyssels242.toml and pipelines/feedback/quartz242.toml).
+REFERENCE_D = 2.42e-4
+REFERENCE_RHO_SAND = 2650.0
+#: Its e1 axis [J]: from 1e-11 J (3.2 cm/s at 242 um: below it a grain hops less than half its size and settles,
+#: the DES's energy floor) to 3e-6 J (17.5 m/s), 12 log-spaced values (a factor 3.15 between neighbours), the
+#: center's 23 (twice as dense).  :func:`turbulent_family_axes` keeps these *launch speeds* at any grain.
+REFERENCE_E1 = (1e-11, 3e-6)
+_E1_NODES, _CENTER_E1_NODES = 12, 23
+#: theta1 from 10 degree (the DES flies a steeper launch at 10, as it does at any grid's edge: the channel
+#: x_impact / L_vac grows as 1 / sin theta1 towards the vertical, and a node at 0.25 degree made the interpolated
+#: hops of a cell [0.25, 30] degree ~8x too long -- measured: the DES's Q 8.5x Algorithm 1's with it, 1.38x
+#: without it on a coarse test family) to 89.5 degree (the short grazing flights fly with
+#: :data:`trajdb.stochastic_family.FINE_RULE`; a flatter launch is flown at 89.5); phi1 every 45 degree (the center
+#: carries the finer variation).
+THETA1_TURBULENT = (10.0, 20.0, 30.0, 40.0, 50.0, 60.0, 70.0, 77.5, 85.0, 88.0, 89.5)
+PHI1_TURBULENT = (0.0, 45.0, 90.0, 180.0)
+#: The center's (deterministic, mean-wind) theta1 and phi1: 5-degree theta1, 30-degree phi1.
+CENTER_THETA1_TURBULENT = (*(float(t) for t in np.arange(10.0, 85.1, 5.0)), 87.0, 88.0, 89.0, 89.5)
+CENTER_PHI1_TURBULENT = tuple(float(p) for p in np.arange(0.0, 180.1, 30.0))
+
+
+def reference_physics():
+    """The reference grain's physics: the default physics with quartz (:data:`REFERENCE_RHO_SAND`)."""
+    from trajdb.physics import DEFAULT_PHYSICS
+
+    return DEFAULT_PHYSICS.replace(rho_sand=REFERENCE_RHO_SAND)
+
+
+def launch_speed_scale(d: float, physics=None) -> float:
+    """The launch speeds of grains of diameter ``d`` [m] under ``physics`` (default: :func:`reference_physics`)
+    relative to those of the reference grain (:data:`REFERENCE_D`, :func:`reference_physics`): the ratio of their fluid thresholds u*_ft (Shao & Lu, Eq. 1.3), the
+    launch-speed scale of :func:`trajdb.scaling.hop_height` ("grains leave the bed at speeds set by the
+    threshold").  1.35 for quartz of 500 um, 0.88 at 150 um, 6.3 for the Mars preset's basalt of 200 um."""
+    from trajdb.physics import threshold_shao_lu
+
+    ref = reference_physics()
+    p = physics or ref
+    return float(threshold_shao_lu(float(d), physics=p) / threshold_shao_lu(REFERENCE_D, physics=ref))
+
+
+def turbulent_family_axes(d: float, physics=None) -> tuple[dict, dict]:
+    """(axes, center axes) of the stochastic family of grains of diameter ``d`` [m] under ``physics`` (default:
+    :func:`reference_physics`): (e1 [J], theta1, phi1 [degree]).
+
+    The e1 axis spans launch *speeds*, turned into energies with the grain's mass: from the reference grain's
+    lowest speed (3.2 cm/s, :data:`REFERENCE_E1`; the DES settles a slower grain) to its highest (17.5 m/s) times
+    ``max(1, s)``, s = :func:`launch_speed_scale` (a grain whose threshold is higher leaves the bed faster: 23.5
+    m/s for quartz of 500 um, 110 m/s for the Mars preset's grains; never below the reference's 17.5 m/s), at the
+    reference's spacing (a factor 3.15 in energy between neighbours, the center twice as dense; the number of
+    values rounded up).  For the reference grain these are its axes exactly (:data:`FAMILY_AXES_TURBULENT`,
+    :data:`CENTER_AXES_TURBULENT`).  The default axes up to 3e-6 J whatever the grain stopped at 5.9 m/s at 500
+    um: with turbulence on, the DES there gave 0.84-0.90 Algorithm 1's Q (:mod:`trajdb.studies.stochastic_feedback`).
+    """
+    from trajdb.physics import particle_mass
+
+    ref = reference_physics()
+    p = physics or ref
+    d = float(d)
+    if not (math.isfinite(d) and d > 0.0):
+        raise ValueError(f"d = {d!r} m: the grain diameter must be finite and > 0")
+    mass = float(particle_mass(d, p) / particle_mass(REFERENCE_D, ref))  # the energy ratio at the same speed
+    top = max(1.0, launch_speed_scale(d, p)) ** 2
+    lo, hi = REFERENCE_E1[0] * mass, REFERENCE_E1[1] * mass * top
+    decades = math.log(hi / lo) / math.log(REFERENCE_E1[1] / REFERENCE_E1[0])  # in units of the reference range
+
+    def e1(nodes):
+        n = 1 + math.ceil((nodes - 1) * decades - 1e-9)
+        return tuple(float(e) for e in np.geomspace(lo, hi, n))
+
+    return ({"e1": e1(_E1_NODES), "theta1": THETA1_TURBULENT, "phi1": PHI1_TURBULENT},
+            {"e1": e1(_CENTER_E1_NODES), "theta1": CENTER_THETA1_TURBULENT, "phi1": CENTER_PHI1_TURBULENT})
+
+
+#: The reference grain's axes (:func:`turbulent_family_axes` at :data:`REFERENCE_D`, :func:`reference_physics`).
+FAMILY_AXES_TURBULENT, CENTER_AXES_TURBULENT = turbulent_family_axes(REFERENCE_D)
 
 
 def stochastic_settings_for(cfg, realisations: int):
@@ -73,9 +137,9 @@ def iteration_family(config, family, root, overrides, des_times, realisations: i
 
     cfg = load_saltation_config(config, overrides)
     settings = stochastic_settings_for(cfg, ITERATION_REALISATIONS if realisations is None else realisations)
-    folder = stochastic_family_folder(root, family, settings, FAMILY_AXES_TURBULENT, CENTER_AXES_TURBULENT)
-    lookup, reused = stochastic_family_lookup(family, folder, settings, **FAMILY_AXES_TURBULENT,
-                                              center_axes=CENTER_AXES_TURBULENT)
+    axes, center_axes = turbulent_family_axes(family.d, family.physics)
+    folder = stochastic_family_folder(root, family, settings, axes, center_axes)
+    lookup, reused = stochastic_family_lookup(family, folder, settings, **axes, center_axes=center_axes)
     setup = turbulent_des_setup(config, ustar=family.ustar, family_folder=folder, overrides=overrides,
                                 t_final=des_times[0], t_transient=des_times[1])
     return lookup, reused, folder, setup
