@@ -162,7 +162,13 @@ def compare_turbulent(config, ustars, family_root, *, seeds: int = 3, seed: int 
                "ustar_surface_des": [float(r.attrs["ustar_surface"]) for r in runs],
                "ustar_surface_alg1": [float(s.ustar_surface.values[0]) for s in sweeps],
                "steady_des": [int(r.attrs["steady_state"]) for r in runs],
-               "steady_alg1": [int(s.steady_state.values[0]) for s in sweeps], "engine": runs[0].attrs["des_feedback_engine"]}
+               "steady_alg1": [int(s.steady_state.values[0]) for s in sweeps], "engine": runs[0].attrs["des_feedback_engine"],
+               **{k: [int(r.attrs[k]) for r in runs] for k in ("n_impacts", "n_without_impact",
+                                                                "n_settled_below_energy_range")}}
+        # grains the family gave no impact, of the DES's lookups (each an impact or none; those in flight at the end
+        # left out)
+        row["no_impact_fraction"] = sum(row["n_without_impact"]) / max(1, sum(row["n_impacts"]) +
+                                                                      sum(row["n_without_impact"]))
         for k in ("Q", "N"):
             a, sa = mean_se(row[f"{k}_des"])
             b, sb = mean_se(row[f"{k}_alg1"])
@@ -171,7 +177,8 @@ def compare_turbulent(config, ustars, family_root, *, seeds: int = 3, seed: int 
         if progress:
             progress(f"u* = {u:g}: Q ratio {row['Q_ratio']:.3f} +- {row['Q_ratio_se']:.3f}, N ratio "
                      f"{row['N_ratio']:.3f} +- {row['N_ratio_se']:.3f}; family {t_family:.1f} s, DES "
-                     f"{np.median(row['wall_des_s']):.1f} s, Algorithm 1 {np.median(row['wall_alg1_s']):.1f} s (medians)")
+                     f"{np.median(row['wall_des_s']):.1f} s, Algorithm 1 {np.median(row['wall_alg1_s']):.1f} s (medians); "
+                     f"no impact {row['no_impact_fraction']:.2%} of the DES's lookups")
     return rows
 
 
