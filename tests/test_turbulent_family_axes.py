@@ -104,3 +104,15 @@ def test_the_corner_nodes_land(config):
             r = integrate(e, th, 0.0, d, cfg.flow.ustar, cfg.flow.z0, method=ns.integrator, physics=p)
             assert int(r.status) == 0 and float(r.t_impact) < ns.t_max, (config, e, th)
             assert float(r.t_impact) / float(ns.rule(d, e)) >= 10, (config, e, th)
+
+
+@pytest.mark.slow
+def test_coarse_sand_keeps_up_with_the_default_axes(tmp_path):
+    """The flux map's held-out cell at 500 um, u* = 0.7 m/s, one seed a side, the families' default axes (no axes
+    passed in): Q and mean N within 10 % of Algorithm 1 (with e1 to 3e-6 J whatever the grain, two seeds: Q 0.838,
+    N 0.890)."""
+    from trajdb.studies.stochastic_feedback import compare_turbulent_held_out
+
+    row = compare_turbulent_held_out(tmp_path, [(5e-4, 0.7)], seeds=1, progress=None)[0]
+    assert abs(row["Q_ratio"] - 1) <= 0.10, row
+    assert abs(row["N_ratio"] - 1) <= 0.10, row

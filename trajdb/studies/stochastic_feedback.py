@@ -44,8 +44,8 @@ At the flux map's held-out cells (:func:`compare_turbulent_held_out`: pipelines/
 each d of :data:`~trajdb.studies.flux_map.DEFAULT_D` by :func:`~trajdb.studies.flux.preset_for_diameter`, with
 ``turbulence.model = "langevin"`` (default factors), u* in :data:`~trajdb.studies.flux_map.CHECK_USTAR`, both paths
 on the map's check box (0.05 m x box.ly, box.ly x :func:`~trajdb.studies.flux_map.check_box_factor`), 2 seeds a
-side, M = 50, seed 0, the families' default axes; two processes at once (five cells each, coarsest first), nice 10,
-on this 2-core machine at a load of 4-6):
+side, M = 50, seed 0, the families' axes of then (e1 from 1e-11 to 3e-6 J whatever the grain); two processes at once
+(five cells each, coarsest first), nice 10, on this 2-core machine at a load of 4-6):
 
 ====== ======== ============== ============== ================= =========== ========== ======= =========
 d [um] u* [m/s] Q DES / Alg 1  N DES / Alg 1  Q [kg/m/s] DES/A1 box.ly [m]  family [s] DES [s] Alg 1 [s]
@@ -91,10 +91,53 @@ d [um] u* [m/s] Q DES / Alg 1  N DES / Alg 1  Q [kg/m/s] DES/A1 family [s] DES [
 ====== ======== ============== ============== ================= ========== ======= =========
 
 Q and mean N within 10 % at all ten (Q ratios 0.991-1.060, median 1.0165).  The 500 um DES of the first seed at 0.7
-m/s, counted as above: 788 of 39007 lookups (2.0 %) dropped, none above the axes.  The default axes
-(:data:`~trajdb.studies.turbulent_family.FAMILY_AXES_TURBULENT`, to 3e-6 J) are too short for coarse sand with
-turbulence; a top scaled with the grain mass would keep the same launch speeds.  The DES is 1.4-3.3x faster than
-Algorithm 1 here (medians of two), and the family costs 3.6-8.2 Algorithm 1 runs.
+m/s, counted as above: 788 of 39007 lookups (2.0 %) dropped, none above the axes.  Axes to 3e-6 J are too short
+for coarse sand with turbulence.  The DES is 1.4-3.3x faster than Algorithm 1 here (medians of two), and the family
+costs 3.6-8.2 Algorithm 1 runs.
+
+The families' default axes now follow the grain (:func:`~trajdb.studies.turbulent_family.turbulent_family_axes`:
+the 242 um axis's launch speeds, 3.2 cm/s to 17.5 m/s, the top times max(1, u*_ft(d) / u*_ft(242 um)); at 500 um
+8.8e-11 to 4.8e-5 J, 13 values, 23.5 m/s).  The held-out cells again with these defaults (no axes passed in), the
+same Algorithm 1 runs (their Q the same to the bit), 2 seeds a side, M = 50, two processes, nice 10, load 2-5
+(walls: medians of two; each process's first Algorithm 1 run includes the numba compilation):
+
+====== ======== ============== ============== ================= ========== ======= ========= =========
+d [um] u* [m/s] Q DES / Alg 1  N DES / Alg 1  Q [kg/m/s] DES/A1 family [s] DES [s] Alg 1 [s] no impact
+====== ======== ============== ============== ================= ========== ======= ========= =========
+150    0.7      1.027 +- 0.013 1.007 +- 0.005 0.1206 / 0.1174   91.2       18.3    19.1      0.07 %
+250    0.5      1.000 +- 0.017 1.001 +- 0.009 0.0591 / 0.0591   21.7       4.1     10.4      0.008 %
+350    0.7      1.025 +- 0.005 0.991 +- 0.004 0.1607 / 0.1567   105.9      14.9    15.6      0.38 %
+500    0.5      1.051 +- 0.026 0.961 +- 0.015 0.0507 / 0.0482   136.8      6.5     26.8      2.5 %
+500    0.7      1.060 +- 0.017 1.002 +- 0.005 0.1710 / 0.1614   132.2      6.2     29.9      2.5 %
+====== ======== ============== ============== ================= ========== ======= ========= =========
+
+Q and mean N within 10 % at all five, both 500 um cells included (with axes to 3e-6 J: Q 0.899 and 0.838); no launch
+came above the axes (the highest: 1.2e-5 J = 11.9 m/s at 500 um, 0.7 m/s; 4.4e-7 J = 13.7 m/s at 150 um, 0.7 m/s,
+where the top is now 17.5 m/s instead of 36 m/s).  "no impact": the DES's lookups given no impact (``no_impact_fraction``;
+at 250 and 500 um counted on a rerun of the same DES runs, their Q the same to the bit).  Every one of them is
+in a cell of a node none or few of whose realisations landed, all at theta1 = 89.5 degree (500 um, 0.7 m/s: 64 of
+the family's 4576 nodes, e1 = 6.5e-8 and 2.0e-7 J, every state; re-flown: status 4, 7-9 steps): such a grazing
+node flies with :data:`trajdb.stochastic_family.FINE_RULE`, whose energies are a 242 um grain's, and a heavier
+grain's hop at the same energy is shorter (1.5 ms at 6.5e-8 J: 7.1 steps of that rule's 2.2e-4 s, fewer than the 10
+a Newmark flight needs; 350 um: 10.0 and 10.4 steps, so a turbulent realisation that lands early falls below 10).
+With the node's step cut to its drag-free flight time / :data:`~trajdb.stochastic_family.MIN_NODE_STEPS` where
+``FINE_RULE`` gives it fewer than that many steps (a change to :func:`trajdb.stochastic_family.node_settings`
+measured in a copy of this version, not in it), the same cells and Algorithm 1 runs, load 4-9:
+
+====== ======== ============== ============== ================= ========== ======= ========= =========
+d [um] u* [m/s] Q DES / Alg 1  N DES / Alg 1  Q [kg/m/s] DES/A1 family [s] DES [s] Alg 1 [s] no impact
+====== ======== ============== ============== ================= ========== ======= ========= =========
+150    0.7      1.036 +- 0.009 1.015 +- 0.003 0.1216 / 0.1174   108.4      25.4    54.3      0.05 %
+250    0.5      0.986 +- 0.014 0.996 +- 0.004 0.0583 / 0.0591   21.4       3.9     5.9       0
+350    0.7      1.028 +- 0.007 0.999 +- 0.008 0.1611 / 0.1567   134.6      16.9    51.9      0
+500    0.5      1.035 +- 0.024 0.959 +- 0.010 0.0499 / 0.0482   131.8      7.1     48.9      0
+500    0.7      1.031 +- 0.014 0.991 +- 0.006 0.1664 / 0.1614   124.9      8.8     51.4      0
+====== ======== ============== ============== ================= ========== ======= ========= =========
+
+(the copy compiled afresh: its walls include the numba compilation of every path.)  No grain given no impact at
+250, 350 and 500 um (0 of 31,233 to 286,947 lookups a cell, two seeds); the family's integration steps +0.07 %.  At 150 um, 0.7 m/s
+220 of 481,000 (0.05 %) are left: nodes that fly the settings' own rule (22-37 steps of their drag-free flight)
+some of whose realisations the turbulence brings down in 6-9 steps (status 4), 18 of the family's 4224 nodes.
 """
 
 from __future__ import annotations
