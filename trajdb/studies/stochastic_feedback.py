@@ -113,15 +113,15 @@ d [um] u* [m/s] Q DES / Alg 1  N DES / Alg 1  Q [kg/m/s] DES/A1 family [s] DES [
 
 Q and mean N within 10 % at all five, both 500 um cells included (with axes to 3e-6 J: Q 0.899 and 0.838); no launch
 came above the axes (the highest: 1.2e-5 J = 11.9 m/s at 500 um, 0.7 m/s; 4.4e-7 J = 13.7 m/s at 150 um, 0.7 m/s,
-where the top is now 17.5 m/s instead of 36 m/s).  "no impact": the DES's lookups given no impact (``no_impact_fraction``;
-at 250 and 500 um counted on a rerun of the same DES runs, their Q the same to the bit).  Every one of them is
-in a cell of a node none or few of whose realisations landed, all at theta1 = 89.5 degree (500 um, 0.7 m/s: 64 of
-the family's 4576 nodes, e1 = 6.5e-8 and 2.0e-7 J, every state; re-flown: status 4, 7-9 steps): such a grazing
-node flies with :data:`trajdb.stochastic_family.FINE_RULE`, whose energies are a 242 um grain's, and a heavier
-grain's hop at the same energy is shorter (1.5 ms at 6.5e-8 J: 7.1 steps of that rule's 2.2e-4 s, fewer than the 10
-a Newmark flight needs; 350 um: 10.0 and 10.4 steps, so a turbulent realisation that lands early falls below 10).
-With the node's step cut to its drag-free flight time / :data:`~trajdb.stochastic_family.MIN_NODE_STEPS` where
-``FINE_RULE`` gives it fewer than that many steps (a change to :func:`trajdb.stochastic_family.node_settings`
+where the top is now 17.5 m/s instead of 36 m/s).  "no impact": the DES's lookups given no impact
+(``no_impact_fraction``; at 250 and 500 um counted on a rerun of the same DES runs, their Q the same to the bit).
+Every one of them is in a cell of a node none or few of whose realisations landed, all at theta1 = 89.5 degree (500
+um, 0.7 m/s: 64 of the family's 4576 nodes, e1 = 6.5e-8 and 2.0e-7 J, every state; re-flown: status 4, 7-9 steps):
+such a grazing node flies with :data:`trajdb.stochastic_family.FINE_RULE`, whose energies are a 242 um grain's, and
+a heavier grain's hop at the same energy is shorter (1.5 ms at 6.5e-8 J: 7.1 steps of that rule's 2.2e-4 s, fewer
+than the 10 a Newmark flight needs; 350 um: 10.0 and 10.4 steps, so a turbulent realisation that lands early falls
+below 10).  With the node's step cut to its drag-free flight time / :data:`~trajdb.stochastic_family.MIN_NODE_STEPS`
+where ``FINE_RULE`` gives it fewer than that many steps (a change to :func:`trajdb.stochastic_family.node_settings`
 measured in a copy of this version, not in it), the same cells and Algorithm 1 runs, load 4-9:
 
 ====== ======== ============== ============== ================= ========== ======= ========= =========
@@ -134,10 +134,11 @@ d [um] u* [m/s] Q DES / Alg 1  N DES / Alg 1  Q [kg/m/s] DES/A1 family [s] DES [
 500    0.7      1.031 +- 0.014 0.991 +- 0.006 0.1664 / 0.1614   124.9      8.8     51.4      0
 ====== ======== ============== ============== ================= ========== ======= ========= =========
 
-(the copy compiled afresh: its walls include the numba compilation of every path.)  No grain given no impact at
-250, 350 and 500 um (0 of 31,233 to 286,947 lookups a cell, two seeds); the family's integration steps +0.07 %.  At 150 um, 0.7 m/s
-220 of 481,000 (0.05 %) are left: nodes that fly the settings' own rule (22-37 steps of their drag-free flight)
-some of whose realisations the turbulence brings down in 6-9 steps (status 4), 18 of the family's 4224 nodes.
+(the copy compiled afresh: its walls include the numba compilation of every path.)  No grain given no impact at 250,
+350 and 500 um (0 of 31,233 to 286,947 lookups a cell, two seeds); the family's integration steps +0.07 %.  At 150
+um, 0.7 m/s 220 of 481,000 (0.05 %) are left: nodes that fly the settings' own rule (22-37 steps of their drag-free
+flight) some of whose realisations the turbulence brings down in 6-9 steps (status 4), 18 of the family's 4224
+nodes.
 """
 
 from __future__ import annotations
@@ -205,7 +206,8 @@ def compare_turbulent(config, ustars, family_root, *, seeds: int = 3, seed: int 
                "ustar_surface_des": [float(r.attrs["ustar_surface"]) for r in runs],
                "ustar_surface_alg1": [float(s.ustar_surface.values[0]) for s in sweeps],
                "steady_des": [int(r.attrs["steady_state"]) for r in runs],
-               "steady_alg1": [int(s.steady_state.values[0]) for s in sweeps], "engine": runs[0].attrs["des_feedback_engine"],
+               "steady_alg1": [int(s.steady_state.values[0]) for s in sweeps],
+               "engine": runs[0].attrs["des_feedback_engine"],
                **{k: [int(r.attrs[k]) for r in runs] for k in ("n_impacts", "n_without_impact",
                                                                 "n_settled_below_energy_range")}}
         # grains the family gave no impact, of the DES's lookups (each an impact or none; those in flight at the end
@@ -220,7 +222,8 @@ def compare_turbulent(config, ustars, family_root, *, seeds: int = 3, seed: int 
         if progress:
             progress(f"u* = {u:g}: Q ratio {row['Q_ratio']:.3f} +- {row['Q_ratio_se']:.3f}, N ratio "
                      f"{row['N_ratio']:.3f} +- {row['N_ratio_se']:.3f}; family {t_family:.1f} s, DES "
-                     f"{np.median(row['wall_des_s']):.1f} s, Algorithm 1 {np.median(row['wall_alg1_s']):.1f} s (medians); "
+                     f"{np.median(row['wall_des_s']):.1f} s, Algorithm 1 {np.median(row['wall_alg1_s']):.1f} s "
+                     f"(medians); "
                      f"no impact {row['no_impact_fraction']:.2%} of the DES's lookups")
     return rows
 

@@ -3,8 +3,9 @@
 Shared by the family's shape iteration (:mod:`trajdb.studies.family_shape`, turbulence on), ``trajdb des
 --config`` on a preset with turbulence (:mod:`trajdb.studies.des_preset`) and the validation against
 Algorithm 1 (:mod:`trajdb.studies.stochastic_feedback`): the axes of the stochastic families
-(:func:`turbulent_family_axes`: launch speeds turned into energies with the grain's mass), their settings with the preset's turbulence
-(:func:`stochastic_settings_for`), the turbulent DES setup matching the preset (:func:`turbulent_des_setup`).
+(:func:`turbulent_family_axes`: launch speeds turned into energies with the grain's mass), their settings with the
+preset's turbulence (:func:`stochastic_settings_for`), the turbulent DES setup matching the preset
+(:func:`turbulent_des_setup`).
 """
 
 from __future__ import annotations
@@ -16,7 +17,8 @@ from dataclasses import asdict
 import numpy as np
 
 __all__ = ["FAMILY_AXES_TURBULENT", "CENTER_AXES_TURBULENT", "turbulent_family_axes", "launch_speed_scale",
-           "REFERENCE_D", "REFERENCE_E1", "REFERENCE_RHO_SAND", "reference_physics", "stochastic_settings_for", "turbulent_des_setup",
+           "REFERENCE_D", "REFERENCE_E1", "REFERENCE_RHO_SAND", "reference_physics", "stochastic_settings_for",
+           "turbulent_des_setup",
            "iteration_family", "open_preset_family", "ITERATION_REALISATIONS"]
 
 #: The grain the turbulent families' e1 axis was first laid out for: quartz (2650 kg m-3) of 242 um in the default
@@ -50,9 +52,10 @@ def reference_physics():
 
 def launch_speed_scale(d: float, physics=None) -> float:
     """The launch speeds of grains of diameter ``d`` [m] under ``physics`` (default: :func:`reference_physics`)
-    relative to those of the reference grain (:data:`REFERENCE_D`, :func:`reference_physics`): the ratio of their fluid thresholds u*_ft (Shao & Lu, Eq. 1.3), the
-    launch-speed scale of :func:`trajdb.scaling.hop_height` ("grains leave the bed at speeds set by the
-    threshold").  1.35 for quartz of 500 um, 0.88 at 150 um, 6.3 for the Mars preset's basalt of 200 um."""
+    relative to those of the reference grain (:data:`REFERENCE_D`, :func:`reference_physics`): the ratio of their
+    fluid thresholds u*_ft (Shao & Lu, Eq. 1.3), the launch-speed scale of :func:`trajdb.scaling.hop_height`
+    ("grains leave the bed at speeds set by the threshold").  1.35 for quartz of 500 um, 0.88 at 150 um, 6.3 for the
+    Mars preset's basalt of 200 um."""
     from trajdb.physics import threshold_shao_lu
 
     ref = reference_physics()
@@ -64,14 +67,17 @@ def turbulent_family_axes(d: float, physics=None) -> tuple[dict, dict]:
     """(axes, center axes) of the stochastic family of grains of diameter ``d`` [m] under ``physics`` (default:
     :func:`reference_physics`): (e1 [J], theta1, phi1 [degree]).
 
-    The e1 axis spans launch *speeds*, turned into energies with the grain's mass: from the reference grain's
-    lowest speed (3.2 cm/s, :data:`REFERENCE_E1`; the DES settles a slower grain) to its highest (17.5 m/s) times
-    ``max(1, s)``, s = :func:`launch_speed_scale` (a grain whose threshold is higher leaves the bed faster: 23.5
-    m/s for quartz of 500 um, 110 m/s for the Mars preset's grains; never below the reference's 17.5 m/s), at the
-    reference's spacing (a factor 3.15 in energy between neighbours, the center twice as dense; the number of
-    values rounded up).  For the reference grain these are its axes exactly (:data:`FAMILY_AXES_TURBULENT`,
-    :data:`CENTER_AXES_TURBULENT`).  The default axes up to 3e-6 J whatever the grain stopped at 5.9 m/s at 500
-    um: with turbulence on, the DES there gave 0.84-0.90 Algorithm 1's Q (:mod:`trajdb.studies.stochastic_feedback`).
+    The e1 axis spans launch *speeds*, turned into energies with the grain's mass: from the reference grain's lowest
+    speed (3.2 cm/s, :data:`REFERENCE_E1`; the DES settles a slower grain) to its highest (17.5 m/s) times
+    ``max(1, s)``, s = :func:`launch_speed_scale` (a grain whose threshold is higher leaves the bed faster: 23.5 m/s for
+    quartz of 500 um, 110 m/s for the Mars preset's grains; never below the reference's 17.5 m/s), at the
+    reference's spacing (a factor 3.15 in energy between neighbours, the center twice as dense; the number of values
+    rounded up).  For the reference grain these are its axes exactly (:data:`FAMILY_AXES_TURBULENT`,
+    :data:`CENTER_AXES_TURBULENT`).  The axes of before, to 3e-6 J whatever the grain, stopped at 5.9 m/s at 500 um:
+    with turbulence on, the DES there gave 0.84-0.90 Algorithm 1's Q; with these 1.05-1.06, and no launch above the
+    axis at 150-500 um (:mod:`trajdb.studies.stochastic_feedback`).  On Mars the top nodes are far above any launch:
+    the steepest (10 degree, 110 m/s) flies 18 s in the preset's mean wind, and a few of its turbulent realisations
+    outlast the settings' t_max = 20 s (a node of status 1 in a cell no grain reaches).
     """
     from trajdb.physics import particle_mass
 
