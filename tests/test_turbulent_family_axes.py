@@ -116,3 +116,21 @@ def test_coarse_sand_keeps_up_with_the_default_axes(tmp_path):
     row = compare_turbulent_held_out(tmp_path, [(5e-4, 0.7)], seeds=1, progress=None)[0]
     assert abs(row["Q_ratio"] - 1) <= 0.10, row
     assert abs(row["N_ratio"] - 1) <= 0.10, row
+
+
+def test_a_kept_shape_record_knows_the_turbulent_axes():
+    """``trajdb des --config``'s shape records are keyed on the iteration's defaults: with turbulence on, the
+    stochastic families' axes of the preset's grain are in the key (a record made on other axes is not answered);
+    without turbulence the key is what it was."""
+    from trajdb.studies.des_preset import _iteration_defaults, check_preset
+    from trajdb.studies.flux import preset_for_diameter
+
+    plain = check_preset("feedback/quartz242", None)
+    assert not plain.turbulence.active and _iteration_defaults(plain) == _iteration_defaults()
+    keys = {}
+    for d in (2.42e-4, 5e-4):
+        cfg = check_preset("feedback/quartz242", {**preset_for_diameter("feedback/quartz242", d),
+                                                  "turbulence.model": "langevin"})
+        keys[d] = _iteration_defaults(cfg)["turbulent_axes"]
+        assert keys[d] == turbulent_family_axes(d, cfg.physics)
+    assert keys[2.42e-4] == (FAMILY_AXES_TURBULENT, CENTER_AXES_TURBULENT) and keys[5e-4] != keys[2.42e-4]

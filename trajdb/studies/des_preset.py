@@ -80,13 +80,21 @@ def _record_path(root: Path, cfg, root_seed, settings: Mapping[str, Any]) -> Pat
     return root / "shapes" / f"{cfg.name}_{digest}.json"
 
 
-def _iteration_defaults() -> dict[str, Any]:
+def _iteration_defaults(cfg=None) -> dict[str, Any]:
     """The iteration's settings that a call does not give: part of the cache key, so that a changed default
-    (a tolerance, the axes) is never answered by a record of the old one."""
+    (a tolerance, the axes) is never answered by a record of the old one.  With turbulence on (``cfg``'s), the
+    stochastic families' axes of the preset's grain
+    (:func:`~trajdb.studies.turbulent_family.turbulent_family_axes`) too."""
     from trajdb.studies import family_shape as fs
     from trajdb.studies import lookup_feedback as lf
 
-    return {"shape_tol": fs.SHAPE_TOL, "noise_factor": fs.NOISE_FACTOR, "coarse_tol": fs.COARSE_TOL,
+    turbulent = {}
+    if cfg is not None and cfg.turbulence.active:
+        from trajdb.studies.turbulent_family import turbulent_family_axes
+
+        lo, hi = cfg.bed.bounds()  # the family's d (trajdb.studies.family_shape)
+        turbulent["turbulent_axes"] = turbulent_family_axes(0.5 * (lo + hi), cfg.physics)
+    return {**turbulent, "shape_tol": fs.SHAPE_TOL, "noise_factor": fs.NOISE_FACTOR, "coarse_tol": fs.COARSE_TOL,
             "max_coarse": fs.MAX_COARSE, "max_iter": fs.MAX_ITER, "max_hops": fs.MAX_HOPS,
             "coarse_hops": fs.COARSE_HOPS, "damping_rule": [fs.DAMPING, fs.MIN_WEIGHT],
             "start": f"start_shape, heights x d / {fs.D_START:g} m",
@@ -126,7 +134,7 @@ def des_from_preset(config, *, overrides: Mapping[str, Any] | None = None, seeds
         raise ValueError("the trajdb cache is off (TRAJDB_CACHE_DIR=none): give the wind families a folder "
                          "(--family-cache DIR)")
     ustar = float(cfg.flow.ustar)
-    record = _record_path(root, cfg, root_seed, {**_iteration_defaults(), **iteration})
+    record = _record_path(root, cfg, root_seed, {**_iteration_defaults(cfg), **iteration})
     t0 = time.perf_counter()
     doc = None
     if record.is_file() and not rebuild:
