@@ -138,7 +138,11 @@ d [um] u* [m/s] Q DES / Alg 1  N DES / Alg 1  Q [kg/m/s] DES/A1 family [s] DES [
 350 and 500 um (0 of 31,233 to 286,947 lookups a cell, two seeds); the family's integration steps +0.07 %.  At 150
 um, 0.7 m/s 220 of 481,000 (0.05 %) are left: nodes that fly the settings' own rule (22-37 steps of their drag-free
 flight) some of whose realisations the turbulence brings down in 6-9 steps (status 4), 18 of the family's 4224
-nodes.
+nodes.  A more general remedy, measured in another copy (instead of the one above): a node some of whose
+realisations did not land flies again from its own seed with every step of its rule halved, up to 3 times
+(the per-state loop of :mod:`trajdb.stochastic_family`): at 150 um, 0.7 m/s Q 1.033 +- 0.009, N 1.014 +- 0.004; at 500
+um, 0.7 m/s Q 1.040 +- 0.010, N 1.011 +- 0.009; every node landed (0 of 4224 and 4576), no grain given no impact
+(0 of 481,144 and 75,673 lookups), integration steps +0.13 % and +0.05 % (load 10-13, families 190 and 255 s).
 """
 
 from __future__ import annotations
