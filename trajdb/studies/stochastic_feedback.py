@@ -143,6 +143,9 @@ realisations did not land flies again from its own seed with every step of its r
 (the per-state loop of :mod:`trajdb.stochastic_family`): at 150 um, 0.7 m/s Q 1.033 +- 0.009, N 1.014 +- 0.004; at 500
 um, 0.7 m/s Q 1.040 +- 0.010, N 1.011 +- 0.009; every node landed (0 of 4224 and 4576), no grain given no impact
 (0 of 481,144 and 75,673 lookups), integration steps +0.13 % and +0.05 % (load 10-13, families 190 and 255 s).
+At 242 um (the first table's setup, u* = 0.41234 m/s, whose axes and numbers this version keeps to the bit: rerun,
+Q 0.993 +- 0.015, N 0.995 +- 0.008, 0.02 % given no impact) the same remedy gave Q 1.002 +- 0.011, N 0.997 +-
+0.004, none given no impact.
 """
 
 from __future__ import annotations
