@@ -27,6 +27,7 @@ import numpy as np
 from numba import prange
 
 from trajdb._jit import jit, jit_parallel
+from trajdb.lookup_ir import prefetch
 from trajdb.lookup_kernels import lookup
 from trajdb.physics import Physics, particle_mass
 
@@ -110,6 +111,8 @@ def prepare_queries(cols, lo, hi, tol, phi_mirror, q, inside, mirror):
 
 #: rows of a batch drawn by one task of the threaded kernel (its work arrays set up once)
 _CHUNK = 64
+#: rows located together before their sums (:func:`draw_rows`)
+_GROUP = 8
 
 
 @jit
@@ -137,10 +140,13 @@ def draw_rows(q, ax_vals, ax_off, lengths, strides, qtab, ranks, node_bad, cnode
 
     The corners of a query's cell are those of the axes of more than one node (an axis of one node has weight
     1 on it), in the order of their bits (axis k: bit k), each of weight the product over those axes in axis
-    order; a corner of weight 0 is not read."""
+    order; a corner of weight 0 is not read.  Rows go in groups of :data:`_GROUP`: each row's corners and
+    levels first, the table's lines they will read prefetched, then the group's sums (a table larger than
+    the caches is read with its misses overlapping; each row's arithmetic is the same)."""
     nc = cq.shape[1]
     nq = qtab.shape[2]
     m = ranks.shape[1]
+    flat = qtab.reshape(-1)
     act = np.empty(6, np.int64)
     n_act = 0
     for k in range(6):
@@ -149,65 +155,79 @@ def draw_rows(q, ax_vals, ax_off, lengths, strides, qtab, ranks, node_bad, cnode
             n_act += 1
     n_c = 1 << n_act
     wt = np.empty(n_act)
-    cw = np.empty(n_c)
-    cn = np.empty(n_c, np.int64)
-    pos = np.empty(nc, np.int64)
-    frac = np.empty(nc)
-    for r in range(r0, r1):
-        node0 = 0
-        for a in range(n_act):
-            k = act[a]
-            i, w = _cell(q[k, r], ax_vals, ax_off[k], lengths[k])
-            wt[a] = w
-            node0 += i * strides[k]
-        bad = False
-        cum = 0.0
-        sel = -1
-        last = 0
-        nz = 0
-        for c in range(n_c):
-            w = 1.0
-            node = node0
+    cw = np.empty((_GROUP, n_c))
+    cn = np.empty((_GROUP, n_c), np.int64)
+    nzs = np.empty(_GROUP, np.int64)
+    pos = np.empty((_GROUP, nc), np.int64)
+    frac = np.empty((_GROUP, nc))
+    for g0 in range(r0, r1, _GROUP):
+        g1 = min(r1, g0 + _GROUP)
+        for r in range(g0, g1):
+            s = r - g0
+            node0 = 0
             for a in range(n_act):
-                if (c >> a) & 1:
-                    w *= wt[a]
-                    node += strides[act[a]]
-                else:
-                    w *= 1.0 - wt[a]
-            if w == 0.0:
+                k = act[a]
+                i, w = _cell(q[k, r], ax_vals, ax_off[k], lengths[k])
+                wt[a] = w
+                node0 += i * strides[k]
+            bad = False
+            cum = 0.0
+            sel = -1
+            last = 0
+            nz = 0
+            for c in range(n_c):
+                w = 1.0
+                node = node0
+                for a in range(n_act):
+                    if (c >> a) & 1:
+                        w *= wt[a]
+                        node += strides[act[a]]
+                    else:
+                        w *= 1.0 - wt[a]
+                if w == 0.0:
+                    continue
+                if node_bad[node]:
+                    bad = True
+                    break
+                cw[s, nz] = w
+                cn[s, nz] = node
+                nz += 1
+                cum += w
+                if sel < 0 and v[r, 0] < cum:
+                    sel = node
+                last = node
+            if bad:
+                nzs[s] = -1
+                status[r] = 1
+                for i in range(nc):
+                    out[r, i] = np.nan
                 continue
-            if node_bad[node]:
-                bad = True
-                break
-            cw[nz] = w
-            cn[nz] = node
-            nz += 1
-            cum += w
-            if sel < 0 and v[r, 0] < cum:
-                sel = node
-            last = node
-        if bad:
-            status[r] = 1
+            nzs[s] = nz
+            if sel < 0:  # v0 above the rounded sum of the weights
+                sel = last
+            j = min(int(v[r, 1] * m), m - 1)
             for i in range(nc):
-                out[r, i] = np.nan
-            continue
-        if sel < 0:  # v0 above the rounded sum of the weights
-            sel = last
-        j = min(int(v[r, 1] * m), m - 1)
-        for i in range(nc):
-            s = (ranks[sel, j, i] + v[r, 2 + i]) / m * (nq - 1)
-            jj = min(int(s), nq - 2)
-            pos[i] = jj
-            frac[i] = s - jj
-            out[r, i] = cq[r, i]
-        for c in range(nz):
-            w = cw[c]
-            node = cn[c]
+                x = (ranks[sel, j, i] + v[r, 2 + i]) / m * (nq - 1)
+                jj = min(int(x), nq - 2)
+                pos[s, i] = jj
+                frac[s, i] = x - jj
+            for c in range(nz):
+                for i in range(nc):
+                    prefetch(flat, (cn[s, c] * nc + i) * nq + pos[s, i])
+        for r in range(g0, g1):
+            s = r - g0
+            if nzs[s] < 0:
+                continue
             for i in range(nc):
-                jj = pos[i]
-                out[r, i] += w * ((1.0 - frac[i]) * qtab[node, i, jj] + frac[i] * qtab[node, i, jj + 1]
-                                  - cnode[node, i])
-        status[r] = 0
+                out[r, i] = cq[r, i]
+            for c in range(nzs[s]):
+                w = cw[s, c]
+                node = cn[s, c]
+                for i in range(nc):
+                    jj = pos[s, i]
+                    out[r, i] += w * ((1.0 - frac[s, i]) * qtab[node, i, jj] + frac[s, i] * qtab[node, i, jj + 1]
+                                      - cnode[node, i])
+            status[r] = 0
 
 
 @jit_parallel
