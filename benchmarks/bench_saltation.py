@@ -12,7 +12,8 @@
   included (``VmHWM`` of ``/proc/self/status``; ru_maxrss would carry the
   parent's peak over fork + exec on Linux);
 * with feedback: the DES on an Algorithm 1-shaped family against Algorithm 1
-  (:func:`des_feedback_row`), and a new case end to end, ``trajdb des`` with an
+  (:func:`des_feedback_row`; with turbulence on both: :mod:`benchmarks.bench_des_turbulent`), and a new case end
+  to end, ``trajdb des`` with an
   empty family cache against ``trajdb saltation`` (:func:`end_to_end_rows`;
   alone: ``python -m benchmarks.bench_saltation end_to_end``).
 """
@@ -316,6 +317,9 @@ def run() -> list[dict]:
                  "unit": "particle-steps/s", "target": "",
                  "notes": f"compare: {r['rate']:.3g} for the Table 5.1 run without feedback above"})
     rows.append(des_feedback_row())
+    from benchmarks.bench_des_turbulent import des_feedback_turbulent_row
+
+    rows.append(des_feedback_turbulent_row())
     rows += end_to_end_rows()
     c = _child(_CALIBRATED_CHILD)
     rows.append({"benchmark": "calibrated preset, one Creyssels case (u* = 0.49 m/s, 6 s simulated)", "value": c["wall"],
