@@ -67,3 +67,9 @@ def test_compiled_engine_on_a_stochastic_family_stops_at_the_caps_like_the_pytho
         fast = _run(setup, folder, seed=2)[0]
         assert fast.attrs["stop_reason"] in ("particle_cap", "event_cap") and fast.attrs["t_end"] < 0.3
         _assert_same_run(fast, _run(setup, folder, "reference", seed=2)[0])
+
+
+def test_a_family_that_raises_outside_its_grid_runs_the_python_loop(folder):
+    """outside = "raise": the compiled draws would answer such a query with status 3, so the Python loop runs."""
+    model = StochasticFamilyLookup(folder, outside="raise")
+    assert model.kernel_grid(USTAR) is None and StochasticFamilyLookup(folder).kernel_grid(USTAR) is not None

@@ -310,10 +310,11 @@ class StochasticFamilyLookup(FamilyStates):
     def kernel_grid(self, ustar):
         """The center's packed grid as :meth:`trajdb.family.FamilyLookup.kernel_grid` gives a family's (the
         compiled DES with feedback composes the draws with it, :meth:`stochastic_kernel_tables`); None
-        without a center or where the center's table is not one packed grid."""
+        without a center, where the center's table is not one packed grid, or with ``outside="raise"`` (the
+        compiled draws answer a query outside the grid with status 3, as ``outside="nan"`` does)."""
         self._check_flow(ustar)
         c = self._lookup.center
-        if c is None or getattr(c, "_parts", None) is not None:
+        if c is None or getattr(c, "_parts", None) is not None or self._lookup.outside != "nan":
             return None
         return (c._phi_mirror, c._ip, c._fp, c._axis, c._bins, c._table, c._act, math.inf,
                 float(self.family.states[0]), float(self.family.states[-1]))
