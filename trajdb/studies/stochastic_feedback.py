@@ -119,7 +119,8 @@ These DES runs were the Python slab loop's; the compiled engine (``des_feedback_
 families gave the same Q and mean N at the 250 and 500 um cells (to rounding: 1 ulp in one run) and the same grains
 given no impact, its runs 0.2-0.7 s (load 11).
 Every grain given no impact is in a cell of a node none or few of whose realisations landed (status 1), at 250-500
-um all at theta1 = 89.5 degree (at 150 um 31 of 36 such nodes, the others at 77.5 and 88 degree) (500 um, 0.7 m/s: 64 of the family's 4576 nodes, e1 = 6.5e-8 and 2.0e-7 J, every state; re-flown: status 4, 7-9 steps):
+um all at theta1 = 89.5 degree (at 150 um 31 of 36 such nodes, the others at 77.5 and 88 degree); at 500 um, 0.7
+m/s 64 of the family's 4576 nodes, e1 = 6.5e-8 and 2.0e-7 J, every state (re-flown: status 4, 7-9 steps):
 such a grazing node flies with :data:`trajdb.stochastic_family.FINE_RULE`, whose energies are a 242 um grain's, and
 a heavier grain's hop at the same energy is shorter (1.5 ms at 6.5e-8 J: 7.1 steps of that rule's 2.2e-4 s, fewer
 than the 10 a Newmark flight needs; 350 um: 10.0 and 10.4 steps, so a turbulent realisation that lands early falls
