@@ -134,3 +134,21 @@ def test_a_kept_shape_record_knows_the_turbulent_axes():
         keys[d] = _iteration_defaults(cfg)["turbulent_axes"]
         assert keys[d] == turbulent_family_axes(d, cfg.physics)
     assert keys[2.42e-4] == (FAMILY_AXES_TURBULENT, CENTER_AXES_TURBULENT) and keys[5e-4] != keys[2.42e-4]
+
+
+@pytest.mark.parametrize("config", (*PLANETS, "feedback/quartz500"))
+def test_the_longest_flight_fits_in_t_max(config):
+    """The stochastic settings' t_max covers the drag-free flight of a vertical launch at the axis's top (written
+    out here): Earth keeps FAMILY_SETTINGS' 20 s, the Mars preset gets 59 s."""
+    from trajdb.stochastic_family import FAMILY_SETTINGS
+    from trajdb.studies.turbulent_family import stochastic_settings_for
+
+    cfg = load_saltation_config(config, {"turbulence.model": "langevin"})
+    d, p = _preset_grain(config)
+    vertical = 2.0 * _speed(turbulent_family_axes(d, p)[0]["e1"][-1], d, p) / p.g
+    t_max = stochastic_settings_for(cfg, 20).t_max
+    assert t_max == pytest.approx(max(FAMILY_SETTINGS["t_max"], vertical), rel=1e-12)
+    if config in ("planets/earth", "feedback/quartz500"):
+        assert t_max == FAMILY_SETTINGS["t_max"]
+    if config == "planets/mars":
+        assert t_max == pytest.approx(59.4, abs=0.1)

@@ -105,12 +105,23 @@ FAMILY_AXES_TURBULENT, CENTER_AXES_TURBULENT = turbulent_family_axes(REFERENCE_D
 
 def stochastic_settings_for(cfg, realisations: int):
     """The stochastic family's settings (:data:`trajdb.stochastic_family.FAMILY_SETTINGS`, ``realisations``) with
-    the turbulence of the Algorithm 1 setup ``cfg``."""
+    the turbulence of the Algorithm 1 setup ``cfg``, and ``t_max`` raised to the drag-free flight time of a vertical
+    launch at the top of :func:`turbulent_family_axes` of ``cfg``'s grain where that is longer: Earth's sands keep
+    FAMILY_SETTINGS' 20 s (4.8 s at 500 um); the Mars preset's 110 m/s give 59 s (measured: of 50 turbulent
+    realisations of its top two energies at theta1 10-30 degree, 1-15 did not land within 20 s, every one within
+    59 s), Titan's 26 s."""
+    from trajdb.physics import particle_mass
     from trajdb.stochastic_db import StochasticSettings
     from trajdb.stochastic_family import FAMILY_SETTINGS
 
-    return StochasticSettings.from_mapping({**FAMILY_SETTINGS, "realisations": int(realisations)},
-                                           asdict(cfg.turbulence))
+    doc = {**FAMILY_SETTINGS, "realisations": int(realisations)}
+    lo, hi = cfg.bed.bounds()
+    d = 0.5 * (lo + hi)  # the family's grain (trajdb.studies.family_shape, trajdb.studies.stochastic_feedback)
+    top = turbulent_family_axes(d, cfg.physics)[0]["e1"][-1]
+    vertical = 2.0 * math.sqrt(2.0 * top / float(particle_mass(d, cfg.physics))) / cfg.physics.g
+    if vertical > float(doc["t_max"]):
+        doc["t_max"] = float(vertical)
+    return StochasticSettings.from_mapping(doc, asdict(cfg.turbulence))
 
 
 def turbulent_des_setup(config, *, ustar: float, family_folder, overrides=None, t_final=None, t_transient=None):
