@@ -76,8 +76,8 @@ def turbulent_family_axes(d: float, physics=None) -> tuple[dict, dict]:
     :data:`CENTER_AXES_TURBULENT`).  The axes of before, to 3e-6 J whatever the grain, stopped at 5.9 m/s at 500 um:
     with turbulence on, the DES there gave 0.84-0.90 Algorithm 1's Q; with these 1.05-1.06, and no launch above the
     axis at 150-500 um (:mod:`trajdb.studies.stochastic_feedback`).  On Mars the top nodes are far above any launch:
-    the steepest (10 degree, 110 m/s) flies 18 s in the preset's mean wind, and a few of its turbulent realisations
-    outlast the settings' t_max = 20 s (a node of status 1 in a cell no grain reaches).
+    the steepest (10 degree, 110 m/s) flies 18 s in the preset's mean wind, and some of its turbulent realisations
+    outlast 20 s (:func:`stochastic_settings_for` raises t_max for them).
     """
     from trajdb.physics import particle_mass
 
