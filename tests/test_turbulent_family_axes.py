@@ -89,7 +89,9 @@ def test_a_bad_diameter_is_refused():
 @pytest.mark.parametrize("config", (*PLANETS, "feedback/quartz500"))
 def test_the_corner_nodes_land(config):
     """The grid's corners (lowest and highest e1, theta1 10 and 89.5 degree) land in the preset's log-law wind
-    under the settings each node flies with (trajdb.stochastic_family.node_settings), with >= 10 Newmark steps."""
+    under the settings each node flies with (trajdb.stochastic_family.node_settings), with >= 10 Newmark steps; the
+    top energy's steep nodes land in all of 20 turbulent realisations (Mars: 1-15 of 50 did not within 20 s)."""
+    from trajdb.stochastic_db import node_realisations
     from trajdb.stochastic_family import node_settings
     from trajdb.studies.turbulent_family import stochastic_settings_for
     from trajdb.trajectory import integrate
@@ -104,6 +106,11 @@ def test_the_corner_nodes_land(config):
             r = integrate(e, th, 0.0, d, cfg.flow.ustar, cfg.flow.z0, method=ns.integrator, physics=p)
             assert int(r.status) == 0 and float(r.t_impact) < ns.t_max, (config, e, th)
             assert float(r.t_impact) / float(ns.rule(d, e)) >= 10, (config, e, th)
+    for th in (10.0, 20.0):  # the fastest, steepest turbulent flights land within the settings' t_max
+        ns = node_settings(st, axes["e1"][-1], th, d, p)
+        node = node_realisations(axes["e1"][-1], th, 45.0, d, cfg.flow.ustar, cfg.flow.z0, ns, p,
+                                 np.random.default_rng(0))
+        assert node["n_landed"] == 20, (config, th, node["n_landed"])
 
 
 @pytest.mark.slow
