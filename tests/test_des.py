@@ -11,6 +11,7 @@ import xarray as xr
 from trajdb import setup as C
 from trajdb.simulate import des as des_module
 from trajdb.simulate import des_kernels as K
+from trajdb.simulate import des_plan
 from trajdb.simulate.des import run_des, simulate_des
 from trajdb.simulate.des_events import EVENT_FLUID, EVENT_IMPACT, des_summary
 from trajdb.simulate.des_reference import simulate_des_reference
@@ -278,7 +279,7 @@ def test_fused_impact_kernel_draws_what_the_impact_model_draws(table53, n, scale
     the same grains, angles, diameters and N_ej, and the Generator left in the same state; the second
     batch ejects more grains than the kernel's first room (4 per impact), so it grows it in mid-impact."""
     impact = table53.impact
-    par = des_module._fused_impact(impact)
+    par = des_plan._fused_impact(impact)
     assert par is not None
     rng = np.random.default_rng(4)
     e0 = rng.uniform(0.0, 1.0, n) ** 3 * scale if n > 100 else rng.uniform(0.5, 1.0, n) * scale
@@ -302,7 +303,7 @@ def test_fused_impact_kernel_draws_what_the_impact_model_draws(table53, n, scale
 def test_fused_impact_kernel_and_the_impact_model_give_the_same_run(table53, lookup, monkeypatch):
     s = table53.replace({"des.t_final": 0.6, "des.t_transient": 0.3})
     fused = simulate_des(s, lookup, np.random.default_rng(2))
-    monkeypatch.setattr(des_module, "_fused_impact", lambda impact: None)
+    monkeypatch.setattr(des_plan, "_fused_impact", lambda impact: None)
     plain = simulate_des(s, lookup, np.random.default_rng(2))
     xr.testing.assert_identical(fused, plain)
 
@@ -377,7 +378,7 @@ def test_compiled_growth_gives_the_run_of_one_call_per_generation(table53, looku
         monkeypatch.setattr(FixedLookup, "kernel_grid", narrow)
     compiled = simulate_des(s, lookup, np.random.default_rng(12))
     n_handed_back = len(asked)
-    monkeypatch.setattr(des_module, "_compiled_flights", lambda fixed, fused: None)
+    monkeypatch.setattr(des_plan, "_compiled_flights", lambda fixed, fused: None)
     asked.clear()
     per_generation = simulate_des(s, lookup, np.random.default_rng(12))
     xr.testing.assert_identical(compiled, per_generation)
@@ -439,3 +440,55 @@ def test_des_dataset_is_put_together_as_the_constructor_makes_it(tmp_path):
     a.to_netcdf(tmp_path / "a.nc")
     b.to_netcdf(tmp_path / "b.nc")
     assert (tmp_path / "a.nc").read_bytes() == (tmp_path / "b.nc").read_bytes()
+
+
+# --------------------------------------------------------------------------
+# What runs of one (setup, model) share: made once, the runs unchanged
+# --------------------------------------------------------------------------
+
+def test_a_kept_plan_gives_the_runs_of_a_fresh_one(table53, lookup, monkeypatch):
+    """The plan of a (setup, model) (entrainment model, lifetimes, the lookup at the run's (d, u*, z0), the
+    impact kernels) is made once and kept while both are the same objects: every run is the one a fresh plan
+    gives, the coverage is checked again for another setup, and an uncovered setup still raises."""
+    s = table53.replace({"des.t_final": 0.4, "des.t_transient": 0.2})
+    checked = []
+    check = des_plan.check_coverage
+    monkeypatch.setattr(des_plan, "check_coverage", lambda su, m: checked.append(su) or check(su, m))
+    fresh = []
+    for seed in (3, 4):
+        monkeypatch.setattr(des_plan, "_KEPT", [None])
+        fresh.append(simulate_des(s, lookup, np.random.default_rng(seed)))
+    monkeypatch.setattr(des_plan, "_KEPT", [None])
+    checked.clear()
+    kept = [simulate_des(s, lookup, np.random.default_rng(seed)) for seed in (3, 4, 3)]
+    assert checked == [s]  # one plan for the three runs
+    for a, b in zip(fresh + fresh[:1], kept):
+        xr.testing.assert_identical(a, b)
+        np.testing.assert_array_equal(a.event_time.values, b.event_time.values)
+    other = s.replace({"flow.ustar": 0.45})
+    assert not xr.Dataset.identical(simulate_des(other, lookup, np.random.default_rng(3)), kept[0])
+    assert checked == [s, other]
+    with pytest.raises(ValueError, match="impact.diameters.d"):
+        simulate_des(s.replace({"impact.diameters.d": 1.2e-3}), lookup, np.random.default_rng(0))
+    xr.testing.assert_identical(simulate_des(s, lookup, np.random.default_rng(4)), fresh[1])
+
+
+def test_runs_share_the_time_index_not_its_attributes(table53, tmp_path):
+    """The N(t) coordinate of runs on one time grid is made once (its pandas index, read only, shared as a
+    shallow copy shares it); each run's Dataset is the constructor's, its coordinate's attributes its own,
+    and its NetCDF file the same bytes."""
+    s = table53.replace({"des.t_final": 0.3, "des.t_transient": 0.15})
+    a, b = (simulate_des(s, FixedFlight(), np.random.default_rng(k)) for k in (1, 2))
+    for ds in (a, b):
+        data = {k: (v.dims, v.values, dict(v.attrs)) for k, v in ds.data_vars.items()}
+        made = xr.Dataset(data, coords={"time": ("time", np.arange(301) * 1e-3, {"units": "s", "long_name": "time"})},
+                          attrs=dict(ds.attrs))
+        xr.testing.assert_identical(ds, made)
+        assert list(ds.variables) == list(made.variables) and ds.xindexes["time"].equals(made.xindexes["time"])
+        ds.to_netcdf(tmp_path / "a.nc")
+        made.to_netcdf(tmp_path / "b.nc")
+        assert (tmp_path / "a.nc").read_bytes() == (tmp_path / "b.nc").read_bytes()
+    a.time.attrs["units"] = "ms"
+    assert b.time.attrs["units"] == "s"
+    assert simulate_des(s, FixedFlight(), np.random.default_rng(2)).time.attrs["units"] == "s"
+    assert not a.time.values.flags.writeable

@@ -92,11 +92,12 @@ import numpy as np
 import xarray as xr
 
 from trajdb.checks import check_rng
-from trajdb.setup import DESConfig, check_coverage
+from trajdb.setup import DESConfig
 from trajdb.setup.common import bind_run_rng
 from trajdb.simulate import des_kernels as K
 from trajdb.simulate.common import DEFAULT_ROOT_SEED, prepare_run, run_provenance, run_seeds, seed_sequences
 from trajdb.simulate.des_events import combine_des, des_dataset, lifetimes
+from trajdb.simulate.des_plan import _FLIGHT_FIELDS, Plan, plan_of
 from trajdb.simulate.des_pool import FIRST_SLAB, Pool
 from trajdb.simulate.des_reference import simulate_des_reference
 
@@ -108,54 +109,6 @@ logger = logging.getLogger(__name__)
 # --------------------------------------------------------------------------
 # Pools of subtrees
 # --------------------------------------------------------------------------
-
-#: the outputs of the trajectory model a growth uses
-_FLIGHT_FIELDS = ("e0", "theta0", "phi0", "t_impact")
-
-
-def _single_diameter(setup, ent):
-    """The one grain diameter of the run [m] (Dirac bed, fluid grains ``ent`` from the same bed), else None."""
-    from trajdb.beds import DiracDiameter
-
-    beds = (getattr(setup.impact, "diameters", None), ent.diameters)
-    if all(type(b) is DiracDiameter for b in beds) and beds[0].d == beds[1].d:
-        return float(beds[0].d)
-    return None
-
-
-def _fixed_lookup(model, setup, ent):
-    """The lookup specialised at the run's (d, u*, z0) (``TrajectoryLookup.fixed``) when every grain has one
-    diameter: a table in cache, and the same answers whatever the lookup answered before; else None."""
-    fixed = getattr(model, "fixed", None)
-    d = _single_diameter(setup, ent)
-    if fixed is None or d is None:
-        return None
-    return fixed(d, setup.flow.ustar, setup.flow.z0)
-
-
-def _compiled_flights(fixed, fused):
-    """What :func:`~trajdb.simulate.des_growth.grow_generations` needs to fly a growth's grains with the
-    lookup's own kernel (the fixed lookup's ``kernel_grid()``, the outputs' rows, (d, u*, z0) as length-1
-    arrays), for a fixed lookup with a table and an impact model with compiled kernels; else None (each
-    generation is then a call of the trajectory model)."""
-    grid_of = getattr(fixed, "kernel_grid", None)
-    grid = grid_of() if fused is not None and callable(grid_of) else None
-    if grid is None:
-        return None
-    from trajdb.lookup_args import _field_rows
-
-    rows, names = _field_rows(_FLIGHT_FIELDS)
-    which = np.array([names.index(k) for k in _FLIGHT_FIELDS], np.int64)
-    return (grid, rows, which, np.array([fixed.d]), np.array([fixed.ustar]), np.array([fixed.z0]))
-
-
-def _fused_impact(impact):
-    """(kinds, parameters) of the impact model's compiled kernels (its ``kernel_spec()``, composed by
-    :func:`~trajdb.simulate.des_growth.launch_impacts`), else None (the impact model is then called as it
-    is)."""
-    spec = getattr(impact, "kernel_spec", None)
-    return spec() if callable(spec) else None
-
 
 # --------------------------------------------------------------------------
 # The engine: arrays of the event loop, pools, growth
@@ -189,22 +142,22 @@ class _Engine:
     """The state of one run: the event loop's arrays (see :mod:`trajdb.simulate.des_kernels`), the pools
     not yet fully grown, and what growing them needs."""
 
-    def __init__(self, setup, trajectory_model, rng, ent, life):
+    def __init__(self, setup, trajectory_model, rng, plan, life):
         p = setup.des
         self.setup, self.model, self.rng = setup, trajectory_model, rng
         self.T, self.cap, self.max_events = p.t_final, p.max_particles, p.max_events
         self.pool_roots = p.pool_roots
         self.us, self.z0 = setup.flow.ustar, setup.flow.z0
         self.impact = setup.impact
-        self.fused = _fused_impact(self.impact)
+        self.fused = plan.fused
         self.rng_ptr = K.rng_pointers(rng) if self.fused is not None else None
-        self.ent = ent
+        self.ent = plan.ent
         self.f0, self.n_inf = setup.entrainment.f0, setup.entrainment.n_inf
         self.min_life = 1.0 / float(self.f0)
         self.budget = p.pool_budget
         self.target = min(_GROW_TARGET, self.budget)
-        self.fixed = _fixed_lookup(trajectory_model, setup, ent)
-        self.compiled = _compiled_flights(self.fixed, self.fused)
+        self.fixed = plan.fixed
+        self.compiled = plan.compiled
         self.life = life
         self.si = np.zeros(K.N_I, np.int64)
         self.si[K.I_POOL] = -1
@@ -399,16 +352,16 @@ def simulate_des(setup: DESConfig, trajectory_model, rng: np.random.Generator, *
     check_rng(rng)
     if not isinstance(setup, DESConfig):
         raise TypeError(f"setup must be a DESConfig (see load_des_config), got {type(setup).__name__}")
-    check_coverage(setup, trajectory_model)
-    trajectory_model = bind_run_rng(trajectory_model, rng)  # a stochastic model draws from the run's Generator
+    plan = plan_of(setup, trajectory_model)
+    bound = bind_run_rng(trajectory_model, rng)  # a stochastic model draws from the run's Generator
+    if bound is not trajectory_model:  # a copy of this run's: the plan's lookup is not the one it flies
+        plan = Plan(setup, bound, plan.ent, plan.life)
     p = setup.des
-    T, cap, n0 = p.t_final, p.max_particles, p.n0
-    ent = setup.entrainment_model()
-    # lifetimes 1/f_wind(N) of Eq. (3.7), tabulated as far as N goes
-    life = np.asarray(lifetimes(ent, setup.flow.ustar, 0, min(cap + 2, 1024)), float)
+    T, n0 = p.t_final, p.n0
+    life = plan.life
     if n0 >= life.size:
-        life = np.concatenate([life, lifetimes(ent, setup.flow.ustar, life.size, n0 + 1)])
-    eng = _Engine(setup, trajectory_model, rng, ent, life)
+        life = np.concatenate([life, lifetimes(plan.ent, setup.flow.ustar, life.size, n0 + 1)])
+    eng = _Engine(setup, bound, rng, plan, life)
     eng.si[K.I_N] = n0
     eng.start_initial(n0)
     # the fluid event: the one queue entry with no root

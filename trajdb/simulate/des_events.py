@@ -10,6 +10,7 @@ one-event-at-a-time reference (:mod:`trajdb.simulate.des_reference`).
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -205,13 +206,34 @@ def _dataset(data, dim, coord, coord_attrs) -> xr.Dataset:
     direct = getattr(xr.Dataset, "_construct_direct", None)
     if direct is None:  # pragma: no cover - an xarray without it
         return xr.Dataset(data, coords={dim: (dim, coord, coord_attrs)})
+    return _direct(direct, data, *_coordinate(dim, coord, coord_attrs))
+
+
+def _coordinate(dim, coord, coord_attrs):
+    """The index coordinate ``dim`` of ``coord`` (its variable, its index), as ``xr.Dataset`` makes them."""
     from xarray.indexes import PandasIndex
 
-    variables = {k: xr.Variable(*v) for k, v in data.items()}
     c = xr.Variable(dim, coord, coord_attrs)
     index = PandasIndex.from_variables({dim: c}, options={})
-    variables.update(index.create_variables({dim: c}))
-    return direct(variables, {dim}, None, None, {dim: index})
+    return dim, index.create_variables({dim: c})[dim], index
+
+
+def _direct(direct, data, dim, cvar, index) -> xr.Dataset:
+    """The Dataset of ``data`` (name -> (dims, numpy array or scalar, attrs)) on the index coordinate ``dim``
+    (its variable ``cvar`` and ``index``, shared as a shallow copy shares them: the pandas index, read
+    only; the variable's attributes are this Dataset's own)."""
+    variables = {k: xr.Variable(d, np.asarray(v), dict(a), fastpath=True) for k, (d, v, a) in data.items()}
+    variables[dim] = cvar.copy(deep=False)
+    return direct(variables, {dim}, None, None, {dim: index._copy(deep=False)})
+
+
+@functools.lru_cache(maxsize=8)
+def _time_coordinate(n_grid, record_dt):
+    """The ``time`` coordinate of N(t) (0, record_dt, ..., (n_grid - 1) record_dt), made once per grid."""
+    return _coordinate("time", np.arange(n_grid) * record_dt, _TIME_ATTRS)
+
+
+_TIME_ATTRS = {"units": "s", "long_name": "time"}
 
 
 def des_dataset(setup, times, codes, stop_reason, t_end, flights, record_events) -> xr.Dataset:
@@ -239,7 +261,11 @@ def des_dataset(setup, times, codes, stop_reason, t_end, flights, record_events)
         u, ln = _SUMMARY_ATTRS[k]
         data[k] = ((), np.int32(summ[k]) if k == "steady_state" else np.float64(summ[k]),
                    {"units": u, "long_name": ln})
-    ds = _dataset(data, "time", tgrid, {"units": "s", "long_name": "time"})
+    direct = getattr(xr.Dataset, "_construct_direct", None)
+    if direct is None:  # pragma: no cover - an xarray without it
+        ds = _dataset(data, "time", tgrid, _TIME_ATTRS)
+    else:
+        ds = _direct(direct, data, *_time_coordinate(n_grid, float(p.record_dt)))
     ds.attrs.update({"algorithm": "discrete-event simulation (Algorithm 3 of the reference thesis)",
                      **summ, "stop_reason": stop_reason, "t_end": float(t_end), "t_transient": p.t_transient,
                      "n_events": int(times.size), "n_impacts": int(times.size - n_fluid),
