@@ -211,11 +211,8 @@ def grow_generations(ui, uf, pi_, pf, horizon, bound, budget, calls, fl, fst, gi
                 return GROWN_BUDGET, ui, uf, pi_, pf, count, calls, ev_r, ev_t, ev_n
             out = np.empty((which.size, n))
             st0 = np.empty(n, np.int8)
-            e1 = uf[1].copy()
-            th1 = uf[2].copy()
-            ph1 = uf[3].copy()
-            if lookup(e1, th1, ph1, d, us, z0, steps, mirror, ip, fp, axis, bins, table, rows, out, st0, 0, n,
-                      act):
+            if lookup(uf[1], uf[2], uf[3], d, us, z0, steps, mirror, ip, fp, axis, bins, table, rows, out, st0, 0, n,
+                      act):  # (the kernel reads its queries only: the launches' rows as they are)
                 return NEED_FLIGHTS, ui, uf, pi_, pf, count, calls, ev_r, ev_t, ev_n
             e0 = out[which[0]]
             th0 = out[which[1]]
