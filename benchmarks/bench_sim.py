@@ -38,6 +38,7 @@ from trajdb.simulate.des_reference import simulate_des_reference  # noqa: E402
 from trajdb.simulate.genealogy import simulate_genealogy  # noqa: E402
 
 REPEATS = 5
+SHORT_REPEATS = 21  # the 3 s DES (a few ms a run)
 SEED = 20240601
 DATABASE = ROOT / "data" / "surrogate.nc"
 
@@ -64,6 +65,22 @@ def _des_rate(setup, model, engine=simulate_des, repeats=REPEATS):
     return ds.attrs["n_events"] / t, t, ts, ds
 
 
+def _short_des_rate(setup, model, repeats=SHORT_REPEATS):
+    """The 3 s DES: a run takes milliseconds, so the median of many runs (seeds one after another, after one
+    that compiles) of each run's own events per second, which a busy moment of a shared machine moves less
+    than the five of the longer rows.  Returns (rate, median time, times, last Dataset, events of each)."""
+    seeds = iter(range(SEED, SEED + 100))
+    simulate_des(setup, model, np.random.default_rng(next(seeds)), record_events=False)
+    times, events, ds = [], [], None
+    for _ in range(repeats):
+        t = time.perf_counter()  # (the Generator made inside the time, as in the other rows)
+        ds = simulate_des(setup, model, np.random.default_rng(next(seeds)), record_events=False)
+        times.append(time.perf_counter() - t)
+        events.append(ds.attrs["n_events"])
+    rate = statistics.median(n / t for n, t in zip(events, times))
+    return rate, statistics.median(times), times, ds, events
+
+
 def run() -> list[dict]:
     """Benchmark rows: {"benchmark", "value", "unit", "target", "notes"}."""
     lookup = trajectory_model(TrajectoryConfig(database=str(DATABASE)))
@@ -71,11 +88,15 @@ def run() -> list[dict]:
     des = load_des_config(ROOT / "pipelines" / "table53.toml")
     rows = []
 
-    rate_l, t_l, ts_l, ds_l = _des_rate(des, lookup)
+    rate_l, t_l, ts_l, ds_l, n_l = _short_des_rate(des, lookup)
+    q1, _, q3 = statistics.quantiles(ts_l, n=4)
     rows.append({"benchmark": "DES (Table 5.3, T_final = 3 s), lookup, one core", "value": rate_l,
                  "unit": "events/s", "target": ">= 2e6",
-                 "notes": f"{ds_l.attrs['n_events']} events, {ds_l.attrs['flights']} flights; median of "
-                          f"{REPEATS}: {t_l * 1e3:.2f} ms ({', '.join(f'{x * 1e3:.2f}' for x in ts_l)})"})
+                 "notes": f"median over {SHORT_REPEATS} seeds of each run's events / its time ({min(n_l)} to "
+                          f"{max(n_l)} events, median {statistics.median(n_l):.0f}); time a run: median "
+                          f"{t_l * 1e3:.2f} ms, quartiles {q1 * 1e3:.2f}, {q3 * 1e3:.2f}, "
+                          f"{min(ts_l) * 1e3:.2f} to {max(ts_l) * 1e3:.2f}; the last run "
+                          f"{ds_l.attrs['flights']} flights"})
     long = des.replace({"des.t_final": 30.0})
     rate_30, t_30, _, ds_30 = _des_rate(long, lookup, repeats=3)
     rows.append({"benchmark": "DES (Table 5.3, T_final = 30 s), lookup, one core", "value": rate_30,
