@@ -48,17 +48,21 @@ generations, end) is one call, the lookup's own kernel flying each generation
 back to the lookup's ``outside`` policy in Python), else one trajectory-model
 call per generation.  Python keeps the schedule (when to grow which pool, when
 to draw the next pool, :mod:`trajdb.simulate.des_pool`) and any other impact
-model's calls.  Where the time goes (Table 5.3, one core, profiled): about half
-of a growth is the lookup's kernel (~0.15-0.25 us a flight), the rest the
-landing and the impacts; then the event loop (~0.09 us an event) and the ends
-of the growths (sort and streams, ~0.05 us an event); a run's fixed cost
-(setup checks, the fluid grains' draws, the output Dataset) is ~1.6 ms of a
-3 s run's ~6 ms.  Measured on 2 shared cores (AMD EPYC, load 11-15; CPU time
-of the process, medians, interleaved with the engine before it: one lookup
-call per generation, the event columns in numpy): a 3 s run 6.3 ms against 9.6 ms (1.3e6 against 0.83e6 events per
-CPU second), a 30 s run 51 ms against 78 ms (1.65e6 against 1.08e6); the
-wall-clock rows are ``make bench``'s (``benchmarks/results.md``).  The runs
-are the ones of the pure-Python loop the engine replaced, bit for bit
+model's calls.  What a run of one (setup, model) shares with the others (the
+entrainment model and its lifetimes, the lookup at the run's (d, u*, z0), the
+impact model's kernels, the coverage check: :mod:`trajdb.simulate.des_plan`)
+and the N(t) coordinate are made once.  Where the time goes (Table 5.3, 3 s,
+one core, CPU time of the process, 300 seeds, on 2 shared cores at load ~9):
+a run ~3.2 ms, of which the growths 1.9 ms (about half the lookup's kernel,
+~0.1 us a flight; the impacts ~0.05 us each; the sort and streams of the
+ends ~0.03 us an event), the event loop 0.47 ms (~0.06 us an event), the
+output Dataset 0.3 ms, the fluid grains' draws 0.17 ms and the rest of the
+Python ~0.35 ms.  Interleaved in one process with the engine before the plan
+(load 6-9, medians): 3.9-4.1 ms against 5.0-5.1 ms of CPU a 3 s run (2.0e6
+against 1.6e6 events per CPU second); a 30 s run unchanged within the noise
+(47.4 against 46.7 ms).  The wall-clock rows are ``make bench``'s
+(``benchmarks/results.md``).  The runs are the ones of the pure-Python loop
+the engine replaced, bit for bit
 (``tests/test_des.py``).
 
 Each pool draws from the run's Generator in a fixed order, so the same seed

@@ -80,7 +80,8 @@ class Plan:
         self.compiled = _compiled_flights(self.fixed, self.fused)
 
 
-#: the plan of the last (setup, model) (weak references to both, the plan's makers, the plan)
+#: the plan of the last (setup, model) (weak references to both, the plan's makers, the plan); the plan's fixed
+#: lookup holds its lookup, so the last model run stays in memory until a run of another one replaces it
 _KEPT: list = [None]
 
 
