@@ -58,9 +58,9 @@ a run ~3.2 ms, of which the growths 1.9 ms (about half the lookup's kernel,
 ends ~0.03 us an event), the event loop 0.47 ms (~0.06 us an event), the
 output Dataset 0.3 ms, the fluid grains' draws 0.17 ms and the rest of the
 Python ~0.35 ms.  Interleaved in one process with the engine before the plan
-(load 6-9, medians): 3.9-4.1 ms against 5.0-5.1 ms of CPU a 3 s run (2.0e6
-against 1.6e6 events per CPU second); a 30 s run unchanged within the noise
-(47.4 against 46.7 ms).  The wall-clock rows are ``make bench``'s
+(400-600 runs a side, load 9-12, medians): 3.6-4.0 ms against 4.5-5.2 ms of
+CPU a 3 s run (2.0-2.25e6 against 1.6-1.8e6 events per CPU second); a 30 s
+run unchanged within the noise (47.4 against 46.7 ms).  The wall-clock rows are ``make bench``'s
 (``benchmarks/results.md``).  The runs are the ones of the pure-Python loop
 the engine replaced, bit for bit
 (``tests/test_des.py``).
