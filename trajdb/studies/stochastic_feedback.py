@@ -99,7 +99,7 @@ The families' default axes now follow the grain (:func:`~trajdb.studies.turbulen
 the 242 um axis's launch speeds, 3.2 cm/s to 17.5 m/s, the top times max(1, u*_ft(d) / u*_ft(242 um)); at 500 um
 8.8e-11 to 4.8e-5 J, 13 values, 23.5 m/s).  The held-out cells again with these defaults (no axes passed in), the
 same Algorithm 1 runs (their Q the same to the bit), 2 seeds a side, M = 50, two processes, nice 10, load 2-5
-(walls: medians of two; each process's first Algorithm 1 run includes the numba compilation):
+(150 and 350 um: 6-9) (walls: medians of two; each process's first Algorithm 1 run includes the numba compilation):
 
 ====== ======== ============== ============== ================= ========== ======= ========= =========
 d [um] u* [m/s] Q DES / Alg 1  N DES / Alg 1  Q [kg/m/s] DES/A1 family [s] DES [s] Alg 1 [s] no impact
