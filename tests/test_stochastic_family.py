@@ -277,3 +277,21 @@ def test_threaded_and_single_thread_draws_are_the_same(tiny):
     parts = [lookup.impact_arrays(*(a[i:i + 100] for a in q), USTAR, Z0, rng=g) for i in range(0, n, 100)]
     for k in whole:
         assert np.array_equal(np.concatenate([p[k] for p in parts]), whole[k]), k
+
+
+def test_a_node_not_whole_flies_again_with_half_the_step(monkeypatch):
+    """Grazing launches of coarse sand (500 um, 89.5 degree, 6.5e-8 J: a hop of ~1.5 ms, 7 steps of the fine rule)
+    do not land in every realisation; such a node flies again from its own seed with halved steps and lands."""
+    import trajdb.stochastic_family as sf
+    from trajdb.physics import Physics
+
+    z, dl = log_levels(Z0, 0.5, 64)
+    fam = WindFamily(d=5e-4, ustar=0.7, z0=Z0, dl=dl, shape=np.exp(-z / 0.02), states=[0.3, 0.7], physics=Physics(rho_sand=2650.0),
+                     source="test")
+    axes = {"e1": (6.5e-8,), "theta1": (89.5,), "phi1": (0.0,)}
+    args = (fam, _settings(20), axes, 0)
+    monkeypatch.setattr(sf, "REFINE_TRIES", 0)
+    assert sf._state_nodes(args)["status"][0, 0, 0] == 1
+    monkeypatch.undo()
+    node = sf._state_nodes(args)
+    assert node["status"][0, 0, 0] == 0 and node["n_landed"][0, 0, 0] == 20

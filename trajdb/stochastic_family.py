@@ -20,7 +20,10 @@ of the impact over ``M`` turbulent flights in that state's tabulated wind
   adaptive flights) on finer axes and twice as many states (:func:`center_family`): the control variate of
   the lookup's step 4;
 * nodes whose flight the settings' rule would resolve too coarsely fly with :data:`FINE_RULE`
-  (:func:`node_settings`).
+  (:func:`node_settings`), and a node some of whose realisations did not land (a Newmark flight of too few
+  steps: grazing launches of coarse grains, or light grains the turbulence brings down early) flies again from
+  its own seed with every step halved, up to :data:`REFINE_TRIES` times (measured at the flux map's held-out
+  cells: grains given no impact by the DES 2.5 % -> 0 at 500 um, 0.07 % -> 0 at 150 um, u* = 0.7 m/s).
 
 :func:`stochastic_family_lookup` builds it in memory and writes it once into a folder (one NetCDF file,
 :data:`STOCHASTIC_FAMILY_FILE`, then the manifest :data:`STOCHASTIC_MANIFEST`: a folder with a manifest is
@@ -102,16 +105,35 @@ def _state_nodes(args):
     wind = family.profile(family.states[s])
     for a in range(ne):
         for b in range(nt):
-            node_st = node_settings(settings, axes["e1"][a], axes["theta1"][b], family.d, family.physics)
+            first = node_settings(settings, axes["e1"][a], axes["theta1"][b], family.d, family.physics)
             for c in range(npf):
                 idx = int(np.ravel_multi_index((a, b, c, 0, s, 0), (ne, nt, npf, 1, ns, 1)))
-                rng = np.random.Generator(np.random.PCG64(node_seed(settings.seed, idx)))
-                node = node_realisations(axes["e1"][a], axes["theta1"][b], axes["phi1"][c], family.d, family.ustar,
-                                         family.z0, node_st, family.physics, rng, wind=wind)
+                node_st = first
+                for _ in range(REFINE_TRIES + 1):  # a node not whole flies again with half the step, from its seed
+                    rng = np.random.Generator(np.random.PCG64(node_seed(settings.seed, idx)))
+                    node = node_realisations(axes["e1"][a], axes["theta1"][b], axes["phi1"][c], family.d,
+                                             family.ustar, family.z0, node_st, family.physics, rng, wind=wind)
+                    out["steps"] += node["steps"]
+                    if node["status"] == 0:
+                        break
+                    node_st = halved(node_st)
                 for k in ("quantile", "rank", "n_landed", "status"):
                     out[k][a, b, c] = node[k]
-                out["steps"] += node["steps"]
     return out
+
+
+#: How many times a node some of whose realisations did not land flies again, each time with half the step.
+REFINE_TRIES = 3
+
+
+def halved(settings: StochasticSettings) -> StochasticSettings:
+    """``settings`` with every time step of its rule halved."""
+    import dataclasses
+
+    r = settings.rule
+    return dataclasses.replace(settings, rule=dataclasses.replace(
+        r, dt_dmin_emin=r.dt_dmin_emin / 2, dt_dmin_emax=r.dt_dmin_emax / 2, dt_dmax_emin=r.dt_dmax_emin / 2,
+        dt_dmax_emax=r.dt_dmax_emax / 2))
 
 
 def stochastic_family_tables(family: WindFamily, settings: StochasticSettings, *, e1, theta1, phi1,
@@ -198,7 +220,7 @@ def stochastic_family_folder(root, family: WindFamily, settings: StochasticSetti
     everything it is built from, with ``_turbulent`` appended."""
     all_axes = {**axes, **{f"center_{k}": v for k, v in center_axes.items()}}
     how = json.dumps({"settings": settings.to_toml(), "fine_rule": [MIN_NODE_STEPS, FINE_RULE],
-                      "center_rtol": CENTER_RTOL})
+                      "refine_tries": REFINE_TRIES, "center_rtol": CENTER_RTOL})
     folder = family_folder(root, family, all_axes, how)
     return folder.with_name(folder.name + "_turbulent")
 
