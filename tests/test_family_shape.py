@@ -177,3 +177,64 @@ def test_cli_des_feedback_builds_keeps_and_reuses_the_family(capsys, tmp_path):
     assert main([*args, "--seed", "3", "--out", str(tmp_path / "c.nc")]) == 0
     assert "wind family made" in capsys.readouterr().out
     assert len(list(cache.glob("shapes/*.json"))) == 2
+
+
+def _fake_iterations(monkeypatch, changes):
+    """self_consistent_family's iterations replaced by rows of the given shape changes (steady runs, no noise):
+    the calls' (stage, des_turbulence, des_seed given) in order."""
+    import trajdb.studies.family_shape as fs
+
+    calls = []
+
+    def fake(cfg, config, ustar, shape, root, axes, rtol, state_step, seed, it, over, des_times, max_hops, level_z,
+             dl, stage, des_seed=None, des_turbulence=True):
+        calls.append((stage, bool(des_turbulence), des_seed is not None))
+        row = {"iteration": it, "stage": stage, "Q": 1.0, "mean_N": 1.0, "ustar_surface": 0.2, "steady": 1,
+               "shape_change": changes[min(it, len(changes) - 1)], "shape_noise": 0.0, "no_saltation": 0,
+               "wall_family": 0.0, "wall_des": 0.0, "wall_flights": 0.0}
+        return row, np.asarray(shape, float), tmp_folder, None
+
+    tmp_folder = "unused"
+    monkeypatch.setattr(fs, "_one_iteration", fake)
+    return calls
+
+
+TURBULENT = "pipelines/calibrated/creyssels242.toml"
+
+
+def test_turbulent_preset_iterates_on_the_deterministic_des_then_one_turbulent_step(monkeypatch, tmp_path):
+    """With turbulence on: coarse and final stages on the deterministic DES until the final stage meets the
+    criterion, then one turbulent step (the only stochastic family built), which alone may mark convergence;
+    turbulent_steps=None keeps every iteration on the turbulent DES; a preset without turbulence never has a
+    turbulent stage."""
+    calls = _fake_iterations(monkeypatch, [0.3, 0.04, 0.2, 0.01, 0.02])
+    _, _, hist = self_consistent_family(TURBULENT, 0.4, tmp_path, des_seed=1)
+    assert calls == [("coarse", False, False), ("coarse", False, False), ("final", False, False),
+                     ("final", False, False), ("turbulent", True, True)]
+    assert [h["converged"] for h in hist] == [0, 0, 0, 0, 1] and hist[3]["stage_done"] == 1
+    # the turbulent step misses the criterion: it is the result all the same (one step), not converged
+    calls = _fake_iterations(monkeypatch, [0.3, 0.04, 0.2, 0.01, 0.2])
+    _, _, hist = self_consistent_family(TURBULENT, 0.4, tmp_path, des_seed=1)
+    assert calls[-1] == ("turbulent", True, True) and len(calls) == 5 and hist[-1]["converged"] == 0
+    # two turbulent steps allowed: the second one ends it
+    calls = _fake_iterations(monkeypatch, [0.3, 0.04, 0.2, 0.01, 0.2, 0.01])
+    _, _, hist = self_consistent_family(TURBULENT, 0.4, tmp_path, des_seed=1, turbulent_steps=2)
+    assert [c[0] for c in calls][-2:] == ["turbulent", "turbulent"] and hist[-1]["converged"] == 1
+    # iterations run out on the deterministic DES: the last max_iter slot is still turbulent
+    calls = _fake_iterations(monkeypatch, [0.3])
+    _, _, hist = self_consistent_family(TURBULENT, 0.4, tmp_path, max_iter=4)
+    assert [c[0] for c in calls] == ["coarse", "coarse", "final", "turbulent"] and hist[-1]["converged"] == 0
+    # every iteration turbulent (the schedule before): no deterministic DES
+    calls = _fake_iterations(monkeypatch, [0.3, 0.04, 0.2, 0.01])
+    _, _, hist = self_consistent_family(TURBULENT, 0.4, tmp_path, turbulent_steps=None)
+    assert [c[1] for c in calls] == [True] * 4 and [c[0] for c in calls][-1] == "final" and hist[-1]["converged"]
+    # no turbulence: the deterministic schedule, unchanged
+    calls = _fake_iterations(monkeypatch, [0.3, 0.04, 0.2, 0.01])
+    _, _, hist = self_consistent_family(PRESET, 0.4, tmp_path)
+    assert [c[0] for c in calls] == ["coarse", "coarse", "final", "final"] and hist[-1]["converged"] == 1
+
+
+def test_turbulent_steps_must_be_a_positive_integer(tmp_path):
+    for bad in (0, -1, 1.5, "1"):
+        with pytest.raises(ValueError, match="turbulent_steps"):
+            self_consistent_family(TURBULENT, 0.4, tmp_path, turbulent_steps=bad)

@@ -84,13 +84,15 @@ def _iteration_defaults() -> dict[str, Any]:
     (a tolerance, the axes) is never answered by a record of the old one."""
     from trajdb.studies import family_shape as fs
     from trajdb.studies import lookup_feedback as lf
+    from trajdb.studies import turbulent_family as tf
 
     return {"shape_tol": fs.SHAPE_TOL, "noise_factor": fs.NOISE_FACTOR, "coarse_tol": fs.COARSE_TOL,
             "max_coarse": fs.MAX_COARSE, "max_iter": fs.MAX_ITER, "max_hops": fs.MAX_HOPS,
             "coarse_hops": fs.COARSE_HOPS, "damping_rule": [fs.DAMPING, fs.MIN_WEIGHT],
             "start": f"start_shape, heights x d / {fs.D_START:g} m",
             "coarse_side": fs.COARSE_SIDE, "coarse_axes": fs.COARSE_AXES, "axes": lf.MAP_AXES,
-            "rtol": lf.FAMILY_RTOL, "state_step": lf.STATE_STEP, "min_state_intervals": fs.MIN_STATE_INTERVALS}
+            "rtol": lf.FAMILY_RTOL, "state_step": lf.STATE_STEP, "min_state_intervals": fs.MIN_STATE_INTERVALS,
+            "turbulent_steps": fs.TURBULENT_STEPS, "turbulent_realisations": tf.ITERATION_REALISATIONS}
 
 
 def _write_json(path: Path, doc) -> None:

@@ -47,7 +47,7 @@ from trajdb.wind import log_levels
 __all__ = ["hop_stress", "initial_shape", "start_shape", "D_START", "shape_from_flights", "SHAPE_TOL", "NOISE_FACTOR",
            "MAX_ITER", "MAX_HOPS", "COARSE_HOPS", "DAMPING", "MIN_WEIGHT", "next_shape", "relaxed_shape",
            "MAX_COARSE", "COARSE_TOL", "COARSE_AXES", "COARSE_SIDE", "self_consistent_family", "preset_levels",
-           "NoSaltation", "MIN_STATE_INTERVALS", "state_step_for"]
+           "NoSaltation", "MIN_STATE_INTERVALS", "state_step_for", "TURBULENT_STEPS"]
 
 logger = logging.getLogger(__name__)
 
@@ -83,6 +83,11 @@ MAX_HOPS = 20000
 #: ... and in the coarse stage, whose shape only has to come within :data:`COARSE_TOL` (its noise, 3 x which
 #: also ends the stage, is about twice that of :data:`MAX_HOPS` hops).
 COARSE_HOPS = 5000
+#: With the preset's turbulence on: the shape is iterated on the deterministic DES (wind families, the compiled
+#: engine; the window's hops flown with the turbulence) until it settles, then at most this many iterations on
+#: stochastic families with the turbulent DES (:func:`self_consistent_family`'s ``turbulent_steps``; None: every
+#: iteration turbulent, each building a stochastic family).
+TURBULENT_STEPS = 1
 #: The fewest u*_s intervals below u* a family's states have by default (:func:`state_step_for`).  At the u* of
 #: Venus and Titan (0.03-0.2 m/s) the step of :data:`trajdb.studies.lookup_feedback.STATE_STEP` (0.1 m/s) left
 #: one or two, the states 0 and u* alone below 0.1 m/s.  Measured (planets/venus, 300 um, u* = 0.08 m/s, half the
@@ -232,9 +237,10 @@ def preset_levels(cfg) -> tuple[np.ndarray, float]:
 
 
 def _one_iteration(cfg, config, ustar, shape, root, axes, rtol, state_step, seed, it, overrides, des_times,
-                   max_hops, level_z, dl, stage, des_seed=None):
+                   max_hops, level_z, dl, stage, des_seed=None, des_turbulence: bool = True):
     """Build (or reuse) the family of ``shape``, run the DES on it, fly its window's hops: (row, new shape,
-    folder, DES Dataset)."""
+    folder, DES Dataset).  With the preset's turbulence on, ``des_turbulence`` False runs the deterministic DES
+    on a wind family (the hops are still flown with the turbulence)."""
     import time
 
     from trajdb.family import WindFamily, family_folder, family_lookup
@@ -247,7 +253,7 @@ def _one_iteration(cfg, config, ustar, shape, root, axes, rtol, state_step, seed
                      source=f"self-consistent DES shape, {cfg.name} at u* = {float(ustar):g} m/s, iteration {it} "
                             f"({stage})")
     t = time.perf_counter()
-    if cfg.turbulence.active:  # a stochastic family and the DES with turbulence (trajdb.studies.turbulent_family)
+    if cfg.turbulence.active and des_turbulence:  # a stochastic family and the turbulent DES (turbulent_family)
         from trajdb.studies.turbulent_family import iteration_family
 
         lookup, reused, folder, setup = iteration_family(config, fam, root, overrides, des_times)
@@ -288,7 +294,8 @@ def self_consistent_family(config, ustar: float, family_root, *, overrides=None,
                            coarse_axes=None, rtol: float | None = None, state_step: float | None = None,
                            shape_tol: float = SHAPE_TOL, coarse_tol: float = COARSE_TOL, max_coarse: int = MAX_COARSE,
                            max_iter: int = MAX_ITER, max_hops: int = MAX_HOPS, start=None, des_seed=None,
-                           progress: bool = False, damping: float | None = None, coarse_hops: int = COARSE_HOPS):
+                           progress: bool = False, damping: float | None = None, coarse_hops: int = COARSE_HOPS,
+                           turbulent_steps: int | None = TURBULENT_STEPS):
     """The wind family of an Algorithm 1 feedback preset at u* [m s-1], its shape iterated to self-consistency
     on the DES (see the module docstring); families are kept in ``family_root`` under a digest of what they
     are built from (:func:`trajdb.family.family_folder`) and reused.
@@ -326,7 +333,10 @@ def self_consistent_family(config, ustar: float, family_root, *, overrides=None,
     if cfg.flow.feedback == "none":
         raise ValueError(f"{cfg.name}: flow.feedback = 'none'; a wind family needs an Algorithm 1 feedback preset "
                          "(flow.feedback = 'kok2009')")
-    for name, v, lo in (("max_iter", max_iter, 1), ("max_coarse", max_coarse, 0)):
+    checks = [("max_iter", max_iter, 1), ("max_coarse", max_coarse, 0)]
+    if turbulent_steps is not None:
+        checks.append(("turbulent_steps", turbulent_steps, 1))
+    for name, v, lo in checks:
         if not (isinstance(v, int) and lo <= v <= 50):
             raise ValueError(f"{name} = {v!r} must be an integer in [{lo}, 50]")
     if damping is not None and not (isinstance(damping, (int, float)) and 0.0 < damping <= 1.0):
@@ -344,22 +354,39 @@ def self_consistent_family(config, ustar: float, family_root, *, overrides=None,
     history: list[dict] = []
     last_change, weight = None, 1.0
     folder = ds = None
+    # with turbulence and ``turbulent_steps``: the deterministic DES first, then at most that many turbulent steps
+    pre = bool(cfg.turbulence.active) and turbulent_steps is not None
+    reserve = int(turbulent_steps) if pre else 0
+    n_turbulent = 0
     for it in range(max_iter):
-        # the last iteration allowed is always a final one: the result is on a family over ``axes``
-        coarse = it < min(max_coarse, max_iter - 1) and not (history and history[-1]["stage"] == "final")
-        stage = "coarse" if coarse else "final"
+        prev = history[-1] if history else None
+        if pre and (it >= max_iter - reserve or (prev is not None and prev["stage"] in ("turbulent", "final")
+                                                  and prev["stage_done"])) or (prev and prev["stage"] == "turbulent"):
+            stage = "turbulent"
+        # the last iteration allowed is always a final (or turbulent) one: the result is on a family over ``axes``
+        elif it < min(max_coarse, max_iter - 1 - reserve) and not (prev and prev["stage"] == "final"):
+            stage = "coarse"
+        else:
+            stage = "final"
+        coarse = stage == "coarse"
         over = dict(overrides or {})
         if coarse:  # a quarter of the bed area: a quarter of the events (the hops' statistics do not change)
             over.update({"box.lx": COARSE_SIDE * cfg.box.lx, "box.ly": COARSE_SIDE * cfg.box.ly})
         row, new, folder, ds = _one_iteration(
             cfg, config, ustar, shape, root, coarse_axes if coarse else axes, rtol, state_step, seed, it, over,
             (0.5 * t_final, 0.5 * t_start) if coarse else (t_final, t_start),
-            min(max_hops, coarse_hops) if coarse else max_hops, level_z, dl, stage, None if coarse else des_seed)
+            min(max_hops, coarse_hops) if coarse else max_hops, level_z, dl, stage,
+            None if coarse or (pre and stage == "final") else des_seed,
+            des_turbulence=not pre or stage == "turbulent")
         history.append(row)
+        n_turbulent += stage == "turbulent"
         row["damped"] = 0  # 1 where the next shape was damped (next_shape)
         tol = max(shape_tol, NOISE_FACTOR * row["shape_noise"])
         # a run that is not steady (still growing, or stopped at des.max_particles) is no fixed point yet
-        done = not coarse and ((row["shape_change"] <= tol and bool(row["steady"])) or bool(row["no_saltation"]))
+        met = not coarse and ((row["shape_change"] <= tol and bool(row["steady"])) or bool(row["no_saltation"]))
+        row["stage_done"] = int(met)
+        # with the deterministic DES first, only a turbulent step ends the iteration
+        done = met and not (pre and stage == "final")
         row["converged"] = int(done)
         line = (f"wind family shape, iteration {it + 1} ({stage}): Q = {row['Q']:.4g} kg/m/s, mean N = "
                 f"{row['mean_N']:.4g}, u*_s = {row['ustar_surface']:.4g} m/s, shape change {row['shape_change']:.3g} "
@@ -368,7 +395,7 @@ def self_consistent_family(config, ustar: float, family_root, *, overrides=None,
             progress(line)
         elif progress:
             logger.info(line)
-        if done:
+        if done or (pre and n_turbulent >= reserve):
             break
         if coarse and (row["shape_change"] <= max(coarse_tol, NOISE_FACTOR * row["shape_noise"])
                        or row["no_saltation"]):
@@ -378,5 +405,5 @@ def self_consistent_family(config, ustar: float, family_root, *, overrides=None,
         row["weight"] = weight
     if not history[-1]["converged"]:
         logger.warning("self_consistent_family: %s at u* = %g m/s not converged in %d iterations (last shape "
-                       "change %.3g > %g)", cfg.name, ustar, max_iter, history[-1]["shape_change"], shape_tol)
+                       "change %.3g > %g)", cfg.name, ustar, len(history), history[-1]["shape_change"], shape_tol)
     return Path(folder), ds, history
