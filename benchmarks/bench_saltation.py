@@ -14,7 +14,8 @@
 * with feedback: the DES on an Algorithm 1-shaped family against Algorithm 1
   (:func:`des_feedback_row`), and a new case end to end, ``trajdb des`` with an
   empty family cache against ``trajdb saltation`` (:func:`end_to_end_rows`;
-  alone: ``python -m benchmarks.bench_saltation end_to_end``).
+  alone: ``python -m benchmarks.bench_saltation end_to_end``), and the same with turbulence on one
+  Creyssels case (:func:`turbulent_end_to_end_row`; alone: ``... end_to_end_turbulent``).
 """
 
 from __future__ import annotations
@@ -284,6 +285,52 @@ def end_to_end_rows(cases=END_TO_END_CASES, repeats: int = RUN_REPEATS) -> list[
     return rows
 
 
+#: The case of the end-to-end row with turbulence: (preset, u* [m s-1]), one Creyssels u*, and its repeats.
+TURBULENT_END_TO_END_CASE = ("pipelines/calibrated/creyssels242.toml", 0.49282)
+TURBULENT_REPEATS = 1
+
+#: Compiles (or loads from numba's cache) the kernels of both turbulent paths outside the timings: a stochastic
+#: family on small axes with M = 5 and a short turbulent DES and Algorithm 1 run on it.
+_TURBULENT_WARM_CHILD = textwrap.dedent("""
+    import sys, tempfile
+    import numpy as np
+    import trajdb.studies.turbulent_family as tf
+    from trajdb.studies.family_shape import self_consistent_family
+    from trajdb.studies.flux import ustar_sweep
+    small = {"e1": tuple(np.geomspace(1e-11, 3e-6, 4)), "theta1": (10.0, 50.0, 85.0), "phi1": (0.0, 180.0)}
+    tf.FAMILY_AXES_TURBULENT, tf.CENTER_AXES_TURBULENT, tf.ITERATION_REALISATIONS = small, small, 5
+    over = {"time.t_final": 0.4, "sampling.t_start": 0.2, "box.lx": 0.02, "box.ly": 0.02}
+    with tempfile.TemporaryDirectory() as root:
+        self_consistent_family(sys.argv[1], float(sys.argv[2]), root, overrides=over, max_iter=2, max_coarse=0,
+                               state_step=0.25)
+    ustar_sweep(sys.argv[1], [float(sys.argv[2])], overrides=over, progress=False)
+    print("{}")
+""")
+
+
+def turbulent_end_to_end_row(case=TURBULENT_END_TO_END_CASE, repeats: int = TURBULENT_REPEATS) -> dict:
+    """The row "a new case end to end WITH turbulence": :func:`end_to_end_case` on a preset with turbulence
+    (``trajdb des``: the shape iterated on the deterministic DES, then one turbulent step on a stochastic family,
+    the turbulent DES; against ``trajdb saltation`` with turbulence), after :data:`_TURBULENT_WARM_CHILD`."""
+    config, ustar = case
+    subprocess.run([sys.executable, "-c", _TURBULENT_WARM_CHILD, config, str(ustar)], cwd=ROOT, capture_output=True,
+                   text=True, check=True, timeout=1200)
+    r = end_to_end_case(config, ustar, repeats)
+    return {
+        "benchmark": f"a new case end to end WITH turbulence: trajdb des vs trajdb saltation, {Path(config).stem} "
+                     f"u* = {ustar:g} m/s (wall)",
+        "value": r["wall_des"] / r["wall_alg1"], "unit": "x", "target": "< 1",
+        "notes": f"fresh processes, {repeats} run(s) a side (seeds 0-{repeats - 1}, one seed a run), empty family "
+                 f"cache; the fast path: the shape iterated on the deterministic DES (wind families, hops flown with "
+                 f"the turbulence), then one turbulent step (a stochastic family, M = 50, and the turbulent DES, its "
+                 f"Python slab loop), no Algorithm 1; numba's kernel cache warm. Wall {r['wall_des']:.2f} s vs "
+                 f"{r['wall_alg1']:.2f} s, CPU {r['cpu_des']:.2f} s vs {r['cpu_alg1']:.2f} s (ratio "
+                 f"{r['cpu_des'] / r['cpu_alg1']:.2f}); families {r['wall_family']:.2f} s, shape iterations "
+                 f"{r['iterations']} (converged {r['converged']}); Q {r['Q_des']:.4g} vs {r['Q_alg1']:.4g} kg/m/s "
+                 f"({r['Q_des'] / r['Q_alg1']:.3f}), mean N {r['N_des']:.0f} vs {r['N_alg1']:.0f} "
+                 f"({r['N_des'] / r['N_alg1']:.3f}); one seed a side, so these two ratios carry that seed's noise"}
+
+
 def run() -> list[dict]:
     rate, landed = _kernel_rate()
     rows = [{"benchmark": "saltation kernel (predictor + impact detection), 1 core",
@@ -317,6 +364,7 @@ def run() -> list[dict]:
                  "notes": f"compare: {r['rate']:.3g} for the Table 5.1 run without feedback above"})
     rows.append(des_feedback_row())
     rows += end_to_end_rows()
+    rows.append(turbulent_end_to_end_row())
     c = _child(_CALIBRATED_CHILD)
     rows.append({"benchmark": "calibrated preset, one Creyssels case (u* = 0.49 m/s, 6 s simulated)", "value": c["wall"],
                  "unit": "s", "target": "seconds (COMSALT: ~8 min a case, published)",
@@ -326,7 +374,8 @@ def run() -> list[dict]:
 
 
 if __name__ == "__main__":
-    # python -m benchmarks.bench_saltation [end_to_end | des_feedback]: one group of rows alone
+    # python -m benchmarks.bench_saltation [end_to_end | end_to_end_turbulent | des_feedback]: one group of rows alone
     which = sys.argv[1] if len(sys.argv) > 1 else "all"
-    for row in {"end_to_end": end_to_end_rows, "des_feedback": lambda: [des_feedback_row()]}.get(which, run)():
+    for row in {"end_to_end": end_to_end_rows, "des_feedback": lambda: [des_feedback_row()],
+                "end_to_end_turbulent": lambda: [turbulent_end_to_end_row()]}.get(which, run)():
         print(row)

@@ -179,16 +179,21 @@ def test_cli_des_feedback_builds_keeps_and_reuses_the_family(capsys, tmp_path):
     assert len(list(cache.glob("shapes/*.json"))) == 2
 
 
+class _Calls(list):
+    hints: list
+
+
 def _fake_iterations(monkeypatch, changes):
     """self_consistent_family's iterations replaced by rows of the given shape changes (steady runs, no noise):
     the calls' (stage, des_turbulence, des_seed given) in order."""
     import trajdb.studies.family_shape as fs
 
-    calls = []
+    calls, hints = _Calls(), []
 
     def fake(cfg, config, ustar, shape, root, axes, rtol, state_step, seed, it, over, des_times, max_hops, level_z,
-             dl, stage, des_seed=None, des_turbulence=True):
+             dl, stage, des_seed=None, des_turbulence=True, surface_hint=None):
         calls.append((stage, bool(des_turbulence), des_seed is not None))
+        hints.append(surface_hint)
         row = {"iteration": it, "stage": stage, "Q": 1.0, "mean_N": 1.0, "ustar_surface": 0.2, "steady": 1,
                "shape_change": changes[min(it, len(changes) - 1)], "shape_noise": 0.0, "no_saltation": 0,
                "wall_family": 0.0, "wall_des": 0.0, "wall_flights": 0.0}
@@ -196,6 +201,7 @@ def _fake_iterations(monkeypatch, changes):
 
     tmp_folder = "unused"
     monkeypatch.setattr(fs, "_one_iteration", fake)
+    calls.hints = hints
     return calls
 
 
@@ -212,6 +218,10 @@ def test_turbulent_preset_iterates_on_the_deterministic_des_then_one_turbulent_s
     assert calls == [("coarse", False, False), ("coarse", False, False), ("final", False, False),
                      ("final", False, False), ("turbulent", True, True)]
     assert [h["converged"] for h in hist] == [0, 0, 0, 0, 1] and hist[3]["stage_done"] == 1
+    assert calls.hints == [None, None, None, None, 0.2]  # the turbulent step's states thinned about the last u*_s
+    calls = _fake_iterations(monkeypatch, [0.3, 0.04, 0.2, 0.01, 0.02])
+    self_consistent_family(TURBULENT, 0.4, tmp_path, thin_states=False)
+    assert calls.hints == [None] * 5
     # the turbulent step misses the criterion: it is the result all the same (one step), not converged
     calls = _fake_iterations(monkeypatch, [0.3, 0.04, 0.2, 0.01, 0.2])
     _, _, hist = self_consistent_family(TURBULENT, 0.4, tmp_path, des_seed=1)
@@ -238,3 +248,39 @@ def test_turbulent_steps_must_be_a_positive_integer(tmp_path):
     for bad in (0, -1, 1.5, "1"):
         with pytest.raises(ValueError, match="turbulent_steps"):
             self_consistent_family(TURBULENT, 0.4, tmp_path, turbulent_steps=bad)
+
+
+@pytest.mark.slow
+def test_des_preset_with_turbulence_builds_one_stochastic_family(tmp_path, monkeypatch):
+    """``trajdb des --config`` on a preset with turbulence (tiny case, small axes, M = 10): the shape iterated on
+    the deterministic DES (wind families, compiled engine), then one turbulent step: one stochastic family in the
+    cache, the result the turbulent DES on it."""
+    import trajdb.studies.turbulent_family as tf
+    from trajdb.studies.des_preset import des_from_preset
+
+    small = {"e1": tuple(np.geomspace(1e-11, 3e-6, 6)), "theta1": (10.0, 30.0, 50.0, 70.0, 85.0, 89.5),
+             "phi1": (0.0, 90.0, 180.0)}
+    monkeypatch.setattr(tf, "FAMILY_AXES_TURBULENT", small)
+    monkeypatch.setattr(tf, "CENTER_AXES_TURBULENT", small)
+    monkeypatch.setattr(tf, "ITERATION_REALISATIONS", 10)
+    over = {"flow.ustar": 0.41234, "time.t_final": 1.0, "sampling.t_start": 0.5, "box.lx": 0.02, "box.ly": 0.02}
+    ds = des_from_preset(TURBULENT, overrides=over, seeds=1, family_cache=tmp_path, progress=False,
+                         axes=QUICK_AXES, coarse_axes=QUICK_AXES)
+    hist = json.loads(ds.attrs["shape_history"])
+    assert hist[-1]["stage"] == "turbulent" and hist[-1]["des_engine"] == "reference"
+    assert all(h["stage"] != "turbulent" and h["des_engine"] == "compiled" for h in hist[:-1]) and len(hist) >= 2
+    assert len(list(tmp_path.glob("*_turbulent"))) == 1 and ds.attrs["family_folder"].endswith("_turbulent")
+    assert ds.attrs["des_feedback_engine"] == "reference" and ds.attrs["Q"] > 0
+
+
+def test_turbulent_states_keep_the_states_about_the_surface_wind_and_u_star():
+    from trajdb.studies.family_shape import TURBULENT_STATE_MARGIN, turbulent_states
+    from trajdb.studies.lookup_feedback import family_states
+
+    st = family_states(0.69, 0.1)  # 0, 0.1, ..., 0.6, 0.69
+    np.testing.assert_array_equal(turbulent_states(st), st)
+    np.testing.assert_array_equal(turbulent_states(st, None), st)
+    np.testing.assert_allclose(turbulent_states(st, 0.16), [0.0, 0.1, 0.2, 0.3, 0.69])
+    assert TURBULENT_STATE_MARGIN == 0.15 and turbulent_states(st, 0.16).size == 5
+    np.testing.assert_allclose(turbulent_states(st, 0.16, margin=0.05), [0.0, 0.1, 0.2, 0.69])
+    np.testing.assert_array_equal(turbulent_states(st, 0.69), st)  # no saltation: u*_s = u*, all kept

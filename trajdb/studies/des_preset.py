@@ -92,7 +92,8 @@ def _iteration_defaults() -> dict[str, Any]:
             "start": f"start_shape, heights x d / {fs.D_START:g} m",
             "coarse_side": fs.COARSE_SIDE, "coarse_axes": fs.COARSE_AXES, "axes": lf.MAP_AXES,
             "rtol": lf.FAMILY_RTOL, "state_step": lf.STATE_STEP, "min_state_intervals": fs.MIN_STATE_INTERVALS,
-            "turbulent_steps": fs.TURBULENT_STEPS, "turbulent_realisations": tf.ITERATION_REALISATIONS}
+            "turbulent_steps": fs.TURBULENT_STEPS, "turbulent_realisations": tf.ITERATION_REALISATIONS,
+            "turbulent_state_margin": fs.TURBULENT_STATE_MARGIN}
 
 
 def _write_json(path: Path, doc) -> None:

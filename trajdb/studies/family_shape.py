@@ -47,7 +47,8 @@ from trajdb.wind import log_levels
 __all__ = ["hop_stress", "initial_shape", "start_shape", "D_START", "shape_from_flights", "SHAPE_TOL", "NOISE_FACTOR",
            "MAX_ITER", "MAX_HOPS", "COARSE_HOPS", "DAMPING", "MIN_WEIGHT", "next_shape", "relaxed_shape",
            "MAX_COARSE", "COARSE_TOL", "COARSE_AXES", "COARSE_SIDE", "self_consistent_family", "preset_levels",
-           "NoSaltation", "MIN_STATE_INTERVALS", "state_step_for", "TURBULENT_STEPS"]
+           "NoSaltation", "MIN_STATE_INTERVALS", "state_step_for", "TURBULENT_STEPS",
+           "TURBULENT_STATE_MARGIN", "turbulent_states"]
 
 logger = logging.getLogger(__name__)
 
@@ -88,6 +89,9 @@ COARSE_HOPS = 5000
 #: stochastic families with the turbulent DES (:func:`self_consistent_family`'s ``turbulent_steps``; None: every
 #: iteration turbulent, each building a stochastic family).
 TURBULENT_STEPS = 1
+#: The stochastic family of a turbulent step keeps the states up to the deterministic DES's u*_s + this margin
+#: [m s-1], then u* (:func:`turbulent_states`).
+TURBULENT_STATE_MARGIN = 0.15
 #: The fewest u*_s intervals below u* a family's states have by default (:func:`state_step_for`).  At the u* of
 #: Venus and Titan (0.03-0.2 m/s) the step of :data:`trajdb.studies.lookup_feedback.STATE_STEP` (0.1 m/s) left
 #: one or two, the states 0 and u* alone below 0.1 m/s.  Measured (planets/venus, 300 um, u* = 0.08 m/s, half the
@@ -105,6 +109,18 @@ def state_step_for(ustar: float, step: float | None = None) -> float:
 
     step = STATE_STEP if step is None else float(step)
     return min(step, float(ustar) / MIN_STATE_INTERVALS)
+
+
+def turbulent_states(states, surface_hint=None, margin: float | None = None) -> np.ndarray:
+    """The states of a turbulent step's stochastic family: ``states`` up to ``surface_hint`` + ``margin`` (default
+    :data:`TURBULENT_STATE_MARGIN`) [m s-1] and the last one (u*); all of ``states`` without a hint.  Above the
+    steady u*_s the DES's wind passes only in the transient before its window, so those states are cut to one
+    interval (each state is a full set of turbulent flights)."""
+    states = np.asarray(states, float)
+    if surface_hint is None or not np.isfinite(surface_hint):
+        return states
+    top = float(surface_hint) + (TURBULENT_STATE_MARGIN if margin is None else float(margin))
+    return np.append(states[:-1][states[:-1] <= top], states[-1])
 
 
 class NoSaltation(ValueError):
@@ -237,10 +253,11 @@ def preset_levels(cfg) -> tuple[np.ndarray, float]:
 
 
 def _one_iteration(cfg, config, ustar, shape, root, axes, rtol, state_step, seed, it, overrides, des_times,
-                   max_hops, level_z, dl, stage, des_seed=None, des_turbulence: bool = True):
+                   max_hops, level_z, dl, stage, des_seed=None, des_turbulence: bool = True, surface_hint=None):
     """Build (or reuse) the family of ``shape``, run the DES on it, fly its window's hops: (row, new shape,
     folder, DES Dataset).  With the preset's turbulence on, ``des_turbulence`` False runs the deterministic DES
-    on a wind family (the hops are still flown with the turbulence)."""
+    on a wind family (the hops are still flown with the turbulence); ``surface_hint`` (the u*_s of the deterministic
+    DES before a turbulent step) thins the stochastic family's states (:func:`turbulent_states`)."""
     import time
 
     from trajdb.family import WindFamily, family_folder, family_lookup
@@ -249,7 +266,8 @@ def _one_iteration(cfg, config, ustar, shape, root, axes, rtol, state_step, seed
 
     lo, hi = cfg.bed.bounds()
     fam = WindFamily(d=0.5 * (lo + hi), ustar=float(ustar), z0=cfg.flow.z0, dl=dl, shape=shape,
-                     states=family_states(float(ustar), state_step), physics=cfg.physics,
+                     states=turbulent_states(family_states(float(ustar), state_step), surface_hint),
+                     physics=cfg.physics,
                      source=f"self-consistent DES shape, {cfg.name} at u* = {float(ustar):g} m/s, iteration {it} "
                             f"({stage})")
     t = time.perf_counter()
@@ -295,7 +313,7 @@ def self_consistent_family(config, ustar: float, family_root, *, overrides=None,
                            shape_tol: float = SHAPE_TOL, coarse_tol: float = COARSE_TOL, max_coarse: int = MAX_COARSE,
                            max_iter: int = MAX_ITER, max_hops: int = MAX_HOPS, start=None, des_seed=None,
                            progress: bool = False, damping: float | None = None, coarse_hops: int = COARSE_HOPS,
-                           turbulent_steps: int | None = TURBULENT_STEPS):
+                           turbulent_steps: int | None = TURBULENT_STEPS, thin_states: bool = True):
     """The wind family of an Algorithm 1 feedback preset at u* [m s-1], its shape iterated to self-consistency
     on the DES (see the module docstring); families are kept in ``family_root`` under a digest of what they
     are built from (:func:`trajdb.family.family_folder`) and reused.
@@ -321,8 +339,15 @@ def self_consistent_family(config, ustar: float, family_root, *, overrides=None,
     CLI's default iteration): halving only the turning step swung for 10 iterations (Q between 0.0056 and 0.57
     kg/m/s, twice past des.max_particles) and ended unconverged; the adaptive damping with the steady-run test
     converged at the 8th (Q 0.284, 0.0498, 0.0159 kg/m/s in the last three: on Mars the test of the shape within
-    3x its noise is loose, the DES's u*_s sits at 0 and Q follows the shape).  ``coarse_hops``: hops flown in a coarse iteration at most
-    (:data:`COARSE_HOPS`).
+    3x its noise is loose, the DES's u*_s sits at 0 and Q follows the shape).  ``coarse_hops``: hops flown in a
+    coarse iteration at most (:data:`COARSE_HOPS`).  ``turbulent_steps`` (a preset with turbulence; default
+    :data:`TURBULENT_STEPS`): the coarse and final stages run the deterministic DES on wind families (the hops of
+    their windows flown with the preset's turbulence), and once the final stage meets the criterion (or
+    ``max_iter - turbulent_steps`` iterations are spent) at most ``turbulent_steps`` iterations (stage
+    ``turbulent``) build stochastic families and run the turbulent DES, the last of them the result; only a
+    turbulent iteration meeting the criterion counts as converged.  None: every iteration on stochastic families
+    (each a stochastic family build).  ``thin_states``: a turbulent step's family keeps the states up to the last
+    u*_s + :data:`TURBULENT_STATE_MARGIN`, then u* (:func:`turbulent_states`); False: all of them.
     """
     from pathlib import Path
 
@@ -377,7 +402,8 @@ def self_consistent_family(config, ustar: float, family_root, *, overrides=None,
             (0.5 * t_final, 0.5 * t_start) if coarse else (t_final, t_start),
             min(max_hops, coarse_hops) if coarse else max_hops, level_z, dl, stage,
             None if coarse or (pre and stage == "final") else des_seed,
-            des_turbulence=not pre or stage == "turbulent")
+            des_turbulence=not pre or stage == "turbulent",
+            surface_hint=prev["ustar_surface"] if pre and stage == "turbulent" and prev and thin_states else None)
         history.append(row)
         n_turbulent += stage == "turbulent"
         row["damped"] = 0  # 1 where the next shape was damped (next_shape)

@@ -61,7 +61,7 @@ def turbulent_des_setup(config, *, ustar: float, family_folder, overrides=None, 
 
 
 #: Realisations per node of the families the shape iteration builds with turbulence on.
-ITERATION_REALISATIONS = 100  # trajdb.stochastic_family.FAMILY_SETTINGS's (its measurement is there)
+ITERATION_REALISATIONS = 50  # half of trajdb.stochastic_family.FAMILY_SETTINGS's 100 (measured: trajdb.studies.turbulent_end_to_end)
 
 
 def iteration_family(config, family, root, overrides, des_times, realisations: int | None = None):

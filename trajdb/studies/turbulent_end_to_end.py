@@ -1,0 +1,94 @@
+"""A new turbulent case on the fast path end to end, against Algorithm 1 (issue: the fast path keeps up).
+
+For each u* of an Algorithm 1 preset with feedback and turbulence (e.g. pipelines/calibrated/creyssels242.toml):
+
+1. ``trajdb des --config`` as a function (:func:`trajdb.studies.des_preset.des_from_preset`), its families built
+   in an empty folder: the shape iterated on the deterministic DES, then the turbulent step(s) on a stochastic
+   family (:func:`trajdb.studies.family_shape.self_consistent_family`), ``seeds`` DES runs with turbulence
+   (run 0 the iteration's last), timed whole;
+2. Algorithm 1 with feedback and turbulence over ``seeds`` seeds (:func:`trajdb.studies.flux.ustar_sweep`, seed
+   ``seed + k``), timed whole;
+
+and :func:`compare_preset_turbulent` tabulates Q and mean N of both paths (mean +- standard error over seeds),
+their ratios with the standard error of the ratio (:func:`trajdb.studies.flux.ratio_se`), the walls of both
+paths and the fast path's share spent on its families.  Unlike
+:func:`trajdb.studies.stochastic_feedback.compare_turbulent` (the family's shape from Algorithm 1's tau_p), no
+Algorithm 1 run enters the fast path here: this is the path a new case takes.
+
+``python -m trajdb.studies.turbulent_end_to_end OUT.json SEEDS SIDE u* ...`` runs it (SIDE: the bed's sides as a
+fraction of the preset's, both paths), one JSON line per u* appended to OUT.json.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+
+__all__ = ["compare_preset_turbulent"]
+
+
+def compare_preset_turbulent(config, ustars, family_root, *, seeds: int = 2, seed: int = 0, overrides=None,
+                             progress=print, **iteration) -> list[dict]:
+    """One row per u* (module docstring); ``iteration``: keyword arguments of
+    :func:`~trajdb.studies.family_shape.self_consistent_family` (e.g. ``turbulent_steps``)."""
+    from pathlib import Path
+
+    from trajdb.setup import load_saltation_config
+    from trajdb.studies.des_preset import des_from_preset
+    from trajdb.studies.flux import mean_se, ratio_se, ustar_sweep
+
+    cfg = load_saltation_config(config, overrides)
+    if not (cfg.turbulence.active and cfg.flow.feedback == "kok2009"):
+        raise ValueError(f"{cfg.name}: needs flow.feedback = 'kok2009' and turbulence.model = 'langevin'")
+    rows = []
+    for u in ustars:
+        u = float(u)
+        over = {**dict(overrides or {}), "flow.ustar": u}
+        t, c = time.perf_counter(), time.process_time()
+        ds = des_from_preset(config, overrides=over, seeds=seeds, root_seed=seed,
+                             family_cache=Path(family_root) / f"ustar{u:g}", progress=False, **iteration)
+        wall_des, cpu_des = time.perf_counter() - t, time.process_time() - c
+        t, c = time.perf_counter(), time.process_time()
+        sweeps = [ustar_sweep(config, [u], seed=seed + k, overrides=overrides, progress=False) for k in range(seeds)]
+        wall_alg1, cpu_alg1 = time.perf_counter() - t, time.process_time() - c
+        per = (lambda k: [float(v) for v in ds[f"{k}_per_seed"].values]) if seeds > 1 else (
+            lambda k: [float(ds.attrs[k])])
+        hist = json.loads(ds.attrs["shape_history"])
+        row = {"ustar": u, "seeds": seeds, "wall_des_path_s": wall_des, "wall_family_s": float(ds.attrs["wall_family_s"]),
+               "wall_alg1_s": wall_alg1, "Q_des": per("Q"), "N_des": per("mean_N"),
+               "Q_alg1": [float(s.Q.values[0]) for s in sweeps],
+               "N_alg1": [float(s.n_airborne.values[0]) for s in sweeps],
+               "ustar_surface_des": per("ustar_surface"),
+               "ustar_surface_alg1": [float(s.ustar_surface.values[0]) for s in sweeps],
+               "shape_converged": int(ds.attrs["shape_converged"]),
+               "stages": [h["stage"] for h in hist], "shape_changes": [round(h["shape_change"], 4) for h in hist],
+               "walls_family": [round(h["wall_family"], 2) for h in hist],
+               "walls_des": [round(h["wall_des"], 2) for h in hist],
+               "walls_flights": [round(h["wall_flights"], 2) for h in hist],
+               "cpu_des_path_s": cpu_des, "cpu_alg1_s": cpu_alg1, "cost_ratio": wall_des / wall_alg1,
+               "cpu_ratio": cpu_des / cpu_alg1}
+        for k in ("Q", "N"):
+            a, sa = mean_se(row[f"{k}_des"])
+            b, sb = mean_se(row[f"{k}_alg1"])
+            row[f"{k}_ratio"], row[f"{k}_ratio_se"] = ratio_se(a, sa, b, sb)
+        rows.append(row)
+        if progress:
+            progress(f"u* = {u:g}: Q ratio {row['Q_ratio']:.3f} +- {row['Q_ratio_se']:.3f}, N ratio "
+                     f"{row['N_ratio']:.3f} +- {row['N_ratio_se']:.3f}; fast path {wall_des:.1f} s (families "
+                     f"{row['wall_family_s']:.1f} s), Algorithm 1 {wall_alg1:.1f} s: {row['cost_ratio']:.2f} (CPU "
+                     f"{cpu_des:.1f} s vs {cpu_alg1:.1f} s: {row['cpu_ratio']:.2f})")
+    return rows
+
+
+if __name__ == "__main__":  # pragma: no cover - a study run by hand
+    import sys
+    import tempfile
+
+    out, n_seeds, side = sys.argv[1], int(sys.argv[2]), float(sys.argv[3])
+    box = {"box.lx": 0.05 * side, "box.ly": 0.05 * side}  # both paths on the same bed (Q is per width)
+    with tempfile.TemporaryDirectory() as root:
+        for u in sys.argv[4:]:
+            for r in compare_preset_turbulent("pipelines/calibrated/creyssels242.toml", [float(u)], root,
+                                              seeds=n_seeds, overrides=box):
+                with open(out, "a") as f:
+                    f.write(json.dumps(r) + "\n")
