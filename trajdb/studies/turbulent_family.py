@@ -60,8 +60,11 @@ def turbulent_des_setup(config, *, ustar: float, family_folder, overrides=None, 
     return load_setup(doc, algorithm="des")
 
 
-#: Realisations per node of the families the shape iteration builds with turbulence on.
-ITERATION_REALISATIONS = 50  # half of trajdb.stochastic_family.FAMILY_SETTINGS's 100 (measured: trajdb.studies.turbulent_end_to_end)
+#: Realisations per node of the stochastic family the shape iteration builds with turbulence on (its turbulent
+#: step: :data:`trajdb.studies.family_shape.TURBULENT_STEPS`): half of
+#: :data:`trajdb.stochastic_family.FAMILY_SETTINGS`'s 100 (the build cost is linear in M).  Measured at three
+#: Creyssels u* end to end against Algorithm 1 (:mod:`trajdb.studies.turbulent_end_to_end`): Q and N within 10 %.
+ITERATION_REALISATIONS = 50
 
 
 def iteration_family(config, family, root, overrides, des_times, realisations: int | None = None):
