@@ -290,7 +290,7 @@ TURBULENT_END_TO_END_CASE = ("pipelines/calibrated/creyssels242.toml", 0.49282)
 TURBULENT_REPEATS = 1
 
 #: Compiles (or loads from numba's cache) the kernels of both turbulent paths outside the timings: a stochastic
-#: family on small axes with M = 5 and a short turbulent DES and Algorithm 1 run on it.
+#: family on small axes with M = 20 and a short turbulent DES and Algorithm 1 run on it.
 _TURBULENT_WARM_CHILD = textwrap.dedent("""
     import sys, tempfile
     import numpy as np
@@ -298,7 +298,7 @@ _TURBULENT_WARM_CHILD = textwrap.dedent("""
     from trajdb.studies.family_shape import self_consistent_family
     from trajdb.studies.flux import ustar_sweep
     small = {"e1": tuple(np.geomspace(1e-11, 3e-6, 4)), "theta1": (10.0, 50.0, 85.0), "phi1": (0.0, 180.0)}
-    tf.FAMILY_AXES_TURBULENT, tf.CENTER_AXES_TURBULENT, tf.ITERATION_REALISATIONS = small, small, 5
+    tf.FAMILY_AXES_TURBULENT, tf.CENTER_AXES_TURBULENT, tf.ITERATION_REALISATIONS = small, small, 20
     over = {"time.t_final": 0.4, "sampling.t_start": 0.2, "box.lx": 0.02, "box.ly": 0.02}
     with tempfile.TemporaryDirectory() as root:
         self_consistent_family(sys.argv[1], float(sys.argv[2]), root, overrides=over, max_iter=2, max_coarse=0,
