@@ -270,7 +270,7 @@ def _one_iteration(cfg, config, ustar, shape, root, axes, rtol, state_step, seed
                      physics=cfg.physics,
                      source=f"self-consistent DES shape, {cfg.name} at u* = {float(ustar):g} m/s, iteration {it} "
                             f"({stage})")
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     if cfg.turbulence.active and des_turbulence:  # a stochastic family and the turbulent DES (turbulent_family)
         from trajdb.studies.turbulent_family import iteration_family
 
@@ -282,12 +282,15 @@ def _one_iteration(cfg, config, ustar, shape, root, axes, rtol, state_step, seed
         wall_family = time.perf_counter() - t
         setup = des_setup_from_saltation(config, ustar=float(ustar), family_folder=folder, overrides=overrides,
                                          t_final=des_times[0], t_transient=des_times[1])
+    cpu_family = time.process_time() - c
+    c = time.process_time()
     loop = FeedbackEventLoop(setup, lookup,
                              np.random.default_rng([seed, it] if des_seed is None else des_seed), record_launches=True)
     loop.run()
     ds = loop.dataset()
     a = ds.attrs
-    t = time.perf_counter()
+    t, cpu_des = time.perf_counter(), time.process_time() - c
+    c = time.process_time()
     try:
         new, tau0, noise = shape_from_flights(loop.launches(), np.random.default_rng([seed, it, 1]),
                                               wind=fam.profile(a["ustar_surface"]), ustar=float(ustar),
@@ -304,7 +307,8 @@ def _one_iteration(cfg, config, ustar, shape, root, axes, rtol, state_step, seed
            "tau_p0_flights": tau0 / (a["bed_area_m2"] * win_t) if win_t > 0 else float("nan"),
            "wall_family": wall_family, "wall_des": float(a["wall_time_s"]), "des_engine": a["des_feedback_engine"],
            "wall_flights": time.perf_counter() - t, "family_reused": int(reused), "no_saltation": none,
-           "folder": str(folder)}
+           "folder": str(folder), "cpu_family": cpu_family, "cpu_des": cpu_des,
+           "cpu_flights": time.process_time() - c}  # CPU seconds of the process (all its threads)
     return row, new, folder, ds
 
 

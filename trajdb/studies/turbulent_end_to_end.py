@@ -65,6 +65,7 @@ def compare_preset_turbulent(config, ustars, family_root, *, seeds: int = 2, see
                "walls_family": [round(h["wall_family"], 2) for h in hist],
                "walls_des": [round(h["wall_des"], 2) for h in hist],
                "walls_flights": [round(h["wall_flights"], 2) for h in hist],
+               "cpus": [[round(h[k], 2) for k in ("cpu_family", "cpu_des", "cpu_flights")] for h in hist],
                "cpu_des_path_s": cpu_des, "cpu_alg1_s": cpu_alg1, "cost_ratio": wall_des / wall_alg1,
                "cpu_ratio": cpu_des / cpu_alg1}
         for k in ("Q", "N"):
