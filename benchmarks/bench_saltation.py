@@ -201,7 +201,8 @@ _SUMMARY_CHILD = textwrap.dedent("""
         else:
             print(json.dumps({"Q": float(a["Q"]), "N": float(a["mean_N"]), "ustar_s": float(a["ustar_surface"]),
                               "iterations": int(a["shape_iterations"]), "converged": int(a["shape_converged"]),
-                              "wall_family": float(a["wall_family_s"])}))
+                              "wall_family": float(a["wall_family_s"]),
+                              "engine": a.get("des_feedback_engine", "")}))
 """)
 
 
@@ -255,6 +256,7 @@ def end_to_end_case(config: str, ustar: float, repeats: int = RUN_REPEATS, tmp=N
     res["iterations"] = [r["iterations"] for r in rows["des"]]
     res["converged"] = [r["converged"] for r in rows["des"]]
     res["wall_family"] = statistics.median(r["wall_family"] for r in rows["des"])
+    res["engine"] = rows["des"][0]["engine"]
     return res
 
 
@@ -323,8 +325,8 @@ def turbulent_end_to_end_row(case=TURBULENT_END_TO_END_CASE, repeats: int = TURB
         "value": r["wall_des"] / r["wall_alg1"], "unit": "x", "target": "< 1",
         "notes": f"fresh processes, {repeats} run(s) a side (seeds 0-{repeats - 1}, one seed a run), empty family "
                  f"cache; the fast path: the shape iterated on the deterministic DES (wind families, hops flown with "
-                 f"the turbulence), then one turbulent step (a stochastic family, M = 50, and the turbulent DES, its "
-                 f"Python slab loop), no Algorithm 1; numba's kernel cache warm. Wall {r['wall_des']:.2f} s vs "
+                 f"the turbulence), then one turbulent step (a stochastic family, M = 50, and the turbulent DES, "
+                 f"its {r['engine']} engine), no Algorithm 1; numba's kernel cache warm. Wall {r['wall_des']:.2f} s vs "
                  f"{r['wall_alg1']:.2f} s, CPU {r['cpu_des']:.2f} s vs {r['cpu_alg1']:.2f} s (ratio "
                  f"{r['cpu_des'] / r['cpu_alg1']:.2f}); families {r['wall_family']:.2f} s, shape iterations "
                  f"{r['iterations']} (converged {r['converged']}); Q {r['Q_des']:.4g} vs {r['Q_alg1']:.4g} kg/m/s "

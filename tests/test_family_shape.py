@@ -267,10 +267,10 @@ def test_des_preset_with_turbulence_builds_one_stochastic_family(tmp_path, monke
     ds = des_from_preset(TURBULENT, overrides=over, seeds=1, family_cache=tmp_path, progress=False,
                          axes=QUICK_AXES, coarse_axes=QUICK_AXES)
     hist = json.loads(ds.attrs["shape_history"])
-    assert hist[-1]["stage"] == "turbulent" and hist[-1]["des_engine"] == "reference"
-    assert all(h["stage"] != "turbulent" and h["des_engine"] == "compiled" for h in hist[:-1]) and len(hist) >= 2
+    assert hist[-1]["stage"] == "turbulent" and len(hist) >= 2
+    assert all(h["stage"] != "turbulent" and h["des_engine"] == "compiled" for h in hist[:-1])
     assert len(list(tmp_path.glob("*_turbulent"))) == 1 and ds.attrs["family_folder"].endswith("_turbulent")
-    assert ds.attrs["des_feedback_engine"] == "reference" and ds.attrs["Q"] > 0
+    assert ds.attrs["Q"] > 0
 
 
 def test_turbulent_states_keep_the_states_about_the_surface_wind_and_u_star():

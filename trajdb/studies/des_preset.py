@@ -19,17 +19,17 @@ on the wind family of the preset's (d, u*, z0):
   the family was built now or found in the cache.
 
 A preset with turbulence (``turbulence.model = 'langevin'``) runs on a stochastic wind family
-(:mod:`trajdb.stochastic_family`) with the DES's Python slab loop (the compiled one takes deterministic families
-only).  Its shape is iterated first on the deterministic DES (wind families, the compiled engine: the coarse and
-final stages as above), the window's hops flown with the preset's Langevin fluctuations in the wind of the
-window's u*_s (:func:`trajdb.studies.family_shape.shape_from_flights`); then one turbulent step
-(:data:`trajdb.studies.family_shape.TURBULENT_STEPS`) builds the only stochastic family
-(:func:`trajdb.studies.turbulent_family.iteration_family`, M = :data:`~trajdb.studies.turbulent_family.ITERATION_REALISATIONS`,
-its states thinned above the deterministic DES's u*_s: :func:`~trajdb.studies.family_shape.turbulent_states`) and
-runs the turbulent DES on it, run 0 of the result; the iteration is marked converged only if that step gives back
-its shape (``axes`` / ``coarse_axes`` apply to the wind families; the stochastic one is over
-:data:`trajdb.studies.turbulent_family.FAMILY_AXES_TURBULENT`).  Before, every iteration built a stochastic family (4 at creyssels242, u* = 0.49 m/s).  Measured
-(:mod:`trajdb.studies.turbulent_end_to_end`, creyssels242, 2 seeds a side): see that module.
+(:mod:`trajdb.stochastic_family`) with the turbulent DES.  Its shape is iterated first on the deterministic DES
+(wind families: the coarse and final stages as above), the window's hops flown with the preset's Langevin
+fluctuations in the wind of the window's u*_s (:func:`trajdb.studies.family_shape.shape_from_flights`); then one
+turbulent step (:data:`trajdb.studies.family_shape.TURBULENT_STEPS`) builds the only stochastic family
+(:func:`trajdb.studies.turbulent_family.iteration_family`, M =
+:data:`~trajdb.studies.turbulent_family.ITERATION_REALISATIONS`, its states thinned above the deterministic DES's
+u*_s: :func:`~trajdb.studies.family_shape.turbulent_states`) and runs the turbulent DES on it, run 0 of the
+result; the iteration is marked converged only if that step gives back its shape (``axes`` / ``coarse_axes``
+apply to the wind families; the stochastic one is over
+:data:`trajdb.studies.turbulent_family.FAMILY_AXES_TURBULENT`).  Before, every iteration built a stochastic
+family (4 at creyssels242, u* = 0.49 m/s).  Measured: :mod:`trajdb.studies.turbulent_end_to_end`.
 """
 
 from __future__ import annotations
