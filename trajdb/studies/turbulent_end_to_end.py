@@ -17,6 +17,34 @@ Algorithm 1 run enters the fast path here: this is the path a new case takes.
 
 ``python -m trajdb.studies.turbulent_end_to_end OUT.json SEEDS SIDE u* ...`` runs it (SIDE: the bed's sides as a
 fraction of the preset's, both paths), one JSON line per u* appended to OUT.json.
+
+Measured (pipelines/calibrated/creyssels242.toml, 2 seeds a side, seed 0; nice 10 on the shared 2-core machine at
+a load of 2-15, so walls compare only within a row and CPU seconds (process_time) are the steadier measure).
+Accuracy, both paths on half the preset's bed sides (0.025 m), the DES's Python slab loop (the compiled loop on
+stochastic families, merged after, is the same run to the bit):
+
+======== ================== ============== ============== ===================== ==================
+u* [m/s] family             Q DES / Alg 1  N DES / Alg 1  turbulent step change CPU path / Alg 1
+======== ================== ============== ============== ===================== ==================
+0.32694  M = 50, 5 states   0.988 +- 0.020 0.979 +- 0.003 0.0149 (converged)    24.0 / 8.1 s
+0.49282  M = 50, 6 states   1.015 +- 0.012 0.996 +- 0.008 0.0115 (converged)    25.3 / 12.4 s
+0.68982  M = 50, 8 states   1.002 +- 0.006 0.999 +- 0.002 0.0171 (converged)    32.7 / 14.1 s
+0.32694  M = 50, thinned: 5 0.988 +- 0.020 0.979 +- 0.003 (the same family)     23.1 / 8.6 s
+0.49282  M = 50, thinned: 4 1.022 +- 0.008 1.007 +- 0.003 0.0163 (converged)    22.9 / 14.1 s
+0.68982  M = 50, thinned: 4 1.013 +- 0.010 0.996 +- 0.004 0.0258 (converged)    26.0 / 16.6 s
+======== ================== ============== ============== ===================== ==================
+
+(thinned: :func:`trajdb.studies.family_shape.turbulent_states`, the states up to the deterministic DES's u*_s +
+0.15 m/s, then u*.)  Q and mean N within 10 % at all three u* in every variant.  Cost at the preset's own size
+(0.05 m bed sides), u* = 0.49282 m/s, 2 seeds:
+
+* before (every iteration on a stochastic family of M = 100: 4 families; the Python slab loop): Q 1.031 +- 0.004,
+  N 1.004 +- 0.002; wall 468.9 s vs 130.3 s (3.60), CPU 124.1 s vs 29.9 s (4.15);
+* M = 50, all states, the Python slab loop: Q 1.020 +- 0.004, N 0.998 +- 0.002; wall 137.3 vs 83.9 s (1.64), CPU
+  43.3 vs 24.8 s (1.75);
+* M = 50, thinned states, the compiled slab loop: Q 1.021 +- 0.007, N 0.999 +- 0.003; wall 111.1 vs 100.8 s
+  (1.10), CPU 22.4 vs 22.2 s (1.01): deterministic stages 3.5 CPU-s, the stochastic family 11.1, the DES's run 0
+  (in the iteration) 6.0, the second seed and the rest 1.6.
 """
 
 from __future__ import annotations
