@@ -290,7 +290,7 @@ def end_to_end_rows(cases=END_TO_END_CASES, repeats: int = RUN_REPEATS) -> list[
 
 #: The case of the end-to-end row with turbulence: (preset, u* [m s-1]), one Creyssels u*, and its repeats.
 TURBULENT_END_TO_END_CASE = ("pipelines/calibrated/creyssels242.toml", 0.49282)
-TURBULENT_REPEATS = 1
+TURBULENT_REPEATS = 2
 
 #: Compiles (or loads from numba's cache) the kernels of both turbulent paths outside the timings: a stochastic
 #: family on small axes with M = 20 and a short turbulent DES and Algorithm 1 run on it.
@@ -323,15 +323,16 @@ def turbulent_end_to_end_row(case=TURBULENT_END_TO_END_CASE, repeats: int = TURB
         "benchmark": f"a new case end to end WITH turbulence: trajdb des vs trajdb saltation, {Path(config).stem} "
                      f"u* = {ustar:g} m/s (wall)",
         "value": r["wall_des"] / r["wall_alg1"], "unit": "x", "target": "< 1",
-        "notes": f"fresh processes, {repeats} run(s) a side (seeds 0-{repeats - 1}, one seed a run), empty family "
-                 f"cache; the fast path: the shape iterated on the deterministic DES (wind families, hops flown with "
+        "notes": f"fresh processes, median of {repeats} runs a side (seeds 0-{repeats - 1}, one seed a run), "
+                 f"interleaved, empty family cache; the fast path: the shape iterated on the deterministic DES (wind families, hops flown with "
                  f"the turbulence), then one turbulent step (a stochastic family, M = 50, and the turbulent DES, "
                  f"its {r['engine']} engine), no Algorithm 1; numba's kernel cache warm. Wall {r['wall_des']:.2f} s vs "
                  f"{r['wall_alg1']:.2f} s, CPU {r['cpu_des']:.2f} s vs {r['cpu_alg1']:.2f} s (ratio "
                  f"{r['cpu_des'] / r['cpu_alg1']:.2f}); families {r['wall_family']:.2f} s, shape iterations "
                  f"{r['iterations']} (converged {r['converged']}); Q {r['Q_des']:.4g} vs {r['Q_alg1']:.4g} kg/m/s "
                  f"({r['Q_des'] / r['Q_alg1']:.3f}), mean N {r['N_des']:.0f} vs {r['N_alg1']:.0f} "
-                 f"({r['N_des'] / r['N_alg1']:.3f}); one seed a side, so these two ratios carry that seed's noise"}
+                 f"({r['N_des'] / r['N_alg1']:.3f}), means over {repeats} seeds a side (the accuracy at three u* with its "
+                 f"errors: trajdb.studies.turbulent_end_to_end)"}
 
 
 def run() -> list[dict]:
