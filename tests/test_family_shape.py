@@ -252,7 +252,7 @@ def test_turbulent_steps_must_be_a_positive_integer(tmp_path):
 
 @pytest.mark.slow
 def test_des_preset_with_turbulence_builds_one_stochastic_family(tmp_path, monkeypatch):
-    """``trajdb des --config`` on a preset with turbulence (tiny case, small axes, M = 10): the shape iterated on
+    """``trajdb des --config`` on a preset with turbulence (tiny case, small axes, M = 20): the shape iterated on
     the deterministic DES (wind families, compiled engine), then one turbulent step: one stochastic family in the
     cache, the result the turbulent DES on it."""
     import trajdb.studies.turbulent_family as tf
@@ -262,7 +262,7 @@ def test_des_preset_with_turbulence_builds_one_stochastic_family(tmp_path, monke
              "phi1": (0.0, 90.0, 180.0)}
     monkeypatch.setattr(tf, "FAMILY_AXES_TURBULENT", small)
     monkeypatch.setattr(tf, "CENTER_AXES_TURBULENT", small)
-    monkeypatch.setattr(tf, "ITERATION_REALISATIONS", 10)
+    monkeypatch.setattr(tf, "ITERATION_REALISATIONS", 20)
     over = {"flow.ustar": 0.41234, "time.t_final": 1.0, "sampling.t_start": 0.5, "box.lx": 0.02, "box.ly": 0.02}
     ds = des_from_preset(TURBULENT, overrides=over, seeds=1, family_cache=tmp_path, progress=False,
                          axes=QUICK_AXES, coarse_axes=QUICK_AXES)
