@@ -42,9 +42,15 @@ u* [m/s] family             Q DES / Alg 1  N DES / Alg 1  turbulent step change 
   N 1.004 +- 0.002; wall 468.9 s vs 130.3 s (3.60), CPU 124.1 s vs 29.9 s (4.15);
 * M = 50, all states, the Python slab loop: Q 1.020 +- 0.004, N 0.998 +- 0.002; wall 137.3 vs 83.9 s (1.64), CPU
   43.3 vs 24.8 s (1.75);
-* M = 50, thinned states, the compiled slab loop: Q 1.021 +- 0.007, N 0.999 +- 0.003; wall 111.1 vs 100.8 s
-  (1.10), CPU 22.4 vs 22.2 s (1.01): deterministic stages 3.5 CPU-s, the stochastic family 11.1, the DES's run 0
-  (in the iteration) 6.0, the second seed and the rest 1.6.
+* the schedule before (4 families, M = 100) with the compiled slab loop: Q 1.023 +- 0.004, N 0.999 +- 0.002; wall
+  341.0 vs 119.9 s (2.84), CPU 102.0 vs 29.0 s (3.52);
+* M = 50, thinned states, the compiled slab loop, twice (the same Q and N to the bit: Q 1.021 +- 0.007, N 0.999 +-
+  0.003): wall 111.1 vs 100.8 s (1.10) and 86.7 vs 97.5 s (0.89), CPU 22.4 vs 22.2 s (1.01) and 19.4 vs 25.0 s
+  (0.78).  Of the second's 19.4 CPU-s: deterministic stages 4.0, the stochastic family 10.8, the DES's run 0 (in
+  the iteration) 1.8, its hops 0.2, the rest (the second seed, output) 2.7; the first run's run 0 took 6.0 CPU-s (not understood).
+
+So with turbulence a new case costs about one Algorithm 1 run (CPU 0.78-1.01 at 2 seeds), no longer 3.5-4.2; the
+stochastic family is now the largest part (about half).
 """
 
 from __future__ import annotations
