@@ -324,15 +324,15 @@ def turbulent_end_to_end_row(case=TURBULENT_END_TO_END_CASE, repeats: int = TURB
                      f"u* = {ustar:g} m/s (wall)",
         "value": r["wall_des"] / r["wall_alg1"], "unit": "x", "target": "< 1",
         "notes": f"fresh processes, median of {repeats} runs a side (seeds 0-{repeats - 1}, one seed a run), "
-                 f"interleaved, empty family cache; the fast path: the shape iterated on the deterministic DES (wind families, hops flown with "
-                 f"the turbulence), then one turbulent step (a stochastic family, M = 50, and the turbulent DES, "
+                 f"interleaved, empty family cache; the fast path: the shape iterated on the deterministic DES "
+                 f"(wind families, hops flown with the turbulence), then one turbulent step (a stochastic family, M = 50, and the turbulent DES, "
                  f"its {r['engine']} engine), no Algorithm 1; numba's kernel cache warm. Wall {r['wall_des']:.2f} s vs "
                  f"{r['wall_alg1']:.2f} s, CPU {r['cpu_des']:.2f} s vs {r['cpu_alg1']:.2f} s (ratio "
                  f"{r['cpu_des'] / r['cpu_alg1']:.2f}); families {r['wall_family']:.2f} s, shape iterations "
                  f"{r['iterations']} (converged {r['converged']}); Q {r['Q_des']:.4g} vs {r['Q_alg1']:.4g} kg/m/s "
                  f"({r['Q_des'] / r['Q_alg1']:.3f}), mean N {r['N_des']:.0f} vs {r['N_alg1']:.0f} "
-                 f"({r['N_des'] / r['N_alg1']:.3f}), means over {repeats} seeds a side (the accuracy at three u* with its "
-                 f"errors: trajdb.studies.turbulent_end_to_end)"}
+                 f"({r['N_des'] / r['N_alg1']:.3f}), means over {repeats} seeds a side (the accuracy at three u* "
+                 f"with its errors: trajdb.studies.turbulent_end_to_end)"}
 
 
 def run() -> list[dict]:

@@ -47,7 +47,8 @@ u* [m/s] family             Q DES / Alg 1  N DES / Alg 1  turbulent step change 
 * M = 50, thinned states, the compiled slab loop, twice (the same Q and N to the bit: Q 1.021 +- 0.007, N 0.999 +-
   0.003): wall 111.1 vs 100.8 s (1.10) and 86.7 vs 97.5 s (0.89), CPU 22.4 vs 22.2 s (1.01) and 19.4 vs 25.0 s
   (0.78).  Of the second's 19.4 CPU-s: deterministic stages 4.0, the stochastic family 10.8, the DES's run 0 (in
-  the iteration) 1.8, its hops 0.2, the rest (the second seed, output) 2.7; the first run's run 0 took 6.0 CPU-s (not understood).
+  the iteration) 1.8, its hops 0.2, the rest (the second seed, output) 2.7; the first run's run 0 took 6.0 CPU-s
+  (not understood).
 
 So with turbulence a new case costs about one Algorithm 1 run (CPU 0.78-1.01 at 2 seeds), no longer 3.5-4.2; the
 stochastic family is now the largest part (about half).
@@ -88,7 +89,8 @@ def compare_preset_turbulent(config, ustars, family_root, *, seeds: int = 2, see
         per = (lambda k: [float(v) for v in ds[f"{k}_per_seed"].values]) if seeds > 1 else (
             lambda k: [float(ds.attrs[k])])
         hist = json.loads(ds.attrs["shape_history"])
-        row = {"ustar": u, "seeds": seeds, "wall_des_path_s": wall_des, "wall_family_s": float(ds.attrs["wall_family_s"]),
+        row = {"ustar": u, "seeds": seeds, "wall_des_path_s": wall_des,
+               "wall_family_s": float(ds.attrs["wall_family_s"]),
                "wall_alg1_s": wall_alg1, "Q_des": per("Q"), "N_des": per("mean_N"),
                "Q_alg1": [float(s.Q.values[0]) for s in sweeps],
                "N_alg1": [float(s.n_airborne.values[0]) for s in sweeps],
