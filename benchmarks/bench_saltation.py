@@ -325,7 +325,8 @@ def turbulent_end_to_end_row(case=TURBULENT_END_TO_END_CASE, repeats: int = TURB
         "value": r["wall_des"] / r["wall_alg1"], "unit": "x", "target": "< 1",
         "notes": f"fresh processes, median of {repeats} runs a side (seeds 0-{repeats - 1}, one seed a run), "
                  f"interleaved, empty family cache; the fast path: the shape iterated on the deterministic DES "
-                 f"(wind families, hops flown with the turbulence), then one turbulent step (a stochastic family, M = 50, and the turbulent DES, "
+                 f"(wind families, hops flown with the turbulence), then one turbulent step (a stochastic family, "
+                 f"M = 50, and the turbulent DES, "
                  f"its {r['engine']} engine), no Algorithm 1; numba's kernel cache warm. Wall {r['wall_des']:.2f} s vs "
                  f"{r['wall_alg1']:.2f} s, CPU {r['cpu_des']:.2f} s vs {r['cpu_alg1']:.2f} s (ratio "
                  f"{r['cpu_des'] / r['cpu_alg1']:.2f}); families {r['wall_family']:.2f} s, shape iterations "
