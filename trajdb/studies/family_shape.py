@@ -47,7 +47,8 @@ from trajdb.wind import log_levels
 __all__ = ["hop_stress", "initial_shape", "start_shape", "D_START", "shape_from_flights", "SHAPE_TOL", "NOISE_FACTOR",
            "MAX_ITER", "MAX_HOPS", "COARSE_HOPS", "DAMPING", "MIN_WEIGHT", "next_shape", "relaxed_shape",
            "MAX_COARSE", "COARSE_TOL", "COARSE_AXES", "COARSE_SIDE", "self_consistent_family", "preset_levels",
-           "NoSaltation", "MIN_STATE_INTERVALS", "state_step_for"]
+           "NoSaltation", "MIN_STATE_INTERVALS", "state_step_for", "TURBULENT_STEPS",
+           "TURBULENT_STATE_MARGIN", "turbulent_states"]
 
 logger = logging.getLogger(__name__)
 
@@ -83,6 +84,14 @@ MAX_HOPS = 20000
 #: ... and in the coarse stage, whose shape only has to come within :data:`COARSE_TOL` (its noise, 3 x which
 #: also ends the stage, is about twice that of :data:`MAX_HOPS` hops).
 COARSE_HOPS = 5000
+#: With the preset's turbulence on: the shape is iterated on the deterministic DES (wind families, the compiled
+#: engine; the window's hops flown with the turbulence) until it settles, then at most this many iterations on
+#: stochastic families with the turbulent DES (:func:`self_consistent_family`'s ``turbulent_steps``; None: every
+#: iteration turbulent, each building a stochastic family).
+TURBULENT_STEPS = 1
+#: The stochastic family of a turbulent step keeps the states up to the deterministic DES's u*_s + this margin
+#: [m s-1], then u* (:func:`turbulent_states`).
+TURBULENT_STATE_MARGIN = 0.15
 #: The fewest u*_s intervals below u* a family's states have by default (:func:`state_step_for`).  At the u* of
 #: Venus and Titan (0.03-0.2 m/s) the step of :data:`trajdb.studies.lookup_feedback.STATE_STEP` (0.1 m/s) left
 #: one or two, the states 0 and u* alone below 0.1 m/s.  Measured (planets/venus, 300 um, u* = 0.08 m/s, half the
@@ -100,6 +109,18 @@ def state_step_for(ustar: float, step: float | None = None) -> float:
 
     step = STATE_STEP if step is None else float(step)
     return min(step, float(ustar) / MIN_STATE_INTERVALS)
+
+
+def turbulent_states(states, surface_hint=None, margin: float | None = None) -> np.ndarray:
+    """The states of a turbulent step's stochastic family: ``states`` up to ``surface_hint`` + ``margin`` (default
+    :data:`TURBULENT_STATE_MARGIN`) [m s-1] and the last one (u*); all of ``states`` without a hint.  Above the
+    steady u*_s the DES's wind passes only in the transient before its window, so those states are cut to one
+    interval (each state is a full set of turbulent flights)."""
+    states = np.asarray(states, float)
+    if surface_hint is None or not np.isfinite(surface_hint):
+        return states
+    top = float(surface_hint) + (TURBULENT_STATE_MARGIN if margin is None else float(margin))
+    return np.append(states[:-1][states[:-1] <= top], states[-1])
 
 
 class NoSaltation(ValueError):
@@ -232,9 +253,11 @@ def preset_levels(cfg) -> tuple[np.ndarray, float]:
 
 
 def _one_iteration(cfg, config, ustar, shape, root, axes, rtol, state_step, seed, it, overrides, des_times,
-                   max_hops, level_z, dl, stage, des_seed=None):
+                   max_hops, level_z, dl, stage, des_seed=None, des_turbulence: bool = True, surface_hint=None):
     """Build (or reuse) the family of ``shape``, run the DES on it, fly its window's hops: (row, new shape,
-    folder, DES Dataset)."""
+    folder, DES Dataset).  With the preset's turbulence on, ``des_turbulence`` False runs the deterministic DES
+    on a wind family (the hops are still flown with the turbulence); ``surface_hint`` (the u*_s of the deterministic
+    DES before a turbulent step) thins the stochastic family's states (:func:`turbulent_states`)."""
     import time
 
     from trajdb.family import WindFamily, family_folder, family_lookup
@@ -243,11 +266,12 @@ def _one_iteration(cfg, config, ustar, shape, root, axes, rtol, state_step, seed
 
     lo, hi = cfg.bed.bounds()
     fam = WindFamily(d=0.5 * (lo + hi), ustar=float(ustar), z0=cfg.flow.z0, dl=dl, shape=shape,
-                     states=family_states(float(ustar), state_step), physics=cfg.physics,
+                     states=turbulent_states(family_states(float(ustar), state_step), surface_hint),
+                     physics=cfg.physics,
                      source=f"self-consistent DES shape, {cfg.name} at u* = {float(ustar):g} m/s, iteration {it} "
                             f"({stage})")
-    t = time.perf_counter()
-    if cfg.turbulence.active:  # a stochastic family and the DES with turbulence (trajdb.studies.turbulent_family)
+    t, c = time.perf_counter(), time.process_time()
+    if cfg.turbulence.active and des_turbulence:  # a stochastic family and the turbulent DES (turbulent_family)
         from trajdb.studies.turbulent_family import iteration_family
 
         lookup, reused, folder, setup = iteration_family(config, fam, root, overrides, des_times)
@@ -258,12 +282,15 @@ def _one_iteration(cfg, config, ustar, shape, root, axes, rtol, state_step, seed
         wall_family = time.perf_counter() - t
         setup = des_setup_from_saltation(config, ustar=float(ustar), family_folder=folder, overrides=overrides,
                                          t_final=des_times[0], t_transient=des_times[1])
+    cpu_family = time.process_time() - c
+    c = time.process_time()
     loop = FeedbackEventLoop(setup, lookup,
                              np.random.default_rng([seed, it] if des_seed is None else des_seed), record_launches=True)
     loop.run()
     ds = loop.dataset()
     a = ds.attrs
-    t = time.perf_counter()
+    t, cpu_des = time.perf_counter(), time.process_time() - c
+    c = time.process_time()
     try:
         new, tau0, noise = shape_from_flights(loop.launches(), np.random.default_rng([seed, it, 1]),
                                               wind=fam.profile(a["ustar_surface"]), ustar=float(ustar),
@@ -280,7 +307,8 @@ def _one_iteration(cfg, config, ustar, shape, root, axes, rtol, state_step, seed
            "tau_p0_flights": tau0 / (a["bed_area_m2"] * win_t) if win_t > 0 else float("nan"),
            "wall_family": wall_family, "wall_des": float(a["wall_time_s"]), "des_engine": a["des_feedback_engine"],
            "wall_flights": time.perf_counter() - t, "family_reused": int(reused), "no_saltation": none,
-           "folder": str(folder)}
+           "folder": str(folder), "cpu_family": cpu_family, "cpu_des": cpu_des,
+           "cpu_flights": time.process_time() - c}  # CPU seconds of the process (all its threads)
     return row, new, folder, ds
 
 
@@ -288,7 +316,8 @@ def self_consistent_family(config, ustar: float, family_root, *, overrides=None,
                            coarse_axes=None, rtol: float | None = None, state_step: float | None = None,
                            shape_tol: float = SHAPE_TOL, coarse_tol: float = COARSE_TOL, max_coarse: int = MAX_COARSE,
                            max_iter: int = MAX_ITER, max_hops: int = MAX_HOPS, start=None, des_seed=None,
-                           progress: bool = False, damping: float | None = None, coarse_hops: int = COARSE_HOPS):
+                           progress: bool = False, damping: float | None = None, coarse_hops: int = COARSE_HOPS,
+                           turbulent_steps: int | None = TURBULENT_STEPS, thin_states: bool = True):
     """The wind family of an Algorithm 1 feedback preset at u* [m s-1], its shape iterated to self-consistency
     on the DES (see the module docstring); families are kept in ``family_root`` under a digest of what they
     are built from (:func:`trajdb.family.family_folder`) and reused.
@@ -314,8 +343,15 @@ def self_consistent_family(config, ustar: float, family_root, *, overrides=None,
     CLI's default iteration): halving only the turning step swung for 10 iterations (Q between 0.0056 and 0.57
     kg/m/s, twice past des.max_particles) and ended unconverged; the adaptive damping with the steady-run test
     converged at the 8th (Q 0.284, 0.0498, 0.0159 kg/m/s in the last three: on Mars the test of the shape within
-    3x its noise is loose, the DES's u*_s sits at 0 and Q follows the shape).  ``coarse_hops``: hops flown in a coarse iteration at most
-    (:data:`COARSE_HOPS`).
+    3x its noise is loose, the DES's u*_s sits at 0 and Q follows the shape).  ``coarse_hops``: hops flown in a
+    coarse iteration at most (:data:`COARSE_HOPS`).  ``turbulent_steps`` (a preset with turbulence; default
+    :data:`TURBULENT_STEPS`): the coarse and final stages run the deterministic DES on wind families (the hops of
+    their windows flown with the preset's turbulence), and once the final stage meets the criterion (or
+    ``max_iter - turbulent_steps`` iterations are spent) at most ``turbulent_steps`` iterations (stage
+    ``turbulent``) build stochastic families and run the turbulent DES, the last of them the result; only a
+    turbulent iteration meeting the criterion counts as converged.  None: every iteration on stochastic families
+    (each a stochastic family build).  ``thin_states``: a turbulent step's family keeps the states up to the last
+    u*_s + :data:`TURBULENT_STATE_MARGIN`, then u* (:func:`turbulent_states`); False: all of them.
     """
     from pathlib import Path
 
@@ -326,7 +362,10 @@ def self_consistent_family(config, ustar: float, family_root, *, overrides=None,
     if cfg.flow.feedback == "none":
         raise ValueError(f"{cfg.name}: flow.feedback = 'none'; a wind family needs an Algorithm 1 feedback preset "
                          "(flow.feedback = 'kok2009')")
-    for name, v, lo in (("max_iter", max_iter, 1), ("max_coarse", max_coarse, 0)):
+    checks = [("max_iter", max_iter, 1), ("max_coarse", max_coarse, 0)]
+    if turbulent_steps is not None:
+        checks.append(("turbulent_steps", turbulent_steps, 1))
+    for name, v, lo in checks:
         if not (isinstance(v, int) and lo <= v <= 50):
             raise ValueError(f"{name} = {v!r} must be an integer in [{lo}, 50]")
     if damping is not None and not (isinstance(damping, (int, float)) and 0.0 < damping <= 1.0):
@@ -344,22 +383,40 @@ def self_consistent_family(config, ustar: float, family_root, *, overrides=None,
     history: list[dict] = []
     last_change, weight = None, 1.0
     folder = ds = None
+    # with turbulence and ``turbulent_steps``: the deterministic DES first, then at most that many turbulent steps
+    pre = bool(cfg.turbulence.active) and turbulent_steps is not None
+    reserve = int(turbulent_steps) if pre else 0
+    n_turbulent = 0
     for it in range(max_iter):
-        # the last iteration allowed is always a final one: the result is on a family over ``axes``
-        coarse = it < min(max_coarse, max_iter - 1) and not (history and history[-1]["stage"] == "final")
-        stage = "coarse" if coarse else "final"
+        prev = history[-1] if history else None
+        if pre and (it >= max_iter - reserve or (prev is not None and prev["stage"] in ("turbulent", "final")
+                                                  and prev["stage_done"])) or (prev and prev["stage"] == "turbulent"):
+            stage = "turbulent"
+        # the last iteration allowed is always a final (or turbulent) one: the result is on a family over ``axes``
+        elif it < min(max_coarse, max_iter - 1 - reserve) and not (prev and prev["stage"] == "final"):
+            stage = "coarse"
+        else:
+            stage = "final"
+        coarse = stage == "coarse"
         over = dict(overrides or {})
         if coarse:  # a quarter of the bed area: a quarter of the events (the hops' statistics do not change)
             over.update({"box.lx": COARSE_SIDE * cfg.box.lx, "box.ly": COARSE_SIDE * cfg.box.ly})
         row, new, folder, ds = _one_iteration(
             cfg, config, ustar, shape, root, coarse_axes if coarse else axes, rtol, state_step, seed, it, over,
             (0.5 * t_final, 0.5 * t_start) if coarse else (t_final, t_start),
-            min(max_hops, coarse_hops) if coarse else max_hops, level_z, dl, stage, None if coarse else des_seed)
+            min(max_hops, coarse_hops) if coarse else max_hops, level_z, dl, stage,
+            None if coarse or (pre and stage == "final") else des_seed,
+            des_turbulence=not pre or stage == "turbulent",
+            surface_hint=prev["ustar_surface"] if pre and stage == "turbulent" and prev and thin_states else None)
         history.append(row)
+        n_turbulent += stage == "turbulent"
         row["damped"] = 0  # 1 where the next shape was damped (next_shape)
         tol = max(shape_tol, NOISE_FACTOR * row["shape_noise"])
         # a run that is not steady (still growing, or stopped at des.max_particles) is no fixed point yet
-        done = not coarse and ((row["shape_change"] <= tol and bool(row["steady"])) or bool(row["no_saltation"]))
+        met = not coarse and ((row["shape_change"] <= tol and bool(row["steady"])) or bool(row["no_saltation"]))
+        row["stage_done"] = int(met)
+        # with the deterministic DES first, only a turbulent step ends the iteration
+        done = met and not (pre and stage == "final")
         row["converged"] = int(done)
         line = (f"wind family shape, iteration {it + 1} ({stage}): Q = {row['Q']:.4g} kg/m/s, mean N = "
                 f"{row['mean_N']:.4g}, u*_s = {row['ustar_surface']:.4g} m/s, shape change {row['shape_change']:.3g} "
@@ -368,7 +425,7 @@ def self_consistent_family(config, ustar: float, family_root, *, overrides=None,
             progress(line)
         elif progress:
             logger.info(line)
-        if done:
+        if done or (pre and n_turbulent >= reserve):
             break
         if coarse and (row["shape_change"] <= max(coarse_tol, NOISE_FACTOR * row["shape_noise"])
                        or row["no_saltation"]):
@@ -378,5 +435,5 @@ def self_consistent_family(config, ustar: float, family_root, *, overrides=None,
         row["weight"] = weight
     if not history[-1]["converged"]:
         logger.warning("self_consistent_family: %s at u* = %g m/s not converged in %d iterations (last shape "
-                       "change %.3g > %g)", cfg.name, ustar, max_iter, history[-1]["shape_change"], shape_tol)
+                       "change %.3g > %g)", cfg.name, ustar, len(history), history[-1]["shape_change"], shape_tol)
     return Path(folder), ds, history
