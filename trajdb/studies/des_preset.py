@@ -19,12 +19,17 @@ on the wind family of the preset's (d, u*, z0):
   the family was built now or found in the cache.
 
 A preset with turbulence (``turbulence.model = 'langevin'``) runs on a stochastic wind family
-(:mod:`trajdb.stochastic_family`, built at each iteration of the shape by
-:func:`trajdb.studies.turbulent_family.iteration_family`) with the DES's Python slab loop (the compiled
-one takes deterministic families only); the shape comes from the recorded launches flown with the Langevin
-fluctuations in the wind of the window's u*_s (:func:`trajdb.studies.family_shape.shape_from_flights`).  Both
-stages of the iteration build their families over
-:data:`trajdb.studies.turbulent_family.FAMILY_AXES_TURBULENT` (``axes`` / ``coarse_axes`` apply to wind families).
+(:mod:`trajdb.stochastic_family`) with the turbulent DES.  Its shape is iterated first on the deterministic DES
+(wind families: the coarse and final stages as above), the window's hops flown with the preset's Langevin
+fluctuations in the wind of the window's u*_s (:func:`trajdb.studies.family_shape.shape_from_flights`); then one
+turbulent step (:data:`trajdb.studies.family_shape.TURBULENT_STEPS`) builds the only stochastic family
+(:func:`trajdb.studies.turbulent_family.iteration_family`, M =
+:data:`~trajdb.studies.turbulent_family.ITERATION_REALISATIONS`, its states thinned above the deterministic DES's
+u*_s: :func:`~trajdb.studies.family_shape.turbulent_states`) and runs the turbulent DES on it, run 0 of the
+result; the iteration is marked converged only if that step gives back its shape (``axes`` / ``coarse_axes``
+apply to the wind families; the stochastic one is over
+:func:`trajdb.studies.turbulent_family.turbulent_family_axes` of the preset's grain).  Before, every iteration
+built a stochastic family (4 at creyssels242, u* = 0.49 m/s).  Measured: :mod:`trajdb.studies.turbulent_end_to_end`.
 """
 
 from __future__ import annotations
@@ -79,18 +84,29 @@ def _record_path(root: Path, cfg, root_seed, settings: Mapping[str, Any]) -> Pat
     return root / "shapes" / f"{cfg.name}_{digest}.json"
 
 
-def _iteration_defaults() -> dict[str, Any]:
+def _iteration_defaults(cfg=None) -> dict[str, Any]:
     """The iteration's settings that a call does not give: part of the cache key, so that a changed default
-    (a tolerance, the axes) is never answered by a record of the old one."""
+    (a tolerance, the axes) is never answered by a record of the old one.  With turbulence on (``cfg``'s), the
+    stochastic families' axes of the preset's grain
+    (:func:`~trajdb.studies.turbulent_family.turbulent_family_axes`) too."""
     from trajdb.studies import family_shape as fs
     from trajdb.studies import lookup_feedback as lf
+    from trajdb.studies import turbulent_family as tf
 
-    return {"shape_tol": fs.SHAPE_TOL, "noise_factor": fs.NOISE_FACTOR, "coarse_tol": fs.COARSE_TOL,
+    turbulent = {}
+    if cfg is not None and cfg.turbulence.active:
+        from trajdb.studies.turbulent_family import turbulent_family_axes
+
+        lo, hi = cfg.bed.bounds()  # the family's d (trajdb.studies.family_shape)
+        turbulent["turbulent_axes"] = turbulent_family_axes(0.5 * (lo + hi), cfg.physics)
+    return {**turbulent, "shape_tol": fs.SHAPE_TOL, "noise_factor": fs.NOISE_FACTOR, "coarse_tol": fs.COARSE_TOL,
             "max_coarse": fs.MAX_COARSE, "max_iter": fs.MAX_ITER, "max_hops": fs.MAX_HOPS,
             "coarse_hops": fs.COARSE_HOPS, "damping_rule": [fs.DAMPING, fs.MIN_WEIGHT],
             "start": f"start_shape, heights x d / {fs.D_START:g} m",
             "coarse_side": fs.COARSE_SIDE, "coarse_axes": fs.COARSE_AXES, "axes": lf.MAP_AXES,
-            "rtol": lf.FAMILY_RTOL, "state_step": lf.STATE_STEP, "min_state_intervals": fs.MIN_STATE_INTERVALS}
+            "rtol": lf.FAMILY_RTOL, "state_step": lf.STATE_STEP, "min_state_intervals": fs.MIN_STATE_INTERVALS,
+            "turbulent_steps": fs.TURBULENT_STEPS, "turbulent_realisations": tf.ITERATION_REALISATIONS,
+            "turbulent_state_margin": fs.TURBULENT_STATE_MARGIN}
 
 
 def _write_json(path: Path, doc) -> None:
@@ -125,7 +141,7 @@ def des_from_preset(config, *, overrides: Mapping[str, Any] | None = None, seeds
         raise ValueError("the trajdb cache is off (TRAJDB_CACHE_DIR=none): give the wind families a folder "
                          "(--family-cache DIR)")
     ustar = float(cfg.flow.ustar)
-    record = _record_path(root, cfg, root_seed, {**_iteration_defaults(), **iteration})
+    record = _record_path(root, cfg, root_seed, {**_iteration_defaults(cfg), **iteration})
     t0 = time.perf_counter()
     doc = None
     if record.is_file() and not rebuild:

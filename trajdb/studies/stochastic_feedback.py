@@ -44,8 +44,8 @@ At the flux map's held-out cells (:func:`compare_turbulent_held_out`: pipelines/
 each d of :data:`~trajdb.studies.flux_map.DEFAULT_D` by :func:`~trajdb.studies.flux.preset_for_diameter`, with
 ``turbulence.model = "langevin"`` (default factors), u* in :data:`~trajdb.studies.flux_map.CHECK_USTAR`, both paths
 on the map's check box (0.05 m x box.ly, box.ly x :func:`~trajdb.studies.flux_map.check_box_factor`), 2 seeds a
-side, M = 50, seed 0, the families' default axes; two processes at once (five cells each, coarsest first), nice 10,
-on this 2-core machine at a load of 4-6):
+side, M = 50, seed 0, the families' axes of then (e1 from 1e-11 to 3e-6 J whatever the grain); two processes at once
+(five cells each, coarsest first), nice 10, on this 2-core machine at a load of 4-6):
 
 ====== ======== ============== ============== ================= =========== ========== ======= =========
 d [um] u* [m/s] Q DES / Alg 1  N DES / Alg 1  Q [kg/m/s] DES/A1 box.ly [m]  family [s] DES [s] Alg 1 [s]
@@ -91,10 +91,65 @@ d [um] u* [m/s] Q DES / Alg 1  N DES / Alg 1  Q [kg/m/s] DES/A1 family [s] DES [
 ====== ======== ============== ============== ================= ========== ======= =========
 
 Q and mean N within 10 % at all ten (Q ratios 0.991-1.060, median 1.0165).  The 500 um DES of the first seed at 0.7
-m/s, counted as above: 788 of 39007 lookups (2.0 %) dropped, none above the axes.  The default axes
-(:data:`~trajdb.studies.turbulent_family.FAMILY_AXES_TURBULENT`, to 3e-6 J) are too short for coarse sand with
-turbulence; a top scaled with the grain mass would keep the same launch speeds.  The DES is 1.4-3.3x faster than
-Algorithm 1 here (medians of two), and the family costs 3.6-8.2 Algorithm 1 runs.
+m/s, counted as above: 788 of 39007 lookups (2.0 %) dropped, none above the axes.  Axes to 3e-6 J are too short
+for coarse sand with turbulence.  The DES is 1.4-3.3x faster than Algorithm 1 here (medians of two), and the family
+costs 3.6-8.2 Algorithm 1 runs.
+
+The families' default axes now follow the grain (:func:`~trajdb.studies.turbulent_family.turbulent_family_axes`:
+the 242 um axis's launch speeds, 3.2 cm/s to 17.5 m/s, the top times max(1, u*_ft(d) / u*_ft(242 um)); at 500 um
+8.8e-11 to 4.8e-5 J, 13 values, 23.5 m/s).  The held-out cells again with these defaults (no axes passed in), the
+same Algorithm 1 runs (their Q the same to the bit), 2 seeds a side, M = 50, two processes, nice 10, load 2-5
+(150 and 350 um: 6-9) (walls: medians of two; each process's first Algorithm 1 run includes the numba compilation):
+
+====== ======== ============== ============== ================= ========== ======= ========= =========
+d [um] u* [m/s] Q DES / Alg 1  N DES / Alg 1  Q [kg/m/s] DES/A1 family [s] DES [s] Alg 1 [s] no impact
+====== ======== ============== ============== ================= ========== ======= ========= =========
+150    0.7      1.027 +- 0.013 1.007 +- 0.005 0.1206 / 0.1174   91.2       18.3    19.1      0.07 %
+250    0.5      1.000 +- 0.017 1.001 +- 0.009 0.0591 / 0.0591   21.7       4.1     10.4      0.008 %
+350    0.7      1.025 +- 0.005 0.991 +- 0.004 0.1607 / 0.1567   105.9      14.9    15.6      0.38 %
+500    0.5      1.051 +- 0.026 0.961 +- 0.015 0.0507 / 0.0482   136.8      6.5     26.8      2.5 %
+500    0.7      1.060 +- 0.017 1.002 +- 0.005 0.1710 / 0.1614   132.2      6.2     29.9      2.5 %
+====== ======== ============== ============== ================= ========== ======= ========= =========
+
+Q and mean N within 10 % at all five, both 500 um cells included (with axes to 3e-6 J: Q 0.899 and 0.838); no launch
+came above the axes (the highest: 1.2e-5 J = 11.9 m/s at 500 um, 0.7 m/s; 4.4e-7 J = 13.7 m/s at 150 um, 0.7 m/s,
+where the top is now 17.5 m/s instead of 36 m/s).  "no impact": the DES's lookups given no impact
+(``no_impact_fraction``; at 250 and 500 um counted on a rerun of the same DES runs, their Q the same to the bit).
+These DES runs were the Python slab loop's; the compiled engine (``des_feedback_engine = "compiled"``) on the same
+families gave the same Q and mean N at the 250 and 500 um cells (to rounding: 1 ulp in one run) and the same grains
+given no impact, its runs 0.2-0.7 s (load 11).
+Every grain given no impact is in a cell of a node none or few of whose realisations landed (status 1), at 250-500
+um all at theta1 = 89.5 degree (at 150 um 31 of 36 such nodes, the others at 77.5 and 88 degree); at 500 um, 0.7
+m/s 64 of the family's 4576 nodes, e1 = 6.5e-8 and 2.0e-7 J, every state (re-flown: status 4, 7-9 steps):
+such a grazing node flies with :data:`trajdb.stochastic_family.FINE_RULE`, whose energies are a 242 um grain's, and
+a heavier grain's hop at the same energy is shorter (1.5 ms at 6.5e-8 J: 7.1 steps of that rule's 2.2e-4 s, fewer
+than the 10 a Newmark flight needs; 350 um: 10.0 and 10.4 steps, so a turbulent realisation that lands early falls
+below 10).  With the node's step cut to its drag-free flight time / :data:`~trajdb.stochastic_family.MIN_NODE_STEPS`
+where ``FINE_RULE`` gives it fewer than that many steps (a change to :func:`trajdb.stochastic_family.node_settings`
+measured in a copy of this version, not in it), the same cells and Algorithm 1 runs, load 4-9:
+
+====== ======== ============== ============== ================= ========== ======= ========= =========
+d [um] u* [m/s] Q DES / Alg 1  N DES / Alg 1  Q [kg/m/s] DES/A1 family [s] DES [s] Alg 1 [s] no impact
+====== ======== ============== ============== ================= ========== ======= ========= =========
+150    0.7      1.036 +- 0.009 1.015 +- 0.003 0.1216 / 0.1174   108.4      25.4    54.3      0.05 %
+250    0.5      0.986 +- 0.014 0.996 +- 0.004 0.0583 / 0.0591   21.4       3.9     5.9       0
+350    0.7      1.028 +- 0.007 0.999 +- 0.008 0.1611 / 0.1567   134.6      16.9    51.9      0
+500    0.5      1.035 +- 0.024 0.959 +- 0.010 0.0499 / 0.0482   131.8      7.1     48.9      0
+500    0.7      1.031 +- 0.014 0.991 +- 0.006 0.1664 / 0.1614   124.9      8.8     51.4      0
+====== ======== ============== ============== ================= ========== ======= ========= =========
+
+(the copy compiled afresh: its walls include the numba compilation of every path.)  No grain given no impact at 250,
+350 and 500 um (0 of 31,233 to 286,947 lookups a cell, two seeds); the family's integration steps +0.07 %.  At 150
+um, 0.7 m/s 220 of 481,000 (0.05 %) are left: nodes that fly the settings' own rule (22-37 steps of their drag-free
+flight) some of whose realisations the turbulence brings down in 6-9 steps (status 4), 18 of the family's 4224
+nodes.  A more general remedy, measured in another copy (instead of the one above): a node some of whose
+realisations did not land flies again from its own seed with every step of its rule halved, up to 3 times
+(the per-state loop of :mod:`trajdb.stochastic_family`): at 150 um, 0.7 m/s Q 1.033 +- 0.009, N 1.014 +- 0.004; at 500
+um, 0.7 m/s Q 1.040 +- 0.010, N 1.011 +- 0.009; every node landed (0 of 4224 and 4576), no grain given no impact
+(0 of 481,144 and 75,673 lookups), integration steps +0.13 % and +0.05 % (load 10-13, families 190 and 255 s).
+At 242 um (the first table's setup, u* = 0.41234 m/s, whose axes and numbers this version keeps to the bit: rerun,
+Q 0.993 +- 0.015, N 0.995 +- 0.008, 0.02 % given no impact) the same remedy gave Q 1.002 +- 0.011, N 0.997 +-
+0.004, none given no impact.
 """
 
 from __future__ import annotations
@@ -109,19 +164,20 @@ __all__ = ["turbulent_family", "compare_turbulent", "compare_turbulent_held_out"
 
 def turbulent_family(cfg, ustar: float, level, tau_p, root, *, realisations: int, workers: int = 1,
                      axes=None, center_axes=None):
-    """(lookup, reused, build seconds) of the stochastic family of Algorithm 1's tau_p(z) at its ``level``."""
+    """(lookup, reused, build seconds) of the stochastic family of Algorithm 1's tau_p(z) at its ``level`` (over
+    ``axes`` / ``center_axes``; default: :func:`~trajdb.studies.turbulent_family.turbulent_family_axes` of the
+    preset's grain)."""
     from trajdb.stochastic_family import stochastic_family_folder, stochastic_family_lookup
     from trajdb.studies.family_shape import state_step_for
     from trajdb.studies.lookup_feedback import family_from_saltation, family_states
-    from trajdb.studies.turbulent_family import (CENTER_AXES_TURBULENT, FAMILY_AXES_TURBULENT,
-                                                 stochastic_settings_for)
+    from trajdb.studies.turbulent_family import stochastic_settings_for, turbulent_family_axes
 
-    axes = axes or FAMILY_AXES_TURBULENT
-    center_axes = center_axes or CENTER_AXES_TURBULENT
     lo, hi = cfg.bed.bounds()
     fam = family_from_saltation(level, tau_p, d=0.5 * (lo + hi), ustar=float(ustar), z0=cfg.flow.z0,
                                 physics=cfg.physics, states=family_states(float(ustar), state_step_for(ustar)),
                                 source=f"Algorithm 1 {cfg.name} (turbulence on) at u* = {float(ustar):g} m/s")
+    default_axes, default_center = turbulent_family_axes(fam.d, fam.physics)
+    axes, center_axes = axes or default_axes, center_axes or default_center
     settings = stochastic_settings_for(cfg, realisations)
     folder = stochastic_family_folder(root, fam, settings, axes, center_axes)
     t = time.perf_counter()
@@ -161,7 +217,14 @@ def compare_turbulent(config, ustars, family_root, *, seeds: int = 3, seed: int 
                "ustar_surface_des": [float(r.attrs["ustar_surface"]) for r in runs],
                "ustar_surface_alg1": [float(s.ustar_surface.values[0]) for s in sweeps],
                "steady_des": [int(r.attrs["steady_state"]) for r in runs],
-               "steady_alg1": [int(s.steady_state.values[0]) for s in sweeps], "engine": runs[0].attrs["des_feedback_engine"]}
+               "steady_alg1": [int(s.steady_state.values[0]) for s in sweeps],
+               "engine": runs[0].attrs["des_feedback_engine"],
+               **{k: [int(r.attrs[k]) for r in runs] for k in ("n_impacts", "n_without_impact",
+                                                                "n_settled_below_energy_range")}}
+        # grains the family gave no impact, of the DES's lookups (each an impact or none; those in flight at the end
+        # left out)
+        row["no_impact_fraction"] = sum(row["n_without_impact"]) / max(1, sum(row["n_impacts"]) +
+                                                                      sum(row["n_without_impact"]))
         for k in ("Q", "N"):
             a, sa = mean_se(row[f"{k}_des"])
             b, sb = mean_se(row[f"{k}_alg1"])
@@ -170,7 +233,9 @@ def compare_turbulent(config, ustars, family_root, *, seeds: int = 3, seed: int 
         if progress:
             progress(f"u* = {u:g}: Q ratio {row['Q_ratio']:.3f} +- {row['Q_ratio_se']:.3f}, N ratio "
                      f"{row['N_ratio']:.3f} +- {row['N_ratio_se']:.3f}; family {t_family:.1f} s, DES "
-                     f"{np.median(row['wall_des_s']):.1f} s, Algorithm 1 {np.median(row['wall_alg1_s']):.1f} s (medians)")
+                     f"{np.median(row['wall_des_s']):.1f} s, Algorithm 1 {np.median(row['wall_alg1_s']):.1f} s "
+                     f"(medians); "
+                     f"no impact {row['no_impact_fraction']:.2%} of the DES's lookups")
     return rows
 
 
