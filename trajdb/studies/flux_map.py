@@ -19,7 +19,7 @@ there by :func:`trajdb.studies.flux.preset_for_diameter`, nothing refitted):
    shape).
 3. **Every cell** (d, u*): one task builds the cell's wind family (states
    u*_s = 0, 0.1, ... m/s and u*; the (e1, theta1, phi1) axes of
-   :data:`MAP_AXES`, integrated to :data:`FAMILY_RTOL`) and runs the DES with feedback on it.  Families are
+   :data:`MAP_AXES`, integrated to :data:`MAP_RTOL`) and runs the DES with feedback on it.  Families are
    kept in ``family_root`` under a name with a hash of everything they are
    built from, so a rerun (or a later map sharing cells) reuses them and a
    changed shape never reuses a stale one.  The Algorithm 1 summaries are
