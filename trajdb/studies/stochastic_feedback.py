@@ -150,6 +150,28 @@ um, 0.7 m/s Q 1.040 +- 0.010, N 1.011 +- 0.009; every node landed (0 of 4224 and
 At 242 um (the first table's setup, u* = 0.41234 m/s, whose axes and numbers this version keeps to the bit: rerun,
 Q 0.993 +- 0.015, N 0.995 +- 0.008, 0.02 % given no impact) the same remedy gave Q 1.002 +- 0.011, N 0.997 +-
 0.004, none given no impact.
+
+That remedy is in :mod:`trajdb.stochastic_family` now (:data:`~trajdb.stochastic_family.REFINE_TRIES`).  All ten
+cells on this version (the families' default axes, the remedy, the compiled slab loop), 2 seeds a side, M = 50,
+one process, nice 10, beside the flux map's benchmark and ``make bench`` (load 3-9; the walls are noisy: medians
+of two; the 200 um families were built at the highest load):
+
+====== ======== ============== ============== ========== ======= ========= =========
+d [um] u* [m/s] Q DES / Alg 1  N DES / Alg 1  family [s] DES [s] Alg 1 [s] no impact
+====== ======== ============== ============== ========== ======= ========= =========
+150    0.5      1.006 +- 0.002 0.985 +- 0.003 49.7       3.6     35.7      0
+150    0.7      1.033 +- 0.009 1.014 +- 0.004 18.6       0.5     6.2       0
+200    0.5      0.996 +- 0.007 0.989 +- 0.005 264.3      6.4     103.1     0
+200    0.7      1.026 +- 0.007 1.007 +- 0.004 185.6      0.3     97.0      0
+250    0.5      0.987 +- 0.014 0.997 +- 0.006 13.2       0.1     3.1       0
+250    0.7      1.011 +- 0.010 1.008 +- 0.006 16.3       0.4     4.6       0
+350    0.5      0.977 +- 0.017 0.984 +- 0.009 14.7       0.1     2.6       0
+350    0.7      1.027 +- 0.005 0.999 +- 0.003 25.2       0.2     5.9       0
+500    0.5      1.068 +- 0.046 0.967 +- 0.011 24.0       0.0     2.8       0
+500    0.7      1.040 +- 0.010 1.011 +- 0.009 28.2       0.1     3.4       0
+====== ======== ============== ============== ========== ======= ========= =========
+
+Q and mean N within 10 % at all ten (Q 0.977-1.068, N 0.967-1.014), no grain given no impact anywhere.
 """
 
 from __future__ import annotations
