@@ -295,3 +295,13 @@ def test_a_node_not_whole_flies_again_with_half_the_step(monkeypatch):
     monkeypatch.undo()
     node = sf._state_nodes(args)
     assert node["status"][0, 0, 0] == 0 and node["n_landed"][0, 0, 0] == 20
+
+
+def test_path_ratios_are_the_ratio_of_the_seed_means_with_its_error():
+    from trajdb.studies.flux import mean_se, path_ratios, ratio_se
+
+    row = path_ratios({"Q_des": [1.0, 1.2, 1.1], "Q_alg1": [1.0, 0.9], "N_des": [10.0, 12.0], "N_alg1": [11.0, 11.0]})
+    a, sa = mean_se([1.0, 1.2, 1.1])
+    b, sb = mean_se([1.0, 0.9])
+    assert (row["Q_ratio"], row["Q_ratio_se"]) == ratio_se(a, sa, b, sb) and row["Q_ratio"] == pytest.approx(1.1 / 0.95)
+    assert row["N_ratio"] == pytest.approx(1.0) and row["N_ratio_se"] > 0

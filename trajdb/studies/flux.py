@@ -32,8 +32,8 @@ from trajdb.setup import load_saltation_config
 from trajdb.studies.threshold_search import Search, bisect, raise_top, sustains
 
 __all__ = ["ustar_sweep", "impact_threshold", "sustains", "preset_for_diameter", "preset_diameter", "run_summary",
-           "run_once", "batch_mean_se", "mean_se", "ratio_se", "run_cases", "window_halves", "layer_zq", "hop_length",
-           "SUMMARY_VARIABLES",
+           "run_once", "batch_mean_se", "mean_se", "ratio_se", "path_ratios", "run_cases", "window_halves", "layer_zq",
+           "hop_length", "SUMMARY_VARIABLES",
            "PROFILE_VARIABLES", "ZQ_SHARE"]
 
 logger = logging.getLogger(__name__)
@@ -182,6 +182,16 @@ def ratio_se(a: float, a_se: float, b: float, b_se: float) -> tuple[float, float
     where a or b is 0."""
     r = a / b
     return r, (abs(r) * math.sqrt((a_se / a) ** 2 + (b_se / b) ** 2) if a and b else math.nan)
+
+
+def path_ratios(row: dict, keys=("Q", "N")) -> dict:
+    """``row[k + "_ratio"]`` and ``row[k + "_ratio_se"]`` for each k of ``keys``: the fast path's mean over seeds
+    (``row[k + "_des"]``) over Algorithm 1's (``row[k + "_alg1"]``), :func:`mean_se` and :func:`ratio_se`."""
+    for k in keys:
+        a, sa = mean_se(row[f"{k}_des"])
+        b, sb = mean_se(row[f"{k}_alg1"])
+        row[f"{k}_ratio"], row[f"{k}_ratio_se"] = ratio_se(a, sa, b, sb)
+    return row
 
 
 def run_once(config, overrides: Mapping[str, Any] | None, seed: int) -> dict[str, Any]:

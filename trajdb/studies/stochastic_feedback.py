@@ -214,7 +214,7 @@ def compare_turbulent(config, ustars, family_root, *, seeds: int = 3, seed: int 
     (``axes``, ``center_axes``: the family's, :func:`turbulent_family`)."""
     from trajdb.setup import load_saltation_config
     from trajdb.simulate.des_feedback import simulate_des_feedback
-    from trajdb.studies.flux import mean_se, ratio_se, ustar_sweep
+    from trajdb.studies.flux import path_ratios, ustar_sweep
     from trajdb.studies.turbulent_family import turbulent_des_setup
 
     cfg = load_saltation_config(config, overrides)
@@ -247,11 +247,7 @@ def compare_turbulent(config, ustars, family_root, *, seeds: int = 3, seed: int 
         # left out)
         row["no_impact_fraction"] = sum(row["n_without_impact"]) / max(1, sum(row["n_impacts"]) +
                                                                       sum(row["n_without_impact"]))
-        for k in ("Q", "N"):
-            a, sa = mean_se(row[f"{k}_des"])
-            b, sb = mean_se(row[f"{k}_alg1"])
-            row[f"{k}_ratio"], row[f"{k}_ratio_se"] = ratio_se(a, sa, b, sb)
-        rows.append(row)
+        rows.append(path_ratios(row))
         if progress:
             progress(f"u* = {u:g}: Q ratio {row['Q_ratio']:.3f} +- {row['Q_ratio_se']:.3f}, N ratio "
                      f"{row['N_ratio']:.3f} +- {row['N_ratio_se']:.3f}; family {t_family:.1f} s, DES "

@@ -70,7 +70,7 @@ def compare_preset_turbulent(config, ustars, family_root, *, seeds: int = 2, see
 
     from trajdb.setup import load_saltation_config
     from trajdb.studies.des_preset import des_from_preset
-    from trajdb.studies.flux import mean_se, ratio_se, ustar_sweep
+    from trajdb.studies.flux import path_ratios, ustar_sweep
 
     cfg = load_saltation_config(config, overrides)
     if not (cfg.turbulence.active and cfg.flow.feedback == "kok2009"):
@@ -104,11 +104,7 @@ def compare_preset_turbulent(config, ustars, family_root, *, seeds: int = 2, see
                "cpus": [[round(h[k], 2) for k in ("cpu_family", "cpu_des", "cpu_flights")] for h in hist],
                "cpu_des_path_s": cpu_des, "cpu_alg1_s": cpu_alg1, "cost_ratio": wall_des / wall_alg1,
                "cpu_ratio": cpu_des / cpu_alg1}
-        for k in ("Q", "N"):
-            a, sa = mean_se(row[f"{k}_des"])
-            b, sb = mean_se(row[f"{k}_alg1"])
-            row[f"{k}_ratio"], row[f"{k}_ratio_se"] = ratio_se(a, sa, b, sb)
-        rows.append(row)
+        rows.append(path_ratios(row))
         if progress:
             progress(f"u* = {u:g}: Q ratio {row['Q_ratio']:.3f} +- {row['Q_ratio_se']:.3f}, N ratio "
                      f"{row['N_ratio']:.3f} +- {row['N_ratio_se']:.3f}; fast path {wall_des:.1f} s (families "
