@@ -230,3 +230,21 @@ def test_compiled_kernels_are_cached_for_a_second_process():
         out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     hits, misses = map(int, out.stdout.split())
     assert hits == 2 and misses == 0, out.stdout
+
+
+def test_serial_and_parallel_kernels_are_cached_apart_and_agree(random_ejections):
+    """numba keys its cache by a function's name and signature, not its flags: each serial twin has a name of its
+    own (else it would load the parallel kernel's code, or the parallel one the serial code) and the same results."""
+    from trajdb.integrators import newmark as nm
+    from trajdb.trajectory import DirectTrajectories
+
+    for par, ser in ((nm.newmark_batch, nm.newmark_batch_serial), (ad.adaptive_batch, ad.adaptive_batch_serial)):
+        assert ser.py_func.__qualname__ == par.py_func.__qualname__ + "_serial"
+        assert ser.py_func.__code__ is par.py_func.__code__ and not ser.targetoptions.get("parallel")
+        assert par.targetoptions.get("parallel")
+    pts = {k: np.asarray(v)[:40] for k, v in random_ejections[0].items()}
+    for method in ("newmark", "adaptive"):
+        a = DirectTrajectories(method=method, parallel=True).impact(**pts)
+        b = DirectTrajectories(method=method, parallel=False).impact(**pts)
+        for k in ("e0", "t_impact", "x_impact"):
+            np.testing.assert_array_equal(a[k].values, b[k].values)
