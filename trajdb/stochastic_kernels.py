@@ -31,8 +31,9 @@ from trajdb.lookup_ir import prefetch
 from trajdb.lookup_kernels import lookup
 from trajdb.physics import Physics, particle_mass
 
-__all__ = ["CHANNELS", "OUTPUTS", "vacuum_scales", "to_scaled", "from_scaled", "vacuum_scale", "scale_channels", "unscale_channels", "prepare_queries", "draw_kernel",
-           "draw_kernel_serial", "finish_rows", "draw_at_state", "N_CH", "N_UNIFORMS", "STATUS_OUTSIDE", "LOG_AXES"]
+__all__ = ["CHANNELS", "OUTPUTS", "vacuum_scales", "to_scaled", "from_scaled", "vacuum_scale", "scale_channels",
+           "unscale_channels", "prepare_queries", "draw_kernel", "draw_kernel_serial", "finish_rows", "draw_at_state",
+           "N_CH", "N_UNIFORMS", "STATUS_OUTSIDE", "LOG_AXES"]
 
 #: The seven channels (scaled outputs, :mod:`trajdb.stochastic_db`) and the output each one carries.
 CHANNELS = ("log_gain", "theta0", "phi0", "t_over_tvac", "x_over_lvac", "y_over_lvac", "zmax_over_hvac")
@@ -86,26 +87,26 @@ def unscale_channels(ch, e1, theta1, m, g, out):
 
 
 @jit
-def prepare_queries(cols, lo, hi, tol, phi_mirror, q, inside, mirror):
-    """For the queries ``cols`` (6, n: e1, theta1, phi1, d, u*, z0 in SI units and degrees): ``mirror`` (phi1
-    wrapped to [-180, 180) is negative and the grid holds phi1 >= 0 only), ``inside`` (every input within
-    [lo[k] - tol[k], hi[k] + tol[k]], the bounds of axis k) and ``q`` (6, n) the interpolation coordinates
-    (:data:`LOG_AXES` in log; a query outside on any axis gets the first nodes: its draw is not used)."""
+def prepare_queries(cols, lo, hi, tol, phi_mirror, q, inside, mirror, xs):
+    """For the queries ``cols`` (6, n: e1, theta1, phi1, d, u*, z0 in SI units and degrees): ``xs`` (6, n) the
+    same with phi1 wrapped to [-180, 180) and, where the grid holds phi1 >= 0 only and it is negative, mirrored
+    (``mirror``); ``inside`` (every coordinate within [lo[k] - tol[k], hi[k] + tol[k]], the bounds of axis k)
+    and ``q`` (6, n) the interpolation coordinates (:data:`LOG_AXES` in log; a query outside on any axis gets
+    the first nodes: its draw is not used)."""
     n = cols.shape[1]
-    x = np.empty(6)
     for r in range(n):
-        ok = True
         for k in range(6):
-            x[k] = cols[k, r]
-        p = (x[2] + 180.0) % 360.0 - 180.0
+            xs[k, r] = cols[k, r]
+        p = (xs[2, r] + 180.0) % 360.0 - 180.0
         mr = phi_mirror and p < 0.0
         mirror[r] = mr
-        x[2] = -p if mr else p
+        xs[2, r] = -p if mr else p
+        ok = True
         for k in range(6):
-            ok = ok and x[k] >= lo[k] - tol[k] and x[k] <= hi[k] + tol[k]
+            ok = ok and xs[k, r] >= lo[k] - tol[k] and xs[k, r] <= hi[k] + tol[k]
         inside[r] = ok
         for k in range(6):
-            v = x[k] if ok else lo[k]
+            v = xs[k, r] if ok else lo[k]
             q[k, r] = math.log(v) if LOG_AXES[k] else v
 
 
@@ -296,7 +297,7 @@ def draw_at_state(rng, e1, theta1, phi1, d, ustar, z0, m, g, sto, center, out, s
     q = np.empty((6, n))
     inside = np.empty(n, np.bool_)
     mirror = np.empty(n, np.bool_)
-    prepare_queries(cols, lo, hi, tol, phi_mirror, q, inside, mirror)
+    prepare_queries(cols, lo, hi, tol, phi_mirror, q, inside, mirror, cols)  # in place: cols is this call's
     mm = np.full(n, m)
     cq = np.zeros((n, N_CH))
     if has_center:
@@ -327,13 +328,17 @@ def _columns(*arrays):
 
 def vacuum_scales(e1, theta1, d, physics: Physics):
     """(T [s], L [m], H [m]): time, horizontal range and apex of the drag-free flight of the ejection
-    (:func:`trajdb.stochastic_kernels.vacuum_scale`)."""
+    (:func:`vacuum_scale`)."""
     (e, th, dd), shape = _columns(e1, theta1, d)
-    m = particle_mass(dd, physics)
     out = np.empty((3, e.size))
-    for i in range(e.size):
-        out[:, i] = vacuum_scale(e[i], th[i], m[i], physics.g)
+    _vacuum_rows(e, th, particle_mass(dd, physics), physics.g, out)
     return tuple(o.reshape(shape) for o in out)
+
+
+@jit
+def _vacuum_rows(e1, theta1, m, g, out):
+    for i in range(e1.size):
+        out[0, i], out[1, i], out[2, i] = vacuum_scale(e1[i], theta1[i], m[i], g)
 
 
 def to_scaled(out: dict, e1, theta1, d, physics: Physics) -> np.ndarray:

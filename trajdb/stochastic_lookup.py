@@ -144,10 +144,12 @@ class StochasticLookup:
         return (self._ax_vals, self._ax_off, self._lengths, self._strides, *self._bounds(), self._phi_mirror,
                 self._qtab, self._ranks, self._bad, self._cnode)
 
-    def _raise_outside(self, cols, q6) -> None:
+    def _raise_outside(self, cols, xs) -> None:
+        """The error naming the first axis a query is outside of (``xs``: :func:`~trajdb.stochastic_kernels.
+        prepare_queries`'s coordinates, ``cols`` the queries as given)."""
         lo, hi, tol = self._bounds()
         for k, ax in enumerate(AXES):
-            ok = (q6[k] >= lo[k] - tol[k]) & (q6[k] <= hi[k] + tol[k])
+            ok = (xs[k] >= lo[k] - tol[k]) & (xs[k] <= hi[k] + tol[k])
             if not ok.all():
                 a, b = self.ranges()[ax]
                 what = f"= {a!r}" if a == b else f"range [{a!r}, {b!r}]"
@@ -163,12 +165,11 @@ class StochasticLookup:
                          for a in (e1, theta1, phi1, d, ustar, z0)])
         n = cols.shape[1]
         v = rng.random((n, SK.N_UNIFORMS))  # the draw order: one block per query, in query order
-        q = np.empty((6, n))
+        q, xs = np.empty((6, n)), np.empty((6, n))
         inside, mirror = np.empty(n, bool), np.empty(n, bool)
-        SK.prepare_queries(cols, *self._bounds(), self._phi_mirror, q, inside, mirror)
+        SK.prepare_queries(cols, *self._bounds(), self._phi_mirror, q, inside, mirror, xs)
         if not inside.all() and self.outside == "raise":
-            self._raise_outside(cols, [cols[0], cols[1], np.abs((cols[2] + 180.0) % 360.0 - 180.0)
-                                       if self._phi_mirror else (cols[2] + 180.0) % 360.0 - 180.0, *cols[3:]])
+            self._raise_outside(cols, xs)
         ch = np.empty((n, len(CHANNELS)))
         status = np.empty(n, np.int8)
         cq = np.zeros((n, len(CHANNELS)))
