@@ -32,8 +32,8 @@ from trajdb.lookup_kernels import lookup
 from trajdb.physics import Physics, particle_mass
 
 __all__ = ["CHANNELS", "OUTPUTS", "vacuum_scales", "to_scaled", "from_scaled", "vacuum_scale", "scale_channels",
-           "unscale_channels", "prepare_queries", "draw_kernel", "draw_kernel_serial", "finish_rows", "draw_at_state",
-           "N_CH", "N_UNIFORMS", "STATUS_OUTSIDE", "LOG_AXES"]
+           "unscale_channels", "prepare_queries", "kernel_quantiles", "draw_kernel", "draw_kernel_serial", "finish_rows", "draw_at_state",
+           "N_CH", "N_UNIFORMS", "STATUS_OUTSIDE", "LOG_AXES", "KERNEL_DTYPE"]
 
 #: The seven channels (scaled outputs, :mod:`trajdb.stochastic_db`) and the output each one carries.
 CHANNELS = ("log_gain", "theta0", "phi0", "t_over_tvac", "x_over_lvac", "y_over_lvac", "zmax_over_hvac")
@@ -42,6 +42,10 @@ OUTPUTS = ("e0", "theta0", "phi0", "t_impact", "x_impact", "y_impact", "z_max")
 N_CH = 7
 N_UNIFORMS = 2 + N_CH
 STATUS_OUTSIDE = 3
+#: the quantile table's type in the draws (:func:`kernel_quantiles`): float32 halves the table the draws read
+#: at random (their cost is its cache misses); its rounding, 6e-8 relative, is measured against the quantile
+#: functions' own spacing in tests/test_stochastic_lookup.py
+KERNEL_DTYPE = np.float32
 #: the axes interpolated in log (e1, d, z0), in the order of trajdb.grid.AXES
 LOG_AXES = (True, False, False, True, False, True)
 
@@ -136,7 +140,8 @@ def _cell(x, a, lo, L):
 @jit
 def draw_rows(q, ax_vals, ax_off, lengths, strides, qtab, ranks, node_bad, cnode, cq, v, out, status, r0, r1):
     """Channels ``out`` (n, C) and ``status`` (n,) of the queries ``q`` (6, n; :func:`prepare_queries`) for the
-    uniforms ``v`` (n, 2 + C): steps 2-4 of :mod:`trajdb.stochastic_lookup`.  ``cnode`` (nodes, C) and
+    uniforms ``v`` (n, 2 + C): steps 2-4 of :mod:`trajdb.stochastic_lookup`.  ``qtab`` (nodes, C, Q): the
+    quantile table, of any float type (:func:`kernel_quantiles`; the sums are float64).  ``cnode`` (nodes, C) and
     ``cq`` (n, C): the center's channels at the nodes and at the queries (zeros: no center).  Rows r0 <= r < r1.
 
     The corners of a query's cell are those of the axes of more than one node (an axis of one node has weight
@@ -229,6 +234,12 @@ def draw_rows(q, ax_vals, ax_off, lengths, strides, qtab, ranks, node_bad, cnode
                     out[r, i] += w * ((1.0 - frac[s, i]) * qtab[node, i, jj] + frac[s, i] * qtab[node, i, jj + 1]
                                       - cnode[node, i])
             status[r] = 0
+
+
+def kernel_quantiles(qtab):
+    """The quantile table ``qtab`` (nodes, C, Q) as the draws read it (:func:`draw_rows`): of type
+    :data:`KERNEL_DTYPE`, contiguous."""
+    return np.ascontiguousarray(qtab, dtype=KERNEL_DTYPE)
 
 
 @jit_parallel

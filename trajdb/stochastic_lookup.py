@@ -107,6 +107,7 @@ class StochasticLookup:
                                            .reshape(-1, ds.sizes["realisation"], nc))
         self._bad = np.ascontiguousarray(ds["status"].transpose(*AXES).values.reshape(-1) != 0)
         self._lengths = np.array(shape, np.int64)
+        self._ktab = SK.kernel_quantiles(self._qtab)  # the draws' table (float32: half the cache misses)
         self._strides = np.array([int(np.prod(shape[k + 1:])) for k in range(6)], np.int64)
         taxes = [np.log(self.axes[ax]) if lg else self.axes[ax] for ax, lg in zip(AXES, _LOG_AXES)]
         self._ax_vals = np.ascontiguousarray(np.concatenate(taxes))
@@ -142,7 +143,7 @@ class StochasticLookup:
     def kernel_tables(self):
         """The stochastic table as :func:`trajdb.stochastic_kernels.draw_at_state` takes it (``sto``)."""
         return (self._ax_vals, self._ax_off, self._lengths, self._strides, *self._bounds(), self._phi_mirror,
-                self._qtab, self._ranks, self._bad, self._cnode)
+                self._ktab, self._ranks, self._bad, self._cnode)
 
     def _raise_outside(self, cols, xs) -> None:
         """The error naming the first axis a query is outside of (``xs``: :func:`~trajdb.stochastic_kernels.
@@ -178,7 +179,7 @@ class StochasticLookup:
             cq[inside] = self._center_channels(cols[0][inside], cols[1][inside], q[2][inside],
                                                *(c[inside] for c in cols[3:])).T
         kernel = SK.draw_kernel if n >= SERIAL_BELOW else SK.draw_kernel_serial  # the same numbers
-        kernel(q, self._ax_vals, self._ax_off, self._lengths, self._strides, self._qtab, self._ranks, self._bad,
+        kernel(q, self._ax_vals, self._ax_off, self._lengths, self._strides, self._ktab, self._ranks, self._bad,
                self._cnode, cq, v, ch, status)
         out = np.empty((len(OUTPUTS), n))
         SK.finish_rows(ch, status, inside, mirror, cols[0], cols[1], particle_mass(cols[3], self.physics),

@@ -169,8 +169,8 @@ def horizontal_speeds(e, theta, phi, m):
 def no_stochastic_tables():
     """The ``sto`` argument of the kernels on a deterministic family (typed as a stochastic table, unused)."""
     return (np.zeros(1), np.zeros(6, np.int64), np.ones(6, np.int64), np.zeros(6, np.int64), np.zeros(6),
-            np.zeros(6), np.zeros(6), False, np.zeros((1, 7, 2)), np.zeros((1, 1, 7), np.int16), np.zeros(1, np.bool_),
-            np.zeros((1, 7)))
+            np.zeros(6), np.zeros(6), False, np.zeros((1, 7, 2), np.float32), np.zeros((1, 1, 7), np.int16),
+            np.zeros(1, np.bool_), np.zeros((1, 7)))
 
 
 def new_store(capacity, n_slabs):
