@@ -162,3 +162,39 @@ def test_scaled_variables_round_trip():
     back = from_scaled(to_scaled(out, 3e-8, 35.0, 3e-4, DEFAULT_PHYSICS), 3e-8, 35.0, 3e-4, DEFAULT_PHYSICS)
     for k in out:
         np.testing.assert_allclose(back[k], out[k], rtol=1e-14)
+
+
+def test_kernel_table_is_each_node_from_its_first_level_in_float32():
+    """The draws' form (kernel_quantiles): off + qk is the table less the center's channels at the node, to the
+    float32 rounding of the node's own range (2**-24 of it; float64 rounding of the sum beside it)."""
+    from trajdb.stochastic_kernels import KERNEL_DTYPE, kernel_quantiles
+
+    lk = StochasticLookup(synthetic(levels=65))
+    qtab = lk._qtab
+    cnode = np.random.default_rng(4).normal(size=qtab.shape[:2])
+    qk, off = kernel_quantiles(qtab, cnode)
+    assert qk.dtype == KERNEL_DTYPE == np.float32 and off.dtype == np.float64 and (qk[:, :, 0] == 0).all()
+    span = qtab[:, :, -1] - qtab[:, :, 0]
+    want = qtab - cnode[:, :, None]
+    err = np.abs(off[:, :, None] + qk - want)
+    bound = 2.0 ** -24 * span[:, :, None] + 4 * np.finfo(float).eps * np.abs(want)
+    assert (err <= bound).all()
+    assert err.max() > 0  # the table is rounded: the bound is not met by an exact copy alone
+
+
+def test_float32_draws_are_the_float64_draws_to_the_table_rounding():
+    """The same queries and uniforms through the float32 table and through a float64 one (the same kernel): the
+    status the same and every channel within 2**-24 of the largest node range of that channel (a draw is a
+    convex combination of stored levels), far below the quantile functions' own spacing."""
+    lk = StochasticLookup(synthetic(levels=65))
+    n, e1 = 4000, np.exp(np.random.default_rng(5).uniform(np.log(E1[0]), np.log(E1[1]), 4000))
+    a = lk.impact_arrays(e1, 40.0, 0.0, 3e-4, 0.4, 1e-4, rng=np.random.default_rng(6))
+    lk._ktab = np.ascontiguousarray(lk._qtab - lk._qtab[:, :, :1])  # float64, the same form
+    b = lk.impact_arrays(e1, 40.0, 0.0, 3e-4, 0.4, 1e-4, rng=np.random.default_rng(6))
+    assert np.array_equal(a["status"], b["status"]) and (a["status"] == 0).all()
+    ca, cb = channels(a, e1), channels(b, e1)
+    span = (lk._qtab[:, :, -1] - lk._qtab[:, :, 0]).max(axis=0)
+    spacing = np.median(np.diff(lk._qtab, axis=2), axis=(0, 2))
+    diff = np.abs(ca - cb).max(axis=1)
+    assert (diff <= 2.0 ** -24 * span + 1e-12 * np.abs(cb).max(axis=1)).all()
+    assert (diff < 1e-5 * spacing).all() and diff.max() > 0

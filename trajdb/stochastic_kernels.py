@@ -43,8 +43,8 @@ N_CH = 7
 N_UNIFORMS = 2 + N_CH
 STATUS_OUTSIDE = 3
 #: the quantile table's type in the draws (:func:`kernel_quantiles`): float32 halves the table the draws read
-#: at random (their cost is its cache misses); its rounding, 6e-8 relative, is measured against the quantile
-#: functions' own spacing in tests/test_stochastic_lookup.py
+#: at random (their cost is its cache misses); each node's quantile function is held from its first level
+#: (float64), so the rounding is 2**-24 of the node's own range (tests/test_stochastic_lookup.py)
 KERNEL_DTYPE = np.float32
 #: the axes interpolated in log (e1, d, z0), in the order of trajdb.grid.AXES
 LOG_AXES = (True, False, False, True, False, True)
@@ -138,11 +138,12 @@ def _cell(x, a, lo, L):
 
 
 @jit
-def draw_rows(q, ax_vals, ax_off, lengths, strides, qtab, ranks, node_bad, cnode, cq, v, out, status, r0, r1):
+def draw_rows(q, ax_vals, ax_off, lengths, strides, qtab, ranks, node_bad, off, cq, v, out, status, r0, r1):
     """Channels ``out`` (n, C) and ``status`` (n,) of the queries ``q`` (6, n; :func:`prepare_queries`) for the
-    uniforms ``v`` (n, 2 + C): steps 2-4 of :mod:`trajdb.stochastic_lookup`.  ``qtab`` (nodes, C, Q): the
-    quantile table, of any float type (:func:`kernel_quantiles`; the sums are float64).  ``cnode`` (nodes, C) and
-    ``cq`` (n, C): the center's channels at the nodes and at the queries (zeros: no center).  Rows r0 <= r < r1.
+    uniforms ``v`` (n, 2 + C): steps 2-4 of :mod:`trajdb.stochastic_lookup`.  Node k's quantile function of
+    channel i at level l is ``off[k, i] + qtab[k, i, l]`` (:func:`kernel_quantiles`: ``qtab`` (nodes, C, Q) of
+    any float type, the sums float64), the center's channels at the node already subtracted in ``off``
+    (nodes, C); ``cq`` (n, C): the center's channels at the queries (zeros: no center).  Rows r0 <= r < r1.
 
     The corners of a query's cell are those of the axes of more than one node (an axis of one node has weight
     1 on it), in the order of their bits (axis k: bit k), each of weight the product over those axes in axis
@@ -232,30 +233,33 @@ def draw_rows(q, ax_vals, ax_off, lengths, strides, qtab, ranks, node_bad, cnode
                 for i in range(nc):
                     jj = pos[s, i]
                     out[r, i] += w * ((1.0 - frac[s, i]) * qtab[node, i, jj] + frac[s, i] * qtab[node, i, jj + 1]
-                                      - cnode[node, i])
+                                      + off[node, i])
             status[r] = 0
 
 
-def kernel_quantiles(qtab):
-    """The quantile table ``qtab`` (nodes, C, Q) as the draws read it (:func:`draw_rows`): of type
-    :data:`KERNEL_DTYPE`, contiguous."""
-    return np.ascontiguousarray(qtab, dtype=KERNEL_DTYPE)
+def kernel_quantiles(qtab, cnode):
+    """(qk, off): the quantile table ``qtab`` (nodes, C, Q, float64) as the draws read it (:func:`draw_rows`):
+    each node's quantile function less its first level, of type :data:`KERNEL_DTYPE` (``qk``), and that level
+    less the center's channels at the node ``cnode`` (nodes, C; zeros: no center) in float64 (``off``)."""
+    base = qtab[:, :, 0]
+    return (np.ascontiguousarray(qtab - base[:, :, None], dtype=KERNEL_DTYPE),
+            np.ascontiguousarray(base - cnode, dtype=np.float64))
 
 
 @jit_parallel
-def draw_kernel(q, ax_vals, ax_off, lengths, strides, qtab, ranks, node_bad, cnode, cq, v, out, status):
+def draw_kernel(q, ax_vals, ax_off, lengths, strides, qtab, ranks, node_bad, off, cq, v, out, status):
     """:func:`draw_rows` of every row, in tasks of :data:`_CHUNK` rows on all threads."""
     n = cq.shape[0]
     for t in prange((n + _CHUNK - 1) // _CHUNK):
-        draw_rows(q, ax_vals, ax_off, lengths, strides, qtab, ranks, node_bad, cnode, cq, v, out, status, t * _CHUNK,
+        draw_rows(q, ax_vals, ax_off, lengths, strides, qtab, ranks, node_bad, off, cq, v, out, status, t * _CHUNK,
                   min(n, (t + 1) * _CHUNK))
 
 
 @jit
-def draw_kernel_serial(q, ax_vals, ax_off, lengths, strides, qtab, ranks, node_bad, cnode, cq, v, out, status):
+def draw_kernel_serial(q, ax_vals, ax_off, lengths, strides, qtab, ranks, node_bad, off, cq, v, out, status):
     """:func:`draw_rows` of every row on one thread: a small batch (the DES's launches) costs less than waking
     the threads, and the numbers are the same."""
-    draw_rows(q, ax_vals, ax_off, lengths, strides, qtab, ranks, node_bad, cnode, cq, v, out, status, 0,
+    draw_rows(q, ax_vals, ax_off, lengths, strides, qtab, ranks, node_bad, off, cq, v, out, status, 0,
               cq.shape[0])
 
 
@@ -289,11 +293,11 @@ def draw_at_state(rng, e1, theta1, phi1, d, ustar, z0, m, g, sto, center, out, s
     draws it: uniforms ``rng.random((n, 9))`` first, then the steps of this module, the center's channels
     from its own lookup kernel (:func:`trajdb.lookup_kernels.lookup` on its packed grid, :func:`scale_channels`).
 
-    ``sto``: (ax_vals, ax_off, lengths, strides, lo, hi, tol, phi_mirror, qtab, ranks, node_bad, cnode) of the
-    stochastic table; ``center``: (has_center, mirror, ip, fp, axis, bins, table, rows, cidx, act) of its
+    ``sto``: (ax_vals, ax_off, lengths, strides, lo, hi, tol, phi_mirror, qtab, ranks, node_bad, off) of the
+    stochastic table (``qtab``, ``off``: :func:`kernel_quantiles`); ``center``: (has_center, mirror, ip, fp, axis, bins, table, rows, cidx, act) of its
     center (``cidx``: the rows of e0 ... z_max in the center lookup's outputs).  Fills ``out`` (7, n) and
     ``status`` (n)."""
-    ax_vals, ax_off, lengths, strides, lo, hi, tol, phi_mirror, qtab, ranks, node_bad, cnode = sto
+    ax_vals, ax_off, lengths, strides, lo, hi, tol, phi_mirror, qtab, ranks, node_bad, off = sto
     has_center, c_mirror, ip, fp, axis, bins, table, rows, cidx, act = center
     n = e1.size
     v = rng.random(n * N_UNIFORMS).reshape(n, N_UNIFORMS)  # the draw order: one block per query, in query order
@@ -326,7 +330,7 @@ def draw_at_state(rng, e1, theta1, phi1, d, ustar, z0, m, g, sto, center, out, s
                 for i in range(N_CH):
                     cq[r, i] = sc[i, r] if cst[r] == 0 else np.nan
     ch = np.empty((n, N_CH))
-    draw_kernel_serial(q, ax_vals, ax_off, lengths, strides, qtab, ranks, node_bad, cnode, cq, v, ch, status)
+    draw_kernel_serial(q, ax_vals, ax_off, lengths, strides, qtab, ranks, node_bad, off, cq, v, ch, status)
     finish_rows(ch, status, inside, mirror, e1, theta1, mm, g, out)
 
 

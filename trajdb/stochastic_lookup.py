@@ -13,7 +13,8 @@ distribution the database holds around it (:mod:`trajdb.stochastic_db`):
 3. each channel is F^-1(u) = sum_k w_k F_k^-1(u), the node quantile functions (piecewise linear between the
    stored levels) combined at the same level: the displacement (Wasserstein-2) interpolation of
    one-dimensional distributions, which keeps quantile functions monotone and, between two normal nodes,
-   gives the normal of interpolated mean and standard deviation;
+   gives the normal of interpolated mean and standard deviation (the draws read the table in float32, each
+   node's quantile function from its first level: :func:`trajdb.stochastic_kernels.kernel_quantiles`);
 4. with a ``center`` (a deterministic database on a finer grid, :class:`~trajdb.surrogate.TrajectoryLookup`
    of it), the channel is shifted by the center's own interpolation error there, c(query) - sum_k w_k
    c(node k): the part of the quantile functions' variation over a cell that the mean-wind flight carries
@@ -107,7 +108,6 @@ class StochasticLookup:
                                            .reshape(-1, ds.sizes["realisation"], nc))
         self._bad = np.ascontiguousarray(ds["status"].transpose(*AXES).values.reshape(-1) != 0)
         self._lengths = np.array(shape, np.int64)
-        self._ktab = SK.kernel_quantiles(self._qtab)  # the draws' table (float32: half the cache misses)
         self._strides = np.array([int(np.prod(shape[k + 1:])) for k in range(6)], np.int64)
         taxes = [np.log(self.axes[ax]) if lg else self.axes[ax] for ax, lg in zip(AXES, _LOG_AXES)]
         self._ax_vals = np.ascontiguousarray(np.concatenate(taxes))
@@ -118,6 +118,7 @@ class StochasticLookup:
         if self.center is not None:
             g = np.meshgrid(*(self.axes[ax] for ax in AXES), indexing="ij")
             self._cnode = np.ascontiguousarray(self._center_channels(*(a.ravel() for a in g)).T)
+        self._ktab, self._koff = SK.kernel_quantiles(self._qtab, self._cnode)  # the draws' form (float32 table)
 
     def _center_channels(self, e1, theta1, phi1, d, ustar, z0):
         """The center's channels (C, n) at ejections with phi1 >= 0 (NaN where it did not land)."""
@@ -143,7 +144,7 @@ class StochasticLookup:
     def kernel_tables(self):
         """The stochastic table as :func:`trajdb.stochastic_kernels.draw_at_state` takes it (``sto``)."""
         return (self._ax_vals, self._ax_off, self._lengths, self._strides, *self._bounds(), self._phi_mirror,
-                self._ktab, self._ranks, self._bad, self._cnode)
+                self._ktab, self._ranks, self._bad, self._koff)
 
     def _raise_outside(self, cols, xs) -> None:
         """The error naming the first axis a query is outside of (``xs``: :func:`~trajdb.stochastic_kernels.
@@ -180,7 +181,7 @@ class StochasticLookup:
                                                *(c[inside] for c in cols[3:])).T
         kernel = SK.draw_kernel if n >= SERIAL_BELOW else SK.draw_kernel_serial  # the same numbers
         kernel(q, self._ax_vals, self._ax_off, self._lengths, self._strides, self._ktab, self._ranks, self._bad,
-               self._cnode, cq, v, ch, status)
+               self._koff, cq, v, ch, status)
         out = np.empty((len(OUTPUTS), n))
         SK.finish_rows(ch, status, inside, mirror, cols[0], cols[1], particle_mass(cols[3], self.physics),
                        self.physics.g, out)
