@@ -140,7 +140,7 @@ def _cell(x, a, lo, L):
 @jit
 def draw_rows(q, ax_vals, ax_off, lengths, strides, qtab, ranks, node_bad, off, cq, v, out, status, r0, r1):
     """Channels ``out`` (n, C) and ``status`` (n,) of the queries ``q`` (6, n; :func:`prepare_queries`) for the
-    uniforms ``v`` (n, 2 + C): steps 2-4 of :mod:`trajdb.stochastic_lookup`.  Node k's quantile function of
+    uniforms ``v`` (n, 2 + 7; C <= 7: the first C channels are drawn, each from its own uniform): steps 2-4 of :mod:`trajdb.stochastic_lookup`.  Node k's quantile function of
     channel i at level l is ``off[k, i] + qtab[k, i, l]`` (:func:`kernel_quantiles`: ``qtab`` (nodes, C, Q) of
     any float type, the sums float64), the center's channels at the node already subtracted in ``off``
     (nodes, C); ``cq`` (n, C): the center's channels at the queries (zeros: no center).  Rows r0 <= r < r1.
@@ -265,21 +265,23 @@ def draw_kernel_serial(q, ax_vals, ax_off, lengths, strides, qtab, ranks, node_b
 
 @jit
 def finish_rows(ch, status, inside, mirror, e1, theta1, m, g, out):
-    """The outputs ``out`` (7, n; :func:`unscale_channels`) of the drawn channels ``ch`` (n, C), and their
-    status: 1 where a channel is not finite (the center did not land there), :data:`STATUS_OUTSIDE` and NaN
-    outside the grid; phi0 and y_impact change sign where the query was mirrored."""
+    """The outputs ``out`` (7, n; :func:`unscale_channels`) of the drawn channels ``ch`` (n, C; C <= 7: the
+    first C, the outputs of the others NaN), and their status: 1 where a drawn channel is not finite (the
+    center did not land there), :data:`STATUS_OUTSIDE` and NaN outside the grid; phi0 and y_impact change
+    sign where the query was mirrored."""
     n = e1.size
+    nd = ch.shape[1]
     cht = np.empty((N_CH, n))
     for r in range(n):
         fin = True
-        for i in range(N_CH):
+        for i in range(nd):
             fin = fin and np.isfinite(ch[r, i])
         if status[r] == 0 and not fin:
             status[r] = 1
         if not inside[r]:
             status[r] = STATUS_OUTSIDE
         for i in range(N_CH):
-            cht[i, r] = ch[r, i] if inside[r] else np.nan
+            cht[i, r] = ch[r, i] if (inside[r] and i < nd) else np.nan
         if mirror[r]:
             cht[2, r] = -cht[2, r]
             cht[5, r] = -cht[5, r]
@@ -287,7 +289,7 @@ def finish_rows(ch, status, inside, mirror, e1, theta1, m, g, out):
 
 
 @jit
-def draw_at_state(rng, e1, theta1, phi1, d, ustar, z0, m, g, sto, center, out, status):
+def draw_at_state(rng, e1, theta1, phi1, d, ustar, z0, m, g, sto, center, out, status, n_draw=N_CH):
     """One random impact of each of n ejections (e1 [J], theta1, phi1 [degree]: arrays of n) at one (d, u*,
     z0) [m, m s-1, m] and grain mass m [kg], as :meth:`~trajdb.stochastic_lookup.StochasticLookup.impact_arrays`
     draws it: uniforms ``rng.random((n, 9))`` first, then the steps of this module, the center's channels
@@ -296,7 +298,8 @@ def draw_at_state(rng, e1, theta1, phi1, d, ustar, z0, m, g, sto, center, out, s
     ``sto``: (ax_vals, ax_off, lengths, strides, lo, hi, tol, phi_mirror, qtab, ranks, node_bad, off) of the
     stochastic table (``qtab``, ``off``: :func:`kernel_quantiles`); ``center``: (has_center, mirror, ip, fp, axis, bins, table, rows, cidx, act) of its
     center (``cidx``: the rows of e0 ... z_max in the center lookup's outputs).  Fills ``out`` (7, n) and
-    ``status`` (n)."""
+    ``status`` (n).  ``n_draw``: the first outputs drawn (the DES keeps five: the others' table reads are
+    skipped, NaN; the uniforms and the drawn outputs are the same to the bit as with all seven)."""
     ax_vals, ax_off, lengths, strides, lo, hi, tol, phi_mirror, qtab, ranks, node_bad, off = sto
     has_center, c_mirror, ip, fp, axis, bins, table, rows, cidx, act = center
     n = e1.size
@@ -314,7 +317,7 @@ def draw_at_state(rng, e1, theta1, phi1, d, ustar, z0, m, g, sto, center, out, s
     mirror = np.empty(n, np.bool_)
     prepare_queries(cols, lo, hi, tol, phi_mirror, q, inside, mirror, cols)  # in place: cols is this call's
     mm = np.full(n, m)
-    cq = np.zeros((n, N_CH))
+    cq = np.zeros((n, n_draw))
     if has_center:
         ph = q[2].copy()  # phi1 wrapped and mirrored (the phi1 axis is not in log)
         res = np.empty((rows.size, n))
@@ -327,9 +330,9 @@ def draw_at_state(rng, e1, theta1, phi1, d, ustar, z0, m, g, sto, center, out, s
                        res[cidx[6]], e1, theta1, mm, g, sc)
         for r in range(n):
             if inside[r]:
-                for i in range(N_CH):
+                for i in range(n_draw):
                     cq[r, i] = sc[i, r] if cst[r] == 0 else np.nan
-    ch = np.empty((n, N_CH))
+    ch = np.empty((n, n_draw))
     draw_kernel_serial(q, ax_vals, ax_off, lengths, strides, qtab, ranks, node_bad, off, cq, v, ch, status)
     finish_rows(ch, status, inside, mirror, e1, theta1, mm, g, out)
 

@@ -54,6 +54,9 @@ __all__ = ["run_slabs", "launch_grains", "records_launch", "append_flights", "po
 
 SLABS_DONE = 0
 NEED_FLIGHTS = 1
+#: a stochastic family's outputs a flight keeps (e0, theta0, phi0, t_impact, x_impact: the first five of
+#: trajdb.stochastic_kernels.OUTPUTS, des_feedback._FLIGHT_FIELDS): only those are drawn
+N_DRAWN = 5
 
 # si: integer state
 I_NAIR, I_NIMP, I_NFLUID, I_SETTLED, I_PHASE, I_SLAB, I_STOP, I_NFREE, I_REC, I_NREC, I_NOIMPACT, I_NFLAT = range(12)
@@ -338,7 +341,7 @@ def launch_grains(si, sf, air, ln, bk, t0, e1, th1, ph1, d, pf, flux, mirror, ip
         res = np.empty((7, k))
         status = np.empty(k, np.int8)
         draw_at_state(rng, q[1, :k].copy(), thq, q[3, :k].copy(), pf[P_D], sf[F_STATE], pf[P_Z0], m, pf[P_G], sto,
-                      (True, mirror, ip, fp, axis, bins, table, rows, which, act), res, status)
+                      (True, mirror, ip, fp, axis, bins, table, rows, which, act), res, status, N_DRAWN)
         _record(si, lrec, q, k, rec)
         append_flights(si, air, ln, bk, pf, q[0, :k], res[0], res[1], res[2], res[3], res[4], status, q[4, :k], m)
         return q[:, :0]
