@@ -189,12 +189,15 @@ def _fake_iterations(monkeypatch, changes):
     import trajdb.studies.family_shape as fs
 
     calls, hints = _Calls(), []
+    calls.tops = []
 
     def fake(cfg, config, ustar, shape, root, axes, rtol, state_step, seed, it, over, des_times, max_hops, level_z,
-             dl, stage, des_seed=None, des_turbulence=True, surface_hint=None):
+             dl, stage, des_seed=None, des_turbulence=True, surface_hint=None, launch_top=None):
         calls.append((stage, bool(des_turbulence), des_seed is not None))
         hints.append(surface_hint)
+        calls.tops.append(launch_top)
         row = {"iteration": it, "stage": stage, "Q": 1.0, "mean_N": 1.0, "ustar_surface": 0.2, "steady": 1,
+               "e1_launch_max": 1e-7 * (it + 1),
                "shape_change": changes[min(it, len(changes) - 1)], "shape_noise": 0.0, "no_saltation": 0,
                "wall_family": 0.0, "wall_des": 0.0, "wall_flights": 0.0}
         return row, np.asarray(shape, float), tmp_folder, None
@@ -219,9 +222,10 @@ def test_turbulent_preset_iterates_on_the_deterministic_des_then_one_turbulent_s
                      ("final", False, False), ("turbulent", True, True)]
     assert [h["converged"] for h in hist] == [0, 0, 0, 0, 1] and hist[3]["stage_done"] == 1
     assert calls.hints == [None, None, None, None, 0.2]  # the turbulent step's states thinned about the last u*_s
+    assert calls.tops == [None, None, None, None, 4e-7]  # its e1 axis cut above the last DES's largest launch
     calls = _fake_iterations(monkeypatch, [0.3, 0.04, 0.2, 0.01, 0.02])
-    self_consistent_family(TURBULENT, 0.4, tmp_path, thin_states=False)
-    assert calls.hints == [None] * 5
+    self_consistent_family(TURBULENT, 0.4, tmp_path, thin_states=False, cut_e1=False)
+    assert calls.hints == [None] * 5 and calls.tops == [None] * 5
     # the turbulent step misses the criterion: it is the result all the same (one step), not converged
     calls = _fake_iterations(monkeypatch, [0.3, 0.04, 0.2, 0.01, 0.2])
     _, _, hist = self_consistent_family(TURBULENT, 0.4, tmp_path, des_seed=1)

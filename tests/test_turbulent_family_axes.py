@@ -159,3 +159,30 @@ def test_the_longest_flight_fits_in_t_max(config):
         assert t_max == FAMILY_SETTINGS["t_max"]
     if config == "planets/mars":
         assert t_max == pytest.approx(59.4, abs=0.1)
+
+
+def test_cut_e1_top_keeps_the_first_node_above_the_margin():
+    """cut_e1_top keeps e1 up to the first node >= E1_TOP_MARGIN x the largest launch, the center up to that same
+    node (every second center node is a family node), the other axes untouched; no launch, or one above
+    every node / below the first, gives the whole axis / the first two nodes."""
+    from trajdb.stochastic_db import check_center
+    from trajdb.grid import GridSpec
+    from trajdb.studies.turbulent_family import E1_TOP_MARGIN, cut_e1_top
+
+    a, c = FAMILY_AXES_TURBULENT, CENTER_AXES_TURBULENT
+    e = np.asarray(a["e1"])
+    launch = 2.44e-7  # creyssels242 at u* = 0.49 m/s: the deterministic window's largest launch
+    cut, ccut = cut_e1_top(a, c, launch)
+    top = e[np.argmax(e >= E1_TOP_MARGIN * launch)]
+    assert cut["e1"] == tuple(e[e <= top]) and cut["e1"][-1] == top and cut["e1"][-2] < E1_TOP_MARGIN * launch
+    assert ccut["e1"] == tuple(v for v in c["e1"] if v <= top) and ccut["e1"][-1] == top
+    assert (cut["theta1"], cut["phi1"], ccut["theta1"], ccut["phi1"]) == (a["theta1"], a["phi1"], c["theta1"],
+                                                                         c["phi1"])
+    grid = lambda ax, name: GridSpec(**ax, d=(REFERENCE_D,), ustar=(0.5,), z0=(1e-5,), name=name)  # noqa: E731
+    check_center(grid(cut, "g"), grid(ccut, "c"))
+    assert len(cut["e1"]) == 11
+    for none in (None, float("nan"), 0.0):
+        assert cut_e1_top(a, c, none) == (a, c)
+    assert cut_e1_top(a, c, 1.0) == (a, c)  # above every node: all of them
+    low, clow = cut_e1_top(a, c, 1e-15)
+    assert low["e1"] == tuple(e[:2]) and clow["e1"][-1] == e[1]

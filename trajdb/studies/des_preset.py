@@ -51,7 +51,7 @@ logger = logging.getLogger(__name__)
 
 #: Changes when the iteration's algorithm changes, so that records of an older one are not reused (its
 #: settings and defaults are in the key already).
-SHAPE_RECORD_VERSION = 3
+SHAPE_RECORD_VERSION = 4
 
 
 def default_family_cache() -> Path | None:
@@ -106,7 +106,7 @@ def _iteration_defaults(cfg=None) -> dict[str, Any]:
             "coarse_side": fs.COARSE_SIDE, "coarse_axes": fs.COARSE_AXES, "axes": lf.MAP_AXES,
             "rtol": lf.FAMILY_RTOL, "state_step": lf.STATE_STEP, "min_state_intervals": fs.MIN_STATE_INTERVALS,
             "turbulent_steps": fs.TURBULENT_STEPS, "turbulent_realisations": tf.ITERATION_REALISATIONS,
-            "turbulent_state_margin": fs.TURBULENT_STATE_MARGIN}
+            "turbulent_state_margin": fs.TURBULENT_STATE_MARGIN, "turbulent_e1_top_margin": tf.E1_TOP_MARGIN}
 
 
 def _write_json(path: Path, doc) -> None:

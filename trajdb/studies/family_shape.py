@@ -253,11 +253,13 @@ def preset_levels(cfg) -> tuple[np.ndarray, float]:
 
 
 def _one_iteration(cfg, config, ustar, shape, root, axes, rtol, state_step, seed, it, overrides, des_times,
-                   max_hops, level_z, dl, stage, des_seed=None, des_turbulence: bool = True, surface_hint=None):
+                   max_hops, level_z, dl, stage, des_seed=None, des_turbulence: bool = True, surface_hint=None,
+                   launch_top=None):
     """Build (or reuse) the family of ``shape``, run the DES on it, fly its window's hops: (row, new shape,
     folder, DES Dataset).  With the preset's turbulence on, ``des_turbulence`` False runs the deterministic DES
     on a wind family (the hops are still flown with the turbulence); ``surface_hint`` (the u*_s of the deterministic
-    DES before a turbulent step) thins the stochastic family's states (:func:`turbulent_states`)."""
+    DES before a turbulent step) thins the stochastic family's states (:func:`turbulent_states`), ``launch_top`` (its
+    largest launch energy [J]) cuts the family's e1 axis (:func:`trajdb.studies.turbulent_family.cut_e1_top`)."""
     import time
 
     from trajdb.family import WindFamily, family_folder, family_lookup
@@ -274,7 +276,8 @@ def _one_iteration(cfg, config, ustar, shape, root, axes, rtol, state_step, seed
     if cfg.turbulence.active and des_turbulence:  # a stochastic family and the turbulent DES (turbulent_family)
         from trajdb.studies.turbulent_family import iteration_family
 
-        lookup, reused, folder, setup = iteration_family(config, fam, root, overrides, des_times)
+        lookup, reused, folder, setup = iteration_family(config, fam, root, overrides, des_times,
+                                                         launch_top=launch_top)
         wall_family = time.perf_counter() - t
     else:
         folder = family_folder(root, fam, axes, rtol)
@@ -291,8 +294,9 @@ def _one_iteration(cfg, config, ustar, shape, root, axes, rtol, state_step, seed
     a = ds.attrs
     t, cpu_des = time.perf_counter(), time.process_time() - c
     c = time.process_time()
+    launches = loop.launches()
     try:
-        new, tau0, noise = shape_from_flights(loop.launches(), np.random.default_rng([seed, it, 1]),
+        new, tau0, noise = shape_from_flights(launches, np.random.default_rng([seed, it, 1]),
                                               wind=fam.profile(a["ustar_surface"]), ustar=float(ustar),
                                               z0=cfg.flow.z0, level_z=level_z, dl=dl, dt=cfg.time.dt,
                                               physics=cfg.physics, max_hops=max_hops, turbulence=cfg.turbulence)
@@ -308,6 +312,8 @@ def _one_iteration(cfg, config, ustar, shape, root, axes, rtol, state_step, seed
            "wall_family": wall_family, "wall_des": float(a["wall_time_s"]), "des_engine": a["des_feedback_engine"],
            "wall_flights": time.perf_counter() - t, "family_reused": int(reused), "no_saltation": none,
            "folder": str(folder), "cpu_family": cpu_family, "cpu_des": cpu_des,
+           "e1_launch_max": float(launches[0].max()) if launches[0].size else float("nan"),
+           "n_without_impact": int(a["n_without_impact"]),
            "cpu_flights": time.process_time() - c}  # CPU seconds of the process (all its threads)
     return row, new, folder, ds
 
@@ -317,7 +323,8 @@ def self_consistent_family(config, ustar: float, family_root, *, overrides=None,
                            shape_tol: float = SHAPE_TOL, coarse_tol: float = COARSE_TOL, max_coarse: int = MAX_COARSE,
                            max_iter: int = MAX_ITER, max_hops: int = MAX_HOPS, start=None, des_seed=None,
                            progress: bool = False, damping: float | None = None, coarse_hops: int = COARSE_HOPS,
-                           turbulent_steps: int | None = TURBULENT_STEPS, thin_states: bool = True):
+                           turbulent_steps: int | None = TURBULENT_STEPS, thin_states: bool = True,
+                           cut_e1: bool = True):
     """The wind family of an Algorithm 1 feedback preset at u* [m s-1], its shape iterated to self-consistency
     on the DES (see the module docstring); families are kept in ``family_root`` under a digest of what they
     are built from (:func:`trajdb.family.family_folder`) and reused.
@@ -351,7 +358,10 @@ def self_consistent_family(config, ustar: float, family_root, *, overrides=None,
     ``turbulent``) build stochastic families and run the turbulent DES, the last of them the result; only a
     turbulent iteration meeting the criterion counts as converged.  None: every iteration on stochastic families
     (each a stochastic family build).  ``thin_states``: a turbulent step's family keeps the states up to the last
-    u*_s + :data:`TURBULENT_STATE_MARGIN`, then u* (:func:`turbulent_states`); False: all of them.
+    u*_s + :data:`TURBULENT_STATE_MARGIN`, then u* (:func:`turbulent_states`); False: all of them.  ``cut_e1``: a
+    turbulent step's family keeps its e1 axis up to :data:`trajdb.studies.turbulent_family.E1_TOP_MARGIN` x the
+    largest launch energy of the DES before it (:func:`trajdb.studies.turbulent_family.cut_e1_top`); False: the
+    whole axis.
     """
     from pathlib import Path
 
@@ -407,7 +417,8 @@ def self_consistent_family(config, ustar: float, family_root, *, overrides=None,
             min(max_hops, coarse_hops) if coarse else max_hops, level_z, dl, stage,
             None if coarse or (pre and stage == "final") else des_seed,
             des_turbulence=not pre or stage == "turbulent",
-            surface_hint=prev["ustar_surface"] if pre and stage == "turbulent" and prev and thin_states else None)
+            surface_hint=prev["ustar_surface"] if pre and stage == "turbulent" and prev and thin_states else None,
+            launch_top=prev["e1_launch_max"] if pre and stage == "turbulent" and prev and cut_e1 else None)
         history.append(row)
         n_turbulent += stage == "turbulent"
         row["damped"] = 0  # 1 where the next shape was damped (next_shape)

@@ -62,6 +62,15 @@ import time
 __all__ = ["compare_preset_turbulent"]
 
 
+def _family_e1_top(folder) -> float | None:
+    """The largest e1 node [J] of the stochastic family in ``folder`` (None for a wind family)."""
+    from trajdb.stochastic_family import StochasticFamilyLookup, is_stochastic_family
+
+    if not is_stochastic_family(folder):
+        return None
+    return float(StochasticFamilyLookup(folder).ranges()["e1"][1])
+
+
 def compare_preset_turbulent(config, ustars, family_root, *, seeds: int = 2, seed: int = 0, overrides=None,
                              progress=print, **iteration) -> list[dict]:
     """One row per u* (module docstring); ``iteration``: keyword arguments of
@@ -102,6 +111,9 @@ def compare_preset_turbulent(config, ustars, family_root, *, seeds: int = 2, see
                "walls_des": [round(h["wall_des"], 2) for h in hist],
                "walls_flights": [round(h["wall_flights"], 2) for h in hist],
                "cpus": [[round(h[k], 2) for k in ("cpu_family", "cpu_des", "cpu_flights")] for h in hist],
+               "e1_launch_max": [h.get("e1_launch_max") for h in hist],
+               "n_without_impact": int(ds.attrs["n_without_impact"]), "n_impacts": int(ds.attrs["n_impacts"]),
+               "e1_axis_top": _family_e1_top(ds.attrs["family_folder"]),
                "cpu_des_path_s": cpu_des, "cpu_alg1_s": cpu_alg1, "cost_ratio": wall_des / wall_alg1,
                "cpu_ratio": cpu_des / cpu_alg1}
         rows.append(path_ratios(row))

@@ -19,7 +19,7 @@ import numpy as np
 __all__ = ["FAMILY_AXES_TURBULENT", "CENTER_AXES_TURBULENT", "turbulent_family_axes", "launch_speed_scale",
            "REFERENCE_D", "REFERENCE_E1", "REFERENCE_RHO_SAND", "reference_physics", "stochastic_settings_for",
            "turbulent_des_setup",
-           "iteration_family", "open_preset_family", "ITERATION_REALISATIONS"]
+           "E1_TOP_MARGIN", "cut_e1_top", "iteration_family", "open_preset_family", "ITERATION_REALISATIONS"]
 
 #: The grain the turbulent families' e1 axis was first laid out for: quartz (2650 kg m-3) of 242 um in the default
 #: air (the physics of pipelines/calibrated/creyssels242.toml and pipelines/feedback/quartz242.toml).
@@ -102,6 +102,29 @@ def turbulent_family_axes(d: float, physics=None) -> tuple[dict, dict]:
 #: The reference grain's axes (:func:`turbulent_family_axes` at :data:`REFERENCE_D`, :func:`reference_physics`).
 FAMILY_AXES_TURBULENT, CENTER_AXES_TURBULENT = turbulent_family_axes(REFERENCE_D)
 
+#: A turbulent step's stochastic family keeps its e1 axis up to the first node at or above this many times the
+#: largest launch energy of the deterministic DES's window before it (:func:`cut_e1_top`), the center's up to the
+#: same node.  Measured (creyssels242, u* = 0.49282 m/s, seed 0): the deterministic window's largest launch
+#: 2.44e-7 J, the turbulent DES's 3.13e-7 J (1.28x; p99.99 1.63e-7 J); the axis's 3e-6 J node, 22 % of the
+#: family's flight steps, was never reached.  A launch above the cut axis is given no impact by the DES (counted:
+#: ``n_without_impact``).
+E1_TOP_MARGIN = 3.0
+
+
+def cut_e1_top(axes: dict, center_axes: dict, launch_top, margin: float = E1_TOP_MARGIN) -> tuple[dict, dict]:
+    """(axes, center axes) with e1 cut above the first node of ``axes`` at or above ``margin`` x ``launch_top``
+    [J] (every node where none is; the axes unchanged where ``launch_top`` is None or not finite and > 0), the
+    center's e1 up to the same energy (its first node at or above it: the center covers the family)."""
+    if launch_top is None or not (math.isfinite(float(launch_top)) and float(launch_top) > 0.0):
+        return axes, center_axes
+    e1 = np.asarray(axes["e1"], float)
+    need = float(margin) * float(launch_top)
+    k = min(max(int(np.searchsorted(e1, need, side="left")), 1), e1.size - 1)  # the first node >= need (>= 2 nodes)
+    ce1 = np.asarray(center_axes["e1"], float)
+    kc = min(int(np.searchsorted(ce1, e1[k], side="left")), ce1.size - 1)
+    return ({**axes, "e1": tuple(float(v) for v in e1[:k + 1])},
+            {**center_axes, "e1": tuple(float(v) for v in ce1[:kc + 1])})
+
 
 def stochastic_settings_for(cfg, realisations: int):
     """The stochastic family's settings (:data:`trajdb.stochastic_family.FAMILY_SETTINGS`, ``realisations``) with
@@ -148,16 +171,18 @@ def turbulent_des_setup(config, *, ustar: float, family_folder, overrides=None, 
 ITERATION_REALISATIONS = 50
 
 
-def iteration_family(config, family, root, overrides, des_times, realisations: int | None = None):
+def iteration_family(config, family, root, overrides, des_times, realisations: int | None = None,
+                     launch_top: float | None = None):
     """(lookup, reused, folder, DES setup) of one iteration of :mod:`trajdb.studies.family_shape` with turbulence
     on: the stochastic family of ``family`` (built or reused under ``root``) and the turbulent DES setup of
-    ``des_times`` = (t_final, t_transient) [s]."""
+    ``des_times`` = (t_final, t_transient) [s].  ``launch_top`` [J]: the largest launch energy of the DES before
+    it; the family's e1 axis is cut above it (:func:`cut_e1_top`)."""
     from trajdb.setup import load_saltation_config
     from trajdb.stochastic_family import stochastic_family_folder, stochastic_family_lookup
 
     cfg = load_saltation_config(config, overrides)
     settings = stochastic_settings_for(cfg, ITERATION_REALISATIONS if realisations is None else realisations)
-    axes, center_axes = turbulent_family_axes(family.d, family.physics)
+    axes, center_axes = cut_e1_top(*turbulent_family_axes(family.d, family.physics), launch_top)
     folder = stochastic_family_folder(root, family, settings, axes, center_axes)
     lookup, reused = stochastic_family_lookup(family, folder, settings, **axes, center_axes=center_axes)
     setup = turbulent_des_setup(config, ustar=family.ustar, family_folder=folder, overrides=overrides,
