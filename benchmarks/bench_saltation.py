@@ -201,7 +201,7 @@ _SUMMARY_CHILD = textwrap.dedent("""
         else:
             print(json.dumps({"Q": float(a["Q"]), "N": float(a["mean_N"]), "ustar_s": float(a["ustar_surface"]),
                               "iterations": int(a["shape_iterations"]), "converged": int(a["shape_converged"]),
-                              "wall_family": float(a["wall_family_s"]),
+                              "wall_family": float(a["wall_family_s"]), "no_impact": int(a["n_without_impact"]),
                               "engine": a.get("des_feedback_engine", "")}))
 """)
 
@@ -256,6 +256,7 @@ def end_to_end_case(config: str, ustar: float, repeats: int = RUN_REPEATS, tmp=N
     res["iterations"] = [r["iterations"] for r in rows["des"]]
     res["converged"] = [r["converged"] for r in rows["des"]]
     res["wall_family"] = statistics.median(r["wall_family"] for r in rows["des"])
+    res["no_impact"] = sum(r["no_impact"] for r in rows["des"])
     res["engine"] = rows["des"][0]["engine"]
     return res
 
@@ -315,6 +316,8 @@ def turbulent_end_to_end_row(case=TURBULENT_END_TO_END_CASE, repeats: int = TURB
     """The row "a new case end to end WITH turbulence": :func:`end_to_end_case` on a preset with turbulence
     (``trajdb des``: the shape iterated on the deterministic DES, then one turbulent step on a stochastic family,
     the turbulent DES; against ``trajdb saltation`` with turbulence), after :data:`_TURBULENT_WARM_CHILD`."""
+    import trajdb.studies.turbulent_family as tf
+
     config, ustar = case
     subprocess.run([sys.executable, "-c", _TURBULENT_WARM_CHILD, config, str(ustar)], cwd=ROOT, capture_output=True,
                    text=True, check=True, timeout=1200)
@@ -326,7 +329,8 @@ def turbulent_end_to_end_row(case=TURBULENT_END_TO_END_CASE, repeats: int = TURB
         "notes": f"fresh processes, median of {repeats} runs a side (seeds 0-{repeats - 1}, one seed a run), "
                  f"interleaved, empty family cache; the fast path: the shape iterated on the deterministic DES "
                  f"(wind families, hops flown with the turbulence), then one turbulent step (a stochastic family, "
-                 f"M = 50, and the turbulent DES, "
+                 f"M = {tf.ITERATION_REALISATIONS}, its e1 axis cut above {tf.E1_TOP_MARGIN:g}x the deterministic "
+                 f"DES's largest launch; {r['no_impact']} launches given no impact), and the turbulent DES, "
                  f"its {r['engine']} engine), no Algorithm 1; numba's kernel cache warm. Wall {r['wall_des']:.2f} s vs "
                  f"{r['wall_alg1']:.2f} s, CPU {r['cpu_des']:.2f} s vs {r['cpu_alg1']:.2f} s (ratio "
                  f"{r['cpu_des'] / r['cpu_alg1']:.2f}); families {r['wall_family']:.2f} s, shape iterations "

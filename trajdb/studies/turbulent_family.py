@@ -165,10 +165,15 @@ def turbulent_des_setup(config, *, ustar: float, family_folder, overrides=None, 
 
 
 #: Realisations per node of the stochastic family the shape iteration builds with turbulence on (its turbulent
-#: step: :data:`trajdb.studies.family_shape.TURBULENT_STEPS`): half of
-#: :data:`trajdb.stochastic_family.FAMILY_SETTINGS`'s 100 (the build cost is linear in M).  Measured at three
-#: Creyssels u* end to end against Algorithm 1 (:mod:`trajdb.studies.turbulent_end_to_end`): Q and N within 10 %.
-ITERATION_REALISATIONS = 50
+#: step: :data:`trajdb.studies.family_shape.TURBULENT_STEPS`): 30 of
+#: :data:`trajdb.stochastic_family.FAMILY_SETTINGS`'s 100 (the build cost is linear in M; a node's own
+#: distribution is coarser at small M, the DES's means sum over many nodes).  Measured at three Creyssels u* end
+#: to end against Algorithm 1 (:mod:`trajdb.studies.turbulent_end_to_end`, the e1 axis cut by :func:`cut_e1_top`,
+#: half the bed sides, 2 seeds a side, the same seeds at both M): Q / N ratios at u* = 0.32694, 0.49282, 0.68982
+#: m/s with M = 50: 0.988 +- 0.020 / 0.979 +- 0.003, 1.022 +- 0.016 / 1.002 +- 0.007, 1.017 +- 0.014 / 0.997 +-
+#: 0.001; with M = 30: 0.980 +- 0.020 / 0.971 +- 0.014, 1.013 +- 0.009 / 0.993 +- 0.001, 1.002 +- 0.006 / 0.997
+#: +- 0.004 (the turbulent step's family 10.7 -> 6.6, 8.4 -> 5.7, 10.2 -> 7.8 CPU-s).
+ITERATION_REALISATIONS = 30
 
 
 def iteration_family(config, family, root, overrides, des_times, realisations: int | None = None,
