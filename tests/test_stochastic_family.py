@@ -305,3 +305,39 @@ def test_path_ratios_are_the_ratio_of_the_seed_means_with_its_error():
     b, sb = mean_se([1.0, 0.9])
     assert (row["Q_ratio"], row["Q_ratio_se"]) == ratio_se(a, sa, b, sb) and row["Q_ratio"] == pytest.approx(1.1 / 0.95)
     assert row["N_ratio"] == pytest.approx(1.0) and row["N_ratio_se"] > 0
+
+
+def test_nodes_flown_in_one_call_are_the_nodes_flown_one_by_one():
+    """_state_nodes flies every node's first flights in one compiled call (one Generator a node): the same
+    quantiles, ranks, counts and steps to the bit as node_realisations node by node with the node's settings
+    (FINE_RULE for the slow grazing ones), and a node not whole flown again from its seed with halved steps."""
+    import trajdb.stochastic_family as sf
+    from trajdb.physics import Physics
+
+    z, dl = log_levels(Z0, 0.5, 64)
+    fam = WindFamily(d=5e-4, ustar=0.7, z0=Z0, dl=dl, shape=np.exp(-z / 0.02), states=[0.3, 0.7],
+                     physics=Physics(rho_sand=2650.0), source="test")
+    axes = {"e1": (1e-9, 6.5e-8), "theta1": (40.0, 89.5), "phi1": (0.0, 90.0)}
+    st = _settings(20)
+    again = 0
+    for s in range(2):
+        got = sf._state_nodes((fam, st, axes, s))
+        steps = 0
+        for a, e in enumerate(axes["e1"]):
+            for b, t in enumerate(axes["theta1"]):
+                for c, p in enumerate(axes["phi1"]):
+                    idx = int(np.ravel_multi_index((a, b, c, 0, s, 0), (2, 2, 2, 1, 2, 1)))
+                    node_st = sf.node_settings(st, e, t, fam.d, fam.physics)
+                    for _ in range(sf.REFINE_TRIES + 1):
+                        rng = np.random.Generator(np.random.PCG64(node_seed(st.seed, idx)))
+                        ref = node_realisations(e, t, p, fam.d, fam.ustar, fam.z0, node_st, fam.physics, rng,
+                                                wind=fam.profile(fam.states[s]))
+                        steps += ref["steps"]
+                        if ref["status"] == 0:
+                            break
+                        node_st, again = sf.halved(node_st), again + 1
+                    assert np.array_equal(got["quantile"][a, b, c], ref["quantile"], equal_nan=True)
+                    assert np.array_equal(got["rank"][a, b, c], ref["rank"])
+                    assert (got["n_landed"][a, b, c], got["status"][a, b, c]) == (ref["n_landed"], ref["status"])
+        assert got["steps"] == steps
+    assert again > 0  # the grazing node of the weaker state flew again

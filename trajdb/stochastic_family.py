@@ -95,7 +95,9 @@ def node_settings(settings: StochasticSettings, e1: float, theta1: float, d: flo
 
 
 def _state_nodes(args):
-    """The statistics of every (e1, theta1, phi1) node of state ``s`` (runs in a worker process)."""
+    """The statistics of every (e1, theta1, phi1) node of state ``s`` (runs in a worker process): every node's
+    first flights in one compiled call (:func:`_first_flights`), a node not whole flown again alone with halved
+    steps (:data:`REFINE_TRIES`)."""
     family, settings, axes, s = args
     ne, nt, npf = (len(axes[k]) for k in ("e1", "theta1", "phi1"))
     ns = family.states.size
@@ -103,23 +105,80 @@ def _state_nodes(args):
     out = {"quantile": np.full((ne, nt, npf, nc, nq), np.nan), "rank": np.zeros((ne, nt, npf, m, nc), np.int16),
            "n_landed": np.zeros((ne, nt, npf), np.int32), "status": np.zeros((ne, nt, npf), np.int8), "steps": 0}
     wind = family.profile(family.states[s])
-    for a in range(ne):
-        for b in range(nt):
-            first = node_settings(settings, axes["e1"][a], axes["theta1"][b], family.d, family.physics)
-            for c in range(npf):
-                idx = int(np.ravel_multi_index((a, b, c, 0, s, 0), (ne, nt, npf, 1, ns, 1)))
-                node_st = first
-                for _ in range(REFINE_TRIES + 1):  # a node not whole flies again with half the step, from its seed
-                    rng = np.random.Generator(np.random.PCG64(node_seed(settings.seed, idx)))
-                    node = node_realisations(axes["e1"][a], axes["theta1"][b], axes["phi1"][c], family.d,
-                                             family.ustar, family.z0, node_st, family.physics, rng, wind=wind)
-                    out["steps"] += node["steps"]
-                    if node["status"] == 0:
-                        break
-                    node_st = halved(node_st)
-                for k in ("quantile", "rank", "n_landed", "status"):
-                    out[k][a, b, c] = node[k]
+    first = {(a, b): node_settings(settings, axes["e1"][a], axes["theta1"][b], family.d, family.physics)
+             for a in range(ne) for b in range(nt)}
+    cells = [(a, b, c) for a in range(ne) for b in range(nt) for c in range(npf)]
+    index = [int(np.ravel_multi_index((a, b, c, 0, s, 0), (ne, nt, npf, 1, ns, 1))) for a, b, c in cells]
+    nodes = _first_flights(family, settings, axes, cells, index, [first[a, b] for a, b, _ in cells], wind)
+    for (a, b, c), idx, node in zip(cells, index, nodes):
+        out["steps"] += node["steps"]
+        node_st = first[a, b]
+        for _ in range(REFINE_TRIES):  # a node not whole flies again with half the step, from its seed
+            if node["status"] == 0:
+                break
+            node_st = halved(node_st)
+            rng = np.random.Generator(np.random.PCG64(node_seed(settings.seed, idx)))
+            node = node_realisations(axes["e1"][a], axes["theta1"][b], axes["phi1"][c], family.d, family.ustar,
+                                     family.z0, node_st, family.physics, rng, wind=wind)
+            out["steps"] += node["steps"]
+        for k in ("quantile", "rank", "n_landed", "status"):
+            out[k][a, b, c] = node[k]
     return out
+
+
+def _first_flights(family, settings, axes, cells, index, node_sets, wind) -> list[dict]:
+    """:func:`trajdb.stochastic_db.node_realisations` of the nodes ``cells`` ((a, b, c) indices into ``axes``; node
+    ``index[k]`` flying from its own seed, :func:`~trajdb.stochastic_db.node_seed`, with the settings
+    ``node_sets[k]``) in ``wind``, their flights in one compiled call
+    (:func:`trajdb.integrators.newmark_turb.newmark_batch_turb_streams`, each node's M flights drawing from its
+    own Generator): the same numbers to the bit as one call per node (``tests/test_stochastic_family.py``),
+    without a node's Python overhead (~1 ms, as much as the flights of a node at M = 30)."""
+    from trajdb.impact.kernels import rng_pointers
+    from trajdb.integrators.newmark_turb import newmark_batch_turb_streams
+    from trajdb.kinematics import ejection_velocity
+    from trajdb.physics import drag_prefactor, particle_mass
+    from trajdb.stochastic_db import node_statistics, to_scaled
+    from trajdb.trajectory import _output_arrays, flag_invalid
+    from trajdb.turbulence import check_turbulence
+
+    m, nq, n = int(settings.realisations), int(settings.levels), len(cells)
+    ph = family.physics
+    integ = [st.integrator for st in node_sets]
+    if len({(i.t_max, i.max_steps, i.method) for i in integ}) != 1:
+        raise ValueError("_first_flights: the nodes' integrators differ in more than their time-step rule")
+    e1 = np.repeat([float(axes["e1"][a]) for a, _, _ in cells], m)
+    th = np.repeat([float(axes["theta1"][b]) for _, b, _ in cells], m)
+    pf = np.repeat([float(v) if v != 0.0 else PHI_ZERO_FLOWN for v in (axes["phi1"][c] for _, _, c in cells)], m)
+    d = np.full(e1.size, float(family.d))
+    mass = particle_mass(d, ph)
+    state = np.zeros((e1.size, 6))
+    state[:, 3], state[:, 4], state[:, 5] = ejection_velocity(e1, th, pf, mass)
+    dt = np.empty(e1.size)
+    for k, i in enumerate(integ):
+        sl = slice(k * m, (k + 1) * m)
+        dt[sl] = i.time_steps(d[sl], e1[sl])
+    rngs = [np.random.Generator(np.random.PCG64(node_seed(settings.seed, idx))) for idx in index]
+    tp = check_turbulence(settings.turbulence, rngs[0], "newmark")
+    pointers = [rng_pointers(r) for r in rngs]
+    streams = np.repeat(np.array([p[1] for p in pointers], np.int64), m)
+    raw = newmark_batch_turb_streams(state, d, np.full(e1.size, float(family.ustar)), np.full(e1.size, family.z0),
+                                     wind.kernel_array(), dt, drag_prefactor(d, ph), ph.nu_air, ph.kappa, ph.g,
+                                     float(integ[0].t_max), int(integ[0].max_steps), tp, pointers[0][0], streams)
+    raw = flag_invalid(raw, integ[0])
+    res = _output_arrays(raw, mass)
+    ch = to_scaled(res, e1, th, d, ph)
+    landed = (res["status"] == 0).reshape(n, m)
+    steps = raw[:, 8].reshape(n, m)
+    nodes = []
+    for k in range(n):
+        node = {"n_landed": int(landed[k].sum()), "status": 0, "steps": int(steps[k].sum()),
+                "quantile": np.full((len(CHANNELS), nq), np.nan), "rank": np.zeros((m, len(CHANNELS)), np.int16)}
+        if not landed[k].all():  # the lookup answers status 1 where a node is not whole
+            node["status"] = 1
+        else:
+            node["quantile"], node["rank"] = node_statistics(ch[:, k * m:(k + 1) * m], settings.level_values)
+        nodes.append(node)
+    return nodes
 
 
 #: How many times a node some of whose realisations did not land flies again, each time with half the step.

@@ -25,7 +25,7 @@ from trajdb.integrators.newmark_step import hermite_apex, impact_in_step_seen, n
 from trajdb.physics import wind_state_kernel
 from trajdb.turbulence import fluctuation_seen, normal_pair
 
-__all__ = ["newmark_one_turb", "newmark_batch_turb", "newmark_path_turb"]
+__all__ = ["newmark_one_turb", "newmark_batch_turb", "newmark_batch_turb_streams", "newmark_path_turb"]
 
 
 @jit
@@ -111,3 +111,19 @@ def newmark_path_turb(x, y, z, vx, vy, vz, d, ustar, z0, wind, dt, kdrag, nu, ka
         up, wp = _seen(au, aw, z, ustar, z0, kappa, wind, tp)
         rec[n + 1] = ((n + 1) * dt, x, y, z, vx, vy, vz, up, wp)
     return rec[: n_max + 1].copy()
+
+
+@jit
+def newmark_batch_turb_streams(state, d, ustar, z0, wind, dt, kdrag, nu, kappa, g, t_max, max_steps, tp, nd,
+                               streams):
+    """:func:`newmark_batch_turb` with a stream of its own per flight: flight i draws from the bit generator
+    whose state is at address ``streams[i]`` (``nd`` the next-double function all of them share:
+    :func:`trajdb.impact.kernels.rng_pointers`).  The flights of one stream, in order, draw exactly what
+    :func:`newmark_batch_turb` gives them with that stream alone (the flights of many Generators in one call)."""
+    n = state.shape[0]
+    out = np.empty((n, 9))
+    for i in range(n):
+        newmark_one_turb(state[i, 0], state[i, 1], state[i, 2], state[i, 3], state[i, 4], state[i, 5],
+                         d[i], ustar[i], z0[i], wind, dt[i], kdrag[i], nu, kappa, g, t_max, max_steps, tp,
+                         nd, streams[i], out[i])
+    return out
