@@ -497,5 +497,4 @@ def combine_des_feedback(runs) -> xr.Dataset:
     ds.attrs["n_steady"] = int(sum(r.attrs["steady_state"] == 1 for r in runs))
     ds.attrs["n_seeds"] = len(runs)
     ds.attrs["n_impacts"] = int(sum(r.attrs["n_impacts"] for r in runs))
-    ds.attrs["n_without_impact"] = int(sum(r.attrs["n_without_impact"] for r in runs))
     return ds

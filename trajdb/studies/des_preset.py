@@ -172,6 +172,7 @@ def des_from_preset(config, *, overrides: Mapping[str, Any] | None = None, seeds
             progress(f"DES with feedback: seed {k + 1} of {len(seqs)}")
         runs.append(simulate_des_feedback(setup, model, np.random.default_rng(seq)))
     ds = combine_des_feedback(runs)
+    ds.attrs["n_without_impact"] = int(sum(r.attrs["n_without_impact"] for r in runs))  # over the seeds
     hist = doc["history"]
     ds.attrs.update(run_provenance(cfg, model, root_seed, len(seqs)))
     ds.attrs.update({
