@@ -11,7 +11,8 @@ of the impact over ``M`` turbulent flights in that state's tabulated wind
   vacuum-scaled channels and their empirical copula), node i of the stacked grid (flat C-order index over
   (e1, theta1, phi1, d, u*_s, z0)) flying from ``SeedSequence(seed, spawn_key=(i,))``
   (:func:`~trajdb.stochastic_db.node_seed`): its numbers depend on the seed and its index alone, never on
-  ``workers``;
+  ``workers``; the first flights of every node of a state go to the compiled kernel in one call, each node drawing
+  from its own Generator (:func:`_first_flights`: the same numbers as a call a node);
 * the states are stacked on the ``ustar`` axis of a stochastic database (its values: the u*_s), so the
   file *is* a stochastic database (layout ``trajdb-stochastic-database-1``) whose u* axis is the state, and
   :class:`~trajdb.stochastic_lookup.StochasticLookup` interpolates the quantile functions over u*_s exactly

@@ -25,7 +25,8 @@ fluctuations in the wind of the window's u*_s (:func:`trajdb.studies.family_shap
 turbulent step (:data:`trajdb.studies.family_shape.TURBULENT_STEPS`) builds the only stochastic family
 (:func:`trajdb.studies.turbulent_family.iteration_family`, M =
 :data:`~trajdb.studies.turbulent_family.ITERATION_REALISATIONS`, its states thinned above the deterministic DES's
-u*_s: :func:`~trajdb.studies.family_shape.turbulent_states`) and runs the turbulent DES on it, run 0 of the
+u*_s: :func:`~trajdb.studies.family_shape.turbulent_states`, its e1 axis cut above a margin over that DES's largest
+launch: :func:`~trajdb.studies.turbulent_family.cut_e1_top`) and runs the turbulent DES on it, run 0 of the
 result; the iteration is marked converged only if that step gives back its shape (``axes`` / ``coarse_axes``
 apply to the wind families; the stochastic one is over
 :func:`trajdb.studies.turbulent_family.turbulent_family_axes` of the preset's grain).  Before, every iteration

@@ -52,6 +52,29 @@ u* [m/s] family             Q DES / Alg 1  N DES / Alg 1  turbulent step change 
 
 So with turbulence a new case costs about one Algorithm 1 run (CPU 0.78-1.01 at 2 seeds), no longer 3.5-4.2; the
 stochastic family is now the largest part (about half).
+
+The turbulent step's family made cheaper, each lever alone (seed 0, u* = 0.49282 m/s, the bench row's case):
+
+* where its time went (M = 50, 4 states, 12 x 11 x 4 nodes a state, 2,115 node flights with the re-flown ones):
+  28.8e6 flight steps, the e1 rows from 1e-11 to 3e-6 J 0.9, 1.5, 1.4, 1.0, 1.3, 1.1, 1.5, 2.0, 2.8, 3.8, 5.0 and
+  6.4e6 steps; the launches of the turbulent DES's window per e1 cell 8.7, 13.9, 18.0, 19.5, 17.8, 13.0, 6.9, 2.0,
+  0.13 % and none above 3.03e-7 J (its largest 3.06e-7 J; the deterministic DES's 2.44e-7 J);
+* the e1 axis cut above 3x the deterministic DES's largest launch
+  (:func:`trajdb.studies.turbulent_family.cut_e1_top`: 11 nodes, the 3e-6 J row gone, -22 % of the steps): the same
+  run to the bit (Q and N of the DES unchanged: no launch reached the cut node), no launch given no impact;
+* M = 50 -> 30 (:data:`~trajdb.studies.turbulent_family.ITERATION_REALISATIONS`): Q and N within 10 % at three u*
+  (the table there);
+* the nodes' first flights in one compiled call (:func:`trajdb.stochastic_family._first_flights`; ~1 ms of Python a
+  node before, as much as a node's 30 flights): the same tables to the bit, the family's flights 5.2-5.6 -> 3.7
+  CPU-s (4 states, in one process, interleaved).
+
+Then (load 2-3) the turbulent step's family 4.5 CPU-s (flights 3.0, their Python 0.5, the center 0.7), the turbulent
+DES 1.4, the deterministic stages 3.6 (the first family 1.25 of it: loading the kernels), of 9.8 CPU-s in all.
+The bench row (``trajdb des`` vs ``trajdb saltation`` in fresh processes, seeds 0 and 1, interleaved, nice 10,
+medians; Q 0.03616 vs 0.03562 kg/m/s, N 4072 vs 4100; one launch of 413,000 given no impact, in the transient above
+the cut axis): at load 4-5.6 wall / CPU ratio 2.03 / 1.28 before, 1.17 / 1.02 cut, 0.97 / 0.92 cut and M = 30,
+0.77 / 0.78 with the flights in one call; at load 2-3 the last 0.87 / 0.84 (16.4 vs 18.8 s wall, 10.95 vs 13.11
+CPU-s).
 """
 
 from __future__ import annotations
