@@ -165,15 +165,25 @@ def turbulent_des_setup(config, *, ustar: float, family_folder, overrides=None, 
 
 
 #: Realisations per node of the stochastic family the shape iteration builds with turbulence on (its turbulent
-#: step: :data:`trajdb.studies.family_shape.TURBULENT_STEPS`): 30 of
+#: step: :data:`trajdb.studies.family_shape.TURBULENT_STEPS`): 20 of
 #: :data:`trajdb.stochastic_family.FAMILY_SETTINGS`'s 100 (the build cost is linear in M; a node's own
-#: distribution is coarser at small M, the DES's means sum over many nodes).  Measured at three Creyssels u* end
-#: to end against Algorithm 1 (:mod:`trajdb.studies.turbulent_end_to_end`, the e1 axis cut by :func:`cut_e1_top`,
-#: half the bed sides, 2 seeds a side, the same seeds at both M): Q / N ratios at u* = 0.32694, 0.49282, 0.68982
-#: m/s with M = 50: 0.988 +- 0.020 / 0.979 +- 0.003, 1.022 +- 0.016 / 1.002 +- 0.007, 1.017 +- 0.014 / 0.997 +-
-#: 0.001; with M = 30: 0.980 +- 0.020 / 0.971 +- 0.014, 1.013 +- 0.009 / 0.993 +- 0.001, 1.002 +- 0.006 / 0.997
-#: +- 0.004 (the turbulent step's family 10.7 -> 6.6, 8.4 -> 5.7, 10.2 -> 7.8 CPU-s).
-ITERATION_REALISATIONS = 30
+#: distribution is coarser at small M -- not measured at 20; the DES's means sum over many nodes).  Measured at
+#: three Creyssels u* end to end against Algorithm 1 (:mod:`trajdb.studies.turbulent_end_to_end`, the e1 axis cut by
+#: :func:`cut_e1_top`, half the bed sides, 2 seeds a side, the same seeds at every M; +- the SE over the seeds, not
+#: the family's own sampling): Q / N ratios at u* = 0.32694, 0.49282, 0.68982 m/s
+#:
+#: ====== ============================= ============================= =============================
+#: M      0.32694                       0.49282                       0.68982
+#: ====== ============================= ============================= =============================
+#: 50     0.988 +- 0.020 / 0.979 +- .003 1.022 +- 0.016 / 1.002 +- .007 1.017 +- 0.014 / 0.997 +- .001
+#: 30     0.980 +- 0.020 / 0.971 +- .014 1.013 +- 0.009 / 0.993 +- .001 1.002 +- 0.006 / 0.997 +- .004
+#: 25     0.996 +- 0.014 / 0.983 +- .012 1.035 +- 0.007 / 1.009 +- .001 1.012 +- 0.008 / 0.996 +- .008
+#: 20     0.989 +- 0.019 / 0.980 +- .013 1.020 +- 0.013 / 1.000 +- .001 1.011 +- 0.005 / 0.997 +- .003
+#: ====== ============================= ============================= =============================
+#:
+#: all within 10 % (within 3.5 %); the flights of the turbulent step's family scale with M (at u* = 0.49282 m/s,
+#: the bench row's case, ~3.0 of its 4.5 CPU-s at M = 30).
+ITERATION_REALISATIONS = 20
 
 
 def iteration_family(config, family, root, overrides, des_times, realisations: int | None = None,
