@@ -62,19 +62,25 @@ The turbulent step's family made cheaper, each lever alone (seed 0, u* = 0.49282
 * the e1 axis cut above 3x the deterministic DES's largest launch
   (:func:`trajdb.studies.turbulent_family.cut_e1_top`: 11 nodes, the 3e-6 J row gone, -22 % of the steps): the same
   run to the bit (Q and N of the DES unchanged: no launch reached the cut node), no launch given no impact;
-* M = 50 -> 30 (:data:`~trajdb.studies.turbulent_family.ITERATION_REALISATIONS`): Q and N within 10 % at three u*
-  (the table there);
+* M = 50 -> 30 -> 20 (:data:`~trajdb.studies.turbulent_family.ITERATION_REALISATIONS`): Q and N within 3.5 % at
+  three u* at M = 50, 30, 25 and 20 (the table there);
 * the nodes' first flights in one compiled call (:func:`trajdb.stochastic_family._first_flights`; ~1 ms of Python a
   node before, as much as a node's 30 flights): the same tables to the bit, the family's flights 5.2-5.6 -> 3.7
   CPU-s (4 states, in one process, interleaved).
 
-Then (load 2-3) the turbulent step's family 4.5 CPU-s (flights 3.0, their Python 0.5, the center 0.7), the turbulent
-DES 1.4, the deterministic stages 3.6 (the first family 1.25 of it: loading the kernels), of 9.8 CPU-s in all.
-The bench row (``trajdb des`` vs ``trajdb saltation`` in fresh processes, seeds 0 and 1, interleaved, nice 10,
-medians; Q 0.03616 vs 0.03562 kg/m/s, N 4072 vs 4100; one launch of 413,000 given no impact, in the transient above
-the cut axis): at load 4-5.6 wall / CPU ratio 2.03 / 1.28 before, 1.17 / 1.02 cut, 0.97 / 0.92 cut and M = 30,
-0.77 / 0.78 with the flights in one call; at load 2-3 the last 0.87 / 0.84 (16.4 vs 18.8 s wall, 10.95 vs 13.11
-CPU-s).
+Then, at M = 30 (load 2-3), the turbulent step's family 4.5 CPU-s (flights 3.0, their Python 0.5, the center 0.7),
+the turbulent DES 1.4, the deterministic stages 3.6 (the first family 1.25 of it: loading the kernels), of 9.8
+CPU-s in all.  The bench row (``trajdb des`` vs ``trajdb saltation`` in fresh processes, seeds 0 and 1,
+interleaved, nice 10, medians; at most one launch of ~410,000 a run given no impact: in the transient, above the
+cut axis), wall / CPU ratios to Algorithm 1:
+
+* run 1 (load 4-5.6): before 2.03 / 1.28, cut 1.17 / 1.02, cut and M = 30 0.97 / 0.92, and the flights in one
+  call 0.77 / 0.78 (Q 0.03616 vs 0.03562 kg/m/s, N 4072 vs 4100);
+* run 2 (load 2-3): the flights in one call, M = 30: 0.87 / 0.84 (16.4 vs 18.8 s wall, 10.95 vs 13.11 CPU-s);
+* run 3 (load 3.9-4.9): before 1.03 / 1.20, M = 30 0.79 / 0.80, M = 20 0.70 / 0.70 (19.3 vs 27.5 s wall, 12.2 vs
+  17.6 CPU-s; Q 0.03619 vs 0.03562, N 4077 vs 4100);
+* the row itself (``python -m benchmarks.bench_saltation end_to_end_turbulent``, M = 20, load 3.9-4.5): 0.84 wall
+  (19.41 vs 23.13 s), CPU 0.84 (12.37 vs 14.70 s).
 """
 
 from __future__ import annotations
