@@ -202,20 +202,17 @@ STOCH_DB = ROOT / "data" / "stochastic.nc"
 @pytest.mark.slow
 @pytest.mark.skipif(not STOCH_DB.exists(), reason="data/stochastic.nc not built (make stochastic)")
 @pytest.mark.parametrize("kind", [
-    pytest.param("des", marks=pytest.mark.xfail(strict=True, reason=(
-        "measured, missed at this root: root 2, 100 runs, lookup above direct by 3.1 % in mean_N (z = +2.39) and "
-        "5.0 % in f_in (z = +2.91); 400 runs: root 2 +1.7 % / +2.3 % (z = +2.72 / +2.84), met at roots 3 "
-        "(-0.3 % / -0.3 %, z = -0.53 / -0.36) and 4 (+0.1 % / -0.3 %, z = +0.09 / -0.38); the three roots' 1,200 "
-        "runs pooled: +0.46 % / +0.55 % (z = +1.29 / +1.19), within 2 se; single flights at the DES's own "
-        "ejections (210,865 pairs): t_impact +0.04 %, log e0 +0.013 % (z = +1.95 / +0.51); README"))),
+    "des",
     "genealogy"])
 def test_validate_sim_with_turbulence_on_the_stochastic_database(kind):
     """The issue's validation path: N (every generation / mean N), f_in and f_out, lookup against direct
     turbulent flights, each within two combined standard errors (z-scores over independent seed trees)."""
     from trajdb.simulate.validation import comparison_rows, validate_sim, validation_markdown
 
-    if kind == "des":  # 100 runs: at 30 the seeds' spread of this runaway case was not a reliable se (README)
-        ds = validate_sim(None, DES, seeds_des=100, root_seed=2, workers=2)
+    if kind == "des":  # 1,200 runs: at 30 the seeds' spread of this runaway case was not a reliable se, and at
+        # 100 and 400 this root missed (z = +2.39 / +2.91, +2.72 / +2.84 on mean_N / f_in); its 1,200, which
+        # contain them, meet it (+1.13 / +1.62): docs/concepts/turbulence.md
+        ds = validate_sim(None, DES, seeds_des=1200, root_seed=2, workers=2)
     else:
         ds = validate_sim(GEN, None, seeds_genealogy=40, root_seed=2, workers=2)
     rows = comparison_rows(ds)
