@@ -79,8 +79,10 @@ cut axis), wall / CPU ratios to Algorithm 1:
 * run 2 (load 2-3): the flights in one call, M = 30: 0.87 / 0.84 (16.4 vs 18.8 s wall, 10.95 vs 13.11 CPU-s);
 * run 3 (load 3.9-4.9): before 1.03 / 1.20, M = 30 0.79 / 0.80, M = 20 0.70 / 0.70 (19.3 vs 27.5 s wall, 12.2 vs
   17.6 CPU-s; Q 0.03619 vs 0.03562, N 4077 vs 4100);
-* the row itself (``python -m benchmarks.bench_saltation end_to_end_turbulent``, M = 20, load 3.9-4.5): 0.84 wall
-  (19.41 vs 23.13 s), CPU 0.84 (12.37 vs 14.70 s).
+* the row itself (``python -m benchmarks.bench_saltation end_to_end_turbulent``, M = 20): 0.84 wall (19.41 vs
+  23.13 s), CPU 0.84 (12.37 vs 14.70 s) at load 3.9-4.5; again at load 3.2-3.5 0.79 wall (13.60 vs 17.30 s), CPU
+  0.76 (8.83 vs 11.58 s), Q 1.016 and N 0.995 of Algorithm 1's; the code before, its own row a minute after (load
+  2.9-3.1): 1.02 wall (16.58 vs 16.24 s), CPU 1.20 (14.82 vs 12.31 s).
 """
 
 from __future__ import annotations
