@@ -25,7 +25,8 @@ fluctuations in the wind of the window's u*_s (:func:`trajdb.studies.family_shap
 turbulent step (:data:`trajdb.studies.family_shape.TURBULENT_STEPS`) builds the only stochastic family
 (:func:`trajdb.studies.turbulent_family.iteration_family`, M =
 :data:`~trajdb.studies.turbulent_family.ITERATION_REALISATIONS`, its states thinned above the deterministic DES's
-u*_s: :func:`~trajdb.studies.family_shape.turbulent_states`) and runs the turbulent DES on it, run 0 of the
+u*_s: :func:`~trajdb.studies.family_shape.turbulent_states`, its e1 axis cut above a margin over that DES's largest
+launch: :func:`~trajdb.studies.turbulent_family.cut_e1_top`) and runs the turbulent DES on it, run 0 of the
 result; the iteration is marked converged only if that step gives back its shape (``axes`` / ``coarse_axes``
 apply to the wind families; the stochastic one is over
 :func:`trajdb.studies.turbulent_family.turbulent_family_axes` of the preset's grain).  Before, every iteration
@@ -51,7 +52,7 @@ logger = logging.getLogger(__name__)
 
 #: Changes when the iteration's algorithm changes, so that records of an older one are not reused (its
 #: settings and defaults are in the key already).
-SHAPE_RECORD_VERSION = 3
+SHAPE_RECORD_VERSION = 4
 
 
 def default_family_cache() -> Path | None:
@@ -106,7 +107,7 @@ def _iteration_defaults(cfg=None) -> dict[str, Any]:
             "coarse_side": fs.COARSE_SIDE, "coarse_axes": fs.COARSE_AXES, "axes": lf.MAP_AXES,
             "rtol": lf.FAMILY_RTOL, "state_step": lf.STATE_STEP, "min_state_intervals": fs.MIN_STATE_INTERVALS,
             "turbulent_steps": fs.TURBULENT_STEPS, "turbulent_realisations": tf.ITERATION_REALISATIONS,
-            "turbulent_state_margin": fs.TURBULENT_STATE_MARGIN}
+            "turbulent_state_margin": fs.TURBULENT_STATE_MARGIN, "turbulent_e1_top_margin": tf.E1_TOP_MARGIN}
 
 
 def _write_json(path: Path, doc) -> None:
@@ -172,6 +173,7 @@ def des_from_preset(config, *, overrides: Mapping[str, Any] | None = None, seeds
             progress(f"DES with feedback: seed {k + 1} of {len(seqs)}")
         runs.append(simulate_des_feedback(setup, model, np.random.default_rng(seq)))
     ds = combine_des_feedback(runs)
+    ds.attrs["n_without_impact"] = int(sum(r.attrs["n_without_impact"] for r in runs))  # over the seeds
     hist = doc["history"]
     ds.attrs.update(run_provenance(cfg, model, root_seed, len(seqs)))
     ds.attrs.update({

@@ -52,6 +52,37 @@ u* [m/s] family             Q DES / Alg 1  N DES / Alg 1  turbulent step change 
 
 So with turbulence a new case costs about one Algorithm 1 run (CPU 0.78-1.01 at 2 seeds), no longer 3.5-4.2; the
 stochastic family is now the largest part (about half).
+
+The turbulent step's family made cheaper, each lever alone (seed 0, u* = 0.49282 m/s, the bench row's case):
+
+* where its time went (M = 50, 4 states, 12 x 11 x 4 nodes a state, 2,115 node flights with the re-flown ones):
+  28.8e6 flight steps, the e1 rows from 1e-11 to 3e-6 J 0.9, 1.5, 1.4, 1.0, 1.3, 1.1, 1.5, 2.0, 2.8, 3.8, 5.0 and
+  6.4e6 steps; the launches of the turbulent DES's window per e1 cell 8.7, 13.9, 18.0, 19.5, 17.8, 13.0, 6.9, 2.0,
+  0.13 % and none above 3.03e-7 J (its largest 3.06e-7 J; the deterministic DES's 2.44e-7 J);
+* the e1 axis cut above 3x the deterministic DES's largest launch
+  (:func:`trajdb.studies.turbulent_family.cut_e1_top`: 11 nodes, the 3e-6 J row gone, -22 % of the steps): the same
+  run to the bit (Q and N of the DES unchanged: no launch reached the cut node), no launch given no impact;
+* M = 50 -> 30 -> 20 (:data:`~trajdb.studies.turbulent_family.ITERATION_REALISATIONS`): Q and N within 3.5 % at
+  three u* at M = 50, 30, 25 and 20 (the table there);
+* the nodes' first flights in one compiled call (:func:`trajdb.stochastic_family._first_flights`; ~1 ms of Python a
+  node before, as much as a node's 30 flights): the same tables to the bit, the family's flights 5.2-5.6 -> 3.7
+  CPU-s (4 states, in one process, interleaved).
+
+Then, at M = 30 (load 2-3), the turbulent step's family 4.5 CPU-s (flights 3.0, their Python 0.5, the center 0.7),
+the turbulent DES 1.4, the deterministic stages 3.6 (the first family 1.25 of it: loading the kernels), of 9.8
+CPU-s in all.  The bench row (``trajdb des`` vs ``trajdb saltation`` in fresh processes, seeds 0 and 1,
+interleaved, nice 10, medians; at most one launch of ~410,000 a run given no impact: in the transient, above the
+cut axis), wall / CPU ratios to Algorithm 1:
+
+* run 1 (load 4-5.6): before 2.03 / 1.28, cut 1.17 / 1.02, cut and M = 30 0.97 / 0.92, and the flights in one
+  call 0.77 / 0.78 (Q 0.03616 vs 0.03562 kg/m/s, N 4072 vs 4100);
+* run 2 (load 2-3): the flights in one call, M = 30: 0.87 / 0.84 (16.4 vs 18.8 s wall, 10.95 vs 13.11 CPU-s);
+* run 3 (load 3.9-4.9): before 1.03 / 1.20, M = 30 0.79 / 0.80, M = 20 0.70 / 0.70 (19.3 vs 27.5 s wall, 12.2 vs
+  17.6 CPU-s; Q 0.03619 vs 0.03562, N 4077 vs 4100);
+* the row itself (``python -m benchmarks.bench_saltation end_to_end_turbulent``, M = 20): 0.84 wall (19.41 vs
+  23.13 s), CPU 0.84 (12.37 vs 14.70 s) at load 3.9-4.5; again at load 3.2-3.5 0.79 wall (13.60 vs 17.30 s), CPU
+  0.76 (8.83 vs 11.58 s), Q 1.016 and N 0.995 of Algorithm 1's; the code before, its own row a minute after (load
+  2.9-3.1): 1.02 wall (16.58 vs 16.24 s), CPU 1.20 (14.82 vs 12.31 s).
 """
 
 from __future__ import annotations
@@ -60,6 +91,15 @@ import json
 import time
 
 __all__ = ["compare_preset_turbulent"]
+
+
+def _family_e1_top(folder) -> float | None:
+    """The largest e1 node [J] of the stochastic family in ``folder`` (None for a wind family)."""
+    from trajdb.stochastic_family import StochasticFamilyLookup, is_stochastic_family
+
+    if not is_stochastic_family(folder):
+        return None
+    return float(StochasticFamilyLookup(folder).ranges()["e1"][1])
 
 
 def compare_preset_turbulent(config, ustars, family_root, *, seeds: int = 2, seed: int = 0, overrides=None,
@@ -102,6 +142,9 @@ def compare_preset_turbulent(config, ustars, family_root, *, seeds: int = 2, see
                "walls_des": [round(h["wall_des"], 2) for h in hist],
                "walls_flights": [round(h["wall_flights"], 2) for h in hist],
                "cpus": [[round(h[k], 2) for k in ("cpu_family", "cpu_des", "cpu_flights")] for h in hist],
+               "e1_launch_max": [h.get("e1_launch_max") for h in hist],
+               "n_without_impact": int(ds.attrs["n_without_impact"]), "n_impacts": int(ds.attrs["n_impacts"]),
+               "e1_axis_top": _family_e1_top(ds.attrs["family_folder"]),
                "cpu_des_path_s": cpu_des, "cpu_alg1_s": cpu_alg1, "cost_ratio": wall_des / wall_alg1,
                "cpu_ratio": cpu_des / cpu_alg1}
         rows.append(path_ratios(row))
