@@ -37,7 +37,8 @@ database: data/table21.nc data/surrogate.nc
 data/table21.nc: pipelines/table21.toml | $(STAMP)
 	$(VENV)/bin/trajdb build --grid pipelines/table21.toml --out data/table21.nc --overwrite
 
-# The dense surrogate database for the lookup (issue 4), at two z0: adaptive build, 5.4 CPU-minutes (~3-5 min on 2 cores)
+# The dense surrogate database for the lookup (issue 4), at two z0: adaptive build, 9.3 CPU-minutes, 294 MB (15 min
+# wall on 2 shared cores at load 4-6)
 # (part of `make database`).
 surrogate: data/surrogate.nc
 

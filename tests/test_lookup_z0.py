@@ -124,11 +124,11 @@ def test_the_table_of_several_z0_is_cached_and_read_back(dbs, tmp_path, monkeypa
 SURROGATE = Path(__file__).resolve().parents[1] / "data" / "surrogate.nc"
 
 
-@pytest.mark.slow  # opens the shipped 190 MB database
+@pytest.mark.slow  # opens the shipped 294 MB database
 @pytest.mark.skipif(not SURROGATE.is_file(), reason="data/surrogate.nc not built (make database)")
 def test_the_shipped_surrogate_answers_the_calibrated_z0_within_its_validated_accuracy():
     """At the calibrated presets' z0 and d (8.07e-6 m, 242 um), against direct integration at rtol 1e-10:
-    `trajdb validate` measured e0 p99 1.12 %, max 1.65 %, theta0 max 0.36 degree on 5,000 ejections; 400 here
+    `trajdb validate` measured e0 p99 0.96 %, max 1.52 %, theta0 max 0.18 degree on 5,000 ejections; 400 here
     stay within the max."""
     lk = TrajectoryLookup(SURROGATE)
     if Z0_CAL not in lk.axes["z0"]:

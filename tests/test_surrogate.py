@@ -170,7 +170,7 @@ def test_describe_states_the_lookup_accuracy(lookup, tmp_path):
     acc = lookup.describe()["lookup_accuracy"]
     assert acc.startswith("not measured for this grid: run `trajdb validate --database ")
     assert set(MEASURED_ACCURACY) == {"surrogate", "table21"}
-    assert "p99 0.93 %" in MEASURED_ACCURACY["surrogate"]
+    assert "p99 0.87 %" in MEASURED_ACCURACY["surrogate"]
 
 
 # --------------------------------------------------------------------------

@@ -30,7 +30,8 @@ def shipped():
 @pytest.mark.slow
 @pytest.mark.parametrize("z0", [8.07e-6, 1e-3])
 def test_the_default_surrogate_meets_its_standard_at_each_z0(shipped, z0):
-    # 20,000 random ejections: the p99 estimate's standard error is ~0.005 % (binomial, in the tail's density)
+    # 20,000 random ejections: the p99 estimate's standard error is ~0.01 % (the p99 of 20,000 of 100,000 random
+    # ejections spread by 0.007 % at 8.07e-6 m, 0.008 % at 1e-3 m); measured p99 0.94 % and 0.88 %
     n = 20_000
     q = sample_domain(shipped, n, np.random.default_rng(3))
     q["z0"] = np.full(n, z0)

@@ -113,9 +113,9 @@ _SORT_TABLE_BYTES = 8 << 20
 #: Interpolation accuracy of the grids shipped in pipelines/, measured with ``trajdb validate`` (5,000 random
 #: off-grid ejections of the simulators' domain against direct integration; README, "The trajectory lookup")
 MEASURED_ACCURACY = {
-    "surrogate": "z0 = 1e-3 m: e0 error median 0.13 %, p99 0.93 %, max 1.25 %; theta0 max 0.23 degree; t_impact p99 "
-                 "0.15 %; z0 = 8.07e-6 m: e0 error median 0.40 %, p99 1.12 %, max 1.65 %; theta0 max 0.36 degree; "
-                 "t_impact p99 0.17 % (trajdb validate, 5000 random ejections at each z0 against direct integration)",
+    "surrogate": "z0 = 1e-3 m: e0 error median 0.13 %, p99 0.87 %, max 1.25 %; theta0 max 0.23 degree; t_impact p99 "
+                 "0.14 %; z0 = 8.07e-6 m: e0 error median 0.34 %, p99 0.96 %, max 1.52 %; theta0 max 0.18 degree; "
+                 "t_impact p99 0.14 % (trajdb validate, 5000 random ejections at each z0 against direct integration)",
     "table21": "e0 error median 0.72 %, p99 11.5 %, max 15.1 %; theta0 max 3.3 degree; t_impact p99 2.2 % "
                "(trajdb validate, 5000 random ejections against direct integration): the thesis's grid is too "
                "coarse for the lookup, use data/surrogate.nc",
