@@ -351,7 +351,8 @@ def bench_lookup(R, table21_path):
     sub = {k: v[:n_dir] for k, v in q.items()}
     t_dir, _, _, _ = timed_cpu(lambda: trajdb.integrate(**{**sub, "ustar": 0.43}, method="adaptive",
                                                         parallel=False), 1)
-    speed.append(("FamilyLookup, 11 states (slices of surrogate.nc at d = 0.5 mm)", "u*_s = 0.43 m/s, random "
+    n_states = len(fl.family.states)
+    speed.append((f"FamilyLookup, {n_states} states (slices of surrogate.nc at d = 0.5 mm)", "u*_s = 0.43 m/s, random "
                   "(e1, theta1, phi1)", n / t, ts, n / wall, t_rgi / m, t_lk / m, agree, t_dir / n_dir))
     # and in the DES's batches: a few hundred queries, the state moved before each
     batch = 256
@@ -365,8 +366,8 @@ def bench_lookup(R, table21_path):
     des_like()
     t_b, ts_b, wall_b, _ = timed_cpu(des_like, reps)
     n_b = batch * len(qs)
-    speed.append(("FamilyLookup, 11 states", f"batches of {batch}, the state moved before each", n_b / t_b, ts_b,
-                  n_b / wall_b, None, None, None, None))
+    speed.append((f"FamilyLookup, {n_states} states", f"batches of {batch}, the state moved before each", n_b / t_b,
+                  ts_b, n_b / wall_b, None, None, None, None))
 
     targets = {"fixed": 1e7, "random": 3e6}
     L.append("Queries per second on one core (`impact_arrays`, 1e6 queries per call; whole domain of each database, "
