@@ -32,8 +32,8 @@ from trajdb.lookup_kernels import lookup
 from trajdb.physics import Physics, particle_mass
 
 __all__ = ["CHANNELS", "OUTPUTS", "vacuum_scales", "to_scaled", "from_scaled", "vacuum_scale", "scale_channels",
-           "unscale_channels", "prepare_queries", "kernel_quantiles", "draw_kernel", "draw_kernel_serial", "finish_rows", "draw_at_state",
-           "N_CH", "N_UNIFORMS", "STATUS_OUTSIDE", "LOG_AXES", "KERNEL_DTYPE"]
+           "unscale_channels", "prepare_queries", "kernel_quantiles", "draw_kernel", "draw_kernel_serial",
+           "finish_rows", "draw_at_state", "N_CH", "N_UNIFORMS", "STATUS_OUTSIDE", "LOG_AXES", "KERNEL_DTYPE"]
 
 #: The seven channels (scaled outputs, :mod:`trajdb.stochastic_db`) and the output each one carries.
 CHANNELS = ("log_gain", "theta0", "phi0", "t_over_tvac", "x_over_lvac", "y_over_lvac", "zmax_over_hvac")
@@ -140,10 +140,11 @@ def _cell(x, a, lo, L):
 @jit
 def draw_rows(q, ax_vals, ax_off, lengths, strides, qtab, ranks, node_bad, off, cq, v, out, status, r0, r1):
     """Channels ``out`` (n, C) and ``status`` (n,) of the queries ``q`` (6, n; :func:`prepare_queries`) for the
-    uniforms ``v`` (n, 2 + 7; C <= 7: the first C channels are drawn, each from its own uniform): steps 2-4 of :mod:`trajdb.stochastic_lookup`.  Node k's quantile function of
-    channel i at level l is ``off[k, i] + qtab[k, i, l]`` (:func:`kernel_quantiles`: ``qtab`` (nodes, C, Q) of
-    any float type, the sums float64), the center's channels at the node already subtracted in ``off``
-    (nodes, C); ``cq`` (n, C): the center's channels at the queries (zeros: no center).  Rows r0 <= r < r1.
+    uniforms ``v`` (n, 2 + 7; C <= 7: the first C channels are drawn, each from its own uniform): steps 2-4
+    of :mod:`trajdb.stochastic_lookup`.  Node k's quantile function of channel i at level l is
+    ``off[k, i] + qtab[k, i, l]`` (:func:`kernel_quantiles`: ``qtab`` (nodes, C, Q) of any float type, the
+    sums float64), the center's channels at the node already subtracted in ``off`` (nodes, C); ``cq``
+    (n, C): the center's channels at the queries (zeros: no center).  Rows r0 <= r < r1.
 
     The corners of a query's cell are those of the axes of more than one node (an axis of one node has weight
     1 on it), in the order of their bits (axis k: bit k), each of weight the product over those axes in axis
@@ -296,10 +297,11 @@ def draw_at_state(rng, e1, theta1, phi1, d, ustar, z0, m, g, sto, center, out, s
     from its own lookup kernel (:func:`trajdb.lookup_kernels.lookup` on its packed grid, :func:`scale_channels`).
 
     ``sto``: (ax_vals, ax_off, lengths, strides, lo, hi, tol, phi_mirror, qtab, ranks, node_bad, off) of the
-    stochastic table (``qtab``, ``off``: :func:`kernel_quantiles`); ``center``: (has_center, mirror, ip, fp, axis, bins, table, rows, cidx, act) of its
-    center (``cidx``: the rows of e0 ... z_max in the center lookup's outputs).  Fills ``out`` (7, n) and
-    ``status`` (n).  ``n_draw``: the first outputs drawn (the DES keeps five: the others' table reads are
-    skipped, NaN; the uniforms and the drawn outputs are the same to the bit as with all seven)."""
+    stochastic table (``qtab``, ``off``: :func:`kernel_quantiles`); ``center``: (has_center, mirror, ip, fp,
+    axis, bins, table, rows, cidx, act) of its center (``cidx``: the rows of e0 ... z_max in the center
+    lookup's outputs).  Fills ``out`` (7, n) and ``status`` (n).  ``n_draw``: the first outputs drawn (the
+    DES keeps five: the others' table reads are skipped, NaN; the uniforms and the drawn outputs are the same
+    to the bit as with all seven)."""
     ax_vals, ax_off, lengths, strides, lo, hi, tol, phi_mirror, qtab, ranks, node_bad, off = sto
     has_center, c_mirror, ip, fp, axis, bins, table, rows, cidx, act = center
     n = e1.size
