@@ -49,8 +49,9 @@ from trajdb.trajectory import VARIABLE_ATTRS, Integrator, _integrate, _output_ar
 from trajdb.turbulence import Turbulence
 
 __all__ = ["STOCHASTIC_LAYOUT", "CHANNELS", "OUTPUTS", "StochasticSettings", "load_stochastic", "to_scaled",
-           "from_scaled", "node_statistics", "node_seed", "node_realisations", "compute_stochastic_block", "build_stochastic_database",
-           "open_stochastic_database", "is_stochastic_grid", "is_stochastic_database", "MAX_REALISATIONS"]
+           "from_scaled", "node_statistics", "node_seed", "node_realisations", "node_record", "empty_block",
+           "compute_stochastic_block", "build_stochastic_database", "open_stochastic_database", "is_stochastic_grid",
+           "is_stochastic_database", "MAX_REALISATIONS"]
 
 STOCHASTIC_LAYOUT = "trajdb-stochastic-database-1"
 _VARIABLES = ("quantile", "rank", "n_landed", "status")
@@ -183,20 +184,35 @@ def node_realisations(e1, theta1, phi1, d, ustar, z0, settings: StochasticSettin
     """The statistics of one node: its ``M`` turbulent flights from ``rng`` (in ``wind``, a
     :class:`~trajdb.wind.TabulatedWind`, or the log law of (ustar, z0) when None), reduced to the quantile
     functions and ranks of :func:`node_statistics` (NaN quantiles, status 1 where a flight did not land)."""
-    m, nq = int(settings.realisations), int(settings.levels)
+    m = int(settings.realisations)
     e1 = np.full(m, float(e1))
     phi = phi1 if phi1 != 0.0 else PHI_ZERO_FLOWN
     raw, mass, _, _ = _integrate(e1, theta1, phi, d, ustar, z0, settings.integrator, physics, False, wind,
                                  settings.turbulence, rng)
     res = _output_arrays(raw, mass)
-    landed = res["status"] == 0
-    out = {"n_landed": int(landed.sum()), "status": 0, "steps": int(raw[:, 8].sum()),
+    return node_record(lambda: to_scaled(res, e1, theta1, d, physics), res["status"] == 0, raw[:, 8], settings)
+
+
+def node_record(channels, landed: np.ndarray, steps: np.ndarray, settings: StochasticSettings) -> dict:
+    """What a node keeps of its M flights (``landed``, ``steps``: arrays of M; ``channels``: a callable giving
+    their scaled channels (C, M), called only where all landed): n_landed, status (1 where a flight did not
+    land: NaN quantiles, the lookup answers status 1 there), steps, and the quantile functions and ranks of
+    :func:`node_statistics`."""
+    m, nq = int(settings.realisations), int(settings.levels)
+    out = {"n_landed": int(np.count_nonzero(landed)), "status": 0, "steps": int(np.sum(steps)),
            "quantile": np.full((len(CHANNELS), nq), np.nan), "rank": np.zeros((m, len(CHANNELS)), np.int16)}
-    if not landed.all():  # the lookup answers status 1 where a node is not whole
+    if not np.all(landed):
         out["status"] = 1
         return out
-    out["quantile"], out["rank"] = node_statistics(to_scaled(res, e1, theta1, d, physics), settings.level_values)
+    out["quantile"], out["rank"] = node_statistics(channels(), settings.level_values)
     return out
+
+
+def empty_block(shape: tuple[int, int, int], settings: StochasticSettings) -> dict[str, np.ndarray]:
+    """The arrays of the nodes of an (e1, theta1, phi1) block of ``shape`` (filled by :func:`node_record`'s)."""
+    m, nq, nc = int(settings.realisations), int(settings.levels), len(CHANNELS)
+    return {"quantile": np.full((*shape, nc, nq), np.nan), "rank": np.zeros((*shape, m, nc), np.int16),
+            "n_landed": np.zeros(shape, np.int32), "status": np.zeros(shape, np.int8)}
 
 
 def compute_stochastic_block(spec: GridSpec, i_d: int, i_u: int, i_z: int, settings: StochasticSettings,
@@ -204,10 +220,8 @@ def compute_stochastic_block(spec: GridSpec, i_d: int, i_u: int, i_z: int, setti
     """The statistics of every (e1, theta1, phi1) node at d[i_d], ustar[i_u], z0[i_z] (runs on a worker)."""
     t0 = time.perf_counter()
     ne, nt, npf = len(spec.e1), len(spec.theta1), len(spec.phi1)
-    m, nq, nc = int(settings.realisations), int(settings.levels), len(CHANNELS)
     d, us, z0 = spec.d[i_d], spec.ustar[i_u], spec.z0[i_z]
-    out = {"quantile": np.full((ne, nt, npf, nc, nq), np.nan), "rank": np.zeros((ne, nt, npf, m, nc), np.int16),
-           "n_landed": np.zeros((ne, nt, npf), np.int32), "status": np.zeros((ne, nt, npf), np.int8)}
+    out = empty_block((ne, nt, npf), settings)
     steps = 0
     for a in range(ne):
         for b in range(nt):

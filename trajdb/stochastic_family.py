@@ -45,7 +45,7 @@ import numpy as np
 from trajdb.family import FamilyStates, WindFamily, family_folder, family_tables
 from trajdb.grid import AXES, GridSpec
 from trajdb.stochastic_db import (CHANNELS, PHI_ZERO_FLOWN, STOCHASTIC_LAYOUT, StochasticSettings, check_center,
-                                  node_realisations, node_seed)
+                                  empty_block, node_realisations, node_seed)
 
 __all__ = ["STOCHASTIC_FAMILY_FILE", "STOCHASTIC_MANIFEST", "stochastic_family_tables", "stochastic_family_folder",
            "stochastic_family_lookup", "StochasticFamilyLookup", "is_stochastic_family", "FAMILY_SETTINGS"]
@@ -102,9 +102,7 @@ def _state_nodes(args):
     family, settings, axes, s = args
     ne, nt, npf = (len(axes[k]) for k in ("e1", "theta1", "phi1"))
     ns = family.states.size
-    m, nq, nc = int(settings.realisations), int(settings.levels), len(CHANNELS)
-    out = {"quantile": np.full((ne, nt, npf, nc, nq), np.nan), "rank": np.zeros((ne, nt, npf, m, nc), np.int16),
-           "n_landed": np.zeros((ne, nt, npf), np.int32), "status": np.zeros((ne, nt, npf), np.int8), "steps": 0}
+    out = {**empty_block((ne, nt, npf), settings), "steps": 0}
     wind = family.profile(family.states[s])
     first = {(a, b): node_settings(settings, axes["e1"][a], axes["theta1"][b], family.d, family.physics)
              for a in range(ne) for b in range(nt)}
@@ -138,11 +136,11 @@ def _first_flights(family, settings, axes, cells, index, node_sets, wind) -> lis
     from trajdb.integrators.newmark_turb import newmark_batch_turb_streams
     from trajdb.kinematics import ejection_velocity
     from trajdb.physics import drag_prefactor, particle_mass
-    from trajdb.stochastic_db import node_statistics, to_scaled
+    from trajdb.stochastic_db import node_record, to_scaled
     from trajdb.trajectory import _output_arrays, flag_invalid
     from trajdb.turbulence import check_turbulence
 
-    m, nq, n = int(settings.realisations), int(settings.levels), len(cells)
+    m, n = int(settings.realisations), len(cells)
     ph = family.physics
     integ = [st.integrator for st in node_sets]
     if len({(i.t_max, i.max_steps, i.method) for i in integ}) != 1:
@@ -170,16 +168,7 @@ def _first_flights(family, settings, axes, cells, index, node_sets, wind) -> lis
     ch = to_scaled(res, e1, th, d, ph)
     landed = (res["status"] == 0).reshape(n, m)
     steps = raw[:, 8].reshape(n, m)
-    nodes = []
-    for k in range(n):
-        node = {"n_landed": int(landed[k].sum()), "status": 0, "steps": int(steps[k].sum()),
-                "quantile": np.full((len(CHANNELS), nq), np.nan), "rank": np.zeros((m, len(CHANNELS)), np.int16)}
-        if not landed[k].all():  # the lookup answers status 1 where a node is not whole
-            node["status"] = 1
-        else:
-            node["quantile"], node["rank"] = node_statistics(ch[:, k * m:(k + 1) * m], settings.level_values)
-        nodes.append(node)
-    return nodes
+    return [node_record(lambda k=k: ch[:, k * m:(k + 1) * m], landed[k], steps[k], settings) for k in range(n)]
 
 
 #: How many times a node some of whose realisations did not land flies again, each time with half the step.
