@@ -293,7 +293,7 @@ _LOOKUP_BEFORE = (
 
 _LOOKUP_RANDOM_NOTE = (
     "Random queries against RGI (profiled): the whole-domain query reads 32 corners, one 64-byte line "
-    "each, of a 99 MB table.  Measured on 1e6 queries (profiled, one core): the kernel ~160 ns a query, the sort by "
+    "each, of a 156 MiB table (the slab of one z0).  Measured on 1e6 queries (profiled, one core): the kernel ~160 ns a query, the sort by "
     "cell ~40 ms and the gather back ~29 ms a call; fresh work arrays cost the kernel's page zeroing of ~120 bytes "
     "a query (17 %), now reused between calls (one piece of 2^20 queries, set up when the lookup opens); a "
     "constant-column check scanned every query (16 ms), now stops at the first difference; the sort key now "

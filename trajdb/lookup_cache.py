@@ -1,7 +1,7 @@
 """The lookup's packed table on disk: built once per database, checked and read by every process.
 
 :class:`trajdb.surrogate.TrajectoryLookup` interpolates in a packed table
-(eight channels of a node on one 64-byte line, ~100 MB for
+(eight channels of a node on one 64-byte line, ~310 MiB for
 ``data/surrogate.nc``) computed from the database's outputs.  Computing it
 reads and decompresses the whole file (~2 s).  So the first process to open a
 database writes the table to a cache file, and every later lookup of that
@@ -21,7 +21,7 @@ the folder check below.
 The table is read, not memory-mapped: a mapped file truncated while mapped
 (by another program, or a cache cleaner) kills the process with a bus error,
 and a mapped file edited after the check would be used unchecked.  The price
-is that each process holds its own copy (~100 MB for ``data/surrogate.nc``;
+is that each process holds its own copy (~310 MiB for ``data/surrogate.nc``;
 the worker processes of a sweep no longer share one), and that opening reads
 the whole table rather than the pages a run touches.
 
