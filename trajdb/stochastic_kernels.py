@@ -32,8 +32,8 @@ from trajdb.lookup_kernels import lookup
 from trajdb.physics import Physics, particle_mass
 
 __all__ = ["CHANNELS", "OUTPUTS", "vacuum_scales", "to_scaled", "from_scaled", "vacuum_scale", "scale_channels",
-           "unscale_channels", "prepare_queries", "draw_kernel", "draw_kernel_serial", "finish_rows", "draw_at_state",
-           "N_CH", "N_UNIFORMS", "STATUS_OUTSIDE", "LOG_AXES"]
+           "unscale_channels", "prepare_queries", "kernel_quantiles", "draw_kernel", "draw_kernel_serial",
+           "finish_rows", "draw_at_state", "N_CH", "N_UNIFORMS", "STATUS_OUTSIDE", "LOG_AXES", "KERNEL_DTYPE"]
 
 #: The seven channels (scaled outputs, :mod:`trajdb.stochastic_db`) and the output each one carries.
 CHANNELS = ("log_gain", "theta0", "phi0", "t_over_tvac", "x_over_lvac", "y_over_lvac", "zmax_over_hvac")
@@ -42,6 +42,10 @@ OUTPUTS = ("e0", "theta0", "phi0", "t_impact", "x_impact", "y_impact", "z_max")
 N_CH = 7
 N_UNIFORMS = 2 + N_CH
 STATUS_OUTSIDE = 3
+#: the quantile table's type in the draws (:func:`kernel_quantiles`): float32 halves the table the draws read
+#: at random (their cost is its cache misses); each node's quantile function is held from its first level
+#: (float64), so the rounding is 2**-24 of the node's own range (tests/test_stochastic_lookup.py)
+KERNEL_DTYPE = np.float32
 #: the axes interpolated in log (e1, d, z0), in the order of trajdb.grid.AXES
 LOG_AXES = (True, False, False, True, False, True)
 
@@ -134,10 +138,13 @@ def _cell(x, a, lo, L):
 
 
 @jit
-def draw_rows(q, ax_vals, ax_off, lengths, strides, qtab, ranks, node_bad, cnode, cq, v, out, status, r0, r1):
+def draw_rows(q, ax_vals, ax_off, lengths, strides, qtab, ranks, node_bad, off, cq, v, out, status, r0, r1):
     """Channels ``out`` (n, C) and ``status`` (n,) of the queries ``q`` (6, n; :func:`prepare_queries`) for the
-    uniforms ``v`` (n, 2 + C): steps 2-4 of :mod:`trajdb.stochastic_lookup`.  ``cnode`` (nodes, C) and
-    ``cq`` (n, C): the center's channels at the nodes and at the queries (zeros: no center).  Rows r0 <= r < r1.
+    uniforms ``v`` (n, 2 + 7; C <= 7: the first C channels are drawn, each from its own uniform): steps 2-4
+    of :mod:`trajdb.stochastic_lookup`.  Node k's quantile function of channel i at level l is
+    ``off[k, i] + qtab[k, i, l]`` (:func:`kernel_quantiles`: ``qtab`` (nodes, C, Q) of any float type, the
+    sums float64), the center's channels at the node already subtracted in ``off`` (nodes, C); ``cq``
+    (n, C): the center's channels at the queries (zeros: no center).  Rows r0 <= r < r1.
 
     The corners of a query's cell are those of the axes of more than one node (an axis of one node has weight
     1 on it), in the order of their bits (axis k: bit k), each of weight the product over those axes in axis
@@ -227,44 +234,55 @@ def draw_rows(q, ax_vals, ax_off, lengths, strides, qtab, ranks, node_bad, cnode
                 for i in range(nc):
                     jj = pos[s, i]
                     out[r, i] += w * ((1.0 - frac[s, i]) * qtab[node, i, jj] + frac[s, i] * qtab[node, i, jj + 1]
-                                      - cnode[node, i])
+                                      + off[node, i])
             status[r] = 0
 
 
+def kernel_quantiles(qtab, cnode):
+    """(qk, off): the quantile table ``qtab`` (nodes, C, Q, float64) as the draws read it (:func:`draw_rows`):
+    each node's quantile function less its first level, of type :data:`KERNEL_DTYPE` (``qk``), and that level
+    less the center's channels at the node ``cnode`` (nodes, C; zeros: no center) in float64 (``off``)."""
+    base = qtab[:, :, 0]
+    return (np.ascontiguousarray(qtab - base[:, :, None], dtype=KERNEL_DTYPE),
+            np.ascontiguousarray(base - cnode, dtype=np.float64))
+
+
 @jit_parallel
-def draw_kernel(q, ax_vals, ax_off, lengths, strides, qtab, ranks, node_bad, cnode, cq, v, out, status):
+def draw_kernel(q, ax_vals, ax_off, lengths, strides, qtab, ranks, node_bad, off, cq, v, out, status):
     """:func:`draw_rows` of every row, in tasks of :data:`_CHUNK` rows on all threads."""
     n = cq.shape[0]
     for t in prange((n + _CHUNK - 1) // _CHUNK):
-        draw_rows(q, ax_vals, ax_off, lengths, strides, qtab, ranks, node_bad, cnode, cq, v, out, status, t * _CHUNK,
+        draw_rows(q, ax_vals, ax_off, lengths, strides, qtab, ranks, node_bad, off, cq, v, out, status, t * _CHUNK,
                   min(n, (t + 1) * _CHUNK))
 
 
 @jit
-def draw_kernel_serial(q, ax_vals, ax_off, lengths, strides, qtab, ranks, node_bad, cnode, cq, v, out, status):
+def draw_kernel_serial(q, ax_vals, ax_off, lengths, strides, qtab, ranks, node_bad, off, cq, v, out, status):
     """:func:`draw_rows` of every row on one thread: a small batch (the DES's launches) costs less than waking
     the threads, and the numbers are the same."""
-    draw_rows(q, ax_vals, ax_off, lengths, strides, qtab, ranks, node_bad, cnode, cq, v, out, status, 0,
+    draw_rows(q, ax_vals, ax_off, lengths, strides, qtab, ranks, node_bad, off, cq, v, out, status, 0,
               cq.shape[0])
 
 
 @jit
 def finish_rows(ch, status, inside, mirror, e1, theta1, m, g, out):
-    """The outputs ``out`` (7, n; :func:`unscale_channels`) of the drawn channels ``ch`` (n, C), and their
-    status: 1 where a channel is not finite (the center did not land there), :data:`STATUS_OUTSIDE` and NaN
-    outside the grid; phi0 and y_impact change sign where the query was mirrored."""
+    """The outputs ``out`` (7, n; :func:`unscale_channels`) of the drawn channels ``ch`` (n, C; C <= 7: the
+    first C, the outputs of the others NaN), and their status: 1 where a drawn channel is not finite (the
+    center did not land there), :data:`STATUS_OUTSIDE` and NaN outside the grid; phi0 and y_impact change
+    sign where the query was mirrored."""
     n = e1.size
+    nd = ch.shape[1]
     cht = np.empty((N_CH, n))
     for r in range(n):
         fin = True
-        for i in range(N_CH):
+        for i in range(nd):
             fin = fin and np.isfinite(ch[r, i])
         if status[r] == 0 and not fin:
             status[r] = 1
         if not inside[r]:
             status[r] = STATUS_OUTSIDE
         for i in range(N_CH):
-            cht[i, r] = ch[r, i] if inside[r] else np.nan
+            cht[i, r] = ch[r, i] if (inside[r] and i < nd) else np.nan
         if mirror[r]:
             cht[2, r] = -cht[2, r]
             cht[5, r] = -cht[5, r]
@@ -272,17 +290,19 @@ def finish_rows(ch, status, inside, mirror, e1, theta1, m, g, out):
 
 
 @jit
-def draw_at_state(rng, e1, theta1, phi1, d, ustar, z0, m, g, sto, center, out, status):
+def draw_at_state(rng, e1, theta1, phi1, d, ustar, z0, m, g, sto, center, out, status, n_draw=N_CH):
     """One random impact of each of n ejections (e1 [J], theta1, phi1 [degree]: arrays of n) at one (d, u*,
     z0) [m, m s-1, m] and grain mass m [kg], as :meth:`~trajdb.stochastic_lookup.StochasticLookup.impact_arrays`
     draws it: uniforms ``rng.random((n, 9))`` first, then the steps of this module, the center's channels
     from its own lookup kernel (:func:`trajdb.lookup_kernels.lookup` on its packed grid, :func:`scale_channels`).
 
-    ``sto``: (ax_vals, ax_off, lengths, strides, lo, hi, tol, phi_mirror, qtab, ranks, node_bad, cnode) of the
-    stochastic table; ``center``: (has_center, mirror, ip, fp, axis, bins, table, rows, cidx, act) of its
-    center (``cidx``: the rows of e0 ... z_max in the center lookup's outputs).  Fills ``out`` (7, n) and
-    ``status`` (n)."""
-    ax_vals, ax_off, lengths, strides, lo, hi, tol, phi_mirror, qtab, ranks, node_bad, cnode = sto
+    ``sto``: (ax_vals, ax_off, lengths, strides, lo, hi, tol, phi_mirror, qtab, ranks, node_bad, off) of the
+    stochastic table (``qtab``, ``off``: :func:`kernel_quantiles`); ``center``: (has_center, mirror, ip, fp,
+    axis, bins, table, rows, cidx, act) of its center (``cidx``: the rows of e0 ... z_max in the center
+    lookup's outputs).  Fills ``out`` (7, n) and ``status`` (n).  ``n_draw``: the first outputs drawn (the
+    DES keeps five: the others' table reads are skipped, NaN; the uniforms and the drawn outputs are the same
+    to the bit as with all seven)."""
+    ax_vals, ax_off, lengths, strides, lo, hi, tol, phi_mirror, qtab, ranks, node_bad, off = sto
     has_center, c_mirror, ip, fp, axis, bins, table, rows, cidx, act = center
     n = e1.size
     v = rng.random(n * N_UNIFORMS).reshape(n, N_UNIFORMS)  # the draw order: one block per query, in query order
@@ -299,7 +319,7 @@ def draw_at_state(rng, e1, theta1, phi1, d, ustar, z0, m, g, sto, center, out, s
     mirror = np.empty(n, np.bool_)
     prepare_queries(cols, lo, hi, tol, phi_mirror, q, inside, mirror, cols)  # in place: cols is this call's
     mm = np.full(n, m)
-    cq = np.zeros((n, N_CH))
+    cq = np.zeros((n, n_draw))
     if has_center:
         ph = q[2].copy()  # phi1 wrapped and mirrored (the phi1 axis is not in log)
         res = np.empty((rows.size, n))
@@ -312,10 +332,10 @@ def draw_at_state(rng, e1, theta1, phi1, d, ustar, z0, m, g, sto, center, out, s
                        res[cidx[6]], e1, theta1, mm, g, sc)
         for r in range(n):
             if inside[r]:
-                for i in range(N_CH):
+                for i in range(n_draw):
                     cq[r, i] = sc[i, r] if cst[r] == 0 else np.nan
-    ch = np.empty((n, N_CH))
-    draw_kernel_serial(q, ax_vals, ax_off, lengths, strides, qtab, ranks, node_bad, cnode, cq, v, ch, status)
+    ch = np.empty((n, n_draw))
+    draw_kernel_serial(q, ax_vals, ax_off, lengths, strides, qtab, ranks, node_bad, off, cq, v, ch, status)
     finish_rows(ch, status, inside, mirror, e1, theta1, mm, g, out)
 
 
