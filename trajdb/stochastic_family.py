@@ -129,16 +129,13 @@ def _first_flights(family, settings, axes, cells, index, node_sets, wind) -> lis
     """:func:`trajdb.stochastic_db.node_realisations` of the nodes ``cells`` ((a, b, c) indices into ``axes``; node
     ``index[k]`` flying from its own seed, :func:`~trajdb.stochastic_db.node_seed`, with the settings
     ``node_sets[k]``) in ``wind``, their flights in one compiled call
-    (:func:`trajdb.integrators.newmark_turb.newmark_batch_turb_streams`, each node's M flights drawing from its
-    own Generator): the same numbers to the bit as one call per node (``tests/test_stochastic_family.py``),
+    (:func:`trajdb.trajectory.integrate_state` with one Generator a node: each node's M flights draw from its
+    own): the same numbers to the bit as one call per node (``tests/test_stochastic_family.py``),
     without a node's Python overhead (~1 ms, as much as the flights of a node at M = 30)."""
-    from trajdb.impact.kernels import rng_pointers
-    from trajdb.integrators.newmark_turb import newmark_batch_turb_streams
     from trajdb.kinematics import ejection_velocity
-    from trajdb.physics import drag_prefactor, particle_mass
+    from trajdb.physics import particle_mass
     from trajdb.stochastic_db import node_record, to_scaled
-    from trajdb.trajectory import _output_arrays, flag_invalid
-    from trajdb.turbulence import check_turbulence
+    from trajdb.trajectory import _output_arrays, integrate_state
 
     m, n = int(settings.realisations), len(cells)
     ph = family.physics
@@ -152,18 +149,10 @@ def _first_flights(family, settings, axes, cells, index, node_sets, wind) -> lis
     mass = particle_mass(d, ph)
     state = np.zeros((e1.size, 6))
     state[:, 3], state[:, 4], state[:, 5] = ejection_velocity(e1, th, pf, mass)
-    dt = np.empty(e1.size)
-    for k, i in enumerate(integ):
-        sl = slice(k * m, (k + 1) * m)
-        dt[sl] = i.time_steps(d[sl], e1[sl])
+    dt = np.concatenate([i.time_steps(d[k * m:(k + 1) * m], e1[k * m:(k + 1) * m]) for k, i in enumerate(integ)])
     rngs = [np.random.Generator(np.random.PCG64(node_seed(settings.seed, idx))) for idx in index]
-    tp = check_turbulence(settings.turbulence, rngs[0], "newmark")
-    pointers = [rng_pointers(r) for r in rngs]
-    streams = np.repeat(np.array([p[1] for p in pointers], np.int64), m)
-    raw = newmark_batch_turb_streams(state, d, np.full(e1.size, float(family.ustar)), np.full(e1.size, family.z0),
-                                     wind.kernel_array(), dt, drag_prefactor(d, ph), ph.nu_air, ph.kappa, ph.g,
-                                     float(integ[0].t_max), int(integ[0].max_steps), tp, pointers[0][0], streams)
-    raw = flag_invalid(raw, integ[0])
+    raw = integrate_state(state, d, np.full(e1.size, float(family.ustar)), np.full(e1.size, family.z0),
+                          integrator=integ[0], physics=ph, wind=wind, turbulence=settings.turbulence, rng=rngs, dt=dt)
     res = _output_arrays(raw, mass)
     ch = to_scaled(res, e1, th, d, ph)
     landed = (res["status"] == 0).reshape(n, m)

@@ -24,7 +24,7 @@ from trajdb.integrators.newmark import THESIS_RULE, TimeStepRule
 from trajdb.kinematics import ejection_velocity, impact_state
 from trajdb.checks import check_array
 from trajdb.impact.kernels import rng_pointers
-from trajdb.integrators.newmark_turb import newmark_batch_turb
+from trajdb.integrators.newmark_turb import newmark_batch_turb, newmark_batch_turb_streams
 from trajdb.params import Params, check_plausible, choice, integer, number, part, plausible_range
 from trajdb.physics import DEFAULT_PHYSICS, Physics, drag_prefactor, particle_mass
 from trajdb.turbulence import check_turbulence
@@ -177,16 +177,19 @@ class Integrator(Params):
 
 
 def integrate_state(state, d, ustar, z0, *, integrator: Integrator, physics: Physics,
-                    e1=None, parallel: bool = True, wind=None, turbulence=None, rng=None) -> np.ndarray:
+                    e1=None, parallel: bool = True, wind=None, turbulence=None, rng=None, dt=None) -> np.ndarray:
     """Run the kernel on start states (n, 6) = (x, y, z, vx, vy, vz).
 
     Low-level: no validation, 1-D arrays of length n for d, ustar, z0.
     ``e1`` [J] picks the Newmark time step (the rule's e-axis); ``wind`` is a
     wind profile (:mod:`trajdb.wind`; None: the log law); ``turbulence`` a
     :class:`~trajdb.turbulence.Turbulence` with its Generator ``rng`` (see
-    :func:`trajdb.turbulence.check_turbulence`).  Returns the
-    kernel's (n, 9) table: t_impact, x, y, vx, vy, vz at impact, z_max,
-    status, steps.
+    :func:`trajdb.turbulence.check_turbulence`), or with turbulence a list
+    of k Generators: flight i draws from ``rng[i // (n // k)]``, each block of
+    n / k flights as it would alone (the flights of many Generators in one
+    call); ``dt`` (n,) [s]: then the Newmark steps, instead of the
+    integrator's rule.  Returns the kernel's (n, 9) table: t_impact, x, y, vx, vy, vz at
+    impact, z_max, status, steps.
     """
     state = np.ascontiguousarray(state, dtype=float)
     d = np.ascontiguousarray(d, dtype=float)
@@ -195,11 +198,20 @@ def integrate_state(state, d, ustar, z0, *, integrator: Integrator, physics: Phy
     kdrag = drag_prefactor(d, physics)
     p = (physics.nu_air, physics.kappa, physics.g, float(integrator.t_max))
     w = LOG_LAW if wind is None else wind.kernel_array()
-    tp = check_turbulence(turbulence, rng, integrator.method)
+    rngs = rng if isinstance(rng, (list, tuple)) else None
+    tp = check_turbulence(turbulence, rngs[0] if rngs else rng, integrator.method)
     if tp is not None:  # serial: the grains draw from the Generator one after another
-        dt = np.ascontiguousarray(_newmark_steps(state, d, e1, integrator, physics), dtype=float)
-        out = newmark_batch_turb(state, d, ustar, z0, w, dt, kdrag, *p, int(integrator.max_steps), tp,
-                                 *rng_pointers(rng))
+        if dt is None:
+            dt = _newmark_steps(state, d, e1, integrator, physics)
+        dt = np.ascontiguousarray(dt, dtype=float)
+        if rngs is None:
+            out = newmark_batch_turb(state, d, ustar, z0, w, dt, kdrag, *p, int(integrator.max_steps), tp,
+                                     *rng_pointers(rng))
+        else:
+            pointers = [rng_pointers(r) for r in rngs]
+            streams = np.repeat(np.array([q[1] for q in pointers], np.int64), state.shape[0] // len(rngs))
+            out = newmark_batch_turb_streams(state, d, ustar, z0, w, dt, kdrag, *p, int(integrator.max_steps), tp,
+                                             pointers[0][0], streams)
         return flag_invalid(out, integrator)
     with numba.parallel_chunksize(PARALLEL_CHUNK):
         out = _run_kernel(state, d, ustar, z0, w, kdrag, p, integrator, physics, e1, parallel)
